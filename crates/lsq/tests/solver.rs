@@ -1,0 +1,258 @@
+//! Behaviour of the TRF solver on problems with known answers.
+
+use ctcr_lsq::{Loss, Problem, TrustRegionReflective};
+use nalgebra::{DMatrix, DVector};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Box–Muller standard normal from a seeded RNG.
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.gen::<f64>().max(1e-300);
+    let u2: f64 = rng.gen();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+struct Rosenbrock {
+    lower: [f64; 2],
+    upper: [f64; 2],
+}
+impl Problem for Rosenbrock {
+    fn num_params(&self) -> usize {
+        2
+    }
+    fn num_residuals(&self) -> usize {
+        2
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        r[0] = 10.0 * (x[1] - x[0] * x[0]);
+        r[1] = 1.0 - x[0];
+    }
+    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        j[(0, 0)] = -20.0 * x[0];
+        j[(0, 1)] = 10.0;
+        j[(1, 0)] = -1.0;
+        j[(1, 1)] = 0.0;
+    }
+    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        (
+            DVector::from_column_slice(&self.lower),
+            DVector::from_column_slice(&self.upper),
+        )
+    }
+}
+
+#[test]
+fn rosenbrock_reaches_the_global_minimum_from_the_classic_start() {
+    let p = Rosenbrock {
+        lower: [f64::NEG_INFINITY; 2],
+        upper: [f64::INFINITY; 2],
+    };
+    let r = TrustRegionReflective::default()
+        .minimize(&p, DVector::from_vec(vec![-1.2, 1.0]))
+        .unwrap();
+    assert!(r.termination.converged(), "{:?}", r.termination);
+    assert!((r.x[0] - 1.0).abs() < 1e-7 && (r.x[1] - 1.0).abs() < 1e-7, "{}", r.x);
+    assert!(r.cost < 1e-14);
+}
+
+#[test]
+fn solution_on_an_active_bound_is_found_and_flagged() {
+    // SciPy's documented example: Rosenbrock with x1 <= 1.5, x0 in [-inf, inf]
+    // converges to the unconstrained minimum; with x0 <= 0.5 it sits on the
+    // bound at x0 = 0.5, x1 = 0.25 (the parabola) — the constrained minimiser.
+    let p = Rosenbrock {
+        lower: [f64::NEG_INFINITY, f64::NEG_INFINITY],
+        upper: [0.5, 10.0],
+    };
+    let r = TrustRegionReflective::default()
+        .minimize(&p, DVector::from_vec(vec![-1.2, 1.0]))
+        .unwrap();
+    assert!((r.x[0] - 0.5).abs() < 1e-6, "{}", r.x);
+    assert!((r.x[1] - 0.25).abs() < 1e-6, "{}", r.x);
+    assert_eq!(r.active_mask, vec![1, 0]);
+    // Cost at the constrained minimiser is ½ (1 − 0.5)².
+    assert!((r.cost - 0.125).abs() < 1e-9);
+}
+
+/// y = a exp(−b t) + c sampled with noise.
+struct ExpDecay {
+    t: Vec<f64>,
+    y: Vec<f64>,
+}
+impl Problem for ExpDecay {
+    fn num_params(&self) -> usize {
+        3
+    }
+    fn num_residuals(&self) -> usize {
+        self.t.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        for i in 0..self.t.len() {
+            r[i] = x[0] * (-x[1] * self.t[i]).exp() + x[2] - self.y[i];
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        for i in 0..self.t.len() {
+            let e = (-x[1] * self.t[i]).exp();
+            j[(i, 0)] = e;
+            j[(i, 1)] = -x[0] * self.t[i] * e;
+            j[(i, 2)] = 1.0;
+        }
+    }
+}
+
+#[test]
+fn exponential_decay_recovers_known_parameters_within_their_standard_errors() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let truth = [2.5, 1.3, 0.5];
+    let t: Vec<f64> = (0..2000).map(|i| i as f64 * 0.0025).collect();
+    let sigma = 0.01;
+    let y = t
+        .iter()
+        .map(|&ti| truth[0] * (-truth[1] * ti).exp() + truth[2] + sigma * normal(&mut rng))
+        .collect();
+    let p = ExpDecay { t, y };
+    let r = TrustRegionReflective::default()
+        .minimize(&p, DVector::from_vec(vec![1.0, 0.5, 0.0]))
+        .unwrap();
+    assert!(r.termination.converged());
+    for k in 0..3 {
+        let z = (r.x[k] - truth[k]) / r.std_err(k);
+        assert!(z.abs() < 4.0, "param {k}: {} vs {} (z = {z})", r.x[k], truth[k]);
+    }
+    // The residual RMS estimates the noise level.
+    assert!((r.residual_rms() / sigma - 1.0).abs() < 0.05);
+}
+
+/// Straight line y = a + b t, optionally with gross outliers.
+struct Line {
+    t: Vec<f64>,
+    y: Vec<f64>,
+}
+impl Problem for Line {
+    fn num_params(&self) -> usize {
+        2
+    }
+    fn num_residuals(&self) -> usize {
+        self.t.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        for i in 0..self.t.len() {
+            r[i] = x[0] + x[1] * self.t[i] - self.y[i];
+        }
+    }
+    fn jacobian(&self, _x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        for i in 0..self.t.len() {
+            j[(i, 0)] = 1.0;
+            j[(i, 1)] = self.t[i];
+        }
+    }
+}
+
+#[test]
+fn covariance_of_a_linear_model_matches_the_closed_form() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let t: Vec<f64> = (0..50).map(|i| i as f64 / 7.0).collect();
+    let y: Vec<f64> = t.iter().map(|&ti| 1.0 + 0.3 * ti + 0.2 * normal(&mut rng)).collect();
+    let p = Line {
+        t: t.clone(),
+        y: y.clone(),
+    };
+    let r = TrustRegionReflective::default()
+        .minimize(&p, DVector::from_vec(vec![0.0, 0.0]))
+        .unwrap();
+    // Closed form: β = (XᵀX)⁻¹Xᵀy, cov = s² (XᵀX)⁻¹, s² = RSS/(m − 2).
+    let m = t.len() as f64;
+    let (st, stt) = (t.iter().sum::<f64>(), t.iter().map(|v| v * v).sum::<f64>());
+    let (sy, sty) = (y.iter().sum::<f64>(), t.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>());
+    let det = m * stt - st * st;
+    let b = (m * sty - st * sy) / det;
+    let a = (sy - b * st) / m;
+    let rss: f64 = t.iter().zip(&y).map(|(ti, yi)| (yi - a - b * ti).powi(2)).sum();
+    let s2 = rss / (m - 2.0);
+    let cov = [[s2 * stt / det, -s2 * st / det], [-s2 * st / det, s2 * m / det]];
+    assert!((r.x[0] - a).abs() < 1e-9 && (r.x[1] - b).abs() < 1e-9);
+    for i in 0..2 {
+        for j in 0..2 {
+            let rel = (r.covariance[(i, j)] - cov[i][j]).abs() / cov[i][j].abs();
+            assert!(rel < 1e-8, "cov[{i}][{j}] = {} vs {}", r.covariance[(i, j)], cov[i][j]);
+        }
+    }
+}
+
+#[test]
+fn soft_l1_rejects_gross_outliers_that_ruin_a_linear_loss() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let t: Vec<f64> = (0..400).map(|i| i as f64 / 40.0).collect();
+    let mut y: Vec<f64> = t.iter().map(|&ti| 2.0 - 0.5 * ti + 0.05 * normal(&mut rng)).collect();
+    // 5 % gross outliers, all on one side so they bias a linear fit.
+    for i in (0..400).step_by(20) {
+        y[i] += 5.0 + rng.gen::<f64>() * 5.0;
+    }
+    let p = Line { t, y };
+    let x0 = DVector::from_vec(vec![0.0, 0.0]);
+    let lin = TrustRegionReflective::default().minimize(&p, x0.clone()).unwrap();
+    let rob = TrustRegionReflective::with_loss(Loss::SoftL1, 0.1)
+        .minimize(&p, x0)
+        .unwrap();
+    let err = |x: &DVector<f64>| ((x[0] - 2.0).powi(2) + (x[1] + 0.5).powi(2)).sqrt();
+    assert!(err(&lin.x) > 0.2, "linear loss should be pulled away: {}", lin.x);
+    assert!(err(&rob.x) < 0.03, "soft_l1 should recover the line: {}", rob.x);
+    for loss in [Loss::Huber, Loss::Cauchy, Loss::Arctan] {
+        let r = TrustRegionReflective::with_loss(loss, 0.1)
+            .minimize(&p, DVector::from_vec(vec![0.0, 0.0]))
+            .unwrap();
+        assert!(err(&r.x) < 0.05, "{loss:?}: {}", r.x);
+    }
+}
+
+/// y = (a + b) t: only a + b is identifiable, so J has rank 1.
+struct Redundant {
+    t: Vec<f64>,
+    y: Vec<f64>,
+}
+impl Problem for Redundant {
+    fn num_params(&self) -> usize {
+        2
+    }
+    fn num_residuals(&self) -> usize {
+        self.t.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        for i in 0..self.t.len() {
+            r[i] = (x[0] + x[1]) * self.t[i] - self.y[i];
+        }
+    }
+    fn jacobian(&self, _x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        for i in 0..self.t.len() {
+            j[(i, 0)] = self.t[i];
+            j[(i, 1)] = self.t[i];
+        }
+    }
+}
+
+#[test]
+fn rank_deficient_jacobian_gives_finite_results_and_reports_its_rank() {
+    let t: Vec<f64> = (1..30).map(|i| i as f64).collect();
+    let y = t.iter().enumerate().map(|(i, v)| 3.0 * v + 0.01 * ((i % 3) as f64 - 1.0)).collect();
+    let p = Redundant { t, y };
+    let r = TrustRegionReflective::default()
+        .minimize(&p, DVector::from_vec(vec![0.0, 0.0]))
+        .unwrap();
+    assert!(r.x.iter().all(|v| v.is_finite()));
+    assert!(r.covariance.iter().all(|v| v.is_finite()));
+    assert!((r.x[0] + r.x[1] - 3.0).abs() < 1e-3);
+    assert_eq!(r.rank, 1);
+}
+
+#[test]
+fn infeasible_start_is_an_error_not_a_panic() {
+    let p = Rosenbrock {
+        lower: [0.0, 0.0],
+        upper: [1.0, 1.0],
+    };
+    let e = TrustRegionReflective::default()
+        .minimize(&p, DVector::from_vec(vec![2.0, 0.5]))
+        .unwrap_err();
+    assert!(e.to_string().contains("outside its bounds"));
+}
