@@ -1,1 +1,157 @@
-//! placeholder
+//! Sensor physics and the per-pass fit models of the calibration paper.
+//!
+//! * [`RingMagnet`]: the on-axis flux density of an axially magnetised ring
+//!   magnet (paper eq. 7), used both to simulate the Hall sensor and in its fit.
+//! * [`PassModel`]: a sensor signal as a function of the joint angle α during
+//!   one pass, symmetric about the angle `α0` (always parameter 0) at which the
+//!   target passes the sensor. Implementations: [`InductiveModel`] (eq. 6),
+//!   [`HallModel`] (eq. 6 + 7) and [`EmModel`] (eq. 8).
+//!
+//! All quantities are SI inside (radians, metres); the signal is in the
+//! sensor's own unit.
+
+use serde::{Deserialize, Serialize};
+
+mod models;
+pub mod physics;
+pub use models::{EmModel, HallModel, InductiveModel, PassModel};
+
+/// The three sensing principles of the paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Hash)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorKind {
+    /// Eddy-current sensor, voltage ≈ linear in the axial distance (MCP3008 ADC).
+    Inductive,
+    /// 3D Hall sensor (TLE493D) measuring a ring magnet on the tip; magnitude used.
+    Hall,
+    /// Electromagnetic tracker (NDI Aurora); the y coordinate in the reference frame.
+    Em,
+}
+
+impl SensorKind {
+    /// All kinds, in the paper's order.
+    pub const ALL: [SensorKind; 3] = [SensorKind::Inductive, SensorKind::Hall, SensorKind::Em];
+
+    /// Lower-case name used in files and flags.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SensorKind::Inductive => "inductive",
+            SensorKind::Hall => "hall",
+            SensorKind::Em => "em",
+        }
+    }
+}
+
+impl std::fmt::Display for SensorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Error for an unknown sensor name.
+#[derive(Debug, thiserror::Error)]
+#[error("unknown sensor kind '{0}': use inductive, hall or em")]
+pub struct UnknownSensor(pub String);
+
+impl std::str::FromStr for SensorKind {
+    type Err = UnknownSensor;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.to_ascii_lowercase().as_str() {
+            "inductive" | "ind" => Ok(SensorKind::Inductive),
+            "hall" | "magnetic" | "mag" => Ok(SensorKind::Hall),
+            "em" | "electromagnetic" => Ok(SensorKind::Em),
+            _ => Err(UnknownSensor(s.to_string())),
+        }
+    }
+}
+
+/// An axially magnetised ring magnet (a stack of rings counts as one of the
+/// total height). Lengths in metres, remanence in tesla.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RingMagnet {
+    /// Outer radius R_o (m).
+    pub outer_radius_m: f64,
+    /// Inner radius R_i (m).
+    pub inner_radius_m: f64,
+    /// Height H (m).
+    pub height_m: f64,
+    /// Remanence B_r (T).
+    pub remanence_t: f64,
+}
+
+impl Default for RingMagnet {
+    /// The paper's target: four stacked N45 rings, OD 5 mm, ID 1.5 mm, 1 mm each.
+    fn default() -> Self {
+        Self {
+            outer_radius_m: 2.5e-3,
+            inner_radius_m: 0.75e-3,
+            height_m: 4.0e-3,
+            remanence_t: 1.33,
+        }
+    }
+}
+
+impl RingMagnet {
+    /// From the dimensions users know: diameters and height in millimetres.
+    pub fn from_mm(od_mm: f64, id_mm: f64, height_mm: f64, remanence_t: f64) -> Self {
+        Self {
+            outer_radius_m: 0.5e-3 * od_mm,
+            inner_radius_m: 0.5e-3 * id_mm,
+            height_m: 1e-3 * height_mm,
+            remanence_t,
+        }
+    }
+
+    /// Flux density B(s) (T) on the roll axis at distance s (m) from the
+    /// magnet's face (paper eq. 7), and dB/ds (T/m).
+    pub fn on_axis(&self, s: f64) -> (f64, f64) {
+        let (ro, ri, h) = (self.outer_radius_m, self.inner_radius_m, self.height_m);
+        // x/√(R²+x²) and its derivative R²/(R²+x²)^{3/2}.
+        let term = |r: f64, x: f64| {
+            let q = r * r + x * x;
+            let sq = q.sqrt();
+            (x / sq, r * r / (q * sq))
+        };
+        let (a, da) = term(ro, h + s);
+        let (b, db) = term(ro, s);
+        let (c, dc) = term(ri, h + s);
+        let (d, dd) = term(ri, s);
+        let k = 0.5 * self.remanence_t;
+        (k * (a - b - c + d), k * (da - db - dc + dd))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ring_magnet_field_matches_a_hand_evaluation_of_eq7() {
+        // Paper target at 3 mm: Br/2 [7/√55.25 − 3/√15.25 − (7/√49.5625 − 3/√9.5625)].
+        let m = RingMagnet::default();
+        let expect = 0.5
+            * 1.33
+            * (7.0 / 55.25f64.sqrt() - 3.0 / 15.25f64.sqrt()
+                - (7.0 / 49.5625f64.sqrt() - 3.0 / 9.5625f64.sqrt()));
+        let (b, _) = m.on_axis(3e-3);
+        assert!((b - expect).abs() < 1e-12, "{b} vs {expect}");
+    }
+
+    #[test]
+    fn ring_magnet_derivative_matches_finite_difference() {
+        let m = RingMagnet::default();
+        for s in [0.5e-3, 3e-3, 12e-3, 30e-3] {
+            let h = 1e-7;
+            let fd = (m.on_axis(s + h).0 - m.on_axis(s - h).0) / (2.0 * h);
+            let (_, d) = m.on_axis(s);
+            assert!((fd - d).abs() < 1e-6 * d.abs().max(1e-9), "s = {s}: {fd} vs {d}");
+        }
+    }
+
+    #[test]
+    fn far_field_falls_off_like_a_dipole() {
+        let m = RingMagnet::default();
+        let r = m.on_axis(80e-3).0 / m.on_axis(160e-3).0;
+        assert!((r - 8.0).abs() < 0.3, "ratio {r}");
+    }
+}

@@ -1,0 +1,82 @@
+//! Errors of the calibration pipeline.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong between a recording and a home angle.
+///
+/// [`CalibError::is_input_error`] separates unusable input (the CLI's exit 2)
+/// from data that was read but allows no calibration (exit 1).
+#[derive(Debug, thiserror::Error)]
+pub enum CalibError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path} is empty: record the calibration motion first (S-7)")]
+    Empty { path: PathBuf },
+    #[error("{path} is not a readable text CSV ({detail}); export the recording as comma-separated UTF-8 text")]
+    NotText { path: PathBuf, detail: String },
+    #[error("{path} looks semicolon-separated; ctcr expects commas (e.g. `tr ';' ','`)")]
+    Semicolon { path: PathBuf },
+    #[error("{path} has no column '{column}' (found: {found}); {hint}")]
+    MissingColumn {
+        path: PathBuf,
+        column: String,
+        found: String,
+        hint: String,
+    },
+    #[error("{path} line {line}: {detail}")]
+    BadRow {
+        path: PathBuf,
+        line: u64,
+        detail: String,
+    },
+    #[error("{what} has {n} samples, at least {need} are needed")]
+    TooFewSamples {
+        what: String,
+        n: usize,
+        need: usize,
+    },
+    #[error("the signal ({s0:.3}..{s1:.3} s) and joint ({j0:.3}..{j1:.3} s) streams do not overlap in time: they must share one clock (check --signal-delay-s)")]
+    NoOverlap { s0: f64, s1: f64, j0: f64, j1: f64 },
+    #[error("the joint angle never moves (range {range_deg:.4}°): the recording holds no calibration motion")]
+    NoMotion { range_deg: f64 },
+    #[error("the recording holds only one pass: S-7 must drive α from start to end and back again")]
+    OnePass,
+    #[error("the signal is constant: the target never reached the sensor (check sensor placement, S-3)")]
+    ConstantSignal,
+    #[error("segmentation failed: {0}")]
+    Segmentation(String),
+    #[error("pass {pass} has no extremum inside its swept range ({detail}); widen the sweep or move the sensor so the target passes it")]
+    NoExtremum { pass: usize, detail: String },
+    #[error("the {what} fit did not converge ({reason}); the recording may not match the {sensor} model")]
+    NotConverged {
+        what: String,
+        reason: String,
+        sensor: String,
+    },
+    #[error("invalid setting: {0}")]
+    Setting(String),
+    #[error(transparent)]
+    Lsq(#[from] ctcr_lsq::LsqError),
+}
+
+impl CalibError {
+    /// True when the input itself is unusable (bad file, missing column, no
+    /// overlap); false when the data was read but no calibration was possible.
+    pub fn is_input_error(&self) -> bool {
+        matches!(
+            self,
+            CalibError::Io { .. }
+                | CalibError::Empty { .. }
+                | CalibError::NotText { .. }
+                | CalibError::Semicolon { .. }
+                | CalibError::MissingColumn { .. }
+                | CalibError::BadRow { .. }
+                | CalibError::TooFewSamples { .. }
+                | CalibError::NoOverlap { .. }
+                | CalibError::Setting(_)
+        )
+    }
+}

@@ -1,0 +1,151 @@
+//! S-10: fit the sensor's model to one pass, v as a function of α.
+
+use ctcr_lsq::{Problem, Report, TrustRegionReflective};
+use ctcr_sensors::PassModel;
+use nalgebra::{DMatrix, DVector};
+
+/// Least-squares problem: a [`PassModel`] on (α, v) samples, α in radians.
+pub struct PassProblem<'a> {
+    /// Joint angles (rad).
+    pub alpha: &'a [f64],
+    /// Signal values.
+    pub v: &'a [f64],
+    /// The sensor's model.
+    pub model: &'a dyn PassModel,
+    /// Lower bounds (α0 first).
+    pub lb: DVector<f64>,
+    /// Upper bounds.
+    pub ub: DVector<f64>,
+}
+
+impl Problem for PassProblem<'_> {
+    fn num_params(&self) -> usize {
+        self.model.num_params()
+    }
+    fn num_residuals(&self) -> usize {
+        self.alpha.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        let mut g = [0.0; 8];
+        let n = self.model.num_params();
+        for i in 0..self.alpha.len() {
+            r[i] = self.model.eval(self.alpha[i], x.as_slice(), &mut g[..n]) - self.v[i];
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        let mut g = [0.0; 8];
+        let n = self.model.num_params();
+        for i in 0..self.alpha.len() {
+            self.model.eval(self.alpha[i], x.as_slice(), &mut g[..n]);
+            for k in 0..n {
+                j[(i, k)] = g[k];
+            }
+        }
+    }
+    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        (self.lb.clone(), self.ub.clone())
+    }
+}
+
+/// Guess of α0: the centroid of the samples farthest from the pass's end
+/// level, where the signal is at its extremum.
+pub fn guess_alpha0(alpha: &[f64], v: &[f64]) -> f64 {
+    let n = v.len();
+    let k = (n / 20).max(1);
+    let end_level = 0.5 * (v[..k].iter().sum::<f64>() / k as f64 + v[n - k..].iter().sum::<f64>() / k as f64);
+    let dev: Vec<f64> = v.iter().map(|x| x - end_level).collect();
+    let (mx, mn) = dev.iter().fold((f64::MIN, f64::MAX), |(a, b), &d| (a.max(d), b.min(d)));
+    let (sign, peak) = if mx.abs() >= mn.abs() { (1.0, mx) } else { (-1.0, -mn) };
+    let cut = 0.7 * peak;
+    let (mut sw, mut swa) = (0.0, 0.0);
+    for i in 0..n {
+        let w = sign * dev[i] - cut;
+        if w > 0.0 {
+            sw += w;
+            swa += w * alpha[i];
+        }
+    }
+    if sw > 0.0 {
+        swa / sw
+    } else {
+        0.5 * (alpha[0] + alpha[n - 1])
+    }
+}
+
+/// Start values: for each point of the model's shape grid, the offset and
+/// gain are solved linearly (they enter as c + k·φ); the best grid point wins.
+pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64) -> Vec<f64> {
+    let n = model.num_params();
+    let (ic, ik) = model.linear_params();
+    let mut g = vec![0.0; n];
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for shape in model.shape_grid() {
+        let mut p = vec![0.0; n];
+        p[0] = alpha0;
+        p[ic] = 0.0;
+        p[ik] = 1.0;
+        for (j, s) in shape.iter().enumerate() {
+            p[3 + j] = *s;
+        }
+        // Linear regression of v on the basis φ(α).
+        let (mut s1, mut sx, mut sxx, mut sy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let phi: Vec<f64> = alpha.iter().map(|&a| model.eval(a, &p, &mut g)).collect();
+        for (x, y) in phi.iter().zip(v) {
+            s1 += 1.0;
+            sx += x;
+            sxx += x * x;
+            sy += y;
+            sxy += x * y;
+        }
+        let det = s1 * sxx - sx * sx;
+        if det.abs() < 1e-300 {
+            continue;
+        }
+        let k = (s1 * sxy - sx * sy) / det;
+        let c = (sy - k * sx) / s1;
+        let sse: f64 = phi.iter().zip(v).map(|(x, y)| (c + k * x - y).powi(2)).sum();
+        if best.as_ref().is_none_or(|b| sse < b.0) {
+            p[ic] = c;
+            p[ik] = k;
+            best = Some((sse, p));
+        }
+    }
+    best.map(|b| b.1).unwrap_or_else(|| {
+        let mut p = vec![0.0; n];
+        p[0] = alpha0;
+        p
+    })
+}
+
+/// Fits one pass. `alpha` in radians. Bounds on α0 are the pass's angle range.
+pub fn fit_pass(model: &dyn PassModel, alpha: &[f64], v: &[f64]) -> Result<Report, ctcr_lsq::LsqError> {
+    let (amin, amax) = alpha.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    let a0 = guess_alpha0(alpha, v).clamp(amin, amax);
+    let mut p0 = start_values(model, alpha, v, a0);
+    let (slb, sub) = model.shape_bounds();
+    let n = model.num_params();
+    let mut lb = DVector::from_element(n, f64::NEG_INFINITY);
+    let mut ub = DVector::from_element(n, f64::INFINITY);
+    lb[0] = amin;
+    ub[0] = amax;
+    for k in 1..n {
+        lb[k] = slb[k - 1];
+        ub[k] = sub[k - 1];
+        p0[k] = p0[k].clamp(lb[k], ub[k]);
+    }
+    let problem = PassProblem {
+        alpha,
+        v,
+        model,
+        lb,
+        ub,
+    };
+    let solver = TrustRegionReflective {
+        ftol: 1e-12,
+        xtol: 1e-12,
+        gtol: 1e-10,
+        max_nfev: Some(1000),
+        ..TrustRegionReflective::default()
+    };
+    solver.minimize(&problem, DVector::from_vec(p0))
+}

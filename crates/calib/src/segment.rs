@@ -1,0 +1,200 @@
+//! S-9: the paper's 5-section blended function f_cp (eq. 1-5).
+//!
+//! Time and value are normalised to [0, 1]. Sections 1, 3, 5 are constants
+//! Y_k, sections 2 and 4 sinusoids f_{s,k}(t) = A sin(2π t/T − π C/T) + B,
+//! blended at t_{C,k|k+1} by ½ tanh(5 (t − t_C)/t_R) with one constant t_R.
+
+use ctcr_lsq::{Problem, Report, TrustRegionReflective};
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+use std::f64::consts::PI;
+
+/// Names of the 15 coefficients, in the order of eq. 4.
+pub const PARAM_NAMES: [&str; 15] = [
+    "t_c12", "t_c23", "t_c34", "t_c45", "A2", "B2", "C2", "T2", "A4", "B4", "C4", "T4", "Y1", "Y3", "Y5",
+];
+
+/// f_cp and its gradient with respect to the 15 coefficients at normalised time t.
+pub fn f_cp(t: f64, p: &[f64], t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
+    let mut a = [0.0; 4]; // 0.5 + blf (rising 0 → 1)
+    let mut w = [0.0; 4]; // d a / d t_c  (negated)
+    for k in 0..4 {
+        let th = (5.0 * (t - p[k]) / t_r).tanh();
+        a[k] = 0.5 + 0.5 * th;
+        w[k] = 0.5 * (1.0 - th * th) * 5.0 / t_r;
+    }
+    let b = [1.0 - a[0], 1.0 - a[1], 1.0 - a[2], 1.0 - a[3]];
+    let sine = |o: usize| {
+        let (amp, off, c, per) = (p[o], p[o + 1], p[o + 2], p[o + 3]);
+        let psi = (2.0 * PI * t - PI * c) / per;
+        let (s, co) = psi.sin_cos();
+        (amp * s + off, [s, 1.0, -amp * co * PI / per, -amp * co * psi / per])
+    };
+    let (s2, ds2) = sine(4);
+    let (s4, ds4) = sine(8);
+    let (y1, y3, y5) = (p[12], p[13], p[14]);
+    let f = y1 * b[0] + a[0] * s2 * b[1] + a[1] * y3 * b[2] + a[2] * s4 * b[3] + a[3] * y5;
+    if let Some(g) = grad {
+        g[0] = w[0] * (y1 - s2 * b[1]);
+        g[1] = w[1] * (a[0] * s2 - y3 * b[2]);
+        g[2] = w[2] * (a[1] * y3 - s4 * b[3]);
+        g[3] = w[3] * (a[2] * s4 - y5);
+        for k in 0..4 {
+            g[4 + k] = a[0] * b[1] * ds2[k];
+            g[8 + k] = a[2] * b[3] * ds4[k];
+        }
+        g[12] = b[0];
+        g[13] = a[1] * b[2];
+        g[14] = a[3];
+    }
+    f
+}
+
+/// Least-squares problem of eq. 5 on normalised data.
+pub struct SegmentationProblem<'a> {
+    /// Normalised times.
+    pub t: &'a [f64],
+    /// Normalised values.
+    pub v: &'a [f64],
+    /// Blending half-width t_R (normalised time).
+    pub t_r: f64,
+}
+
+impl Problem for SegmentationProblem<'_> {
+    fn num_params(&self) -> usize {
+        15
+    }
+    fn num_residuals(&self) -> usize {
+        self.t.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        let p = x.as_slice();
+        for i in 0..self.t.len() {
+            r[i] = f_cp(self.t[i], p, self.t_r, None) - self.v[i];
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        let p = x.as_slice();
+        let mut g = [0.0; 15];
+        for i in 0..self.t.len() {
+            f_cp(self.t[i], p, self.t_r, Some(&mut g));
+            for k in 0..15 {
+                j[(i, k)] = g[k];
+            }
+        }
+    }
+    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        let inf = f64::INFINITY;
+        let mut lb = DVector::from_element(15, -inf);
+        let mut ub = DVector::from_element(15, inf);
+        for k in 0..4 {
+            lb[k] = 0.0;
+            ub[k] = 1.0;
+        }
+        for k in [7, 11] {
+            lb[k] = 1e-3;
+            ub[k] = 8.0;
+        }
+        (lb, ub)
+    }
+}
+
+/// Result of the segmentation fit.
+#[derive(Debug, Clone, Serialize)]
+pub struct Segmentation {
+    /// The 15 coefficients of eq. 4 (normalised units).
+    pub params: Vec<f64>,
+    /// Blending half-width used (normalised).
+    pub t_r: f64,
+    /// Fit diagnostics.
+    pub fit: FitDiagnostics,
+}
+
+/// Diagnostics of one least-squares fit, for JSON output.
+#[derive(Debug, Clone, Serialize)]
+pub struct FitDiagnostics {
+    /// Samples used.
+    pub samples: usize,
+    /// RMS of the residuals (in the fitted data's unit).
+    pub residual_rms: f64,
+    /// Outer iterations.
+    pub iterations: usize,
+    /// Residual evaluations.
+    pub evaluations: usize,
+    /// Why the solver stopped.
+    pub termination: &'static str,
+}
+
+impl FitDiagnostics {
+    /// From a solver report.
+    pub fn from_report(r: &Report) -> Self {
+        Self {
+            samples: r.residuals.len(),
+            residual_rms: r.residual_rms(),
+            iterations: r.iterations,
+            evaluations: r.nfev,
+            termination: r.termination.as_str(),
+        }
+    }
+}
+
+/// Fits eq. 5 from start values `p0`.
+pub fn fit(t: &[f64], v: &[f64], t_r: f64, p0: &[f64; 15]) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
+    let problem = SegmentationProblem { t, v, t_r };
+    let solver = TrustRegionReflective {
+        max_nfev: Some(1500),
+        ..TrustRegionReflective::default()
+    };
+    let report = solver.minimize(&problem, DVector::from_column_slice(p0))?;
+    Ok((
+        Segmentation {
+            params: report.x.as_slice().to_vec(),
+            t_r,
+            fit: FitDiagnostics::from_report(&report),
+        },
+        report,
+    ))
+}
+
+/// Start values of a sinusoid section that forms one bump between `t_a`
+/// and `t_b` from `base` to `extreme` and back: a full period, with its
+/// minimum of sin at t_a.
+pub fn bump_start(t_a: f64, t_b: f64, base: f64, extreme: f64) -> [f64; 4] {
+    let per = (t_b - t_a).max(1e-3);
+    let amp = 0.5 * (extreme - base);
+    [amp, base + amp, 2.0 * t_a + 0.5 * per, per]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let p = [0.2, 0.4, 0.6, 0.8, 0.3, 0.5, 0.45, 0.2, -0.2, 0.5, 1.25, 0.2, 0.9, 0.8, 0.9];
+        let mut g = [0.0; 15];
+        for &t in &[0.1, 0.21, 0.3, 0.41, 0.55, 0.62, 0.7, 0.79, 0.95] {
+            f_cp(t, &p, 0.02, Some(&mut g));
+            for k in 0..15 {
+                let h = 1e-7;
+                let mut q = p;
+                q[k] += h;
+                let up = f_cp(t, &q, 0.02, None);
+                q[k] -= 2.0 * h;
+                let dn = f_cp(t, &q, 0.02, None);
+                let fd = (up - dn) / (2.0 * h);
+                assert!((fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()), "k={k} t={t}: {fd} vs {}", g[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn blended_function_takes_the_section_values_away_from_the_joints() {
+        let p = [0.2, 0.4, 0.6, 0.8, 0.3, 0.5, 0.45, 0.2, -0.2, 0.5, 1.25, 0.2, 0.9, 0.8, 0.7];
+        assert!((f_cp(0.05, &p, 0.01, None) - 0.9).abs() < 1e-9);
+        assert!((f_cp(0.5, &p, 0.01, None) - 0.8).abs() < 1e-9);
+        assert!((f_cp(0.95, &p, 0.01, None) - 0.7).abs() < 1e-9);
+        let s2 = 0.3 * (2.0 * PI * 0.3 / 0.2 - PI * 0.45 / 0.2).sin() + 0.5;
+        assert!((f_cp(0.3, &p, 0.01, None) - s2).abs() < 1e-9);
+    }
+}

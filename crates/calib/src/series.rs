@@ -1,0 +1,96 @@
+//! Time series: sorted, finite, strictly increasing timestamps.
+
+use serde::Serialize;
+
+/// A scalar time series on one clock (seconds).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct TimeSeries {
+    /// Sample times (s), strictly increasing.
+    pub time_s: Vec<f64>,
+    /// Values, one per time.
+    pub value: Vec<f64>,
+}
+
+impl TimeSeries {
+    /// Builds a series, repairing what can be repaired: rows are sorted by
+    /// time, and samples that repeat an earlier timestamp are dropped (the
+    /// first is kept). Each repair is described in the returned warnings.
+    pub fn repaired(name: &str, mut rows: Vec<(f64, f64)>) -> (Self, Vec<String>) {
+        let mut warnings = Vec::new();
+        if rows.windows(2).any(|w| w[1].0 < w[0].0) {
+            warnings.push(format!("{name}: rows were not in time order; sorted them"));
+            rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        let before = rows.len();
+        rows.dedup_by(|b, a| b.0 == a.0);
+        if rows.len() < before {
+            warnings.push(format!(
+                "{name}: dropped {} samples with a duplicate timestamp",
+                before - rows.len()
+            ));
+        }
+        let (time_s, value) = rows.into_iter().unzip();
+        (Self { time_s, value }, warnings)
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.time_s.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.time_s.is_empty()
+    }
+
+    /// Linear interpolation at `t` (clamped to the end values outside).
+    /// `hint` is the index to start searching from; the index used is returned
+    /// in it, so monotone queries cost O(1) each.
+    pub fn interpolate(&self, t: f64, hint: &mut usize) -> f64 {
+        let n = self.len();
+        if t <= self.time_s[0] {
+            return self.value[0];
+        }
+        if t >= self.time_s[n - 1] {
+            return self.value[n - 1];
+        }
+        let mut i = (*hint).min(n - 2);
+        if self.time_s[i] > t {
+            i = self.time_s.partition_point(|&x| x <= t).saturating_sub(1);
+        }
+        while self.time_s[i + 1] < t {
+            i += 1;
+        }
+        *hint = i;
+        let (t0, t1) = (self.time_s[i], self.time_s[i + 1]);
+        let w = (t - t0) / (t1 - t0);
+        self.value[i] + w * (self.value[i + 1] - self.value[i])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn repair_sorts_and_drops_duplicates_with_warnings() {
+        let (s, w) = TimeSeries::repaired("x", vec![(2.0, 20.0), (1.0, 10.0), (2.0, 99.0), (3.0, 30.0)]);
+        assert_eq!(s.time_s, vec![1.0, 2.0, 3.0]);
+        assert_eq!(s.value, vec![10.0, 20.0, 30.0]);
+        assert_eq!(w.len(), 2);
+    }
+
+    #[test]
+    fn interpolation_is_linear_and_clamped() {
+        let s = TimeSeries {
+            time_s: vec![0.0, 1.0, 3.0],
+            value: vec![0.0, 10.0, 30.0],
+        };
+        let mut h = 0;
+        assert_eq!(s.interpolate(-1.0, &mut h), 0.0);
+        assert_eq!(s.interpolate(0.5, &mut h), 5.0);
+        assert_eq!(s.interpolate(2.0, &mut h), 20.0);
+        assert_eq!(s.interpolate(0.25, &mut h), 2.5);
+        assert_eq!(s.interpolate(9.0, &mut h), 30.0);
+    }
+}

@@ -1,0 +1,1 @@
+//! Reproducibility statistics (paper eq. 9-10 and the F-test).

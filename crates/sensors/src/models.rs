@@ -1,0 +1,233 @@
+//! Per-pass fit models: the sensor signal v as a function of the joint angle α.
+
+use crate::RingMagnet;
+
+/// A signal model for one pass, symmetric about `α0` = parameter 0.
+///
+/// The extremum of every model lies at α = α0 by construction, so the pass's
+/// extremum is read off the fit directly, whatever the sign conventions.
+pub trait PassModel: Sync {
+    /// Parameter names, `alpha0_rad` first.
+    fn param_names(&self) -> &'static [&'static str];
+    /// Number of parameters.
+    fn num_params(&self) -> usize {
+        self.param_names().len()
+    }
+    /// Value at joint angle `alpha` (rad); fills ∂v/∂p into `grad`.
+    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64;
+    /// Box bounds on all parameters except α0 (whose bounds come from the data).
+    fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>);
+    /// Candidate values of the shape parameters (all but α0 and the linear
+    /// offset/gain pair, which are solved for) to seed the nonlinear fit.
+    fn shape_grid(&self) -> Vec<Vec<f64>>;
+    /// Index range of the parameters that enter linearly as `c + k·φ(α)`:
+    /// (offset index, gain index).
+    fn linear_params(&self) -> (usize, usize) {
+        (1, 2)
+    }
+}
+
+/// Inductive sensor (eq. 6): v = v₀ + k·d(α), d = √(g² + r² − 2gr cos(α − α0)).
+///
+/// `k·d` alone depends on k, g and r only through k·g and k·r, so (k, g, r)
+/// are not identifiable. We fit the equivalent, well-conditioned form
+///
+/// v = c + A·h(α − α0; ρ),  h(φ; ρ) = 2(1 − cos φ) / (S + 1 − ρ),
+/// S = √(1 + ρ² − 2ρ cos φ),
+///
+/// which is exactly v₀ + k·d with ρ = r/g, A = k·r, c = v₀ + k(g − r). It stays
+/// smooth at ρ = 0 (a pure cosine: a sensor reading the axial coordinate, as
+/// the paper's inductive sensor along y does) and allows ρ < 0 (a flatter
+/// extremum) so that sensor non-linearity does not bias the fit.
+/// Parameters: `[alpha0_rad, offset, gain, rho]`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct InductiveModel;
+
+impl PassModel for InductiveModel {
+    fn param_names(&self) -> &'static [&'static str] {
+        &["alpha0_rad", "offset", "gain", "rho"]
+    }
+    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
+        let (a0, c, a, rho) = (p[0], p[1], p[2], p[3]);
+        let phi = alpha - a0;
+        let half = 0.5 * phi;
+        // u = 1 − cos φ without cancellation.
+        let u = 2.0 * half.sin().powi(2);
+        let s = ((1.0 - rho).powi(2) + 2.0 * rho * u).sqrt();
+        let den = s + 1.0 - rho;
+        let h = 2.0 * u / den;
+        let dh_du = 2.0 / den - 2.0 * u * (rho / s) / (den * den);
+        let ds_drho = (u - (1.0 - rho)) / s;
+        let dh_drho = -2.0 * u * (ds_drho - 1.0) / (den * den);
+        grad[0] = -a * dh_du * phi.sin();
+        grad[1] = 1.0;
+        grad[2] = h;
+        grad[3] = a * dh_drho;
+        c + a * h
+    }
+    fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (
+            vec![f64::NEG_INFINITY, f64::NEG_INFINITY, -0.9],
+            vec![f64::INFINITY, f64::INFINITY, 0.9],
+        )
+    }
+    fn shape_grid(&self) -> Vec<Vec<f64>> {
+        [-0.5, 0.0, 0.3, 0.6, 0.8].iter().map(|&r| vec![r]).collect()
+    }
+}
+
+/// Hall sensor (eq. 6 + 7): v = c + k·B(d(α)) with the ring magnet's on-axis
+/// field B and d = √(g² + r² − 2gr cos(α − α0)), g = e + r.
+///
+/// The closest approach e = g − r (m) replaces g so that the bound e > 0
+/// (target never touches the sensor) is a box bound. B is evaluated with
+/// B_r = 1 T, so k carries the remanence and the sensor gain; c absorbs the
+/// background field and the noise floor of the magnitude.
+/// Parameters: `[alpha0_rad, offset, gain, gap_m, radius_m]`.
+#[derive(Debug, Clone, Copy)]
+pub struct HallModel {
+    /// Target magnet geometry (its remanence is ignored: it is part of the gain).
+    pub magnet: RingMagnet,
+}
+
+impl PassModel for HallModel {
+    fn param_names(&self) -> &'static [&'static str] {
+        &["alpha0_rad", "offset", "gain", "gap_m", "radius_m"]
+    }
+    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
+        let (a0, c, k, e, r) = (p[0], p[1], p[2], p[3], p[4]);
+        let phi = alpha - a0;
+        let u = 2.0 * (0.5 * phi).sin().powi(2);
+        let g = e + r;
+        let d = (e * e + 2.0 * g * r * u).sqrt();
+        let unit = RingMagnet {
+            remanence_t: 1.0,
+            ..self.magnet
+        };
+        let (b, db) = unit.on_axis(d);
+        grad[0] = -k * db * g * r * phi.sin() / d;
+        grad[1] = 1.0;
+        grad[2] = b;
+        grad[3] = k * db * (e + r * u) / d;
+        grad[4] = k * db * (e + 2.0 * r) * u / d;
+        c + k * b
+    }
+    fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (
+            vec![f64::NEG_INFINITY, f64::NEG_INFINITY, 0.2e-3, 1e-3],
+            vec![f64::INFINITY, f64::INFINITY, 80e-3, 300e-3],
+        )
+    }
+    fn shape_grid(&self) -> Vec<Vec<f64>> {
+        let mut grid = Vec::new();
+        for e in [1e-3, 2e-3, 4e-3, 8e-3, 16e-3] {
+            for r in [5e-3, 10e-3, 20e-3, 40e-3] {
+                grid.push(vec![e, r]);
+            }
+        }
+        grid
+    }
+}
+
+/// Electromagnetic tracker (eq. 8): y = h − r·sin(α − π/2 − α0) = c + A·cos(α − α0).
+/// Parameters: `[alpha0_rad, offset, amplitude]`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EmModel;
+
+impl PassModel for EmModel {
+    fn param_names(&self) -> &'static [&'static str] {
+        &["alpha0_rad", "offset", "amplitude"]
+    }
+    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
+        let phi = alpha - p[0];
+        let (s, c) = phi.sin_cos();
+        grad[0] = p[2] * s;
+        grad[1] = 1.0;
+        grad[2] = c;
+        p[1] + p[2] * c
+    }
+    fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        (
+            vec![f64::NEG_INFINITY, f64::NEG_INFINITY],
+            vec![f64::INFINITY, f64::INFINITY],
+        )
+    }
+    fn shape_grid(&self) -> Vec<Vec<f64>> {
+        vec![vec![]]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check_gradient(m: &dyn PassModel, p: &[f64], alphas: &[f64]) {
+        let n = m.num_params();
+        let mut g = vec![0.0; n];
+        let mut scratch = vec![0.0; n];
+        for &a in alphas {
+            m.eval(a, p, &mut g);
+            for k in 0..n {
+                let h = 1e-6 * p[k].abs().max(1e-3);
+                let mut pp = p.to_vec();
+                pp[k] += h;
+                let up = m.eval(a, &pp, &mut scratch);
+                pp[k] -= 2.0 * h;
+                let dn = m.eval(a, &pp, &mut scratch);
+                let fd = (up - dn) / (2.0 * h);
+                let tol = 1e-5 * (fd.abs() + g[k].abs()) + 1e-9;
+                assert!((fd - g[k]).abs() < tol, "param {k} at α={a}: fd {fd} vs {}", g[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn analytic_gradients_match_finite_differences() {
+        let alphas = [-0.6, -0.2, 0.01, 0.3, 0.7];
+        check_gradient(&InductiveModel, &[0.05, 0.3, 1.2, 0.4], &alphas);
+        check_gradient(&InductiveModel, &[0.05, 0.3, 1.2, -0.3], &alphas);
+        check_gradient(
+            &HallModel {
+                magnet: RingMagnet::default(),
+            },
+            &[0.05, 0.1, 2.0, 3e-3, 20e-3],
+            &alphas,
+        );
+        check_gradient(&EmModel, &[0.05, -30.0, -20.0], &alphas);
+    }
+
+    #[test]
+    fn inductive_form_equals_offset_plus_gain_times_euclidean_distance() {
+        // v0 + k·d with g = 25, r = 20 ⇔ c = v0 + k(g − r), A = k·r, ρ = r/g.
+        let (v0, k, g, r, a0) = (0.2, 0.6, 25.0, 20.0, 0.1);
+        let p = [a0, v0 + k * (g - r), k * r, r / g];
+        let mut grad = [0.0; 4];
+        for alpha in [-0.8f64, -0.1, 0.1, 0.5] {
+            let d = (g * g + r * r - 2.0 * g * r * (alpha - a0).cos()).sqrt();
+            let v = InductiveModel.eval(alpha, &p, &mut grad);
+            assert!((v - (v0 + k * d)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn every_model_is_symmetric_about_alpha0() {
+        let hall = HallModel {
+            magnet: RingMagnet::default(),
+        };
+        let cases: [(&dyn PassModel, Vec<f64>); 3] = [
+            (&InductiveModel, vec![0.2, 0.3, 1.2, 0.4]),
+            (&hall, vec![0.2, 0.1, 2.0, 3e-3, 20e-3]),
+            (&EmModel, vec![0.2, -30.0, -20.0]),
+        ];
+        for (m, p) in cases {
+            let mut g = vec![0.0; m.num_params()];
+            for d in [0.05, 0.3, 0.9] {
+                let l = m.eval(0.2 - d, &p, &mut g);
+                let r = m.eval(0.2 + d, &p, &mut g);
+                assert!((l - r).abs() < 1e-12 * l.abs().max(1.0));
+            }
+            m.eval(0.2, &p, &mut g);
+            assert!(g[0].abs() < 1e-12, "zero slope at the extremum");
+        }
+    }
+}
