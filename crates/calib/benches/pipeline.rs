@@ -1,1 +1,54 @@
-fn main() {}
+//! Processing one inductive recording (≈2,000 signal and 4,000 joint
+//! samples): sync + segmentation + identification. Target: ≤ 5 ms median.
+
+use std::path::Path;
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use ctcr_calib::{calibrate, io, SensorKind, Settings};
+use ctcr_sim::{simulate, CircleTip, RecordingConfig};
+
+fn recording(
+    kind: SensorKind,
+    sensor_period_s: f64,
+    joint_period_s: f64,
+) -> (ctcr_calib::TimeSeries, ctcr_calib::TimeSeries) {
+    let mut cfg = RecordingConfig::for_sensor(kind, 42);
+    cfg.rest_s = 0.5;
+    cfg.sensor_period_s = Some(sensor_period_s);
+    cfg.joint_period_s = joint_period_s;
+    let rec = simulate(
+        &cfg,
+        &mut CircleTip {
+            radius_m: 0.02,
+            center_m: [0.0; 3],
+        },
+    )
+    .unwrap();
+    let j = io::read_joint_bytes(Path::new("j"), rec.joint_csv().as_bytes())
+        .unwrap()
+        .series;
+    let s = io::read_signal_bytes(Path::new("s"), rec.signal_csv().as_bytes(), kind)
+        .unwrap()
+        .series;
+    (j, s)
+}
+
+fn bench(c: &mut Criterion) {
+    let (j, s) = recording(SensorKind::Inductive, 0.008, 0.004);
+    assert!((1900..2100).contains(&s.len()) && (3900..4100).contains(&j.len()));
+    let settings = Settings::new(SensorKind::Inductive);
+    c.bench_function("calibrate inductive 2k signal / 4k joint", |b| {
+        b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
+    });
+    for kind in [SensorKind::Hall, SensorKind::Em] {
+        let cfg = RecordingConfig::for_sensor(kind, 42);
+        let (j, s) = recording(kind, cfg.sensor_period(), 0.002);
+        let settings = Settings::new(kind);
+        c.bench_function(&format!("calibrate {kind} default recording"), |b| {
+            b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
+        });
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,27 +1,59 @@
-//! Accuracy sweep over seeds on simulated recordings (development aid).
-use ctcr_calib::{calibrate, io, Settings, SensorKind};
+//! Accuracy, honesty and efficiency over seeds on simulated recordings.
+//! `cargo run --release -p ctcr-calib --example accuracy -- 200`
+use ctcr_calib::{calibrate, crb, io, SensorKind, Settings};
 use ctcr_sim::{simulate, CircleTip, RecordingConfig};
 use std::path::Path;
 
 fn main() {
-    let n: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(50);
+    let n: u64 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(50);
     for kind in SensorKind::ALL {
-        let (mut se, mut sz, mut worst, mut fails) = (0.0, 0.0, 0.0f64, 0);
+        let (mut se, mut sz, mut sb, mut fails) = (0.0, 0.0, 0.0, 0);
         let mut errs = vec![];
         for seed in 0..n {
             let mut cfg = RecordingConfig::for_sensor(kind, seed);
             cfg.latency_s = 0.03 * ((seed % 7) as f64 / 6.0);
             cfg.backlash_deg = (seed % 5) as f64 / 4.0;
-            let rec = simulate(&cfg, &mut CircleTip { radius_m: cfg.radius_mm * 1e-3, center_m: [0.0; 3] }).unwrap();
-            let j = io::read_joint_bytes(Path::new("j"), rec.joint_csv().as_bytes()).unwrap().series;
-            let s = io::read_signal_bytes(Path::new("s"), rec.signal_csv().as_bytes(), kind).unwrap().series;
-            match calibrate(&j, &s, &Settings::new(kind)) {
+            let rec = simulate(
+                &cfg,
+                &mut CircleTip {
+                    radius_m: cfg.radius_mm * 1e-3,
+                    center_m: [0.0; 3],
+                },
+            )
+            .unwrap();
+            let j = io::read_joint_bytes(Path::new("j"), rec.joint_csv().as_bytes())
+                .unwrap()
+                .series;
+            let s = io::read_signal_bytes(Path::new("s"), rec.signal_csv().as_bytes(), kind)
+                .unwrap()
+                .series;
+            let settings = Settings::new(kind);
+            match calibrate(&j, &s, &settings) {
                 Ok(c) => {
                     let e = c.alpha_c_deg - rec.truth.alpha_true_deg;
                     se += e * e;
                     sz += (e / c.alpha_c_std_err_deg).powi(2);
-                    worst = worst.max(e.abs());
                     errs.push(e.abs());
+                    // Quantisation adds step²/12 to the white noise.
+                    let q: f64 = match kind {
+                        SensorKind::Inductive => 3.3 / 1024.0,
+                        SensorKind::Hall => 1.0 / 7.7,
+                        SensorKind::Em => 0.01,
+                    };
+                    let sigma = (rec.truth.noise_sigma.powi(2) + q * q / 12.0).sqrt();
+                    let model = settings.model();
+                    let b: f64 = c
+                        .passes
+                        .iter()
+                        .map(|p| {
+                            let a: Vec<f64> = p.alpha_deg.iter().map(|x| x.to_radians()).collect();
+                            crb::alpha0_bound(model.as_ref(), &p.p, &a, sigma, &[1, 2]).powi(2)
+                        })
+                        .sum();
+                    sb += 0.25 * b;
                 }
                 Err(e) => {
                     fails += 1;
@@ -32,11 +64,13 @@ fn main() {
         errs.sort_by(|a, b| a.total_cmp(b));
         let m = errs.len().max(1) as f64;
         println!(
-            "{kind}: rms err {:.5}°, p99 {:.5}°, worst {:.5}°, rms z {:.3}, fails {fails}",
+            "{kind}: rms err {:.5}°, p99 {:.5}°, worst {:.5}°, rms z {:.3}, CRB {:.5}° (rms/CRB {:.3}), fails {fails}",
             (se / m).sqrt(),
             errs.get(((errs.len() as f64) * 0.99) as usize).copied().unwrap_or(f64::NAN),
-            worst,
-            (sz / m).sqrt()
+            errs.last().copied().unwrap_or(f64::NAN),
+            (sz / m).sqrt(),
+            (sb / m).sqrt().to_degrees(),
+            (se / m).sqrt() / (sb / m).sqrt().to_degrees(),
         );
     }
 }

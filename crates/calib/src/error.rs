@@ -33,18 +33,18 @@ pub enum CalibError {
         detail: String,
     },
     #[error("{what} has {n} samples, at least {need} are needed")]
-    TooFewSamples {
-        what: String,
-        n: usize,
-        need: usize,
-    },
+    TooFewSamples { what: String, n: usize, need: usize },
     #[error("the signal ({s0:.3}..{s1:.3} s) and joint ({j0:.3}..{j1:.3} s) streams do not overlap in time: they must share one clock (check --signal-delay-s)")]
     NoOverlap { s0: f64, s1: f64, j0: f64, j1: f64 },
     #[error("the joint angle never moves (range {range_deg:.4}°): the recording holds no calibration motion")]
     NoMotion { range_deg: f64 },
-    #[error("the recording holds only one pass: S-7 must drive α from start to end and back again")]
+    #[error(
+        "the recording holds only one pass: S-7 must drive α from start to end and back again"
+    )]
     OnePass,
-    #[error("the signal is constant: the target never reached the sensor (check sensor placement, S-3)")]
+    #[error(
+        "the signal is constant: the target never reached the sensor (check sensor placement, S-3)"
+    )]
     ConstantSignal,
     #[error("segmentation failed: {0}")]
     Segmentation(String),

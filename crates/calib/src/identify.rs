@@ -52,10 +52,17 @@ impl Problem for PassProblem<'_> {
 pub fn guess_alpha0(alpha: &[f64], v: &[f64]) -> f64 {
     let n = v.len();
     let k = (n / 20).max(1);
-    let end_level = 0.5 * (v[..k].iter().sum::<f64>() / k as f64 + v[n - k..].iter().sum::<f64>() / k as f64);
+    let end_level =
+        0.5 * (v[..k].iter().sum::<f64>() / k as f64 + v[n - k..].iter().sum::<f64>() / k as f64);
     let dev: Vec<f64> = v.iter().map(|x| x - end_level).collect();
-    let (mx, mn) = dev.iter().fold((f64::MIN, f64::MAX), |(a, b), &d| (a.max(d), b.min(d)));
-    let (sign, peak) = if mx.abs() >= mn.abs() { (1.0, mx) } else { (-1.0, -mn) };
+    let (mx, mn) = dev
+        .iter()
+        .fold((f64::MIN, f64::MAX), |(a, b), &d| (a.max(d), b.min(d)));
+    let (sign, peak) = if mx.abs() >= mn.abs() {
+        (1.0, mx)
+    } else {
+        (-1.0, -mn)
+    };
     let cut = 0.7 * peak;
     let (mut sw, mut swa) = (0.0, 0.0);
     for i in 0..n {
@@ -103,7 +110,11 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         }
         let k = (s1 * sxy - sx * sy) / det;
         let c = (sy - k * sx) / s1;
-        let sse: f64 = phi.iter().zip(v).map(|(x, y)| (c + k * x - y).powi(2)).sum();
+        let sse: f64 = phi
+            .iter()
+            .zip(v)
+            .map(|(x, y)| (c + k * x - y).powi(2))
+            .sum();
         if best.as_ref().is_none_or(|b| sse < b.0) {
             p[ic] = c;
             p[ik] = k;
@@ -118,8 +129,14 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
 }
 
 /// Fits one pass. `alpha` in radians. Bounds on α0 are the pass's angle range.
-pub fn fit_pass(model: &dyn PassModel, alpha: &[f64], v: &[f64]) -> Result<Report, ctcr_lsq::LsqError> {
-    let (amin, amax) = alpha.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+pub fn fit_pass(
+    model: &dyn PassModel,
+    alpha: &[f64],
+    v: &[f64],
+) -> Result<Report, ctcr_lsq::LsqError> {
+    let (amin, amax) = alpha
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
     let a0 = guess_alpha0(alpha, v).clamp(amin, amax);
     let mut p0 = start_values(model, alpha, v, a0);
     let (slb, sub) = model.shape_bounds();

@@ -36,13 +36,21 @@ pub fn read_joint_bytes(path: &Path, bytes: &[u8]) -> Result<Loaded, CalibError>
 }
 
 /// [`read_signal`] on bytes already in memory.
-pub fn read_signal_bytes(path: &Path, bytes: &[u8], kind: SensorKind) -> Result<Loaded, CalibError> {
+pub fn read_signal_bytes(
+    path: &Path,
+    bytes: &[u8],
+    kind: SensorKind,
+) -> Result<Loaded, CalibError> {
     read_signal_bytes_with(path, bytes, kind, [0.0; 3])
 }
 
 /// [`read_signal`] subtracting a background field (mT) measured without the
 /// target from Hall vector columns before taking the magnitude.
-pub fn read_signal_with(path: &Path, kind: SensorKind, hall_background_mt: [f64; 3]) -> Result<Loaded, CalibError> {
+pub fn read_signal_with(
+    path: &Path,
+    kind: SensorKind,
+    hall_background_mt: [f64; 3],
+) -> Result<Loaded, CalibError> {
     let bytes = read_bytes(path)?;
     read_signal_bytes_with(path, &bytes, kind, hall_background_mt)
 }
@@ -71,12 +79,16 @@ pub fn read_signal_bytes_with(
             let bz = table.column(&["bz_mT"], hint)?;
             let [gx, gy, gz] = hall_background_mt;
             table.series("signal", |row| {
-                let b = ((row[bx] - gx).powi(2) + (row[by] - gy).powi(2) + (row[bz] - gz).powi(2)).sqrt();
+                let b = ((row[bx] - gx).powi(2) + (row[by] - gy).powi(2) + (row[bz] - gz).powi(2))
+                    .sqrt();
                 Ok((row[t], b))
             })
         }
         SensorKind::Em => {
-            let y = table.column(&["y_mm"], "an EM signal is `time_s,x_mm,y_mm,z_mm` (y is used)")?;
+            let y = table.column(
+                &["y_mm"],
+                "an EM signal is `time_s,x_mm,y_mm,z_mm` (y is used)",
+            )?;
             table.series("signal", |row| Ok((row[t], row[y])))
         }
     }
@@ -154,7 +166,10 @@ impl<'a> Table<'a> {
             } else {
                 rec.iter()
                     .take(width)
-                    .map(|f| f.parse::<f64>().map_err(|_| format!("'{f}' is not a number")))
+                    .map(|f| {
+                        f.parse::<f64>()
+                            .map_err(|_| format!("'{f}' is not a number"))
+                    })
                     .collect()
             };
             match parsed {
@@ -220,7 +235,8 @@ impl<'a> Table<'a> {
                 path: self.path.to_path_buf(),
             });
         }
-        let (series, mut w) = TimeSeries::repaired(&format!("{} ({name})", self.path.display()), out);
+        let (series, mut w) =
+            TimeSeries::repaired(&format!("{} ({name})", self.path.display()), out);
         let mut warnings = self.warnings;
         warnings.append(&mut w);
         Ok(Loaded { series, warnings })

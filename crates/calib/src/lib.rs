@@ -14,6 +14,7 @@
 
 use serde::Serialize;
 
+pub mod crb;
 pub mod error;
 pub mod identify;
 pub mod io;
@@ -55,7 +56,9 @@ impl Settings {
     pub fn model(&self) -> Box<dyn PassModel> {
         match self.sensor {
             SensorKind::Inductive => Box::new(InductiveModel),
-            SensorKind::Hall => Box::new(HallModel { magnet: self.magnet }),
+            SensorKind::Hall => Box::new(HallModel {
+                magnet: self.magnet,
+            }),
             SensorKind::Em => Box::new(EmModel),
         }
     }
@@ -71,7 +74,7 @@ pub struct PassFit {
     /// Time window of the samples used (s, input clock).
     pub window_s: [f64; 2],
     /// Fitted model parameters by name (α0 in rad, lengths in m).
-    pub params: Vec<(String, f64)>,
+    pub params: std::collections::BTreeMap<String, f64>,
     /// Fit diagnostics (residual RMS in the sensor's unit).
     pub fit: FitDiagnostics,
     /// Joint angles of the samples used (deg), for plots.
@@ -98,7 +101,8 @@ pub struct Calibration {
     pub alpha_cr_deg: f64,
     /// Standard error of α_c propagated from both fits (deg).
     pub alpha_c_std_err_deg: f64,
-    /// ½(α_cr − α_cl): the lag of backlash plus latency per direction (deg).
+    /// ½(α_cl − α_cr): the lag of backlash plus latency per direction (deg);
+    /// positive when the first pass runs toward increasing α.
     pub half_hysteresis_deg: f64,
     /// The four t_C,k|k+1 in the input clock (s).
     pub segments_s: [f64; 4],
@@ -166,14 +170,21 @@ fn median(v: &[f64]) -> Option<f64> {
 }
 
 /// Calibrates one tube from its joint and signal streams.
-pub fn calibrate(joint: &TimeSeries, signal: &TimeSeries, settings: &Settings) -> Result<Calibration, CalibError> {
+pub fn calibrate(
+    joint: &TimeSeries,
+    signal: &TimeSeries,
+    settings: &Settings,
+) -> Result<Calibration, CalibError> {
     let synced = sync::synchronize(joint, signal, settings.signal_delay_s)?;
     // The joint stream over the overlap only: rests outside it carry no signal.
     let motion = sync::motion_phases(joint)?;
     let (t, v) = (&synced.time_s, &synced.value);
     let n = t.len();
-    let (vmin, vmax) = v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
-    if !(vmax - vmin > 1e-12 * vmax.abs().max(vmin.abs()).max(1e-300)) {
+    let (vmin, vmax) = v
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    // Inputs are finite here (the readers reject NaN).
+    if vmax - vmin <= 1e-12 * vmax.abs().max(vmin.abs()).max(1e-300) {
         return Err(CalibError::ConstantSignal);
     }
     let norm = Normalisation {
@@ -190,9 +201,19 @@ pub fn calibrate(joint: &TimeSeries, signal: &TimeSeries, settings: &Settings) -
         norm.t(motion.pass2_start_s),
         norm.t(motion.pass2_end_s),
     ];
-    let (p0, sigma_n) = segmentation_start(&tn, &vn, m)?;
+    // Joint speed during the passes, in degrees per normalised time.
+    let sweep_deg = (motion.alpha_far_deg - motion.alpha_start_deg).abs();
+    let speed = [
+        sweep_deg / (m[1] - m[0]).max(1e-9),
+        (motion.alpha_far_deg - motion.alpha_end_deg).abs() / (m[3] - m[2]).max(1e-9),
+    ];
     let dt = median(&tn.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>()).unwrap_or(0.0);
     let t_r = (2.0 * dt).max(0.004);
+    let (starts, sigma_n) = segmentation_start(&tn, &vn, m, speed)?;
+    let p0 = starts
+        .into_iter()
+        .min_by(|a, b| segment::cost(&tn, &vn, t_r, a).total_cmp(&segment::cost(&tn, &vn, t_r, b)))
+        .expect("two start candidates");
     let (seg, _report) = segment::fit(&tn, &vn, t_r, &p0)?;
     let tc = [seg.params[0], seg.params[1], seg.params[2], seg.params[3]];
     if !(tc[0] < tc[1] && tc[1] <= tc[2] && tc[2] < tc[3]) {
@@ -217,10 +238,16 @@ pub fn calibrate(joint: &TimeSeries, signal: &TimeSeries, settings: &Settings) -
         if idx.len() < need {
             return Err(CalibError::NoExtremum {
                 pass: pass + 1,
-                detail: format!("only {} samples vary in this pass, {need} are needed", idx.len()),
+                detail: format!(
+                    "only {} samples vary in this pass, {need} are needed",
+                    idx.len()
+                ),
             });
         }
-        let alpha: Vec<f64> = idx.iter().map(|&i| synced.alpha_deg[i].to_radians()).collect();
+        let alpha: Vec<f64> = idx
+            .iter()
+            .map(|&i| synced.alpha_deg[i].to_radians())
+            .collect();
         let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
         let r = identify::fit_pass(model.as_ref(), &alpha, &vals)?;
         if !r.termination.converged() {
@@ -238,10 +265,13 @@ pub fn calibrate(joint: &TimeSeries, signal: &TimeSeries, settings: &Settings) -
         }
         let (_, ik) = model.linear_params();
         let gain_z = r.x[ik].abs() / r.std_err(ik).max(1e-300);
-        if !(gain_z > 5.0) {
+        if gain_z.is_nan() || gain_z <= 5.0 {
             return Err(CalibError::NoExtremum {
                 pass: pass + 1,
-                detail: format!("the signal's variation is not significant (gain {:.2} σ)", gain_z),
+                detail: format!(
+                    "the signal's variation is not significant (gain {:.2} σ)",
+                    gain_z
+                ),
             });
         }
         fits.push(PassFit {
@@ -275,7 +305,7 @@ pub fn calibrate(joint: &TimeSeries, signal: &TimeSeries, settings: &Settings) -
         alpha_cl_deg: al,
         alpha_cr_deg: ar,
         alpha_c_std_err_deg: 0.5 * (first.std_err_deg.powi(2) + second.std_err_deg.powi(2)).sqrt(),
-        half_hysteresis_deg: 0.5 * (ar - al),
+        half_hysteresis_deg: 0.5 * (al - ar),
         segments_s: tc.map(|x| norm.t_inv(x)),
         signal_delay_s: settings.signal_delay_s,
         motion,
@@ -291,13 +321,23 @@ pub fn calibrate(joint: &TimeSeries, signal: &TimeSeries, settings: &Settings) -
 /// pass window that sit at the adjacent constant level (saturation or rest).
 /// The threshold is relative to the pass's own amplitude, so the cut is
 /// symmetric about the extremum and does not bias it.
-fn trim_constant(idx: &[usize], vn: &[f64], level_before: f64, level_after: f64, sigma: f64) -> Vec<usize> {
+fn trim_constant(
+    idx: &[usize],
+    vn: &[f64],
+    level_before: f64,
+    level_after: f64,
+    sigma: f64,
+) -> Vec<usize> {
     if idx.is_empty() {
         return Vec::new();
     }
     let amp = idx
         .iter()
-        .map(|&i| (vn[i] - level_before).abs().max((vn[i] - level_after).abs()))
+        .map(|&i| {
+            (vn[i] - level_before)
+                .abs()
+                .max((vn[i] - level_after).abs())
+        })
         .fold(0.0, f64::max);
     let tol = (0.02 * amp).max(4.0 * sigma);
     let first = idx.iter().position(|&i| (vn[i] - level_before).abs() > tol);
@@ -308,11 +348,23 @@ fn trim_constant(idx: &[usize], vn: &[f64], level_before: f64, level_after: f64,
     }
 }
 
-/// Start values of eq. 5 from the motion phases `m` (normalised) and the
-/// signal's activity; also returns the noise level of the normalised signal.
-fn segmentation_start(tn: &[f64], vn: &[f64], m: [f64; 4]) -> Result<([f64; 15], f64), CalibError> {
+/// Candidate start values of eq. 5 from the motion phases `m` and joint
+/// speeds (normalised) and the signal's activity: sinusoids of one
+/// revolution's period (signals sinusoidal in the tip angle: inductive, EM)
+/// and single-period bumps (peaked signals: Hall). Also returns the noise
+/// level of the normalised signal.
+fn segmentation_start(
+    tn: &[f64],
+    vn: &[f64],
+    m: [f64; 4],
+    speed: [f64; 2],
+) -> Result<([[f64; 15]; 2], f64), CalibError> {
     let in_range = |a: f64, b: f64| -> Vec<f64> {
-        tn.iter().zip(vn).filter(|(t, _)| **t >= a && **t <= b).map(|(_, v)| *v).collect()
+        tn.iter()
+            .zip(vn)
+            .filter(|(t, _)| **t >= a && **t <= b)
+            .map(|(_, v)| *v)
+            .collect()
     };
     let rest1 = in_range(0.0, m[0]);
     let rest3 = in_range(m[1], m[2]);
@@ -330,7 +382,11 @@ fn segmentation_start(tn: &[f64], vn: &[f64], m: [f64; 4]) -> Result<([f64; 15],
     }
     let sigma = median(&rests).unwrap_or_else(|| noise_sigma(vn));
     let mut p = [0.0; 15];
-    for (pass, (a, b, ya, yb)) in [(m[0], m[1], y1, y3), (m[2], m[3], y3, y5)].into_iter().enumerate() {
+    let mut bump = [0.0; 15];
+    for (pass, (a, b, ya, yb)) in [(m[0], m[1], y1, y3), (m[2], m[3], y3, y5)]
+        .into_iter()
+        .enumerate()
+    {
         let samples: Vec<(f64, f64)> = tn
             .iter()
             .zip(vn)
@@ -345,22 +401,43 @@ fn segmentation_start(tn: &[f64], vn: &[f64], m: [f64; 4]) -> Result<([f64; 15],
             )));
         }
         let base = 0.5 * (ya + yb);
-        let (ext, _) = samples
+        let (t_ext, ext, _) = samples
             .iter()
-            .map(|&(_, v)| (v, (v - base).abs()))
-            .fold((base, 0.0), |acc, x| if x.1 > acc.1 { x } else { acc });
+            .map(|&(t, v)| (t, v, (v - base).abs()))
+            .fold((a, base, 0.0), |acc, x| if x.2 > acc.2 { x } else { acc });
         let amp = (ext - base).abs();
         let tol = (0.05 * amp).max(5.0 * sigma);
-        let ta = samples.iter().find(|(_, v)| (v - ya).abs() > tol).map(|s| s.0).unwrap_or(a);
-        let tb = samples.iter().rev().find(|(_, v)| (v - yb).abs() > tol).map(|s| s.0).unwrap_or(b);
+        let ta = samples
+            .iter()
+            .find(|(_, v)| (v - ya).abs() > tol)
+            .map(|s| s.0)
+            .unwrap_or(a);
+        let tb = samples
+            .iter()
+            .rev()
+            .find(|(_, v)| (v - yb).abs() > tol)
+            .map(|s| s.0)
+            .unwrap_or(b);
         let (ta, tb) = if ta < tb { (ta, tb) } else { (a, b) };
         p[2 * pass] = ta;
         p[2 * pass + 1] = tb;
-        let s = segment::bump_start(ta, tb, base, ext);
+        // Average position: the extremum sample alone is noisy; the edge
+        // nearer the extremum in time anchors the amplitude.
+        let (t_edge, edge) = if t_ext - ta < tb - t_ext {
+            (ta, ya)
+        } else {
+            (tb, yb)
+        };
+        let s = segment::sinusoid_start(360.0 / speed[pass], t_ext, ext, t_edge, edge);
         p[4 + 4 * pass..8 + 4 * pass].copy_from_slice(&s);
+        let s = segment::bump_start(ta, tb, base, ext);
+        bump[4 + 4 * pass..8 + 4 * pass].copy_from_slice(&s);
     }
-    p[12] = y1;
-    p[13] = y3;
-    p[14] = y5;
-    Ok((p, sigma))
+    for q in [&mut p, &mut bump] {
+        q[12] = y1;
+        q[13] = y3;
+        q[14] = y5;
+    }
+    bump[..4].copy_from_slice(&p[..4]);
+    Ok(([p, bump], sigma))
 }

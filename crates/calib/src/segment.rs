@@ -11,7 +11,8 @@ use std::f64::consts::PI;
 
 /// Names of the 15 coefficients, in the order of eq. 4.
 pub const PARAM_NAMES: [&str; 15] = [
-    "t_c12", "t_c23", "t_c34", "t_c45", "A2", "B2", "C2", "T2", "A4", "B4", "C4", "T4", "Y1", "Y3", "Y5",
+    "t_c12", "t_c23", "t_c34", "t_c45", "A2", "B2", "C2", "T2", "A4", "B4", "C4", "T4", "Y1", "Y3",
+    "Y5",
 ];
 
 /// f_cp and its gradient with respect to the 15 coefficients at normalised time t.
@@ -24,14 +25,22 @@ pub fn f_cp(t: f64, p: &[f64], t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
         w[k] = 0.5 * (1.0 - th * th) * 5.0 / t_r;
     }
     let b = [1.0 - a[0], 1.0 - a[1], 1.0 - a[2], 1.0 - a[3]];
-    let sine = |o: usize| {
+    // A sinusoid whose blending weight is exactly zero (tanh saturated in
+    // floating point) contributes nothing to f or its gradient: skip it.
+    let sine = |o: usize, weight: f64| {
+        if weight == 0.0 {
+            return (0.0, [0.0; 4]);
+        }
         let (amp, off, c, per) = (p[o], p[o + 1], p[o + 2], p[o + 3]);
         let psi = (2.0 * PI * t - PI * c) / per;
         let (s, co) = psi.sin_cos();
-        (amp * s + off, [s, 1.0, -amp * co * PI / per, -amp * co * psi / per])
+        (
+            amp * s + off,
+            [s, 1.0, -amp * co * PI / per, -amp * co * psi / per],
+        )
     };
-    let (s2, ds2) = sine(4);
-    let (s4, ds4) = sine(8);
+    let (s2, ds2) = sine(4, a[0] * b[1]);
+    let (s4, ds4) = sine(8, a[2] * b[3]);
     let (y1, y3, y5) = (p[12], p[13], p[14]);
     let f = y1 * b[0] + a[0] * s2 * b[1] + a[1] * y3 * b[2] + a[2] * s4 * b[3] + a[3] * y5;
     if let Some(g) = grad {
@@ -139,9 +148,16 @@ impl FitDiagnostics {
 }
 
 /// Fits eq. 5 from start values `p0`.
-pub fn fit(t: &[f64], v: &[f64], t_r: f64, p0: &[f64; 15]) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
+pub fn fit(
+    t: &[f64],
+    v: &[f64],
+    t_r: f64,
+    p0: &[f64; 15],
+) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
     let problem = SegmentationProblem { t, v, t_r };
     let solver = TrustRegionReflective {
+        ftol: 1e-6,
+        xtol: 1e-6,
         max_nfev: Some(1500),
         ..TrustRegionReflective::default()
     };
@@ -157,12 +173,39 @@ pub fn fit(t: &[f64], v: &[f64], t_r: f64, p0: &[f64; 15]) -> Result<(Segmentati
 }
 
 /// Start values of a sinusoid section that forms one bump between `t_a`
-/// and `t_b` from `base` to `extreme` and back: a full period, with its
-/// minimum of sin at t_a.
+/// and `t_b` from `base` to `extreme` and back: one full period, the
+/// minimum of sin at t_a. Suits peaked signals (Hall) whose active part is
+/// much shorter than a revolution.
 pub fn bump_start(t_a: f64, t_b: f64, base: f64, extreme: f64) -> [f64; 4] {
     let per = (t_b - t_a).max(1e-3);
     let amp = 0.5 * (extreme - base);
     [amp, base + amp, 2.0 * t_a + 0.5 * per, per]
+}
+
+/// Sum of squared residuals of eq. 5 at `p`.
+pub fn cost(t: &[f64], v: &[f64], t_r: f64, p: &[f64; 15]) -> f64 {
+    t.iter()
+        .zip(v)
+        .map(|(&ti, &vi)| (f_cp(ti, p, t_r, None) - vi).powi(2))
+        .sum()
+}
+
+/// Start values `[A, B, C, T]` of a sinusoid section from the physics of the
+/// pass: the signal is close to a sinusoid of the *tip angle*, so its period
+/// in time is one revolution at the joint speed, `period = 360° / speed`
+/// (normalised time). Its extremum `extreme` lies at `t_ext`; at `t_edge`, a
+/// time where the section meets the adjacent constant, it equals `edge`.
+pub fn sinusoid_start(period: f64, t_ext: f64, extreme: f64, t_edge: f64, edge: f64) -> [f64; 4] {
+    let per = period.clamp(2e-3, 8.0);
+    // A sin(2πt/T − πC/T) + B peaks (for A > 0) where the argument is π/2.
+    let c = 2.0 * (t_ext - 0.25 * per);
+    let drop = 1.0 - (2.0 * PI * (t_ext - t_edge) / per).cos();
+    let amp = if drop > 1e-3 {
+        (extreme - edge) / drop
+    } else {
+        0.5 * (extreme - edge)
+    };
+    [amp, extreme - amp, c, per]
 }
 
 #[cfg(test)]
@@ -171,7 +214,9 @@ mod tests {
 
     #[test]
     fn jacobian_matches_finite_differences() {
-        let p = [0.2, 0.4, 0.6, 0.8, 0.3, 0.5, 0.45, 0.2, -0.2, 0.5, 1.25, 0.2, 0.9, 0.8, 0.9];
+        let p = [
+            0.2, 0.4, 0.6, 0.8, 0.3, 0.5, 0.45, 0.2, -0.2, 0.5, 1.25, 0.2, 0.9, 0.8, 0.9,
+        ];
         let mut g = [0.0; 15];
         for &t in &[0.1, 0.21, 0.3, 0.41, 0.55, 0.62, 0.7, 0.79, 0.95] {
             f_cp(t, &p, 0.02, Some(&mut g));
@@ -183,14 +228,20 @@ mod tests {
                 q[k] -= 2.0 * h;
                 let dn = f_cp(t, &q, 0.02, None);
                 let fd = (up - dn) / (2.0 * h);
-                assert!((fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()), "k={k} t={t}: {fd} vs {}", g[k]);
+                assert!(
+                    (fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()),
+                    "k={k} t={t}: {fd} vs {}",
+                    g[k]
+                );
             }
         }
     }
 
     #[test]
     fn blended_function_takes_the_section_values_away_from_the_joints() {
-        let p = [0.2, 0.4, 0.6, 0.8, 0.3, 0.5, 0.45, 0.2, -0.2, 0.5, 1.25, 0.2, 0.9, 0.8, 0.7];
+        let p = [
+            0.2, 0.4, 0.6, 0.8, 0.3, 0.5, 0.45, 0.2, -0.2, 0.5, 1.25, 0.2, 0.9, 0.8, 0.7,
+        ];
         assert!((f_cp(0.05, &p, 0.01, None) - 0.9).abs() < 1e-9);
         assert!((f_cp(0.5, &p, 0.01, None) - 0.8).abs() < 1e-9);
         assert!((f_cp(0.95, &p, 0.01, None) - 0.7).abs() < 1e-9);

@@ -74,7 +74,10 @@ mod tests {
 
     #[test]
     fn repair_sorts_and_drops_duplicates_with_warnings() {
-        let (s, w) = TimeSeries::repaired("x", vec![(2.0, 20.0), (1.0, 10.0), (2.0, 99.0), (3.0, 30.0)]);
+        let (s, w) = TimeSeries::repaired(
+            "x",
+            vec![(2.0, 20.0), (1.0, 10.0), (2.0, 99.0), (3.0, 30.0)],
+        );
         assert_eq!(s.time_s, vec![1.0, 2.0, 3.0]);
         assert_eq!(s.value, vec![10.0, 20.0, 30.0]);
         assert_eq!(w.len(), 2);

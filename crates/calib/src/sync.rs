@@ -23,9 +23,14 @@ pub fn synchronize(
     signal_delay_s: f64,
 ) -> Result<Synced, CalibError> {
     if !signal_delay_s.is_finite() {
-        return Err(CalibError::Setting("--signal-delay-s must be a finite number of seconds".into()));
+        return Err(CalibError::Setting(
+            "--signal-delay-s must be a finite number of seconds".into(),
+        ));
     }
-    for (what, s, need) in [("joint stream", joint, 4usize), ("signal stream", signal, 8)] {
+    for (what, s, need) in [
+        ("joint stream", joint, 4usize),
+        ("signal stream", signal, 8),
+    ] {
         if s.len() < need {
             return Err(CalibError::TooFewSamples {
                 what: what.into(),
@@ -47,7 +52,10 @@ pub fn synchronize(
         out.value.push(v);
     }
     if out.time_s.len() < 8 {
-        let (s0, s1) = (signal.time_s[0] - signal_delay_s, signal.time_s[signal.len() - 1] - signal_delay_s);
+        let (s0, s1) = (
+            signal.time_s[0] - signal_delay_s,
+            signal.time_s[signal.len() - 1] - signal_delay_s,
+        );
         if out.time_s.is_empty() || s1 < j0 || s0 > j1 {
             return Err(CalibError::NoOverlap { s0, s1, j0, j1 });
         }
@@ -102,7 +110,10 @@ pub fn motion_phases(joint: &TimeSeries) -> Result<MotionPhases, CalibError> {
     }
     let tol = 0.01 * span;
     let near = |i: usize, target: f64| (a[i] - target).abs() <= tol;
-    let i1 = (0..n).find(|&i| !near(i, a_start)).unwrap_or(0).saturating_sub(1);
+    let i1 = (0..n)
+        .find(|&i| !near(i, a_start))
+        .unwrap_or(0)
+        .saturating_sub(1);
     let i2 = (i1..n).find(|&i| near(i, a_far)).unwrap_or(far_idx);
     let i3 = (i2..n).rev().find(|&i| near(i, a_far)).unwrap_or(i2);
     let i4 = (i3..n).find(|&i| near(i, a_end)).unwrap_or(n - 1);

@@ -1,1 +1,49 @@
-fn main(){}
+//! `ctcr`: rotational home calibration of concentric tube continuum robots.
+//!
+//! A thin binary: it parses flags, calls the libraries and turns their
+//! errors into one `error: …` line and an exit status (0 success, 2 unusable
+//! input or flags, 1 data read but no calibration possible).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod calibrate;
+mod failure;
+mod simulate;
+
+pub use failure::Failure;
+
+#[derive(Parser)]
+#[command(
+    name = "ctcr",
+    version,
+    about = "Rotational home calibration of concentric tube continuum robots"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Find a tube's rotational home from a recorded calibration motion (S-8..S-10).
+    Calibrate(calibrate::Args),
+    /// Simulate one tube's calibration motion past a sensor and write the recording.
+    SimulateRecording(simulate::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::SimulateRecording(a) => simulate::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {}", f.message);
+            ExitCode::from(f.code)
+        }
+    }
+}

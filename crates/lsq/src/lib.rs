@@ -160,10 +160,14 @@ impl TerminationReason {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum LsqError {
     /// The problem has no parameters or fewer residuals than parameters.
-    #[error("least squares needs at least one parameter and m >= n residuals (got m = {m}, n = {n})")]
+    #[error(
+        "least squares needs at least one parameter and m >= n residuals (got m = {m}, n = {n})"
+    )]
     BadDimensions { m: usize, n: usize },
     /// The initial guess lies outside the bounds (or bounds are inverted).
-    #[error("initial guess for parameter {index} ({value}) is outside its bounds [{lower}, {upper}]")]
+    #[error(
+        "initial guess for parameter {index} ({value}) is outside its bounds [{lower}, {upper}]"
+    )]
     InfeasibleStart {
         index: usize,
         value: f64,
@@ -284,7 +288,10 @@ impl TrustRegionReflective {
             return 0.5 * f.norm_squared();
         }
         let c2 = self.f_scale * self.f_scale;
-        0.5 * f.iter().map(|&r| c2 * self.loss.rho(r * r / c2).0).sum::<f64>()
+        0.5 * f
+            .iter()
+            .map(|&r| c2 * self.loss.rho(r * r / c2).0)
+            .sum::<f64>()
     }
 
     /// Gram matrix and gradient of the loss-scaled problem (SciPy
@@ -303,10 +310,45 @@ impl TrustRegionReflective {
                 row *= js;
             }
         }
-        Model {
-            gram: jac.tr_mul(jac),
-            grad: jac.tr_mul(fs),
+        // Column dot products on contiguous column-major storage: much faster
+        // than a generic product for tall, thin J.
+        let n = jac.ncols();
+        let m = jac.nrows();
+        let cols = jac.as_slice();
+        let col = |k: usize| &cols[k * m..(k + 1) * m];
+        // Rows outside a column's non-zero range contribute nothing, and many
+        // models (segmentations, piecewise functions) are banded: restrict
+        // each dot product to the overlap of the two ranges.
+        let ranges: Vec<(usize, usize)> = (0..n)
+            .map(|k| {
+                let c = col(k);
+                match c.iter().position(|&v| v != 0.0) {
+                    Some(a) => (a, m - c.iter().rev().position(|&v| v != 0.0).unwrap_or(0)),
+                    None => (0, 0),
+                }
+            })
+            .collect();
+        let mut gram = DMatrix::zeros(n, n);
+        let mut grad = DVector::zeros(n);
+        for i in 0..n {
+            for j in i..n {
+                let (a, b) = (ranges[i].0.max(ranges[j].0), ranges[i].1.min(ranges[j].1));
+                let d = if a < b {
+                    dot(&col(i)[a..b], &col(j)[a..b])
+                } else {
+                    0.0
+                };
+                gram[(i, j)] = d;
+                gram[(j, i)] = d;
+            }
+            let (a, b) = ranges[i];
+            grad[i] = if a < b {
+                dot(&col(i)[a..b], &fs.as_slice()[a..b])
+            } else {
+                0.0
+            };
         }
+        Model { gram, grad }
     }
 
     /// Minimise `problem` from `x0`.
@@ -401,7 +443,8 @@ impl TrustRegionReflective {
             }
             // Variables in the "hat" space: x = x_k + d ∘ x̂.
             let d = DVector::from_iterator(n, (0..n).map(|k| v[k].sqrt() * scale[k]));
-            let diag_h = DVector::from_iterator(n, (0..n).map(|k| model.grad[k] * dv[k] * scale[k]));
+            let diag_h =
+                DVector::from_iterator(n, (0..n).map(|k| model.grad[k] * dv[k] * scale[k]));
             let g_h = d.component_mul(&model.grad);
             // SVD of the augmented [J D; diag(√diag_h)] from its Gram matrix.
             let mut aug = model.gram.clone();
@@ -414,7 +457,10 @@ impl TrustRegionReflective {
             let eig = SymmetricEigen::new(aug);
             let mut order: Vec<usize> = (0..n).collect();
             order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-            let s = DVector::from_iterator(n, order.iter().map(|&k| eig.eigenvalues[k].max(0.0).sqrt()));
+            let s = DVector::from_iterator(
+                n,
+                order.iter().map(|&k| eig.eigenvalues[k].max(0.0).sqrt()),
+            );
             let vmat = DMatrix::from_fn(n, n, |r, c| eig.eigenvectors[(r, order[c])]);
             let suf = vmat.tr_mul(&g_h);
             let theta = (1.0 - optimality).max(0.995);
@@ -426,8 +472,9 @@ impl TrustRegionReflective {
                 let (p_h, a) = solve_trust_region(m, &suf, &s, &vmat, delta, alpha);
                 alpha = a;
                 let p = d.component_mul(&p_h);
-                let (step, step_h, predicted) =
-                    select_step(&x, &model, &diag_h, &g_h, p, p_h, &d, delta, &lb, &ub, theta);
+                let (step, step_h, predicted) = select_step(
+                    &x, &model, &diag_h, &g_h, p, p_h, &d, delta, &lb, &ub, theta,
+                );
                 x_new = make_strictly_feasible(&(&x + &step), &lb, &ub, 0.0);
                 problem.residuals(&x_new, &mut f_new);
                 nfev += 1;
@@ -505,6 +552,22 @@ impl TrustRegionReflective {
             rank,
         })
     }
+}
+
+/// Dot product with four accumulators (lets the compiler vectorise).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let chunks = a.len() / 4;
+    for c in 0..chunks {
+        for l in 0..4 {
+            acc[l] += a[4 * c + l] * b[4 * c + l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for k in 4 * chunks..a.len() {
+        s += a[k] * b[k];
+    }
+    s
 }
 
 /// Inverse characteristic scale from Jacobian column norms (√ diag JᵀJ),

@@ -51,7 +51,11 @@ fn rosenbrock_reaches_the_global_minimum_from_the_classic_start() {
         .minimize(&p, DVector::from_vec(vec![-1.2, 1.0]))
         .unwrap();
     assert!(r.termination.converged(), "{:?}", r.termination);
-    assert!((r.x[0] - 1.0).abs() < 1e-7 && (r.x[1] - 1.0).abs() < 1e-7, "{}", r.x);
+    assert!(
+        (r.x[0] - 1.0).abs() < 1e-7 && (r.x[1] - 1.0).abs() < 1e-7,
+        "{}",
+        r.x
+    );
     assert!(r.cost < 1e-14);
 }
 
@@ -118,7 +122,12 @@ fn exponential_decay_recovers_known_parameters_within_their_standard_errors() {
     assert!(r.termination.converged());
     for k in 0..3 {
         let z = (r.x[k] - truth[k]) / r.std_err(k);
-        assert!(z.abs() < 4.0, "param {k}: {} vs {} (z = {z})", r.x[k], truth[k]);
+        assert!(
+            z.abs() < 4.0,
+            "param {k}: {} vs {} (z = {z})",
+            r.x[k],
+            truth[k]
+        );
     }
     // The residual RMS estimates the noise level.
     assert!((r.residual_rms() / sigma - 1.0).abs() < 0.05);
@@ -153,7 +162,10 @@ impl Problem for Line {
 fn covariance_of_a_linear_model_matches_the_closed_form() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let t: Vec<f64> = (0..50).map(|i| i as f64 / 7.0).collect();
-    let y: Vec<f64> = t.iter().map(|&ti| 1.0 + 0.3 * ti + 0.2 * normal(&mut rng)).collect();
+    let y: Vec<f64> = t
+        .iter()
+        .map(|&ti| 1.0 + 0.3 * ti + 0.2 * normal(&mut rng))
+        .collect();
     let p = Line {
         t: t.clone(),
         y: y.clone(),
@@ -164,18 +176,33 @@ fn covariance_of_a_linear_model_matches_the_closed_form() {
     // Closed form: β = (XᵀX)⁻¹Xᵀy, cov = s² (XᵀX)⁻¹, s² = RSS/(m − 2).
     let m = t.len() as f64;
     let (st, stt) = (t.iter().sum::<f64>(), t.iter().map(|v| v * v).sum::<f64>());
-    let (sy, sty) = (y.iter().sum::<f64>(), t.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>());
+    let (sy, sty) = (
+        y.iter().sum::<f64>(),
+        t.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>(),
+    );
     let det = m * stt - st * st;
     let b = (m * sty - st * sy) / det;
     let a = (sy - b * st) / m;
-    let rss: f64 = t.iter().zip(&y).map(|(ti, yi)| (yi - a - b * ti).powi(2)).sum();
+    let rss: f64 = t
+        .iter()
+        .zip(&y)
+        .map(|(ti, yi)| (yi - a - b * ti).powi(2))
+        .sum();
     let s2 = rss / (m - 2.0);
-    let cov = [[s2 * stt / det, -s2 * st / det], [-s2 * st / det, s2 * m / det]];
+    let cov = [
+        [s2 * stt / det, -s2 * st / det],
+        [-s2 * st / det, s2 * m / det],
+    ];
     assert!((r.x[0] - a).abs() < 1e-9 && (r.x[1] - b).abs() < 1e-9);
     for i in 0..2 {
         for j in 0..2 {
             let rel = (r.covariance[(i, j)] - cov[i][j]).abs() / cov[i][j].abs();
-            assert!(rel < 1e-8, "cov[{i}][{j}] = {} vs {}", r.covariance[(i, j)], cov[i][j]);
+            assert!(
+                rel < 1e-8,
+                "cov[{i}][{j}] = {} vs {}",
+                r.covariance[(i, j)],
+                cov[i][j]
+            );
         }
     }
 }
@@ -184,20 +211,33 @@ fn covariance_of_a_linear_model_matches_the_closed_form() {
 fn soft_l1_rejects_gross_outliers_that_ruin_a_linear_loss() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let t: Vec<f64> = (0..400).map(|i| i as f64 / 40.0).collect();
-    let mut y: Vec<f64> = t.iter().map(|&ti| 2.0 - 0.5 * ti + 0.05 * normal(&mut rng)).collect();
+    let mut y: Vec<f64> = t
+        .iter()
+        .map(|&ti| 2.0 - 0.5 * ti + 0.05 * normal(&mut rng))
+        .collect();
     // 5 % gross outliers, all on one side so they bias a linear fit.
     for i in (0..400).step_by(20) {
         y[i] += 5.0 + rng.gen::<f64>() * 5.0;
     }
     let p = Line { t, y };
     let x0 = DVector::from_vec(vec![0.0, 0.0]);
-    let lin = TrustRegionReflective::default().minimize(&p, x0.clone()).unwrap();
+    let lin = TrustRegionReflective::default()
+        .minimize(&p, x0.clone())
+        .unwrap();
     let rob = TrustRegionReflective::with_loss(Loss::SoftL1, 0.1)
         .minimize(&p, x0)
         .unwrap();
     let err = |x: &DVector<f64>| ((x[0] - 2.0).powi(2) + (x[1] + 0.5).powi(2)).sqrt();
-    assert!(err(&lin.x) > 0.2, "linear loss should be pulled away: {}", lin.x);
-    assert!(err(&rob.x) < 0.03, "soft_l1 should recover the line: {}", rob.x);
+    assert!(
+        err(&lin.x) > 0.2,
+        "linear loss should be pulled away: {}",
+        lin.x
+    );
+    assert!(
+        err(&rob.x) < 0.03,
+        "soft_l1 should recover the line: {}",
+        rob.x
+    );
     for loss in [Loss::Huber, Loss::Cauchy, Loss::Arctan] {
         let r = TrustRegionReflective::with_loss(loss, 0.1)
             .minimize(&p, DVector::from_vec(vec![0.0, 0.0]))
@@ -234,7 +274,11 @@ impl Problem for Redundant {
 #[test]
 fn rank_deficient_jacobian_gives_finite_results_and_reports_its_rank() {
     let t: Vec<f64> = (1..30).map(|i| i as f64).collect();
-    let y = t.iter().enumerate().map(|(i, v)| 3.0 * v + 0.01 * ((i % 3) as f64 - 1.0)).collect();
+    let y = t
+        .iter()
+        .enumerate()
+        .map(|(i, v)| 3.0 * v + 0.01 * ((i % 3) as f64 - 1.0))
+        .collect();
     let p = Redundant { t, y };
     let r = TrustRegionReflective::default()
         .minimize(&p, DVector::from_vec(vec![0.0, 0.0]))

@@ -32,6 +32,15 @@ impl SensorKind {
     /// All kinds, in the paper's order.
     pub const ALL: [SensorKind; 3] = [SensorKind::Inductive, SensorKind::Hall, SensorKind::Em];
 
+    /// The unit of the scalar signal the calibration fits.
+    pub fn unit(self) -> &'static str {
+        match self {
+            SensorKind::Inductive => "V",
+            SensorKind::Hall => "mT",
+            SensorKind::Em => "mm",
+        }
+    }
+
     /// Lower-case name used in files and flags.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -131,7 +140,8 @@ mod tests {
         let m = RingMagnet::default();
         let expect = 0.5
             * 1.33
-            * (7.0 / 55.25f64.sqrt() - 3.0 / 15.25f64.sqrt()
+            * (7.0 / 55.25f64.sqrt()
+                - 3.0 / 15.25f64.sqrt()
                 - (7.0 / 49.5625f64.sqrt() - 3.0 / 9.5625f64.sqrt()));
         let (b, _) = m.on_axis(3e-3);
         assert!((b - expect).abs() < 1e-12, "{b} vs {expect}");
@@ -144,7 +154,10 @@ mod tests {
             let h = 1e-7;
             let fd = (m.on_axis(s + h).0 - m.on_axis(s - h).0) / (2.0 * h);
             let (_, d) = m.on_axis(s);
-            assert!((fd - d).abs() < 1e-6 * d.abs().max(1e-9), "s = {s}: {fd} vs {d}");
+            assert!(
+                (fd - d).abs() < 1e-6 * d.abs().max(1e-9),
+                "s = {s}: {fd} vs {d}"
+            );
         }
     }
 

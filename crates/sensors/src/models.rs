@@ -72,7 +72,10 @@ impl PassModel for InductiveModel {
         )
     }
     fn shape_grid(&self) -> Vec<Vec<f64>> {
-        [-0.5, 0.0, 0.3, 0.6, 0.8].iter().map(|&r| vec![r]).collect()
+        [-0.5, 0.0, 0.3, 0.6, 0.8]
+            .iter()
+            .map(|&r| vec![r])
+            .collect()
     }
 }
 
@@ -129,31 +132,38 @@ impl PassModel for HallModel {
     }
 }
 
-/// Electromagnetic tracker (eq. 8): y = h − r·sin(α − π/2 − α0) = c + A·cos(α − α0).
-/// Parameters: `[alpha0_rad, offset, amplitude]`.
+/// Electromagnetic tracker (eq. 8) with a second harmonic:
+/// y = h − r·sin(α − π/2 − α0) + r₂ cos 2(α − α0) = c + A cos φ + A₂ cos 2φ.
+///
+/// Eq. 8 assumes the tip moves on a circle in a plane parallel to x-y. A real
+/// CTCR tip does not quite (torsion makes the tip angle a non-linear, odd
+/// function of the joint angle; the path is not a circle), and because the EM
+/// sweep is wide and generally not centred on the home, an unmodelled
+/// symmetric term would bias α0. The cos 2φ term absorbs the leading part of
+/// both effects while keeping the model symmetric about α0; on a true circle
+/// A₂ → 0. Parameters: `[alpha0_rad, offset, amplitude, amplitude2]`.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct EmModel;
 
 impl PassModel for EmModel {
     fn param_names(&self) -> &'static [&'static str] {
-        &["alpha0_rad", "offset", "amplitude"]
+        &["alpha0_rad", "offset", "amplitude", "amplitude2"]
     }
     fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
         let phi = alpha - p[0];
         let (s, c) = phi.sin_cos();
-        grad[0] = p[2] * s;
+        let (s2, c2) = (2.0 * s * c, c * c - s * s);
+        grad[0] = p[2] * s + 2.0 * p[3] * s2;
         grad[1] = 1.0;
         grad[2] = c;
-        p[1] + p[2] * c
+        grad[3] = c2;
+        p[1] + p[2] * c + p[3] * c2
     }
     fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
-        (
-            vec![f64::NEG_INFINITY, f64::NEG_INFINITY],
-            vec![f64::INFINITY, f64::INFINITY],
-        )
+        (vec![f64::NEG_INFINITY; 3], vec![f64::INFINITY; 3])
     }
     fn shape_grid(&self) -> Vec<Vec<f64>> {
-        vec![vec![]]
+        vec![vec![0.0]]
     }
 }
 
@@ -176,7 +186,11 @@ mod tests {
                 let dn = m.eval(a, &pp, &mut scratch);
                 let fd = (up - dn) / (2.0 * h);
                 let tol = 1e-5 * (fd.abs() + g[k].abs()) + 1e-9;
-                assert!((fd - g[k]).abs() < tol, "param {k} at α={a}: fd {fd} vs {}", g[k]);
+                assert!(
+                    (fd - g[k]).abs() < tol,
+                    "param {k} at α={a}: fd {fd} vs {}",
+                    g[k]
+                );
             }
         }
     }
@@ -193,7 +207,7 @@ mod tests {
             &[0.05, 0.1, 2.0, 3e-3, 20e-3],
             &alphas,
         );
-        check_gradient(&EmModel, &[0.05, -30.0, -20.0], &alphas);
+        check_gradient(&EmModel, &[0.05, -30.0, -20.0, 1.5], &alphas);
     }
 
     #[test]
@@ -217,7 +231,7 @@ mod tests {
         let cases: [(&dyn PassModel, Vec<f64>); 3] = [
             (&InductiveModel, vec![0.2, 0.3, 1.2, 0.4]),
             (&hall, vec![0.2, 0.1, 2.0, 3e-3, 20e-3]),
-            (&EmModel, vec![0.2, -30.0, -20.0]),
+            (&EmModel, vec![0.2, -30.0, -20.0, 1.5]),
         ];
         for (m, p) in cases {
             let mut g = vec![0.0; m.num_params()];

@@ -20,7 +20,11 @@ impl Trapezoid {
             let t = (dist / a_max).sqrt();
             (a_max * t, t, 0.0)
         } else {
-            (v_max, t_acc_full, (dist - a_max * t_acc_full * t_acc_full) / v_max)
+            (
+                v_max,
+                t_acc_full,
+                (dist - a_max * t_acc_full * t_acc_full) / v_max,
+            )
         };
         Self {
             from,

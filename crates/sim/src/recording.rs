@@ -35,7 +35,11 @@ pub struct CircleTip {
 impl TipSource for CircleTip {
     fn tip_m(&mut self, phi: f64) -> Result<[f64; 3], SimError> {
         let c = self.center_m;
-        Ok([c[0] + self.radius_m * phi.sin(), c[1] - self.radius_m * phi.cos(), c[2]])
+        Ok([
+            c[0] + self.radius_m * phi.sin(),
+            c[1] - self.radius_m * phi.cos(),
+            c[2],
+        ])
     }
 }
 
@@ -299,7 +303,10 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
                 // TLE493D: 7.7 LSB/mT, ±160 mT.
                 let b = hall.field_t(p);
                 b.iter()
-                    .map(|&c| quantize(c * 1e3 + sigma * gaussian(&mut rng), 1.0 / 7.7).clamp(-160.0, 160.0))
+                    .map(|&c| {
+                        quantize(c * 1e3 + sigma * gaussian(&mut rng), 1.0 / 7.7)
+                            .clamp(-160.0, 160.0)
+                    })
                     .collect()
             }
             SensorKind::Em => {

@@ -1,0 +1,120 @@
+//! `ctcr calibrate`: one recording → one home angle.
+
+use std::path::PathBuf;
+
+use ctcr_calib::{calibrate, io, Calibration, RingMagnet, SensorKind, Settings};
+
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Sensor kind: inductive, hall or em.
+    #[arg(long)]
+    sensor: SensorKind,
+    /// Sensor recording (CSV; columns per sensor kind).
+    #[arg(long)]
+    signal: PathBuf,
+    /// Joint recording (CSV: time_s,alpha_deg).
+    #[arg(long)]
+    joint: PathBuf,
+    /// Write the result as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Draw the segmentation and both pass fits (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Sensor clock delay (s): a sample stamped t was taken at t − delay.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    signal_delay_s: f64,
+    /// Hall target: outer diameter of the ring magnet (mm).
+    #[arg(long, default_value_t = 5.0)]
+    magnet_od_mm: f64,
+    /// Hall target: inner diameter of the ring magnet (mm).
+    #[arg(long, default_value_t = 1.5)]
+    magnet_id_mm: f64,
+    /// Hall target: total height of the stacked rings (mm).
+    #[arg(long, default_value_t = 4.0)]
+    magnet_height_mm: f64,
+    /// Hall: background field measured without the target, subtracted from
+    /// bx,by,bz before the magnitude (mT, "bx,by,bz").
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 3,
+        allow_negative_numbers = true
+    )]
+    hall_background_mt: Option<Vec<f64>>,
+}
+
+pub fn run(a: Args) -> Result<(), Failure> {
+    let magnet = RingMagnet::from_mm(a.magnet_od_mm, a.magnet_id_mm, a.magnet_height_mm, 1.0);
+    if !(a.magnet_od_mm > a.magnet_id_mm && a.magnet_id_mm >= 0.0 && a.magnet_height_mm > 0.0) {
+        return Err(Failure::input(
+            "magnet geometry needs OD > ID ≥ 0 and height > 0 (mm)",
+        ));
+    }
+    let background = match a.hall_background_mt.as_deref() {
+        Some([x, y, z]) => [*x, *y, *z],
+        _ => [0.0; 3],
+    };
+    let settings = Settings {
+        sensor: a.sensor,
+        signal_delay_s: a.signal_delay_s,
+        magnet,
+    };
+    let joint = io::read_joint(&a.joint)?;
+    let signal = io::read_signal_with(&a.signal, a.sensor, background)?;
+    for w in joint.warnings.iter().chain(&signal.warnings) {
+        eprintln!("warning: {w}");
+    }
+    let cal = calibrate(&joint.series, &signal.series, &settings)?;
+    for w in &cal.warnings {
+        eprintln!("warning: {w}");
+    }
+    print_summary(&cal, signal.series.len(), joint.series.len());
+    if let Some(path) = &a.json {
+        write_json(path, &cal)?;
+    }
+    if let Some(path) = &a.plot {
+        ctcr_report::calibration_figure(&cal, &settings, path).map_err(Failure::failed)?;
+    }
+    Ok(())
+}
+
+fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize) {
+    println!(
+        "{} recording: {n_signal} signal and {n_joint} joint samples",
+        cal.sensor
+    );
+    println!(
+        "  home  alpha_c  = {:.5} deg  ± {:.5} deg (1 sigma)",
+        cal.alpha_c_deg, cal.alpha_c_std_err_deg
+    );
+    for (k, p) in cal.passes.iter().enumerate() {
+        println!(
+            "  pass {}  alpha_c{} = {:.5} deg  ± {:.5}  ({} samples, {:.3}..{:.3} s, residual RMS {:.4} {}, {} iterations, {})",
+            k + 1,
+            if k == 0 { 'l' } else { 'r' },
+            p.alpha_extremum_deg,
+            p.std_err_deg,
+            p.fit.samples,
+            p.window_s[0],
+            p.window_s[1],
+            p.fit.residual_rms,
+            cal.sensor.unit(),
+            p.fit.iterations,
+            p.fit.termination
+        );
+    }
+    println!(
+        "  lag per direction (backlash + latency): {:.4} deg",
+        cal.half_hysteresis_deg
+    );
+}
+
+/// Writes the calibration as JSON (contract keys at the top level).
+pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), Failure> {
+    let text = serde_json::to_string_pretty(value).map_err(Failure::failed)? + "\n";
+    std::fs::write(path, text)
+        .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))
+}

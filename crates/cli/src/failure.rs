@@ -1,0 +1,43 @@
+//! A failed command: the one-line message and the exit status.
+
+use ctcr_calib::CalibError;
+
+/// What went wrong, as the user will read it, and the exit status.
+#[derive(Debug)]
+pub struct Failure {
+    /// One line, without the `error: ` prefix.
+    pub message: String,
+    /// 2: unusable input or flags; 1: no result could be computed.
+    pub code: u8,
+}
+
+impl Failure {
+    /// Unusable input or flags (exit 2).
+    pub fn input(message: impl std::fmt::Display) -> Self {
+        Self {
+            message: one_line(message),
+            code: 2,
+        }
+    }
+    /// Input was fine but no result could be made (exit 1).
+    pub fn failed(message: impl std::fmt::Display) -> Self {
+        Self {
+            message: one_line(message),
+            code: 1,
+        }
+    }
+}
+
+fn one_line(m: impl std::fmt::Display) -> String {
+    m.to_string().replace('\n', " ")
+}
+
+impl From<CalibError> for Failure {
+    fn from(e: CalibError) -> Self {
+        if e.is_input_error() {
+            Failure::input(e)
+        } else {
+            Failure::failed(e)
+        }
+    }
+}
