@@ -1,0 +1,277 @@
+//! Tubes, robots and joint values, with validation.
+
+use serde::Deserialize;
+
+use crate::ModelError;
+
+/// The most tubes a robot may have (fixed-size state in the solver).
+pub const MAX_TUBES: usize = 4;
+
+/// One precurved tube. SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tube {
+    /// Outer diameter (m).
+    pub od_m: f64,
+    /// Inner diameter (m).
+    pub id_m: f64,
+    /// Length of the straight part (m).
+    pub straight_m: f64,
+    /// Length of the curved part (m).
+    pub curved_m: f64,
+    /// Precurvature of the curved part (1/m), in the tube's x-z plane.
+    pub kappa_per_m: f64,
+    /// Young's modulus (Pa).
+    pub youngs_pa: f64,
+    /// Poisson's ratio.
+    pub poisson: f64,
+}
+
+impl Tube {
+    /// Total length L = straight + curved (m).
+    pub fn length_m(&self) -> f64 {
+        self.straight_m + self.curved_m
+    }
+    /// Second moment of area I = π (r_o⁴ − r_i⁴)/4 (m⁴).
+    pub fn second_moment_m4(&self) -> f64 {
+        let (ro, ri) = (0.5 * self.od_m, 0.5 * self.id_m);
+        std::f64::consts::PI * (ro.powi(4) - ri.powi(4)) / 4.0
+    }
+    /// Bending stiffness K = E I (N m²).
+    pub fn bending_stiffness(&self) -> f64 {
+        self.youngs_pa * self.second_moment_m4()
+    }
+    /// Torsional stiffness k = G J with G = E/(2(1+ν)), J = 2I (N m²).
+    pub fn torsional_stiffness(&self) -> f64 {
+        self.youngs_pa / (2.0 * (1.0 + self.poisson)) * 2.0 * self.second_moment_m4()
+    }
+}
+
+/// `robot.toml` as written by users (mm, 1/m, GPa).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RobotFile {
+    name: Option<String>,
+    tube: Vec<TubeFile>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TubeFile {
+    od_mm: f64,
+    id_mm: f64,
+    straight_mm: f64,
+    curved_mm: f64,
+    kappa_per_m: f64,
+    youngs_gpa: f64,
+    poisson: f64,
+}
+
+/// A concentric tube robot: tubes innermost first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Robot {
+    /// Name (from the file, or "robot").
+    pub name: String,
+    /// Tubes, innermost (tube 1) first.
+    pub tubes: Vec<Tube>,
+}
+
+/// The paper's three-tube robot (section I-B), embedded.
+pub const PAPER_ROBOT_TOML: &str = include_str!("paper-3tube.toml");
+
+impl Robot {
+    /// The reference paper's robot.
+    pub fn paper() -> Self {
+        Self::from_toml_str(PAPER_ROBOT_TOML).expect("embedded robot is valid")
+    }
+
+    /// Parses and validates `robot.toml` text.
+    pub fn from_toml_str(text: &str) -> Result<Self, ModelError> {
+        let file: RobotFile =
+            toml::from_str(text).map_err(|e| ModelError::RobotFile(e.message().to_string()))?;
+        let tubes = file
+            .tube
+            .iter()
+            .map(|t| Tube {
+                od_m: t.od_mm * 1e-3,
+                id_m: t.id_mm * 1e-3,
+                straight_m: t.straight_mm * 1e-3,
+                curved_m: t.curved_mm * 1e-3,
+                kappa_per_m: t.kappa_per_m,
+                youngs_pa: t.youngs_gpa * 1e9,
+                poisson: t.poisson,
+            })
+            .collect();
+        let robot = Robot {
+            name: file.name.unwrap_or_else(|| "robot".into()),
+            tubes,
+        };
+        robot.validate()?;
+        Ok(robot)
+    }
+
+    /// Reads and validates a robot file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ModelError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ModelError::RobotFile(format!("cannot read {}: {e}", path.display())))?;
+        Self::from_toml_str(&text).map_err(|e| match e {
+            ModelError::RobotFile(m) => ModelError::RobotFile(format!("{}: {m}", path.display())),
+            other => other,
+        })
+    }
+
+    /// Checks geometry and material of every tube.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let n = self.tubes.len();
+        if n == 0 || n > MAX_TUBES {
+            return Err(ModelError::InvalidRobot(format!(
+                "a robot needs 1 to {MAX_TUBES} tubes, this one has {n}"
+            )));
+        }
+        for (i, t) in self.tubes.iter().enumerate() {
+            let name = format!("tube {}", i + 1);
+            let all_finite = [
+                t.od_m,
+                t.id_m,
+                t.straight_m,
+                t.curved_m,
+                t.kappa_per_m,
+                t.youngs_pa,
+                t.poisson,
+            ]
+            .iter()
+            .all(|v| v.is_finite());
+            if !all_finite {
+                return Err(ModelError::InvalidRobot(format!(
+                    "{name}: every value must be a finite number"
+                )));
+            }
+            if !(t.id_m > 0.0 && t.od_m > t.id_m) {
+                return Err(ModelError::InvalidRobot(format!(
+                    "{name}: needs od > id > 0 (od {} mm, id {} mm)",
+                    t.od_m * 1e3,
+                    t.id_m * 1e3
+                )));
+            }
+            if t.straight_m < 0.0 || t.curved_m < 0.0 || t.length_m() <= 0.0 {
+                return Err(ModelError::InvalidRobot(format!(
+                    "{name}: lengths must be ≥ 0 with a positive total"
+                )));
+            }
+            if t.youngs_pa <= 0.0 {
+                return Err(ModelError::InvalidRobot(format!(
+                    "{name}: Young's modulus must be > 0"
+                )));
+            }
+            if !(0.0..0.5).contains(&t.poisson) {
+                return Err(ModelError::InvalidRobot(format!(
+                    "{name}: Poisson's ratio must be in [0, 0.5)"
+                )));
+            }
+            if i + 1 < n && t.od_m >= self.tubes[i + 1].id_m {
+                return Err(ModelError::InvalidRobot(format!(
+                    "tube {} (od {} mm) does not fit inside tube {} (id {} mm)",
+                    i + 1,
+                    t.od_m * 1e3,
+                    i + 2,
+                    self.tubes[i + 1].id_m * 1e3
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of tubes.
+    pub fn len(&self) -> usize {
+        self.tubes.len()
+    }
+
+    /// Whether the robot has no tubes (never true for a validated robot).
+    pub fn is_empty(&self) -> bool {
+        self.tubes.is_empty()
+    }
+
+    /// Checks the translation constraints of a configuration:
+    /// β_1 ≤ β_2 ≤ … ≤ β_n ≤ 0 and β_n + L_n ≤ … ≤ β_1 + L_1, every tube
+    /// reaching out of the base plate (β_i + L_i > 0).
+    pub fn check_joints(&self, q: &Joints) -> Result<(), ModelError> {
+        let n = self.len();
+        if q.alpha_rad.len() != n || q.beta_m.len() != n {
+            return Err(ModelError::Joints(format!(
+                "the robot has {n} tubes but {} rotations and {} translations were given",
+                q.alpha_rad.len(),
+                q.beta_m.len()
+            )));
+        }
+        if q.alpha_rad.iter().chain(&q.beta_m).any(|v| !v.is_finite()) {
+            return Err(ModelError::Joints(
+                "joint values must be finite numbers".into(),
+            ));
+        }
+        let b = &q.beta_m;
+        if let Some(i) = (0..n).find(|&i| b[i] > 0.0) {
+            return Err(ModelError::Joints(format!(
+                "β_{} = {:.3} mm > 0: a tube's proximal end cannot pass the base plate",
+                i + 1,
+                b[i] * 1e3
+            )));
+        }
+        for i in 0..n {
+            let end = b[i] + self.tubes[i].length_m();
+            if end <= 0.0 {
+                return Err(ModelError::Joints(format!(
+                    "tube {} ends {:.3} mm behind the base plate (β_{} + L_{} ≤ 0)",
+                    i + 1,
+                    -end * 1e3,
+                    i + 1,
+                    i + 1
+                )));
+            }
+            if i + 1 < n {
+                if b[i] > b[i + 1] {
+                    return Err(ModelError::Joints(format!(
+                        "β_{} = {:.3} mm > β_{} = {:.3} mm: inner tubes must start behind outer ones (β_{} ≤ β_{})",
+                        i + 1,
+                        b[i] * 1e3,
+                        i + 2,
+                        b[i + 1] * 1e3,
+                        i + 1,
+                        i + 2
+                    )));
+                }
+                let next_end = b[i + 1] + self.tubes[i + 1].length_m();
+                if next_end > end {
+                    return Err(ModelError::Joints(format!(
+                        "tube {} ends {:.3} mm beyond tube {} (β_{} + L_{} ≤ β_{} + L_{} violated)",
+                        i + 2,
+                        (next_end - end) * 1e3,
+                        i + 1,
+                        i + 2,
+                        i + 2,
+                        i + 1,
+                        i + 1
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Joint values: rotation α_i (rad) and translation β_i (m) per tube.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Joints {
+    /// Rotations (rad), innermost first.
+    pub alpha_rad: Vec<f64>,
+    /// Translations (m, ≤ 0), innermost first.
+    pub beta_m: Vec<f64>,
+}
+
+impl Joints {
+    /// From boundary units (degrees, millimetres).
+    pub fn from_deg_mm(alpha_deg: &[f64], beta_mm: &[f64]) -> Self {
+        Self {
+            alpha_rad: alpha_deg.iter().map(|a| a.to_radians()).collect(),
+            beta_m: beta_mm.iter().map(|b| b * 1e-3).collect(),
+        }
+    }
+}
