@@ -9,16 +9,10 @@ use rand_chacha::ChaCha8Rng;
 
 fn configs(robot: &Robot, n: usize) -> Vec<Joints> {
     let mut rng = ChaCha8Rng::seed_from_u64(99);
-    let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m()).collect();
     (0..n)
         .map(|_| {
-            let e3 = rng.gen_range(0.02..0.15);
-            let e2 = e3 + rng.gen_range(0.005..0.08);
-            let e1 = e2 + rng.gen_range(0.005..0.10);
-            Joints {
-                alpha_rad: (0..3).map(|_| rng.gen_range(-3.14..3.14)).collect(),
-                beta_m: vec![e1 - l[0], e2 - l[1], e3 - l[2]],
-            }
+            let u: Vec<f64> = (0..2 * robot.len()).map(|_| rng.gen()).collect();
+            Joints::feasible_from_unit(robot, &u)
         })
         .collect()
 }

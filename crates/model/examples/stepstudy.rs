@@ -3,17 +3,10 @@ use ctcr_model::{FkSolver, Joints, Robot};
 use rand::{Rng, SeedableRng};
 fn main() {
     let robot = Robot::paper();
-    let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m()).collect();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     let qs: Vec<Joints> = (0..200)
         .map(|_| {
-            let e3 = rng.gen_range(0.02..0.15);
-            let e2 = e3 + rng.gen_range(0.005..0.08);
-            let e1 = e2 + rng.gen_range(0.005..0.10);
-            Joints {
-                alpha_rad: (0..3).map(|_| rng.gen_range(-3.14..3.14)).collect(),
-                beta_m: vec![e1 - l[0], e2 - l[1], e3 - l[2]],
-            }
+            Joints::feasible_from_unit(&robot, &(0..6).map(|_| rng.gen()).collect::<Vec<f64>>())
         })
         .collect();
     for h in [1e-3, 2e-3, 3e-3, 4e-3, 5e-3] {

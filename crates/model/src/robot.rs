@@ -267,6 +267,31 @@ pub struct Joints {
 }
 
 impl Joints {
+    /// A feasible configuration from 2n numbers in [0, 1) (e.g. a random or
+    /// Sobol sample): α_i uniform in [−π, π); the outermost tube exposed
+    /// between min(20 mm, L_n/2) and min(150 mm, L_n); each inner tube
+    /// extending beyond the next by 5 mm up to min(100 mm, L_i − L_{i+1})
+    /// (less when the tubes' lengths leave less room). Every translation
+    /// constraint holds by construction.
+    pub fn feasible_from_unit(robot: &Robot, u: &[f64]) -> Self {
+        let n = robot.len();
+        let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m()).collect();
+        let at = |k: usize| u.get(k).copied().unwrap_or(0.5).clamp(0.0, 1.0);
+        let alpha_rad = (0..n)
+            .map(|i| -std::f64::consts::PI + std::f64::consts::TAU * at(i))
+            .collect();
+        let mut exposed = vec![0.0; n];
+        let (lo, hi) = ((0.02f64).min(0.5 * l[n - 1]), (0.15f64).min(l[n - 1]));
+        exposed[n - 1] = lo + at(n + n - 1) * (hi - lo);
+        for i in (0..n - 1).rev() {
+            let room = (0.1f64).min(l[i] - l[i + 1]).max(0.0);
+            let min_gap = (0.005f64).min(room);
+            exposed[i] = exposed[i + 1] + min_gap + at(n + i) * (room - min_gap);
+        }
+        let beta_m = (0..n).map(|i| (exposed[i] - l[i]).min(0.0)).collect();
+        Self { alpha_rad, beta_m }
+    }
+
     /// From boundary units (degrees, millimetres).
     pub fn from_deg_mm(alpha_deg: &[f64], beta_mm: &[f64]) -> Self {
         Self {

@@ -7,22 +7,10 @@ use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// A random feasible configuration of the paper robot: tube 1 extends
-/// 5-100 mm beyond tube 2, tube 2 5-80 mm beyond tube 3, tube 3 out
-/// 20-150 mm; rotations anywhere.
+/// A random feasible configuration (see `Joints::feasible_from_unit`).
 fn random_config(robot: &Robot, rng: &mut ChaCha8Rng) -> Joints {
-    let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m()).collect();
-    let e3 = rng.gen_range(0.02..0.15);
-    let e2 = e3 + rng.gen_range(0.005..0.08);
-    let e1 = e2 + rng.gen_range(0.005..0.10);
-    let beta = vec![e1 - l[0], e2 - l[1], e3 - l[2]];
-    let alpha = (0..3)
-        .map(|_| rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI))
-        .collect();
-    Joints {
-        alpha_rad: alpha,
-        beta_m: beta,
-    }
+    let u: Vec<f64> = (0..2 * robot.len()).map(|_| rng.gen()).collect();
+    Joints::feasible_from_unit(robot, &u)
 }
 
 #[test]
@@ -511,5 +499,19 @@ fn invalid_robots_are_rejected_with_the_reason() {
     for (text, needle) in cases {
         let e = Robot::from_toml_str(&text).unwrap_err().to_string();
         assert!(e.contains(needle), "expected '{needle}' in: {e}");
+    }
+}
+
+#[test]
+fn unit_samples_map_to_feasible_configurations_at_the_corners_too() {
+    let robot = Robot::paper();
+    for corner in 0..64u32 {
+        let u: Vec<f64> = (0..6)
+            .map(|k| if corner >> k & 1 == 1 { 0.999_999 } else { 0.0 })
+            .collect();
+        let q = Joints::feasible_from_unit(&robot, &u);
+        robot
+            .check_joints(&q)
+            .unwrap_or_else(|e| panic!("corner {corner}: {e}"));
     }
 }
