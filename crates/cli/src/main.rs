@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod calibrate;
 mod failure;
+mod fk;
 mod simulate;
 
 pub use failure::Failure;
@@ -31,6 +32,8 @@ enum Command {
     Calibrate(calibrate::Args),
     /// Simulate one tube's calibration motion past a sensor and write the recording.
     SimulateRecording(simulate::Args),
+    /// Forward kinematics (Cosserat model with torsion): one configuration or a batch.
+    Fk(fk::Args),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +41,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Calibrate(a) => calibrate::run(a),
         Command::SimulateRecording(a) => simulate::run(a),
+        Command::Fk(a) => fk::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

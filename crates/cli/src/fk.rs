@@ -1,0 +1,286 @@
+//! `ctcr fk`: forward kinematics, one configuration or a CSV batch.
+
+use std::path::{Path, PathBuf};
+
+use ctcr_model::{FkSolution, FkSolver, Joints, ModelError, Robot};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Robot file (robot.toml); default: the paper's three-tube robot.
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Rotations α_i (deg), innermost first: a1,a2,a3.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    alpha_deg: Vec<f64>,
+    /// Translations β_i (mm, ≤ 0), innermost first: b1,b2,b3.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    beta_mm: Vec<f64>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Write the backbone (s_mm,x_mm,y_mm,z_mm) to this CSV file.
+    #[arg(long)]
+    backbone: Option<PathBuf>,
+    /// Backbone sample spacing (mm).
+    #[arg(long, default_value_t = 1.0)]
+    backbone_step_mm: f64,
+    /// Batch input: CSV with alpha1_deg..alphaN_deg,beta1_mm..betaN_mm.
+    #[arg(long, requires = "out", conflicts_with_all = ["alpha_deg", "beta_mm", "backbone"])]
+    configs: Option<PathBuf>,
+    /// Batch output CSV.
+    #[arg(long, requires = "configs")]
+    out: Option<PathBuf>,
+}
+
+pub fn load_robot(path: Option<&Path>) -> Result<Robot, Failure> {
+    match path {
+        Some(p) => Robot::from_file(p).map_err(Failure::input),
+        None => Ok(Robot::paper()),
+    }
+}
+
+/// Unusable joints are input errors; a solve that fails is not.
+fn model_failure(e: ModelError) -> Failure {
+    match e {
+        ModelError::NotConverged { .. } | ModelError::Singular => Failure::failed(e),
+        other => Failure::input(other),
+    }
+}
+
+pub fn run(a: Args) -> Result<(), Failure> {
+    let robot = load_robot(a.robot.as_deref())?;
+    if let (Some(configs), Some(out)) = (&a.configs, &a.out) {
+        return batch(&robot, configs, out);
+    }
+    let n = robot.len();
+    if a.alpha_deg.len() != n || a.beta_mm.len() != n {
+        return Err(Failure::input(format!(
+            "robot '{}' has {n} tubes: give --alpha-deg and --beta-mm with {n} comma-separated values each",
+            robot.name
+        )));
+    }
+    let q = Joints::from_deg_mm(&a.alpha_deg, &a.beta_mm);
+    let solver = FkSolver::default();
+    let sol = match solver.solve(&robot, &q) {
+        Ok(s) => s,
+        Err(e) => {
+            if a.json && matches!(e, ModelError::NotConverged { .. } | ModelError::Singular) {
+                println!("{}", json!({"converged": false, "error": e.to_string()}));
+            }
+            return Err(model_failure(e));
+        }
+    };
+    if let Some(path) = &a.backbone {
+        if !(a.backbone_step_mm > 0.0) {
+            return Err(Failure::input(
+                "--backbone-step-mm must be a positive length",
+            ));
+        }
+        let bb = solver
+            .backbone(&robot, &q, &sol, a.backbone_step_mm * 1e-3)
+            .map_err(model_failure)?;
+        let mut text = String::from("s_mm,x_mm,y_mm,z_mm\n");
+        for p in &bb {
+            let v = p.position_m * 1e3;
+            text.push_str(&format!(
+                "{:.6},{:.9},{:.9},{:.9}\n",
+                p.s_m * 1e3,
+                v.x,
+                v.y,
+                v.z
+            ));
+        }
+        std::fs::write(path, text)
+            .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&solution_json(&sol)).expect("json")
+        );
+    } else {
+        let (p, t) = (sol.tip_m * 1e3, sol.tangent());
+        println!("tip      [{:.6}, {:.6}, {:.6}] mm", p.x, p.y, p.z);
+        println!("tangent  [{:.8}, {:.8}, {:.8}]", t.x, t.y, t.z);
+        println!(
+            "u_z(0)   {:?} 1/m ({} Newton iterations, residual {:.1e} 1/m, stability σ_min {:.3})",
+            sol.uz0_per_m
+                .iter()
+                .map(|u| (u * 1e6).round() / 1e6)
+                .collect::<Vec<_>>(),
+            sol.iterations,
+            sol.residual_per_m,
+            sol.min_singular_value()
+        );
+    }
+    Ok(())
+}
+
+fn solution_json(sol: &FkSolution) -> serde_json::Value {
+    let p = sol.tip_m * 1e3;
+    let t = sol.tangent();
+    let f = sol.frame;
+    json!({
+        "tip_mm": [p.x, p.y, p.z],
+        "tangent": [t.x, t.y, t.z],
+        "converged": true,
+        "uz0_per_m": sol.uz0_per_m,
+        "iterations": sol.iterations,
+        "residual_per_m": sol.residual_per_m,
+        "min_singular_value": sol.min_singular_value(),
+        "frame": [[f[(0, 0)], f[(0, 1)], f[(0, 2)]], [f[(1, 0)], f[(1, 1)], f[(1, 2)]], [f[(2, 0)], f[(2, 1)], f[(2, 2)]]],
+    })
+}
+
+/// One parsed batch row: its 1-based data-row number and joints, or why not.
+type Row = (usize, Vec<String>, Result<Joints, String>);
+
+fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
+    let n = robot.len();
+    let mut reader = csv::ReaderBuilder::new()
+        .comment(Some(b'#'))
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_path(configs)
+        .map_err(|e| Failure::input(format!("cannot read {}: {e}", configs.display())))?;
+    let header: Vec<String> = reader
+        .headers()
+        .map_err(|e| Failure::input(format!("{}: {e}", configs.display())))?
+        .iter()
+        .map(str::to_string)
+        .collect();
+    let find = |name: &str| {
+        header.iter().position(|h| h == name).ok_or_else(|| {
+            Failure::input(format!(
+                "{} has no column '{name}' (found: {}); a {n}-tube robot needs alpha1_deg..alpha{n}_deg,beta1_mm..beta{n}_mm",
+                configs.display(),
+                header.join(",")
+            ))
+        })
+    };
+    let alpha_cols: Vec<usize> = (1..=n)
+        .map(|i| find(&format!("alpha{i}_deg")))
+        .collect::<Result<_, _>>()?;
+    let beta_cols: Vec<usize> = (1..=n)
+        .map(|i| find(&format!("beta{i}_mm")))
+        .collect::<Result<_, _>>()?;
+    let mut rows: Vec<Row> = Vec::new();
+    for (k, rec) in reader.records().enumerate() {
+        let row = k + 1;
+        let rec = match rec {
+            Ok(r) => r,
+            Err(e) => {
+                rows.push((row, vec![], Err(format!("unreadable row: {e}"))));
+                continue;
+            }
+        };
+        let fields: Vec<String> = rec.iter().map(str::to_string).collect();
+        let num = |c: usize| -> Result<f64, String> {
+            let f = fields
+                .get(c)
+                .ok_or_else(|| format!("missing column '{}'", header[c]))?;
+            f.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("'{f}' in column '{}' is not a finite number", header[c]))
+        };
+        let parsed = (|| {
+            let alpha: Vec<f64> = alpha_cols
+                .iter()
+                .map(|&c| num(c))
+                .collect::<Result<_, _>>()?;
+            let beta: Vec<f64> = beta_cols
+                .iter()
+                .map(|&c| num(c))
+                .collect::<Result<_, _>>()?;
+            Ok(Joints::from_deg_mm(&alpha, &beta))
+        })();
+        rows.push((row, fields, parsed));
+    }
+    let bar = if rows.len() >= 2000 {
+        let b = ProgressBar::new(rows.len() as u64);
+        b.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} configurations ({eta} left)")
+                .expect("template"),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let solver = FkSolver::default();
+    let results: Vec<Result<FkSolution, String>> = rows
+        .par_iter()
+        .map(|(_, _, q)| {
+            let r = match q {
+                Ok(q) => solver.solve(robot, q).map_err(|e| e.to_string()),
+                Err(e) => Err(e.clone()),
+            };
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    let mut w = csv::Writer::from_path(out)
+        .map_err(|e| Failure::input(format!("cannot write {}: {e}", out.display())))?;
+    let mut head = header.clone();
+    for c in [
+        "tip_x_mm",
+        "tip_y_mm",
+        "tip_z_mm",
+        "tangent_x",
+        "tangent_y",
+        "tangent_z",
+        "converged",
+        "error",
+    ] {
+        head.push(c.to_string());
+    }
+    let write_err = |e: csv::Error| Failure::input(format!("cannot write {}: {e}", out.display()));
+    w.write_record(&head).map_err(write_err)?;
+    let mut failed = 0;
+    for ((row, fields, _), res) in rows.iter().zip(&results) {
+        let mut rec: Vec<String> = (0..header.len())
+            .map(|c| fields.get(c).cloned().unwrap_or_default())
+            .collect();
+        match res {
+            Ok(s) => {
+                let (p, t) = (s.tip_m * 1e3, s.tangent());
+                for v in [p.x, p.y, p.z] {
+                    rec.push(format!("{v:.9}"));
+                }
+                for v in [t.x, t.y, t.z] {
+                    rec.push(format!("{v:.12}"));
+                }
+                rec.push("true".into());
+                rec.push(String::new());
+            }
+            Err(e) => {
+                failed += 1;
+                eprintln!("warning: row {row}: {e}");
+                rec.extend(std::iter::repeat_n("nan".to_string(), 6));
+                rec.push("false".into());
+                rec.push(e.clone());
+            }
+        }
+        w.write_record(&rec).map_err(write_err)?;
+    }
+    w.flush()
+        .map_err(|e| Failure::input(format!("cannot write {}: {e}", out.display())))?;
+    eprintln!(
+        "solved {} of {} configurations{}; wrote {}",
+        rows.len() - failed,
+        rows.len(),
+        if failed > 0 {
+            format!(" ({failed} reported above)")
+        } else {
+            String::new()
+        },
+        out.display()
+    );
+    Ok(())
+}

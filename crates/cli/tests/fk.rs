@@ -1,0 +1,175 @@
+//! `ctcr fk`: the JSON contract, backbone output, batch mode and bad input.
+
+use std::process::{Command, Output};
+
+fn ctcr(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ctcr"))
+        .args(args)
+        .output()
+        .expect("run ctcr")
+}
+
+const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
+
+#[test]
+fn json_output_follows_the_contract_and_matches_the_library() {
+    let out = ctcr(&[
+        "fk",
+        "--robot",
+        ROBOT,
+        "--alpha-deg",
+        "30,-40,10",
+        "--beta-mm",
+        "-300,-200,-100",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["converged"], true);
+    let tip: Vec<f64> = v["tip_mm"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let tangent: Vec<f64> = v["tangent"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert_eq!(v["uz0_per_m"].as_array().unwrap().len(), 3);
+    assert!(v["iterations"].is_u64());
+    let robot = ctcr_model::Robot::paper();
+    let q = ctcr_model::Joints::from_deg_mm(&[30.0, -40.0, 10.0], &[-300.0, -200.0, -100.0]);
+    let sol = ctcr_model::FkSolver::default().solve(&robot, &q).unwrap();
+    for k in 0..3 {
+        assert!((tip[k] - sol.tip_m[k] * 1e3).abs() < 1e-9);
+        assert!((tangent[k] - sol.tangent()[k]).abs() < 1e-12);
+    }
+    let norm: f64 = tangent.iter().map(|t| t * t).sum::<f64>().sqrt();
+    assert!((norm - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn backbone_runs_from_the_base_plate_to_the_tip() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bb.csv");
+    let out = ctcr(&[
+        "fk",
+        "--alpha-deg",
+        "10,20,30",
+        "--beta-mm",
+        "-250,-150,-50",
+        "--backbone",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("s_mm,x_mm,y_mm,z_mm"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows[0], vec![0.0, 0.0, 0.0, 0.0]);
+    assert!(rows
+        .windows(2)
+        .all(|w| w[1][0] > w[0][0] && w[1][0] - w[0][0] <= 1.0 + 1e-9));
+    let last = rows.last().unwrap();
+    // Tube 1 ends at β_1 + L_1 = −250 + 505 mm.
+    assert!((last[0] - 255.0).abs() < 1e-9);
+    for k in 0..3 {
+        assert!((last[k + 1] - v["tip_mm"][k].as_f64().unwrap()).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn batch_mode_solves_every_feasible_row_and_reports_the_others() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("configs.csv");
+    let output = dir.path().join("out.csv");
+    std::fs::write(
+        &input,
+        "alpha1_deg,alpha2_deg,alpha3_deg,beta1_mm,beta2_mm,beta3_mm,label\n\
+         30,-40,10,-300,-200,-100,a\n\
+         0,0,0,-300,-100,-200,b\n\
+         1,2,NaN,-300,-200,-100,c\n\
+         10,20,30,-250,-150,-50,d\n",
+    )
+    .unwrap();
+    let out = ctcr(&[
+        "fk",
+        "--configs",
+        input.to_str().unwrap(),
+        "--out",
+        output.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("row 2") && err.contains("row 3"), "{err}");
+    let mut r = csv::Reader::from_path(&output).unwrap();
+    let h = r.headers().unwrap().clone();
+    for c in [
+        "alpha1_deg",
+        "beta3_mm",
+        "label",
+        "tip_x_mm",
+        "tip_y_mm",
+        "tip_z_mm",
+        "tangent_x",
+        "tangent_y",
+        "tangent_z",
+        "converged",
+    ] {
+        assert!(h.iter().any(|x| x == c), "missing {c}");
+    }
+    let rows: Vec<csv::StringRecord> = r.records().map(|x| x.unwrap()).collect();
+    let conv: Vec<&str> = rows
+        .iter()
+        .map(|x| &x[h.iter().position(|c| c == "converged").unwrap()])
+        .collect();
+    assert_eq!(conv, vec!["true", "false", "false", "true"]);
+    let tip_x: f64 = rows[0][h.iter().position(|c| c == "tip_x_mm").unwrap()]
+        .parse()
+        .unwrap();
+    assert!((tip_x - (-1.857726)).abs() < 1e-5);
+}
+
+#[test]
+fn bad_fk_input_exits_2_with_one_error_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[[tube]]\nod_mm = 1.0\nid_mm = 1.2\nstraight_mm = 1\ncurved_mm = 1\nkappa_per_m = 1\nyoungs_gpa = 50\npoisson = 0.3\n").unwrap();
+    for args in [
+        vec![
+            "fk",
+            "--robot",
+            bad.to_str().unwrap(),
+            "--alpha-deg",
+            "0",
+            "--beta-mm",
+            "-1",
+        ],
+        vec!["fk", "--alpha-deg", "0,0", "--beta-mm", "-1,-1"],
+        vec!["fk", "--alpha-deg", "0,0,0", "--beta-mm", "-300,-350,-100"],
+    ] {
+        let out = ctcr(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(
+            err.lines().filter(|l| l.starts_with("error:")).count(),
+            1,
+            "{err}"
+        );
+    }
+}
