@@ -76,7 +76,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
         }
     };
     if let Some(path) = &a.backbone {
-        if !(a.backbone_step_mm > 0.0) {
+        if a.backbone_step_mm.is_nan() || a.backbone_step_mm <= 0.0 {
             return Err(Failure::input(
                 "--backbone-step-mm must be a positive length",
             ));
