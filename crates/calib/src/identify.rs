@@ -128,23 +128,64 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
     })
 }
 
-/// Fits one pass. `alpha` in radians. Bounds on α0 are the pass's angle range.
+/// Fits one pass, `alpha` in radians, α0 bounded to the pass's angle range.
+///
+/// A first fit on all samples gives α0; the pass is then refitted on the
+/// samples within a window symmetric about it. A real tip path is never
+/// exactly the model's, and an even (symmetric) misfit biases α0 only when
+/// the window is asymmetric about the extremum (a sweep not centred on the
+/// home, a signal that never saturates): the symmetric refit removes that.
+///
+/// Returns the final fit and the indices of the samples it used.
 pub fn fit_pass(
     model: &dyn PassModel,
     alpha: &[f64],
     v: &[f64],
+) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
+    let first = fit_window(model, alpha, v, None)?;
+    let all: Vec<usize> = (0..alpha.len()).collect();
+    let a0 = first.x[0];
+    let (amin, amax) = min_max(alpha);
+    let half = (a0 - amin).min(amax - a0);
+    let keep: Vec<usize> = (0..alpha.len())
+        .filter(|&k| (alpha[k] - a0).abs() <= half)
+        .collect();
+    let need = 3 * model.num_params();
+    if keep.len() == alpha.len() || keep.len() < need || !first.termination.converged() {
+        return Ok((first, all));
+    }
+    let a: Vec<f64> = keep.iter().map(|&k| alpha[k]).collect();
+    let w: Vec<f64> = keep.iter().map(|&k| v[k]).collect();
+    Ok((fit_window(model, &a, &w, Some(first.x.as_slice()))?, keep))
+}
+
+fn min_max(x: &[f64]) -> (f64, f64) {
+    x.iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)))
+}
+
+/// One bounded fit; start values from `start` or found from the data.
+fn fit_window(
+    model: &dyn PassModel,
+    alpha: &[f64],
+    v: &[f64],
+    start: Option<&[f64]>,
 ) -> Result<Report, ctcr_lsq::LsqError> {
-    let (amin, amax) = alpha
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
-    let a0 = guess_alpha0(alpha, v).clamp(amin, amax);
-    let mut p0 = start_values(model, alpha, v, a0);
+    let (amin, amax) = min_max(alpha);
+    let mut p0 = match start {
+        Some(p) => p.to_vec(),
+        None => {
+            let a0 = guess_alpha0(alpha, v).clamp(amin, amax);
+            start_values(model, alpha, v, a0)
+        }
+    };
     let (slb, sub) = model.shape_bounds();
     let n = model.num_params();
     let mut lb = DVector::from_element(n, f64::NEG_INFINITY);
     let mut ub = DVector::from_element(n, f64::INFINITY);
     lb[0] = amin;
     ub[0] = amax;
+    p0[0] = p0[0].clamp(amin, amax);
     for k in 1..n {
         lb[k] = slb[k - 1];
         ub[k] = sub[k - 1];
@@ -157,9 +198,12 @@ pub fn fit_pass(
         lb,
         ub,
     };
+    // Relative cost change 1e-10 moves α0 by far less than its standard
+    // error, and stops the crawl along the nearly flat valley of the Hall
+    // model's (gain, gap, radius) when the tip's path is small.
     let solver = TrustRegionReflective {
-        ftol: 1e-12,
-        xtol: 1e-12,
+        ftol: 1e-10,
+        xtol: 1e-10,
         gtol: 1e-10,
         max_nfev: Some(1000),
         ..TrustRegionReflective::default()

@@ -249,7 +249,9 @@ pub fn calibrate(
             .map(|&i| synced.alpha_deg[i].to_radians())
             .collect();
         let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
-        let r = identify::fit_pass(model.as_ref(), &alpha, &vals)?;
+        let (r, used) = identify::fit_pass(model.as_ref(), &alpha, &vals)?;
+        let idx: Vec<usize> = used.iter().map(|&k| idx[k]).collect();
+        let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
         if !r.termination.converged() {
             return Err(CalibError::NotConverged {
                 what: format!("pass {} identification", pass + 1),

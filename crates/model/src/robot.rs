@@ -208,7 +208,9 @@ impl Robot {
             ));
         }
         let b = &q.beta_m;
-        if let Some(i) = (0..n).find(|&i| b[i] > 0.0) {
+        // Flush tubes are legal; allow 1 nm of rounding in the orderings.
+        const TOL: f64 = 1e-9;
+        if let Some(i) = (0..n).find(|&i| b[i] > TOL) {
             return Err(ModelError::Joints(format!(
                 "β_{} = {:.3} mm > 0: a tube's proximal end cannot pass the base plate",
                 i + 1,
@@ -227,7 +229,7 @@ impl Robot {
                 )));
             }
             if i + 1 < n {
-                if b[i] > b[i + 1] {
+                if b[i] > b[i + 1] + TOL {
                     return Err(ModelError::Joints(format!(
                         "β_{} = {:.3} mm > β_{} = {:.3} mm: inner tubes must start behind outer ones (β_{} ≤ β_{})",
                         i + 1,
@@ -239,7 +241,7 @@ impl Robot {
                     )));
                 }
                 let next_end = b[i + 1] + self.tubes[i + 1].length_m();
-                if next_end > end {
+                if next_end > end + TOL {
                     return Err(ModelError::Joints(format!(
                         "tube {} ends {:.3} mm beyond tube {} (β_{} + L_{} ≤ β_{} + L_{} violated)",
                         i + 2,

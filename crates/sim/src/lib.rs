@@ -5,8 +5,10 @@
 //! bench cannot know. The tip's path comes from a [`TipSource`]; the
 //! [`CircleTip`] of the paper's assumption (II-A) is the default.
 
+pub mod bench;
 pub mod motion;
 pub mod noise;
+pub mod readout;
 pub mod recording;
 
 pub use motion::{Backlash, Trapezoid};

@@ -5,12 +5,14 @@ use std::path::Path;
 
 use ctcr_sensors::physics::{EmPhysics, HallPhysics, InductivePhysics};
 use ctcr_sensors::{RingMagnet, SensorKind};
+
+use crate::readout::{Physics, Readout};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::motion::{Backlash, Trapezoid};
-use crate::noise::{gaussian, quantize};
+use crate::noise::quantize;
 use crate::SimError;
 
 /// Where the target is for a given tube angle (rad, 0 = home).
@@ -263,22 +265,23 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
     let period = cfg.sensor_period();
     let phase = rng.gen::<f64>() * period;
     let mut signal = Vec::new();
-    let columns: Vec<&'static str> = match cfg.sensor {
-        SensorKind::Inductive => vec!["value"],
-        SensorKind::Hall => vec!["bx_mT", "by_mT", "bz_mT"],
-        SensorKind::Em => vec!["x_mm", "y_mm", "z_mm"],
+    let physics = match cfg.sensor {
+        SensorKind::Inductive => Physics::Inductive(InductivePhysics {
+            face_m: below,
+            ..InductivePhysics::default()
+        }),
+        SensorKind::Hall => Physics::Hall(HallPhysics {
+            position_m: below,
+            magnet: RingMagnet::default(),
+            background_t: cfg.hall_background_mt.map(|b| b * 1e-3),
+        }),
+        SensorKind::Em => Physics::Em(EmPhysics {
+            reference_origin_m: [0.0, cfg.em_reference_y_mm * 1e-3, 0.0],
+        }),
     };
-    let inductive = InductivePhysics {
-        face_m: below,
-        ..InductivePhysics::default()
-    };
-    let hall = HallPhysics {
-        position_m: below,
-        magnet: RingMagnet::default(),
-        background_t: cfg.hall_background_mt.map(|b| b * 1e-3),
-    };
-    let em = EmPhysics {
-        reference_origin_m: [0.0, cfg.em_reference_y_mm * 1e-3, 0.0],
+    let readout = Readout {
+        physics,
+        noise_sigma: sigma,
     };
     let mut k = 0usize;
     loop {
@@ -292,36 +295,13 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
         k += 1;
         let phi = (tube_at(t_take) - home).to_radians();
         let p = tip.tip_m(phi)?;
-        let row = match cfg.sensor {
-            SensorKind::Inductive => {
-                // 10-bit MCP3008 over 3.3 V after the analog noise.
-                let v = inductive.volts(p) + sigma * gaussian(&mut rng);
-                let code = (v / 3.3 * 1024.0).round().clamp(0.0, 1023.0);
-                vec![code * 3.3 / 1024.0]
-            }
-            SensorKind::Hall => {
-                // TLE493D: 7.7 LSB/mT, ±160 mT.
-                let b = hall.field_t(p);
-                b.iter()
-                    .map(|&c| {
-                        quantize(c * 1e3 + sigma * gaussian(&mut rng), 1.0 / 7.7)
-                            .clamp(-160.0, 160.0)
-                    })
-                    .collect()
-            }
-            SensorKind::Em => {
-                let q = em.position_m(p);
-                q.iter()
-                    .map(|&c| quantize(c * 1e3 + sigma * gaussian(&mut rng), 0.01))
-                    .collect()
-            }
-        };
+        let row = readout.read(p, &mut rng);
         signal.push((origin + stamp, row));
     }
     Ok(Recording {
         joint,
         signal,
-        signal_columns: columns,
+        signal_columns: readout.columns(),
         truth: Truth {
             alpha_true_deg: home,
             sensor: cfg.sensor.to_string(),

@@ -1,0 +1,692 @@
+//! The simulated bench: a world of actuators, tubes and a sensor that
+//! advances only when its [`SimClock`] sleeps, behind the device traits.
+//!
+//! Physics at `physics_period_s` (1 ms by default): every axis follows its
+//! coordinated trapezoidal move; each tube's rotation passes through gear
+//! backlash and is offset by its true home (the manual pre-calibration error,
+//! unknown to the workflow); while the sensor streams, the tip comes from the
+//! Cosserat model, warm-started from the previous physics step. Encoders read
+//! the motors (before the backlash), quantised.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use ctcr_devices::{Actuators, Clock, DeviceError, EncoderSample, Move, Sensor, SensorSample};
+use ctcr_model::{FkSolver, Joints, Robot};
+use ctcr_sensors::physics::{EmPhysics, HallPhysics, InductivePhysics};
+use ctcr_sensors::{RingMagnet, SensorKind};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::motion::{Backlash, Trapezoid};
+use crate::noise::quantize;
+use crate::readout::{Physics, Readout};
+use crate::SimError;
+
+/// Bench settings (`bench.toml`); the defaults are the paper's bench.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct BenchConfig {
+    /// Seed of the true homes, noise and timing.
+    pub seed: u64,
+    /// Sensor kind.
+    pub sensor: SensorKind,
+    /// Spread of the true homes: uniform in ±this (deg).
+    pub home_spread_deg: f64,
+    /// Gear backlash of every rotation axis (deg).
+    pub backlash_deg: f64,
+    /// Rotation speed during S-7 (deg/s).
+    pub rotation_speed_deg_s: f64,
+    /// Rotation acceleration (deg/s²).
+    pub rotation_accel_deg_s2: f64,
+    /// Translation speed (mm/s).
+    pub translation_speed_mm_s: f64,
+    /// Translation acceleration (mm/s²).
+    pub translation_accel_mm_s2: f64,
+    /// Rotation encoder resolution (counts/deg).
+    pub counts_per_deg: f64,
+    /// Translation encoder resolution (counts/mm).
+    pub counts_per_mm: f64,
+    /// Rotation joint limit: |α| ≤ this (deg).
+    pub alpha_limit_deg: f64,
+    /// Encoder stream period (s).
+    pub encoder_period_s: f64,
+    /// Physics period (s).
+    pub physics_period_s: f64,
+    /// Sensor sample period (s); default per kind (4 / 32 / 128 ms).
+    pub sensor_period_s: Option<f64>,
+    /// Sensor latency (s).
+    pub sensor_latency_s: f64,
+    /// Sensor noise σ (V, mT per axis, mm per axis); default per kind.
+    pub sensor_noise: Option<f64>,
+    /// A streaming sensor that delivers nothing for this long times out (s).
+    pub sensor_timeout_s: f64,
+    /// Target gap between target and sensor at home (mm); default per kind.
+    pub gap_mm: Option<f64>,
+    /// EM reference frame offset along y (mm).
+    pub em_reference_y_mm: f64,
+    /// EM field distortion near metal: peak displacement (mm); 0 = none.
+    pub em_distortion_mm: f64,
+    /// Position of the metal part (mm, base frame).
+    pub em_metal_mm: [f64; 3],
+    /// Fault injection: the sensor stops delivering at this bench time (s
+    /// after the start); `None` = never.
+    pub sensor_dropout_at_s: Option<f64>,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            sensor: SensorKind::Inductive,
+            home_spread_deg: 5.0,
+            backlash_deg: 0.5,
+            rotation_speed_deg_s: 16.7,
+            rotation_accel_deg_s2: 200.0,
+            translation_speed_mm_s: 20.0,
+            translation_accel_mm_s2: 100.0,
+            counts_per_deg: 150.0,
+            counts_per_mm: 8960.0,
+            alpha_limit_deg: 180.0,
+            encoder_period_s: 0.002,
+            physics_period_s: 0.001,
+            sensor_period_s: None,
+            sensor_latency_s: 0.01,
+            sensor_noise: None,
+            sensor_timeout_s: 0.5,
+            gap_mm: None,
+            em_reference_y_mm: -30.0,
+            em_distortion_mm: 0.0,
+            em_metal_mm: [0.0, -60.0, 150.0],
+            sensor_dropout_at_s: None,
+        }
+    }
+}
+
+impl BenchConfig {
+    /// Parses `bench.toml` text (missing keys take the paper's defaults).
+    pub fn from_toml_str(text: &str) -> Result<Self, SimError> {
+        let c: Self = toml::from_str(text)
+            .map_err(|e| SimError::Setting(format!("bench file: {}", e.message())))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Checks that every setting is usable.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let positive = [
+            ("rotation_speed_deg_s", self.rotation_speed_deg_s),
+            ("rotation_accel_deg_s2", self.rotation_accel_deg_s2),
+            ("translation_speed_mm_s", self.translation_speed_mm_s),
+            ("translation_accel_mm_s2", self.translation_accel_mm_s2),
+            ("counts_per_deg", self.counts_per_deg),
+            ("counts_per_mm", self.counts_per_mm),
+            ("alpha_limit_deg", self.alpha_limit_deg),
+            ("encoder_period_s", self.encoder_period_s),
+            ("physics_period_s", self.physics_period_s),
+            ("sensor_timeout_s", self.sensor_timeout_s),
+            ("sensor_period_s", self.sensor_period()),
+        ];
+        for (k, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(SimError::Setting(format!(
+                    "bench: {k} must be a positive number"
+                )));
+            }
+        }
+        let non_negative = [
+            ("home_spread_deg", self.home_spread_deg),
+            ("backlash_deg", self.backlash_deg),
+            ("sensor_latency_s", self.sensor_latency_s),
+            ("sensor_noise", self.noise_sigma()),
+            ("em_distortion_mm", self.em_distortion_mm),
+        ];
+        for (k, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(SimError::Setting(format!("bench: {k} must be ≥ 0")));
+            }
+        }
+        if self.physics_period_s > 0.001 + 1e-12 {
+            return Err(SimError::Setting(
+                "bench: physics_period_s must be 1 ms or finer".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Sensor period (s).
+    pub fn sensor_period(&self) -> f64 {
+        self.sensor_period_s.unwrap_or(match self.sensor {
+            SensorKind::Inductive => 0.004,
+            SensorKind::Hall => 0.032,
+            SensorKind::Em => 0.128,
+        })
+    }
+
+    /// Sensor noise σ.
+    pub fn noise_sigma(&self) -> f64 {
+        self.sensor_noise.unwrap_or(match self.sensor {
+            SensorKind::Inductive => 0.002,
+            SensorKind::Hall => 0.05,
+            SensorKind::Em => 0.04,
+        })
+    }
+
+    /// Gap at home the planner aims for (mm).
+    pub fn gap(&self) -> f64 {
+        self.gap_mm.unwrap_or(match self.sensor {
+            SensorKind::Inductive => 0.8,
+            SensorKind::Hall => 3.0,
+            SensorKind::Em => 0.0,
+        })
+    }
+}
+
+/// Where the sensor sits (mm, base frame, axes along the base frame's).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SensorPose {
+    /// Inductive: face centre; Hall: sensing element; EM: reference origin.
+    pub position_mm: [f64; 3],
+}
+
+/// An axis in a coordinated move.
+#[derive(Debug, Clone, Copy)]
+struct AxisMove {
+    from: f64,
+    to: f64,
+}
+
+#[derive(Debug, Clone)]
+struct ActiveMove {
+    t0: f64,
+    profile: Trapezoid,
+    /// Fraction-space profile length (the leading axis' distance).
+    lead: f64,
+    alpha: Vec<Option<AxisMove>>,
+    beta: Vec<Option<AxisMove>>,
+}
+
+/// The simulated world.
+pub struct World {
+    cfg: BenchConfig,
+    robot: Robot,
+    solver: FkSolver,
+    rng: ChaCha8Rng,
+    /// Bench time since start (s) = `step · physics_period_s`; the bench
+    /// clock adds `origin`. An integer step count keeps every clock exact.
+    t: f64,
+    step: u64,
+    /// Motor positions one physics step ago, to read encoders between steps.
+    prev_alpha_deg: Vec<f64>,
+    prev_beta_mm: Vec<f64>,
+    origin: f64,
+    true_home_deg: Vec<f64>,
+    motor_alpha_deg: Vec<f64>,
+    motor_beta_mm: Vec<f64>,
+    backlash: Vec<Backlash>,
+    tube_alpha_deg: Vec<f64>,
+    active: Option<ActiveMove>,
+    /// Encoder stream.
+    stream_period: Option<f64>,
+    next_encoder_t: f64,
+    encoder_buf: Vec<EncoderSample>,
+    /// Sensor stream.
+    readout: Readout,
+    sensor_on: bool,
+    next_sensor_t: f64,
+    sensor_buf: Vec<SensorSample>,
+    last_sensor_stamp: f64,
+    /// Tip history (t, p) for latency interpolation, newest last.
+    tips: Vec<(f64, [f64; 3])>,
+    uz0: Option<Vec<f64>>,
+    /// Configuration of the last solve (a static robot needs no new one).
+    last_q: Option<(Joints, [f64; 3])>,
+    error: Option<String>,
+}
+
+/// Shared handle to the world (the devices and the clock hold clones).
+pub type WorldRef = Rc<RefCell<World>>;
+
+impl World {
+    /// A new bench with the robot at joint zero (all tubes retracted to
+    /// their start pose `beta0_mm`) and the sensor at `pose`.
+    pub fn new(
+        robot: Robot,
+        cfg: BenchConfig,
+        beta0_mm: &[f64],
+        pose: SensorPose,
+    ) -> Result<WorldRef, SimError> {
+        cfg.validate()?;
+        let n = robot.len();
+        if beta0_mm.len() != n {
+            return Err(SimError::Setting(
+                "start pose needs one translation per tube".into(),
+            ));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let true_home_deg: Vec<f64> = (0..n)
+            .map(|_| (rng.gen::<f64>() * 2.0 - 1.0) * cfg.home_spread_deg)
+            .collect();
+        let origin = 1.7e9 + rng.gen::<f64>() * 1e3;
+        let readout = readout_for(&cfg, pose);
+        let world = World {
+            robot,
+            // 5 mm steps: tips within ~3 nm (see ctcr-model's step study),
+            // far below any sensor's resolution, at 2.5× the speed.
+            solver: FkSolver {
+                max_step_m: 5e-3,
+                ..FkSolver::default()
+            },
+            last_q: None,
+            rng,
+            t: 0.0,
+            step: 0,
+            prev_alpha_deg: vec![0.0; n],
+            prev_beta_mm: beta0_mm.to_vec(),
+            origin,
+            motor_alpha_deg: vec![0.0; n],
+            motor_beta_mm: beta0_mm.to_vec(),
+            backlash: (0..n)
+                .map(|_| Backlash::new(cfg.backlash_deg, 0.0))
+                .collect(),
+            tube_alpha_deg: vec![0.0; n],
+            true_home_deg,
+            active: None,
+            stream_period: None,
+            next_encoder_t: 0.0,
+            encoder_buf: Vec::new(),
+            readout,
+            sensor_on: false,
+            next_sensor_t: 0.0,
+            sensor_buf: Vec::new(),
+            last_sensor_stamp: 0.0,
+            tips: Vec::new(),
+            uz0: None,
+            error: None,
+            cfg,
+        };
+        Ok(Rc::new(RefCell::new(world)))
+    }
+
+    /// The true home of each tube (joint reading, deg): what only a
+    /// simulation knows.
+    pub fn true_home_deg(&self) -> &[f64] {
+        &self.true_home_deg
+    }
+
+    /// Moves the sensor (S-1..S-3 done by the operator on a real bench).
+    pub fn place_sensor(&mut self, pose: SensorPose) {
+        self.readout = readout_for(&self.cfg, pose);
+    }
+
+    /// The bench configuration.
+    pub fn config(&self) -> &BenchConfig {
+        &self.cfg
+    }
+
+    fn joints_now(&self) -> Joints {
+        Joints {
+            alpha_rad: self
+                .tube_alpha_deg
+                .iter()
+                .zip(&self.true_home_deg)
+                .map(|(a, h)| (a - h).to_radians())
+                .collect(),
+            beta_m: self.motor_beta_mm.iter().map(|b| b * 1e-3).collect(),
+        }
+    }
+
+    fn step_axes(&mut self, t: f64) {
+        if let Some(m) = &self.active {
+            let f = (m.profile.position(t - m.t0) / m.lead).clamp(0.0, 1.0);
+            for (i, ax) in m.alpha.iter().enumerate() {
+                if let Some(a) = ax {
+                    self.motor_alpha_deg[i] = a.from + f * (a.to - a.from);
+                }
+            }
+            for (i, ax) in m.beta.iter().enumerate() {
+                if let Some(b) = ax {
+                    self.motor_beta_mm[i] = b.from + f * (b.to - b.from);
+                }
+            }
+            if t - m.t0 >= m.profile.duration() {
+                self.active = None;
+            }
+        }
+        for i in 0..self.motor_alpha_deg.len() {
+            self.tube_alpha_deg[i] = self.backlash[i].step(self.motor_alpha_deg[i]);
+        }
+    }
+
+    fn tip_at(&self, t: f64) -> Option<[f64; 3]> {
+        let k = self.tips.partition_point(|(ti, _)| *ti <= t);
+        if k == 0 || k >= self.tips.len() {
+            return self
+                .tips
+                .last()
+                .filter(|_| k >= self.tips.len())
+                .map(|x| x.1);
+        }
+        let ((t0, p0), (t1, p1)) = (self.tips[k - 1], self.tips[k]);
+        let w = (t - t0) / (t1 - t0);
+        Some([
+            p0[0] + w * (p1[0] - p0[0]),
+            p0[1] + w * (p1[1] - p0[1]),
+            p0[2] + w * (p1[2] - p0[2]),
+        ])
+    }
+
+    /// Advances the world to bench time `t_end` (s since start).
+    pub fn advance_to(&mut self, t_end: f64) {
+        let dt = self.cfg.physics_period_s;
+        while (self.step + 1) as f64 * dt <= t_end + 1e-12 {
+            let t = (self.step + 1) as f64 * dt;
+            self.prev_alpha_deg.copy_from_slice(&self.motor_alpha_deg);
+            self.prev_beta_mm.copy_from_slice(&self.motor_beta_mm);
+            self.step_axes(t);
+            if self.sensor_on && self.error.is_none() {
+                let q = self.joints_now();
+                if let Some((q0, p0)) = &self.last_q {
+                    if *q0 == q {
+                        let p = *p0;
+                        self.tips.push((t, p));
+                    }
+                }
+                if self.tips.last().is_none_or(|(tl, _)| *tl != t) {
+                    match self.solver.solve_from(&self.robot, &q, self.uz0.as_deref()) {
+                        Ok(s) => {
+                            self.uz0 = Some(s.uz0_per_m.clone());
+                            let p = [s.tip_m.x, s.tip_m.y, s.tip_m.z];
+                            self.tips.push((t, p));
+                            self.last_q = Some((q, p));
+                        }
+                        Err(e) => {
+                            self.error = Some(format!(
+                                "the simulated robot has no equilibrium at t = {t:.3} s: {e}"
+                            ))
+                        }
+                    }
+                }
+                // Keep one second of tip history for the sensor's latency.
+                if self.tips.len() > 4096 {
+                    let cut = self.tips.len() - 2048;
+                    self.tips.drain(..cut);
+                }
+                let period = self.cfg.sensor_period();
+                while self.next_sensor_t <= t {
+                    let t_take = self.next_sensor_t;
+                    let jitter = (self.rng.gen::<f64>() - 0.5) * 0.1 * period;
+                    self.next_sensor_t += period + jitter;
+                    let dropped = self.cfg.sensor_dropout_at_s.is_some_and(|d| t_take >= d);
+                    if dropped {
+                        continue;
+                    }
+                    if let Some(p) = self.tip_at(t_take) {
+                        let p = distort(&self.cfg, p);
+                        let values = self.readout.read(p, &mut self.rng);
+                        let stamp = t_take + self.cfg.sensor_latency_s;
+                        self.last_sensor_stamp = stamp;
+                        self.sensor_buf.push(SensorSample {
+                            time_s: self.origin + stamp,
+                            values,
+                        });
+                    }
+                }
+            }
+            if let Some(period) = self.stream_period {
+                while self.next_encoder_t <= t + 1e-12 {
+                    // The encoder reads the motors at its own sample time,
+                    // between the last two physics steps.
+                    let w = ((self.next_encoder_t - (t - dt)) / dt).clamp(0.0, 1.0);
+                    let s = self.encoder_sample(self.next_encoder_t, w);
+                    self.encoder_buf.push(s);
+                    self.next_encoder_t += period;
+                }
+            }
+            self.t = t;
+            self.step += 1;
+        }
+    }
+
+    /// Encoder reading at bench time `t`, a fraction `w` of the way from the
+    /// previous physics step to the current one.
+    fn encoder_sample(&self, t: f64, w: f64) -> EncoderSample {
+        let mix = |prev: &[f64], now: &[f64], q: f64| -> Vec<f64> {
+            prev.iter()
+                .zip(now)
+                .map(|(a, b)| quantize(a + w * (b - a), q))
+                .collect()
+        };
+        EncoderSample {
+            time_s: self.origin + t,
+            alpha_deg: mix(
+                &self.prev_alpha_deg,
+                &self.motor_alpha_deg,
+                1.0 / self.cfg.counts_per_deg,
+            ),
+            beta_mm: mix(
+                &self.prev_beta_mm,
+                &self.motor_beta_mm,
+                1.0 / self.cfg.counts_per_mm,
+            ),
+        }
+    }
+}
+
+fn readout_for(cfg: &BenchConfig, pose: SensorPose) -> Readout {
+    let p = pose.position_mm.map(|v| v * 1e-3);
+    let physics = match cfg.sensor {
+        SensorKind::Inductive => Physics::Inductive(InductivePhysics {
+            face_m: p,
+            ..InductivePhysics::default()
+        }),
+        SensorKind::Hall => Physics::Hall(HallPhysics {
+            position_m: p,
+            magnet: RingMagnet::default(),
+            background_t: [0.0; 3],
+        }),
+        SensorKind::Em => Physics::Em(EmPhysics {
+            reference_origin_m: [0.0, cfg.em_reference_y_mm * 1e-3, 0.0],
+        }),
+    };
+    Readout {
+        physics,
+        noise_sigma: cfg.noise_sigma(),
+    }
+}
+
+/// EM field distortion: displacement away from a metal part, decaying with
+/// distance (Gaussian, 30 mm scale).
+fn distort(cfg: &BenchConfig, p: [f64; 3]) -> [f64; 3] {
+    if cfg.sensor != SensorKind::Em || cfg.em_distortion_mm == 0.0 {
+        return p;
+    }
+    let m = cfg.em_metal_mm.map(|v| v * 1e-3);
+    let d = [p[0] - m[0], p[1] - m[1], p[2] - m[2]];
+    let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
+    let s = cfg.em_distortion_mm * 1e-3 * (-(r * r) / (2.0 * 0.03f64.powi(2))).exp() / r;
+    [p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]]
+}
+
+/// The bench clock: sleeping advances the world.
+pub struct SimClock(pub WorldRef);
+
+impl Clock for SimClock {
+    fn now_s(&self) -> f64 {
+        let w = self.0.borrow();
+        w.origin + w.t
+    }
+    fn sleep_s(&self, dt_s: f64) {
+        let mut w = self.0.borrow_mut();
+        let t = w.t + dt_s.max(0.0);
+        w.advance_to(t);
+    }
+}
+
+/// The simulated actuation unit.
+pub struct SimActuators(pub WorldRef);
+
+impl Actuators for SimActuators {
+    fn tubes(&self) -> usize {
+        self.0.borrow().robot.len()
+    }
+
+    fn start_move(&mut self, m: &Move) -> Result<(), DeviceError> {
+        let mut w = self.0.borrow_mut();
+        let n = w.robot.len();
+        let limit = w.cfg.alpha_limit_deg;
+        for a in m.alpha_deg.iter().flatten() {
+            if a.abs() > limit + 1e-9 {
+                return Err(DeviceError::Limit(format!(
+                    "rotation target {a:.3}° is outside ±{limit}°"
+                )));
+            }
+        }
+        let axes = |targets: &[Option<f64>], now: &[f64]| -> Vec<Option<AxisMove>> {
+            (0..n)
+                .map(|i| {
+                    targets
+                        .get(i)
+                        .copied()
+                        .flatten()
+                        .map(|to| AxisMove { from: now[i], to })
+                })
+                .collect()
+        };
+        let alpha = axes(&m.alpha_deg, &w.motor_alpha_deg);
+        let beta = axes(&m.beta_mm, &w.motor_beta_mm);
+        // The slowest axis (distance / speed) leads; the others scale to it.
+        let lead_rot = alpha
+            .iter()
+            .flatten()
+            .map(|a| (a.to - a.from).abs())
+            .fold(0.0, f64::max);
+        let lead_tr = beta
+            .iter()
+            .flatten()
+            .map(|b| (b.to - b.from).abs())
+            .fold(0.0, f64::max);
+        let (t_rot, t_tr) = (
+            lead_rot / m.rotation_speed_deg_s.max(1e-9),
+            lead_tr / m.translation_speed_mm_s.max(1e-9),
+        );
+        let (lead, v, a) = if t_rot >= t_tr {
+            (
+                lead_rot,
+                m.rotation_speed_deg_s,
+                w.cfg.rotation_accel_deg_s2,
+            )
+        } else {
+            (
+                lead_tr,
+                m.translation_speed_mm_s,
+                w.cfg.translation_accel_mm_s2,
+            )
+        };
+        if lead <= 0.0 {
+            return Ok(());
+        }
+        if v.is_nan() || v <= 0.0 {
+            return Err(DeviceError::Refused {
+                device: "simulated actuators".into(),
+                command: "move".into(),
+                reason: "speed must be positive".into(),
+            });
+        }
+        let t0 = w.t;
+        w.active = Some(ActiveMove {
+            t0,
+            profile: Trapezoid::new(0.0, lead, v, a),
+            lead,
+            alpha,
+            beta,
+        });
+        Ok(())
+    }
+
+    fn is_moving(&mut self) -> Result<bool, DeviceError> {
+        Ok(self.0.borrow().active.is_some())
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        self.0.borrow_mut().active = None;
+        Ok(())
+    }
+
+    fn read(&mut self) -> Result<EncoderSample, DeviceError> {
+        let w = self.0.borrow();
+        Ok(w.encoder_sample(w.t, 1.0))
+    }
+
+    fn start_stream(&mut self, period_s: f64) -> Result<(), DeviceError> {
+        let mut w = self.0.borrow_mut();
+        w.stream_period = Some(period_s);
+        w.next_encoder_t = w.t;
+        w.encoder_buf.clear();
+        Ok(())
+    }
+
+    fn drain_stream(&mut self) -> Result<Vec<EncoderSample>, DeviceError> {
+        Ok(std::mem::take(&mut self.0.borrow_mut().encoder_buf))
+    }
+
+    fn stop_stream(&mut self) -> Result<(), DeviceError> {
+        self.0.borrow_mut().stream_period = None;
+        Ok(())
+    }
+}
+
+/// The simulated sensor.
+pub struct SimSensor(pub WorldRef);
+
+impl Sensor for SimSensor {
+    fn kind(&self) -> SensorKind {
+        self.0.borrow().readout.kind()
+    }
+
+    fn columns(&self) -> Vec<&'static str> {
+        self.0.borrow().readout.columns()
+    }
+
+    fn start(&mut self) -> Result<(), DeviceError> {
+        let mut w = self.0.borrow_mut();
+        w.sensor_on = true;
+        let phase = w.rng.gen::<f64>() * w.cfg.sensor_period();
+        w.next_sensor_t = w.t + phase;
+        w.last_sensor_stamp = w.t;
+        w.sensor_buf.clear();
+        w.tips.clear();
+        Ok(())
+    }
+
+    fn drain(&mut self) -> Result<Vec<SensorSample>, DeviceError> {
+        let mut w = self.0.borrow_mut();
+        if let Some(e) = w.error.take() {
+            return Err(DeviceError::Other {
+                device: "simulated robot".into(),
+                detail: e,
+            });
+        }
+        let waited = w.t - w.last_sensor_stamp;
+        if w.sensor_on && waited > w.cfg.sensor_timeout_s {
+            return Err(DeviceError::Timeout {
+                device: format!("{} sensor", w.cfg.sensor),
+                what: "samples".into(),
+                waited_s: waited,
+            });
+        }
+        // A sample taken at t arrives `latency` later: deliver only those
+        // whose stamp has passed on the bench clock.
+        let now = w.origin + w.t;
+        let ready = w.sensor_buf.partition_point(|s| s.time_s <= now);
+        Ok(w.sensor_buf.drain(..ready).collect())
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        let mut w = self.0.borrow_mut();
+        w.sensor_on = false;
+        w.tips.clear();
+        Ok(())
+    }
+}

@@ -1,0 +1,504 @@
+//! The automated calibration workflow of the paper's Fig. 4 over the device
+//! traits only: S-4 take the current zero as the preliminary home, S-5
+//! retract every tube, then per tube S-6 extend it (calibrated inner tubes
+//! at their home, flush with it; outer tubes retracted), S-7 sweep from
+//! α_start to α_end and back while recording both streams, S-8..S-10 through
+//! `ctcr-calib`, S-11 move it to α_c, S-12 the next tube.
+//!
+//! Raw streams are written to the session folder before they are processed,
+//! and processing reads them back from disk, so `ctcr calibrate --session`
+//! reproduces the result exactly and a failed fit loses nothing.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use ctcr_calib::{CalibError, Settings};
+use ctcr_devices::{Actuators, Clock, DeviceError, Move, Sensor};
+use ctcr_model::{ModelError, Robot};
+use ctcr_sensors::SensorKind;
+use serde::{Deserialize, Serialize};
+
+pub mod plan;
+pub mod session;
+pub mod simulated;
+
+pub use plan::{plan, JointLimits, Plan, PlanSettings, TubePlan};
+pub use session::{reprocess, SessionInfo, SessionResult, TubeResult};
+
+/// Errors of the workflow.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkflowError {
+    #[error("plan: {0}")]
+    Plan(String),
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    #[error("model: {0}")]
+    Model(#[from] ModelError),
+    #[error("tube {tube}: {source}")]
+    Calibration { tube: usize, source: CalibError },
+    #[error("cannot write {path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+    #[error("session {path}: {detail}")]
+    Session { path: PathBuf, detail: String },
+    #[error(
+        "stopped by the user (Ctrl-C); motion halted, the recorded data is in the session folder"
+    )]
+    Interrupted,
+}
+
+/// Timing of the S-7 motion.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MotionSettings {
+    /// Rotation speed during S-7 (deg/s).
+    pub rotation_speed_deg_s: f64,
+    /// Speed of positioning moves (deg/s).
+    pub positioning_speed_deg_s: f64,
+    /// Translation speed (mm/s).
+    pub translation_speed_mm_s: f64,
+    /// Rest before, between and after the passes (s).
+    pub rest_s: f64,
+    /// Encoder stream period (s).
+    pub encoder_period_s: f64,
+    /// Polling interval while waiting (s).
+    pub poll_s: f64,
+}
+
+impl Default for MotionSettings {
+    fn default() -> Self {
+        Self {
+            rotation_speed_deg_s: 16.7,
+            positioning_speed_deg_s: 30.0,
+            translation_speed_mm_s: 20.0,
+            rest_s: 1.0,
+            encoder_period_s: 0.002,
+            poll_s: 0.02,
+        }
+    }
+}
+
+/// What the operator (or the simulated bench) does between steps.
+pub trait Operator {
+    /// S-1..S-3: put the sensor at `pose` before tube `tube` is calibrated.
+    fn place_sensor(&mut self, tube: usize, pose: &plan::TubePlan) -> Result<(), WorkflowError>;
+}
+
+/// How the other tubes were brought to their homes before a recording:
+/// backlash leaves each b/2 behind its last direction of motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Approach {
+    /// Round 1: inner tubes at their round-1 homes, outer tubes at zero.
+    Preliminary,
+    /// Round 2, others approached from below.
+    FromBelow,
+    /// Round 2, others approached from above.
+    FromAbove,
+}
+
+impl Approach {
+    /// Sub-folder of `tubeN` holding the recording ("" = `tubeN` itself).
+    pub fn folder(self) -> &'static str {
+        match self {
+            Approach::Preliminary => "round1",
+            Approach::FromBelow => "",
+            Approach::FromAbove => "from-above",
+        }
+    }
+}
+
+/// A step as it starts, for live progress lines.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// S-4/S-5.
+    Retract,
+    /// S-1..S-3 for a tube.
+    PlaceSensor { tube: usize },
+    /// S-6.
+    Extend { tube: usize, approach: Approach },
+    /// S-7, pass 1 or 2.
+    Sweep {
+        tube: usize,
+        pass: usize,
+        approach: Approach,
+    },
+    /// S-8..S-10.
+    Process { tube: usize, approach: Approach },
+    /// S-11 with the result.
+    Home {
+        tube: usize,
+        alpha_c_deg: f64,
+        std_err_deg: f64,
+    },
+}
+
+/// The devices of a bench.
+pub struct Bench<'a> {
+    /// The actuation unit.
+    pub actuators: &'a mut dyn Actuators,
+    /// The calibration sensor.
+    pub sensor: &'a mut dyn Sensor,
+    /// The bench clock.
+    pub clock: &'a dyn Clock,
+    /// The operator.
+    pub operator: &'a mut dyn Operator,
+}
+
+/// Runs S-4..S-12 for every tube and writes the session folder `dir`.
+///
+/// On any failure the motion is stopped, everything recorded so far is on
+/// disk, and `result.json` records the tubes done and the error.
+pub fn run(
+    robot: &Robot,
+    the_plan: &Plan,
+    limits: &JointLimits,
+    motion: &MotionSettings,
+    bench: &mut Bench<'_>,
+    dir: &Path,
+    info: &SessionInfo,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Step),
+) -> Result<SessionResult, WorkflowError> {
+    the_plan.check(robot, limits)?;
+    if bench.sensor.kind() != the_plan.sensor {
+        return Err(WorkflowError::Plan(format!(
+            "the plan is for a {} sensor, the bench has a {} sensor",
+            the_plan.sensor,
+            bench.sensor.kind()
+        )));
+    }
+    session::write_info(dir, info)?;
+    let mut result = SessionResult::new(the_plan.sensor);
+    let outcome = run_tubes(
+        robot,
+        the_plan,
+        limits,
+        motion,
+        bench,
+        dir,
+        stop,
+        progress,
+        &mut result,
+    );
+    if let Err(e) = &outcome {
+        // Halt everything; the data is already on disk.
+        let _ = bench.actuators.stop();
+        let _ = bench.actuators.stop_stream();
+        let _ = bench.sensor.stop();
+        result.error = Some(e.to_string());
+    }
+    session::write_result(dir, &result)?;
+    outcome.map(|_| result)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_tubes(
+    robot: &Robot,
+    the_plan: &Plan,
+    limits: &JointLimits,
+    motion: &MotionSettings,
+    bench: &mut Bench<'_>,
+    dir: &Path,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Step),
+    result: &mut SessionResult,
+) -> Result<(), WorkflowError> {
+    let n = robot.len();
+    // S-4: the current zero is the preliminary home; S-5: retract all tubes.
+    progress(&Step::Retract);
+    let mut alpha_cmd = vec![0.0; n];
+    move_and_wait(
+        bench,
+        motion,
+        limits,
+        &alpha_cmd,
+        &the_plan.retract_beta_mm,
+        stop,
+    )?;
+    let settings = Settings::new(the_plan.sensor);
+    // Round 1 (the paper's procedure); with several tubes, round 2 repeats it
+    // with every other tube at its round-1 home, approached from below and
+    // from above so that their backlash offsets cancel in the mean.
+    let mut homes: Vec<Option<f64>> = vec![None; n];
+    let rounds: &[&[Approach]] = if n > 1 {
+        &[
+            &[Approach::Preliminary],
+            &[Approach::FromBelow, Approach::FromAbove],
+        ]
+    } else {
+        &[&[Approach::FromBelow]]
+    };
+    let mut round1: Vec<Option<session::RecordingResult>> = vec![None; n];
+    for approaches in rounds {
+        for tp in &the_plan.tubes {
+            let i = tp.tube - 1;
+            progress(&Step::PlaceSensor { tube: tp.tube });
+            bench.operator.place_sensor(tp.tube, tp)?;
+            let mut recs = Vec::new();
+            for &approach in approaches.iter() {
+                progress(&Step::Extend {
+                    tube: tp.tube,
+                    approach,
+                });
+                // The other tubes to their homes (zero if not yet calibrated),
+                // tube i to its sweep start, all tubes to the S-6 pose.
+                let side = match approach {
+                    Approach::FromAbove => 1.0,
+                    _ => -1.0,
+                };
+                let mut pre = alpha_cmd.clone();
+                for k in (0..n).filter(|&k| k != i) {
+                    alpha_cmd[k] = homes[k].unwrap_or(0.0);
+                    pre[k] = alpha_cmd[k] + side * APPROACH_OVERSHOOT_DEG;
+                }
+                alpha_cmd[i] = tp.alpha_start_deg;
+                pre[i] = tp.alpha_start_deg;
+                move_and_wait(bench, motion, limits, &pre, &tp.beta_mm, stop)?;
+                move_and_wait(bench, motion, limits, &alpha_cmd, &tp.beta_mm, stop)?;
+                let tube_dir = dir.join(format!("tube{}", tp.tube)).join(approach.folder());
+                record_sweep(
+                    bench,
+                    motion,
+                    limits,
+                    &mut alpha_cmd,
+                    tp,
+                    stop,
+                    progress,
+                    approach,
+                    &tube_dir,
+                )?;
+                progress(&Step::Process {
+                    tube: tp.tube,
+                    approach,
+                });
+                recs.push(session::process_recording(
+                    &tube_dir,
+                    tp.tube,
+                    approach.folder(),
+                    &settings,
+                )?);
+            }
+            let combined = session::combine(tp.tube, &recs, round1[i].clone());
+            if approaches[0] == Approach::Preliminary {
+                round1[i] = recs.pop();
+                homes[i] = Some(combined.alpha_c_deg);
+                alpha_cmd[i] = combined.alpha_c_deg;
+                continue;
+            }
+            let (ac, se) = (combined.alpha_c_deg, combined.alpha_c_std_err_deg);
+            // S-11: tube i to its home; S-12: next tube.
+            if ac < tp.alpha_start_deg || ac > tp.alpha_end_deg {
+                return Err(WorkflowError::Plan(format!(
+                    "tube {}: the calibrated home {ac:.3}° lies outside the planned sweep; not moving there",
+                    tp.tube
+                )));
+            }
+            homes[i] = Some(ac);
+            alpha_cmd[i] = ac;
+            move_and_wait(bench, motion, limits, &alpha_cmd, &tp.beta_mm, stop)?;
+            result.tubes.push(combined);
+            progress(&Step::Home {
+                tube: tp.tube,
+                alpha_c_deg: ac,
+                std_err_deg: se,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Other tubes overshoot their home by this much before settling on it, so
+/// that their backlash is taken up from a known side.
+const APPROACH_OVERSHOOT_DEG: f64 = 3.0;
+
+/// S-7 for one tube: record both streams over rest / sweep / rest / sweep
+/// back / rest, and write them to `tube_dir` (also when recording fails).
+#[allow(clippy::too_many_arguments)]
+fn record_sweep(
+    bench: &mut Bench<'_>,
+    motion: &MotionSettings,
+    limits: &JointLimits,
+    alpha_cmd: &mut [f64],
+    tp: &plan::TubePlan,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Step),
+    approach: Approach,
+    tube_dir: &Path,
+) -> Result<(), WorkflowError> {
+    let i = tp.tube - 1;
+    let mut rec = Recorder::new(i, bench.sensor.columns());
+    bench.actuators.start_stream(motion.encoder_period_s)?;
+    bench.sensor.start()?;
+    let recorded = (|| -> Result<(), WorkflowError> {
+        rest(bench, motion, stop, &mut rec)?;
+        for (pass, target) in [(1, tp.alpha_end_deg), (2, tp.alpha_start_deg)] {
+            progress(&Step::Sweep {
+                tube: tp.tube,
+                pass,
+                approach,
+            });
+            alpha_cmd[i] = target;
+            sweep(bench, motion, limits, alpha_cmd, tp, stop, &mut rec)?;
+            rest(bench, motion, stop, &mut rec)?;
+        }
+        Ok(())
+    })();
+    let _ = bench.sensor.stop();
+    let _ = bench.actuators.stop_stream();
+    rec.write(tube_dir)?;
+    recorded
+}
+
+/// Both streams of one S-7 motion.
+struct Recorder {
+    tube: usize,
+    columns: Vec<&'static str>,
+    joint: Vec<(f64, f64)>,
+    signal: Vec<(f64, Vec<f64>)>,
+}
+
+impl Recorder {
+    fn new(tube: usize, columns: Vec<&'static str>) -> Self {
+        Self {
+            tube,
+            columns,
+            joint: Vec::new(),
+            signal: Vec::new(),
+        }
+    }
+
+    fn drain(&mut self, bench: &mut Bench<'_>) -> Result<(), WorkflowError> {
+        for s in bench.actuators.drain_stream()? {
+            self.joint.push((s.time_s, s.alpha_deg[self.tube]));
+        }
+        for s in bench.sensor.drain()? {
+            self.signal.push((s.time_s, s.values));
+        }
+        Ok(())
+    }
+
+    fn write(&self, dir: &Path) -> Result<(), WorkflowError> {
+        let io = |e: std::io::Error| WorkflowError::Io {
+            path: dir.to_path_buf(),
+            detail: e.to_string(),
+        };
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let mut j = String::from("time_s,alpha_deg\n");
+        for (t, a) in &self.joint {
+            j.push_str(&format!("{t:.6},{a:.6}\n"));
+        }
+        std::fs::write(dir.join("joint.csv"), j).map_err(io)?;
+        let mut s = String::from("time_s");
+        for c in &self.columns {
+            s.push(',');
+            s.push_str(c);
+        }
+        s.push('\n');
+        for (t, v) in &self.signal {
+            s.push_str(&format!("{t:.6}"));
+            for x in v {
+                s.push_str(&format!(",{x:.6}"));
+            }
+            s.push('\n');
+        }
+        std::fs::write(dir.join("signal.csv"), s).map_err(io)
+    }
+}
+
+fn check_stop(bench: &mut Bench<'_>, stop: &AtomicBool) -> Result<(), WorkflowError> {
+    if stop.load(Ordering::SeqCst) {
+        bench.actuators.stop()?;
+        return Err(WorkflowError::Interrupted);
+    }
+    Ok(())
+}
+
+fn rest(
+    bench: &mut Bench<'_>,
+    motion: &MotionSettings,
+    stop: &AtomicBool,
+    rec: &mut Recorder,
+) -> Result<(), WorkflowError> {
+    let steps = (motion.rest_s / motion.poll_s).ceil() as usize;
+    for _ in 0..steps {
+        check_stop(bench, stop)?;
+        bench.clock.sleep_s(motion.poll_s);
+        rec.drain(bench)?;
+    }
+    Ok(())
+}
+
+fn sweep(
+    bench: &mut Bench<'_>,
+    motion: &MotionSettings,
+    limits: &JointLimits,
+    alpha: &[f64],
+    tp: &plan::TubePlan,
+    stop: &AtomicBool,
+    rec: &mut Recorder,
+) -> Result<(), WorkflowError> {
+    let i = tp.tube - 1;
+    if alpha[i] < tp.alpha_start_deg - 1e-9 || alpha[i] > tp.alpha_end_deg + 1e-9 {
+        return Err(WorkflowError::Plan(format!(
+            "tube {}: refusing a rotation outside the planned sweep",
+            tp.tube
+        )));
+    }
+    let m = Move {
+        alpha_deg: alpha.iter().map(|&a| Some(a)).collect(),
+        beta_mm: vec![None; alpha.len()],
+        rotation_speed_deg_s: motion.rotation_speed_deg_s,
+        translation_speed_mm_s: motion.translation_speed_mm_s,
+    };
+    move_and_wait_inner(bench, motion, limits, &m, stop, Some(rec))
+}
+
+fn move_and_wait(
+    bench: &mut Bench<'_>,
+    motion: &MotionSettings,
+    limits: &JointLimits,
+    alpha: &[f64],
+    beta: &[f64],
+    stop: &AtomicBool,
+) -> Result<(), WorkflowError> {
+    let m = Move {
+        alpha_deg: alpha.iter().map(|&a| Some(a)).collect(),
+        beta_mm: beta.iter().map(|&b| Some(b)).collect(),
+        rotation_speed_deg_s: motion.positioning_speed_deg_s,
+        translation_speed_mm_s: motion.translation_speed_mm_s,
+    };
+    move_and_wait_inner(bench, motion, limits, &m, stop, None)
+}
+
+fn move_and_wait_inner(
+    bench: &mut Bench<'_>,
+    motion: &MotionSettings,
+    limits: &JointLimits,
+    m: &Move,
+    stop: &AtomicBool,
+    mut rec: Option<&mut Recorder>,
+) -> Result<(), WorkflowError> {
+    if let Some(a) = m
+        .alpha_deg
+        .iter()
+        .flatten()
+        .find(|a| !a.is_finite() || a.abs() > limits.alpha_limit_deg)
+    {
+        return Err(WorkflowError::Device(DeviceError::Limit(format!(
+            "refusing to command α = {a:.3}° beyond ±{}°",
+            limits.alpha_limit_deg
+        ))));
+    }
+    bench.actuators.start_move(m)?;
+    while bench.actuators.is_moving()? {
+        check_stop(bench, stop)?;
+        bench.clock.sleep_s(motion.poll_s);
+        if let Some(r) = rec.as_deref_mut() {
+            r.drain(bench)?;
+        }
+    }
+    Ok(())
+}
+
+/// Settings of the embedded default run: the paper's robot and bench.
+pub fn default_sensor() -> SensorKind {
+    SensorKind::Inductive
+}
