@@ -142,21 +142,35 @@ pub struct Bench<'a> {
     pub operator: &'a mut dyn Operator,
 }
 
-/// Runs S-4..S-12 for every tube and writes the session folder `dir`.
+/// What to run: the robot, the plan, the limits and motion settings, and
+/// where and how to record the session.
+pub struct RunSpec<'a> {
+    /// The robot.
+    pub robot: &'a Robot,
+    /// The plan (checked against the limits before anything moves).
+    pub plan: &'a Plan,
+    /// Joint limits.
+    pub limits: &'a JointLimits,
+    /// Motion settings.
+    pub motion: &'a MotionSettings,
+    /// Session folder.
+    pub dir: &'a Path,
+    /// What `session.toml` records.
+    pub info: &'a SessionInfo,
+}
+
+/// Runs S-4..S-12 for every tube and writes the session folder.
 ///
 /// On any failure the motion is stopped, everything recorded so far is on
-/// disk, and `result.json` records the tubes done and the error.
+/// disk, and `result.json` records the tubes done and the error. `stop`
+/// (set by Ctrl-C) halts the motion at the next poll.
 pub fn run(
-    robot: &Robot,
-    the_plan: &Plan,
-    limits: &JointLimits,
-    motion: &MotionSettings,
+    spec: &RunSpec<'_>,
     bench: &mut Bench<'_>,
-    dir: &Path,
-    info: &SessionInfo,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Step),
 ) -> Result<SessionResult, WorkflowError> {
+    let (robot, the_plan, limits, motion, dir, info) = (spec.robot, spec.plan, spec.limits, spec.motion, spec.dir, spec.info);
     the_plan.check(robot, limits)?;
     if bench.sensor.kind() != the_plan.sensor {
         return Err(WorkflowError::Plan(format!(

@@ -11,7 +11,7 @@ use ctcr_sim::bench::{
 
 use crate::plan::{plan, JointLimits, Plan, PlanSettings, TubePlan};
 use crate::session::{SessionInfo, SessionResult, SimulationInfo};
-use crate::{run, Bench, MotionSettings, Operator, Step, WorkflowError};
+use crate::{run, Bench, MotionSettings, Operator, RunSpec, Step, WorkflowError};
 
 /// Planner settings for a simulated bench.
 pub fn plan_settings(cfg: &BenchConfig) -> PlanSettings {
