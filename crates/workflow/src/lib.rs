@@ -170,7 +170,14 @@ pub fn run(
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Step),
 ) -> Result<SessionResult, WorkflowError> {
-    let (robot, the_plan, limits, motion, dir, info) = (spec.robot, spec.plan, spec.limits, spec.motion, spec.dir, spec.info);
+    let (robot, the_plan, limits, motion, dir, info) = (
+        spec.robot,
+        spec.plan,
+        spec.limits,
+        spec.motion,
+        spec.dir,
+        spec.info,
+    );
     the_plan.check(robot, limits)?;
     if bench.sensor.kind() != the_plan.sensor {
         return Err(WorkflowError::Plan(format!(

@@ -98,17 +98,15 @@ pub fn run_simulated(
         clock: &clock,
         operator: &mut operator,
     };
-    let mut result = run(
+    let spec = RunSpec {
         robot,
-        &the_plan,
-        &limits(cfg),
-        &motion,
-        &mut bench,
+        plan: &the_plan,
+        limits: &limits(cfg),
+        motion: &motion,
         dir,
-        &info,
-        stop,
-        progress,
-    )?;
+        info: &info,
+    };
+    let mut result = run(&spec, &mut bench, stop, progress)?;
     if let Some(sim) = &info.simulation {
         result.attach_truth(sim);
     }
