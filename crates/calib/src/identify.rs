@@ -201,11 +201,15 @@ fn fit_window(
     // Relative cost change 1e-10 moves α0 by far less than its standard
     // error, and stops the crawl along the nearly flat valley of the Hall
     // model's (gain, gap, radius) when the tip's path is small.
+    // The Hall model's gain, gap and radius trade off along a nearly flat
+    // valley when the tip's path is small compared with the gap (an outer
+    // tube): TRF crawls along it for a few thousand evaluations while α0 is
+    // long settled. The budget allows that (≈50 ms for a 200-sample pass).
     let solver = TrustRegionReflective {
         ftol: 1e-10,
         xtol: 1e-10,
         gtol: 1e-10,
-        max_nfev: Some(1000),
+        max_nfev: Some(5000),
         ..TrustRegionReflective::default()
     };
     solver.minimize(&problem, DVector::from_vec(p0))

@@ -123,8 +123,9 @@ impl PassModel for HallModel {
     }
     fn shape_grid(&self) -> Vec<Vec<f64>> {
         let mut grid = Vec::new();
-        for e in [1e-3, 2e-3, 4e-3, 8e-3, 16e-3] {
-            for r in [5e-3, 10e-3, 20e-3, 40e-3] {
+        // Tip paths from a few mm (an outer tube) to tens of mm (tube 1).
+        for e in [1e-3, 2e-3, 3e-3, 5e-3, 8e-3, 16e-3] {
+            for r in [2e-3, 4e-3, 8e-3, 15e-3, 30e-3, 60e-3] {
                 grid.push(vec![e, r]);
             }
         }

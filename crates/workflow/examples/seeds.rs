@@ -39,10 +39,17 @@ fn main() {
             r.tubes
                 .iter()
                 .map(|t| (t.alpha_c_deg, t.alpha_c_std_err_deg, t.error_deg.unwrap()))
+                .chain(std::iter::once((r.rounds as f64, 0.0, 0.0)))
                 .collect()
         })
         .collect();
-    println!("{kind}: {n} seeds in {:.1} s", t.elapsed().as_secs_f64());
+    let rounds: Vec<f64> = runs.iter().map(|r| r[robot.len()].0).collect();
+    println!(
+        "{kind}: {n} seeds in {:.1} s; rounds: mean {:.2}, max {}",
+        t.elapsed().as_secs_f64(),
+        rounds.iter().sum::<f64>() / n as f64,
+        rounds.iter().cloned().fold(0.0, f64::max)
+    );
     println!("tube | mean error (bias) | RMS error | spread σ of α_c − truth | mean std err | RMS(err/std err)");
     for i in 0..robot.len() {
         let e: Vec<f64> = runs.iter().map(|r| r[i].2).collect();

@@ -88,22 +88,28 @@ pub trait Operator {
 pub enum Approach {
     /// Round 1: inner tubes at their round-1 homes, outer tubes at zero.
     Preliminary,
-    /// Round 2, others approached from below.
+    /// Later rounds, others approached from below.
     FromBelow,
-    /// Round 2, others approached from above.
+    /// Later rounds, others approached from above.
     FromAbove,
 }
 
 impl Approach {
-    /// Sub-folder of `tubeN` holding the recording ("" = `tubeN` itself).
+    /// Sub-folder of a round's folder holding the recording.
     pub fn folder(self) -> &'static str {
         match self {
-            Approach::Preliminary => "round1",
-            Approach::FromBelow => "",
+            Approach::Preliminary | Approach::FromBelow => "",
             Approach::FromAbove => "from-above",
         }
     }
 }
+
+/// At most this many rounds (see [`run`]).
+pub const MAX_ROUNDS: usize = 5;
+
+/// Rounds end when no home changes by more than this many standard
+/// deviations of the difference between consecutive rounds.
+pub const CONVERGED_SIGMA: f64 = 3.0;
 
 /// A step as it starts, for live progress lines.
 #[derive(Debug, Clone, PartialEq)]
@@ -113,20 +119,37 @@ pub enum Step {
     /// S-1..S-3 for a tube.
     PlaceSensor { tube: usize },
     /// S-6.
-    Extend { tube: usize, approach: Approach },
+    Extend {
+        round: usize,
+        tube: usize,
+        approach: Approach,
+    },
     /// S-7, pass 1 or 2.
     Sweep {
+        round: usize,
         tube: usize,
         pass: usize,
         approach: Approach,
     },
     /// S-8..S-10.
-    Process { tube: usize, approach: Approach },
+    Process {
+        round: usize,
+        tube: usize,
+        approach: Approach,
+    },
     /// S-11 with the result.
     Home {
+        round: usize,
         tube: usize,
         alpha_c_deg: f64,
         std_err_deg: f64,
+    },
+    /// A round ended; `largest_change_sigma` is the largest change of a home
+    /// since the previous round, in its standard errors.
+    RoundDone {
+        round: usize,
+        largest_change_sigma: f64,
+        converged: bool,
     },
 }
 
@@ -235,35 +258,43 @@ fn run_tubes(
         stop,
     )?;
     let settings = Settings::new(the_plan.sensor);
-    // Round 1 (the paper's procedure); with several tubes, round 2 repeats it
-    // with every other tube at its round-1 home, approached from below and
-    // from above so that their backlash offsets cancel in the mean.
+    // Round 1 is the paper's procedure: each tube with the inner ones at their
+    // new homes and the outer ones at the preliminary zero. The tubes couple
+    // (the outer tubes' curved parts are always exposed), so later rounds
+    // repeat it with every other tube at its latest home, approached from
+    // below and from above so that their backlash offsets cancel in the
+    // mean, until no home moves by more than CONVERGED_SIGMA from one round
+    // to the next.
     let mut homes: Vec<Option<f64>> = vec![None; n];
-    let rounds: &[&[Approach]] = if n > 1 {
-        &[
-            &[Approach::Preliminary],
-            &[Approach::FromBelow, Approach::FromAbove],
-        ]
-    } else {
-        &[&[Approach::FromBelow]]
-    };
-    let mut round1: Vec<Option<session::RecordingResult>> = vec![None; n];
-    for approaches in rounds {
+    let mut previous: Vec<Option<TubeResult>> = vec![None; n];
+    let mut earlier: Vec<Vec<session::RecordingResult>> = vec![Vec::new(); n];
+    let last_round = if n > 1 { MAX_ROUNDS } else { 1 };
+    for round in 1..=last_round {
+        let approaches: &[Approach] = if round == 1 && n > 1 {
+            &[Approach::Preliminary]
+        } else if n > 1 {
+            &[Approach::FromBelow, Approach::FromAbove]
+        } else {
+            &[Approach::FromBelow]
+        };
+        let mut this_round: Vec<TubeResult> = Vec::with_capacity(n);
         for tp in &the_plan.tubes {
             let i = tp.tube - 1;
             progress(&Step::PlaceSensor { tube: tp.tube });
             bench.operator.place_sensor(tp.tube, tp)?;
             let mut recs = Vec::new();
-            for &approach in approaches.iter() {
+            for &approach in approaches {
                 progress(&Step::Extend {
+                    round,
                     tube: tp.tube,
                     approach,
                 });
                 // The other tubes to their homes (zero if not yet calibrated),
                 // tube i to its sweep start, all tubes to the S-6 pose.
-                let side = match approach {
-                    Approach::FromAbove => 1.0,
-                    _ => -1.0,
+                let side = if approach == Approach::FromAbove {
+                    1.0
+                } else {
+                    -1.0
                 };
                 let mut pre = alpha_cmd.clone();
                 for k in (0..n).filter(|&k| k != i) {
@@ -274,7 +305,7 @@ fn run_tubes(
                 pre[i] = tp.alpha_start_deg;
                 move_and_wait(bench, motion, limits, &pre, &tp.beta_mm, stop)?;
                 move_and_wait(bench, motion, limits, &alpha_cmd, &tp.beta_mm, stop)?;
-                let tube_dir = dir.join(format!("tube{}", tp.tube)).join(approach.folder());
+                let rec_dir = session::round_dir(dir, tp.tube, round, n).join(approach.folder());
                 record_sweep(
                     bench,
                     motion,
@@ -283,27 +314,25 @@ fn run_tubes(
                     tp,
                     stop,
                     progress,
+                    round,
                     approach,
-                    &tube_dir,
+                    &rec_dir,
                 )?;
                 progress(&Step::Process {
+                    round,
                     tube: tp.tube,
                     approach,
                 });
+                let folder = rec_dir
+                    .strip_prefix(dir.join(format!("tube{}", tp.tube)))
+                    .unwrap_or(&rec_dir)
+                    .display()
+                    .to_string();
                 recs.push(session::process_recording(
-                    &tube_dir,
-                    tp.tube,
-                    approach.folder(),
-                    &settings,
+                    &rec_dir, tp.tube, &folder, &settings,
                 )?);
             }
-            let combined = session::combine(tp.tube, &recs, round1[i].clone());
-            if approaches[0] == Approach::Preliminary {
-                round1[i] = recs.pop();
-                homes[i] = Some(combined.alpha_c_deg);
-                alpha_cmd[i] = combined.alpha_c_deg;
-                continue;
-            }
+            let combined = session::combine(tp.tube, &recs, Vec::new());
             let (ac, se) = (combined.alpha_c_deg, combined.alpha_c_std_err_deg);
             // S-11: tube i to its home; S-12: next tube.
             if ac < tp.alpha_start_deg || ac > tp.alpha_end_deg {
@@ -315,12 +344,55 @@ fn run_tubes(
             homes[i] = Some(ac);
             alpha_cmd[i] = ac;
             move_and_wait(bench, motion, limits, &alpha_cmd, &tp.beta_mm, stop)?;
-            result.tubes.push(combined);
             progress(&Step::Home {
+                round,
                 tube: tp.tube,
                 alpha_c_deg: ac,
                 std_err_deg: se,
             });
+            this_round.push(combined);
+        }
+        // The change of each home since the previous round, in standard
+        // deviations of the difference of two independent estimates.
+        let change = this_round
+            .iter()
+            .zip(&previous)
+            .map(|(t, p)| match p {
+                Some(p) => {
+                    let sd = (t.alpha_c_std_err_deg.powi(2) + p.alpha_c_std_err_deg.powi(2)).sqrt();
+                    (t.alpha_c_deg - p.alpha_c_deg).abs() / sd.max(1e-12)
+                }
+                None => f64::INFINITY,
+            })
+            .fold(0.0, f64::max);
+        // Round 1 has no predecessor (change = ∞).
+        let converged = n == 1 || round == last_round || change <= CONVERGED_SIGMA;
+        progress(&Step::RoundDone {
+            round,
+            largest_change_sigma: change,
+            converged,
+        });
+        if converged {
+            for mut t in this_round {
+                let i = t.tube - 1;
+                session::promote_round(dir, t.tube, round, n)?;
+                for r in &mut t.recordings {
+                    r.folder = r
+                        .folder
+                        .replace(&format!("round{round}"), "")
+                        .trim_start_matches('/')
+                        .to_string();
+                }
+                t.earlier_rounds = std::mem::take(&mut earlier[i]);
+                result.tubes.push(t);
+            }
+            result.rounds = round;
+            return Ok(());
+        }
+        for t in this_round {
+            let i = t.tube - 1;
+            earlier[i].extend(t.recordings.iter().cloned());
+            previous[i] = Some(t);
         }
     }
     Ok(())
@@ -341,6 +413,7 @@ fn record_sweep(
     tp: &plan::TubePlan,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Step),
+    round: usize,
     approach: Approach,
     tube_dir: &Path,
 ) -> Result<(), WorkflowError> {
@@ -352,6 +425,7 @@ fn record_sweep(
         rest(bench, motion, stop, &mut rec)?;
         for (pass, target) in [(1, tp.alpha_end_deg), (2, tp.alpha_start_deg)] {
             progress(&Step::Sweep {
+                round,
                 tube: tp.tube,
                 pass,
                 approach,

@@ -90,9 +90,10 @@ pub struct TubeResult {
     pub segments_s: [f64; 4],
     /// The final recordings (others approached from below, from above).
     pub recordings: Vec<RecordingResult>,
-    /// The round-1 recording (others not yet at their homes), if any.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub round1: Option<RecordingResult>,
+    /// Recordings of the earlier rounds (other tubes not yet at their final
+    /// homes), for inspection; they do not enter α_c.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub earlier_rounds: Vec<RecordingResult>,
     /// True home (simulation only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub true_home_deg: Option<f64>,
@@ -106,7 +107,7 @@ pub struct TubeResult {
 pub fn combine(
     tube: usize,
     recs: &[RecordingResult],
-    round1: Option<RecordingResult>,
+    earlier_rounds: Vec<RecordingResult>,
 ) -> TubeResult {
     let k = recs.len().max(1) as f64;
     let mean = |f: &dyn Fn(&RecordingResult) -> f64| recs.iter().map(f).sum::<f64>() / k;
@@ -123,7 +124,7 @@ pub fn combine(
         alpha_cr_deg: mean(&|r| r.alpha_cr_deg),
         segments_s: recs.first().map(|r| r.segments_s).unwrap_or([0.0; 4]),
         recordings: recs.to_vec(),
-        round1,
+        earlier_rounds,
         true_home_deg: None,
         error_deg: None,
     }
@@ -137,6 +138,9 @@ pub struct SessionResult {
     /// Seed of the simulated bench (simulation only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
+    /// Rounds run (the last one's recordings define the homes).
+    #[serde(default)]
+    pub rounds: usize,
     /// Per tube, in calibration order.
     pub tubes: Vec<TubeResult>,
     /// Why the session ended early, if it did.
@@ -150,6 +154,7 @@ impl SessionResult {
         Self {
             sensor,
             seed: None,
+            rounds: 0,
             tubes: Vec::new(),
             error: None,
         }
@@ -231,13 +236,51 @@ pub fn process_recording(
     })
 }
 
+/// Folder of tube `tube`'s recording in round `round` (a one-tube robot has
+/// a single round, recorded in `tubeN` itself).
+pub fn round_dir(dir: &Path, tube: usize, round: usize, tubes: usize) -> PathBuf {
+    let td = dir.join(format!("tube{tube}"));
+    if tubes == 1 {
+        td
+    } else {
+        td.join(format!("round{round}"))
+    }
+}
+
+/// Copies the converged round's recordings to `tubeN/` and
+/// `tubeN/from-above/`, the files the session contract names.
+pub fn promote_round(
+    dir: &Path,
+    tube: usize,
+    round: usize,
+    tubes: usize,
+) -> Result<(), WorkflowError> {
+    if tubes == 1 {
+        return Ok(());
+    }
+    let td = dir.join(format!("tube{tube}"));
+    let src = round_dir(dir, tube, round, tubes);
+    for sub in ["", "from-above"] {
+        let (from, to) = (src.join(sub), td.join(sub));
+        if !has_recording(&from) {
+            continue;
+        }
+        std::fs::create_dir_all(&to).map_err(|e| io_err(&to, e))?;
+        for f in ["joint.csv", "signal.csv"] {
+            std::fs::copy(from.join(f), to.join(f)).map_err(|e| io_err(&to.join(f), e))?;
+        }
+    }
+    Ok(())
+}
+
 fn has_recording(dir: &Path) -> bool {
     dir.join("joint.csv").exists() && dir.join("signal.csv").exists()
 }
 
 /// Reprocesses a session folder from its raw data, with the settings
-/// recorded in `session.toml`: for every `tubeN`, its primary recording and
-/// `from-above/` (combined as the workflow does) and `round1/`.
+/// recorded in `session.toml`: for every `tubeN`, its recording and
+/// `from-above/` (combined as the workflow does), and the earlier rounds in
+/// `roundK/` for inspection.
 pub fn reprocess(dir: &Path) -> Result<SessionResult, WorkflowError> {
     let info = read_info(dir)?;
     let settings = info.settings();
@@ -257,17 +300,34 @@ pub fn reprocess(dir: &Path) -> Result<SessionResult, WorkflowError> {
                 &settings,
             )?);
         }
-        let round1 = if has_recording(&td.join("round1")) {
-            Some(process_recording(
-                &td.join("round1"),
-                tube,
-                "round1",
-                &settings,
-            )?)
-        } else {
-            None
-        };
-        result.tubes.push(combine(tube, &recs, round1));
+        let mut earlier = Vec::new();
+        let mut rounds = 1;
+        for k in 1..=crate::MAX_ROUNDS {
+            let rd = td.join(format!("round{k}"));
+            if !has_recording(&rd) {
+                break;
+            }
+            rounds = k;
+            // The last round is the one promoted to tubeN itself.
+            if has_recording(&td.join(format!("round{}", k + 1))) {
+                earlier.push(process_recording(
+                    &rd,
+                    tube,
+                    &format!("round{k}"),
+                    &settings,
+                )?);
+                if has_recording(&rd.join("from-above")) {
+                    earlier.push(process_recording(
+                        &rd.join("from-above"),
+                        tube,
+                        &format!("round{k}/from-above"),
+                        &settings,
+                    )?);
+                }
+            }
+        }
+        result.rounds = result.rounds.max(rounds);
+        result.tubes.push(combine(tube, &recs, earlier));
         tube += 1;
     }
     if result.tubes.is_empty() {
