@@ -8,15 +8,18 @@ use crate::Failure;
 
 #[derive(clap::Args)]
 pub struct Args {
+    /// Reprocess a session folder written by `ctcr run` (instead of --signal/--joint).
+    #[arg(long, conflicts_with_all = ["signal", "joint", "sensor", "plot"])]
+    session: Option<PathBuf>,
     /// Sensor kind: inductive, hall or em.
-    #[arg(long)]
-    sensor: SensorKind,
+    #[arg(long, required_unless_present = "session")]
+    sensor: Option<SensorKind>,
     /// Sensor recording (CSV; columns per sensor kind).
-    #[arg(long)]
-    signal: PathBuf,
+    #[arg(long, required_unless_present = "session")]
+    signal: Option<PathBuf>,
     /// Joint recording (CSV: time_s,alpha_deg).
-    #[arg(long)]
-    joint: PathBuf,
+    #[arg(long, required_unless_present = "session")]
+    joint: Option<PathBuf>,
     /// Write the result as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -47,6 +50,16 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
+    if let Some(dir) = &a.session {
+        return reprocess(dir, a.json.as_deref());
+    }
+    let (Some(sensor), Some(signal_path), Some(joint_path)) =
+        (a.sensor, a.signal.clone(), a.joint.clone())
+    else {
+        return Err(Failure::input(
+            "give --sensor, --signal and --joint, or --session DIR",
+        ));
+    };
     let magnet = RingMagnet::from_mm(a.magnet_od_mm, a.magnet_id_mm, a.magnet_height_mm, 1.0);
     if !(a.magnet_od_mm > a.magnet_id_mm && a.magnet_id_mm >= 0.0 && a.magnet_height_mm > 0.0) {
         return Err(Failure::input(
@@ -58,12 +71,12 @@ pub fn run(a: Args) -> Result<(), Failure> {
         _ => [0.0; 3],
     };
     let settings = Settings {
-        sensor: a.sensor,
+        sensor,
         signal_delay_s: a.signal_delay_s,
         magnet,
     };
-    let joint = io::read_joint(&a.joint)?;
-    let signal = io::read_signal_with(&a.signal, a.sensor, background)?;
+    let joint = io::read_joint(&joint_path)?;
+    let signal = io::read_signal_with(&signal_path, sensor, background)?;
     for w in joint.warnings.iter().chain(&signal.warnings) {
         eprintln!("warning: {w}");
     }
@@ -110,6 +123,35 @@ fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize) {
         "  lag per direction (backlash + latency): {:.4} deg",
         cal.half_hysteresis_deg
     );
+}
+
+/// Reprocesses a session folder and prints/writes its `tubes` structure.
+fn reprocess(dir: &std::path::Path, json: Option<&std::path::Path>) -> Result<(), Failure> {
+    let result = ctcr_workflow::reprocess(dir).map_err(|e| match e {
+        ctcr_workflow::WorkflowError::Calibration { .. } => Failure::failed(e),
+        other => Failure::input(other),
+    })?;
+    println!(
+        "{} session {} ({} rounds)",
+        result.sensor,
+        dir.display(),
+        result.rounds
+    );
+    for t in &result.tubes {
+        println!(
+            "  tube {}: alpha_c = {:+.5} deg ± {:.5} deg{}",
+            t.tube,
+            t.alpha_c_deg,
+            t.alpha_c_std_err_deg,
+            t.error_deg
+                .map(|e| format!(" (error vs simulated truth {e:+.5} deg)"))
+                .unwrap_or_default()
+        );
+    }
+    if let Some(path) = json {
+        write_json(path, &result)?;
+    }
+    Ok(())
 }
 
 /// Writes the calibration as JSON (contract keys at the top level).

@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod calibrate;
 mod failure;
 mod fk;
+mod run;
 mod simulate;
 
 pub use failure::Failure;
@@ -34,6 +35,10 @@ enum Command {
     SimulateRecording(simulate::Args),
     /// Forward kinematics (Cosserat model with torsion): one configuration or a batch.
     Fk(fk::Args),
+    /// The whole calibration workflow S-1..S-12; default: the paper's robot on the simulated bench.
+    Run(run::RunArgs),
+    /// Print the sensor placement, S-6 poses and S-7 sweeps planned for a robot and sensor.
+    Plan(run::PlanArgs),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +47,8 @@ fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(a),
         Command::SimulateRecording(a) => simulate::run(a),
         Command::Fk(a) => fk::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Plan(a) => run::plan_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

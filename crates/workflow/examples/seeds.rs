@@ -40,6 +40,15 @@ fn main() {
                 .iter()
                 .map(|t| (t.alpha_c_deg, t.alpha_c_std_err_deg, t.error_deg.unwrap()))
                 .chain(std::iter::once((r.rounds as f64, 0.0, 0.0)))
+                // Round 1 alone is the paper's procedure.
+                .chain(r.tubes.iter().map(|t| {
+                    let r1 = t
+                        .earlier_rounds
+                        .first()
+                        .map(|x| x.alpha_c_deg)
+                        .unwrap_or(t.alpha_c_deg);
+                    (r1 - t.true_home_deg.unwrap(), 0.0, 0.0)
+                }))
                 .collect()
         })
         .collect();
@@ -50,7 +59,7 @@ fn main() {
         rounds.iter().sum::<f64>() / n as f64,
         rounds.iter().cloned().fold(0.0, f64::max)
     );
-    println!("tube | mean error (bias) | RMS error | spread σ of α_c − truth | mean std err | RMS(err/std err)");
+    println!("tube | mean error (bias) | RMS error | spread σ of α_c − truth | mean std err | RMS(err/std err) | round 1 only (the paper's procedure): mean error | RMS error");
     for i in 0..robot.len() {
         let e: Vec<f64> = runs.iter().map(|r| r[i].2).collect();
         let m = e.len() as f64;
@@ -59,10 +68,10 @@ fn main() {
         let sd = (e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1.0)).sqrt();
         let se = runs.iter().map(|r| r[i].1).sum::<f64>() / m;
         let z = (runs.iter().map(|r| (r[i].2 / r[i].1).powi(2)).sum::<f64>() / m).sqrt();
-        println!(
-            "{} | {mean:+.5}° | {rms:.5}° | {sd:.5}° | {se:.5}° | {z:.2}",
-            i + 1
-        );
+        let r1: Vec<f64> = runs.iter().map(|r| r[robot.len() + 1 + i].0).collect();
+        let r1_mean = r1.iter().sum::<f64>() / m;
+        let r1_rms = (r1.iter().map(|x| x * x).sum::<f64>() / m).sqrt();
+        println!("{} | {mean:+.5}° | {rms:.5}° | {sd:.5}° | {se:.5}° | {z:.2} | {r1_mean:+.5}° | {r1_rms:.5}°", i + 1);
     }
 }
 
