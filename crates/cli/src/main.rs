@@ -13,6 +13,7 @@ mod failure;
 mod fk;
 mod run;
 mod simulate;
+mod stats;
 
 pub use failure::Failure;
 
@@ -39,6 +40,10 @@ enum Command {
     Run(run::RunArgs),
     /// Print the sensor placement, S-6 poses and S-7 sweeps planned for a robot and sensor.
     Plan(run::PlanArgs),
+    /// Reproducibility statistics (σ, χ² interval, F-test) of measured calibration series.
+    Stats(stats::StatsArgs),
+    /// The paper's reproducibility experiment on the simulated bench, with accuracy against truth.
+    Repro(stats::ReproArgs),
 }
 
 fn main() -> ExitCode {
@@ -49,6 +54,8 @@ fn main() -> ExitCode {
         Command::Fk(a) => fk::run(a),
         Command::Run(a) => run::run(a),
         Command::Plan(a) => run::plan_cmd(a),
+        Command::Stats(a) => stats::stats(a),
+        Command::Repro(a) => stats::repro(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -147,3 +147,175 @@ pub fn calibration_figure(
     root.present().map_err(|e| err(path, e))?;
     Ok(())
 }
+
+/// Series colours, in order.
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Like the paper's Fig. 8: σ of each series per tube on a log scale with
+/// its confidence interval as whiskers.
+pub fn reproducibility_figure(
+    stats: &[ctcr_calib::stats::SeriesStats],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let mut series: Vec<&str> = Vec::new();
+    let mut tubes: Vec<usize> = Vec::new();
+    for s in stats {
+        if !series.contains(&s.series.as_str()) {
+            series.push(&s.series);
+        }
+        if !tubes.contains(&s.tube) {
+            tubes.push(s.tube);
+        }
+    }
+    let lo = stats
+        .iter()
+        .map(|s| s.ci_low_deg)
+        .filter(|v| *v > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let hi = stats.iter().map(|s| s.ci_high_deg).fold(0.0, f64::max);
+    let (lo, hi) = if lo.is_finite() && hi > 0.0 {
+        (lo / 2.0, hi * 2.0)
+    } else {
+        (1e-4, 1.0)
+    };
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Reproducibility σ per tube (whiskers: confidence interval)",
+            ("sans-serif", 18),
+        )
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.5..(tubes.len() as f64 + 0.5), (lo..hi).log_scale())
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("tube")
+        .y_desc("σ (deg)")
+        .x_labels(tubes.len())
+        .x_label_formatter(&|x| format!("{}", x.round() as i64))
+        .draw()
+        .map_err(|e| err(path, e))?;
+    let w = 0.6 / series.len().max(1) as f64;
+    for (k, name) in series.iter().enumerate() {
+        let c = PALETTE[k % PALETTE.len()];
+        let pts: Vec<(f64, &ctcr_calib::stats::SeriesStats)> = stats
+            .iter()
+            .filter(|s| s.series == *name)
+            .filter_map(|s| {
+                tubes
+                    .iter()
+                    .position(|t| *t == s.tube)
+                    .map(|ti| (ti as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), s))
+            })
+            .collect();
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|(x, s)| Circle::new((*x, s.sigma_deg.max(lo)), 5, c.filled())),
+            )
+            .map_err(|e| err(path, e))?
+            .label(name.to_string())
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+        for (x, s) in &pts {
+            chart
+                .draw_series(LineSeries::new(
+                    vec![(*x, s.ci_low_deg.max(lo)), (*x, s.ci_high_deg.max(lo))],
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(|e| err(path, e))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}
+
+/// Like the paper's Fig. 9: F-test p-values of each pair of series per tube
+/// on a log scale, with the 5 % significance line.
+pub fn pvalue_figure(ps: &[ctcr_calib::stats::PValues], path: &Path) -> Result<(), PlotError> {
+    let mut pairs: Vec<String> = Vec::new();
+    let mut pts: Vec<(usize, usize, f64)> = Vec::new(); // (tube index, pair index, p)
+    for (ti, m) in ps.iter().enumerate() {
+        for a in 0..m.series.len() {
+            for b in a + 1..m.series.len() {
+                let name = format!("{}-{}", m.series[a], m.series[b]);
+                let k = pairs.iter().position(|p| *p == name).unwrap_or_else(|| {
+                    pairs.push(name.clone());
+                    pairs.len() - 1
+                });
+                pts.push((ti, k, m.p[a][b]));
+            }
+        }
+    }
+    let lo = pts
+        .iter()
+        .map(|p| p.2)
+        .filter(|p| *p > 0.0)
+        .fold(1e-3, f64::min)
+        / 3.0;
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "F-test p-values (H0: equal variances); dashed: 5 %",
+            ("sans-serif", 18),
+        )
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(
+            0.5..(ps.len() as f64 + 0.5),
+            (lo.max(1e-300)..1.5).log_scale(),
+        )
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("tube")
+        .y_desc("p")
+        .x_labels(ps.len())
+        .x_label_formatter(&|x| format!("{}", x.round() as i64))
+        .draw()
+        .map_err(|e| err(path, e))?;
+    let w = 0.6 / pairs.len().max(1) as f64;
+    for (k, name) in pairs.iter().enumerate() {
+        let c = PALETTE[k % PALETTE.len()];
+        chart
+            .draw_series(pts.iter().filter(|p| p.1 == k).map(|p| {
+                Circle::new(
+                    (p.0 as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), p.2.max(lo)),
+                    5,
+                    c.filled(),
+                )
+            }))
+            .map_err(|e| err(path, e))?
+            .label(name.clone())
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, c.filled()));
+    }
+    chart
+        .draw_series(LineSeries::new(
+            vec![(0.5, 0.05), (ps.len() as f64 + 0.5, 0.05)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(|e| err(path, e))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| err(path, e))?;
+    root.present().map_err(|e| err(path, e))
+}

@@ -28,8 +28,11 @@ use crate::SimError;
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct BenchConfig {
-    /// Seed of the true homes, noise and timing.
+    /// Seed of noise and timing (and of the true homes unless `home_seed` is set).
     pub seed: u64,
+    /// Seed of the true homes alone: the manual pre-calibration, shared by
+    /// repeated runs of one series (paper III-B).
+    pub home_seed: Option<u64>,
     /// Sensor kind.
     pub sensor: SensorKind,
     /// Spread of the true homes: uniform in ±this (deg).
@@ -79,6 +82,7 @@ impl Default for BenchConfig {
     fn default() -> Self {
         Self {
             seed: 1,
+            home_seed: None,
             sensor: SensorKind::Inductive,
             home_spread_deg: 5.0,
             backlash_deg: 0.5,
@@ -265,8 +269,17 @@ impl World {
             ));
         }
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        // The true homes come from their own seed when one is given, so that
+        // repeated runs share one manual pre-calibration.
+        let mut home_rng = cfg.home_seed.map(ChaCha8Rng::seed_from_u64);
         let true_home_deg: Vec<f64> = (0..n)
-            .map(|_| (rng.gen::<f64>() * 2.0 - 1.0) * cfg.home_spread_deg)
+            .map(|_| {
+                let u: f64 = match home_rng.as_mut() {
+                    Some(h) => h.gen(),
+                    None => rng.gen(),
+                };
+                (u * 2.0 - 1.0) * cfg.home_spread_deg
+            })
             .collect();
         let origin = 1.7e9 + rng.gen::<f64>() * 1e3;
         let readout = readout_for(&cfg, pose);
