@@ -5,7 +5,7 @@
 use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor};
 
 /// Errors of the statistics.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum StatsError {
     /// Fewer than two values: σ with N − 1 is undefined.
     #[error("a series needs at least 2 values for a standard deviation, it has {0}")]
@@ -184,6 +184,21 @@ pub struct PValues {
     pub p: Vec<Vec<f64>>,
 }
 
+/// σ per series and tube, and per tube the p-value matrix.
+pub type Summary = (Vec<SeriesStats>, Vec<PValues>);
+
+/// A series that cannot be summarised, and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("series '{series}', tube {tube}: {error}")]
+pub struct SeriesError {
+    /// Series name.
+    pub series: String,
+    /// Tube number.
+    pub tube: usize,
+    /// What is wrong with it.
+    pub error: StatsError,
+}
+
 /// Summarises (series, tube, α_c) rows: σ with its CI per series and tube,
 /// and per tube the matrix of F-test p-values. Series and tubes keep the
 /// order in which they first appear.
@@ -191,7 +206,12 @@ pub fn summarize(
     rows: &[(String, usize, f64)],
     level: f64,
     alt: Alternative,
-) -> Result<(Vec<SeriesStats>, Vec<PValues>), (String, usize, StatsError)> {
+) -> Result<Summary, SeriesError> {
+    let fail = |series: &str, tube: usize, error: StatsError| SeriesError {
+        series: series.to_string(),
+        tube,
+        error,
+    };
     let mut series: Vec<String> = Vec::new();
     let mut tubes: Vec<usize> = Vec::new();
     for (s, t, _) in rows {
@@ -215,8 +235,8 @@ pub fn summarize(
             if v.is_empty() {
                 continue;
             }
-            let sigma = std_dev(&v).map_err(|e| (s.clone(), t, e))?;
-            let (lo, hi) = sigma_interval(sigma, v.len(), level).map_err(|e| (s.clone(), t, e))?;
+            let sigma = std_dev(&v).map_err(|e| fail(s, t, e))?;
+            let (lo, hi) = sigma_interval(sigma, v.len(), level).map_err(|e| fail(s, t, e))?;
             out.push(SeriesStats {
                 series: s.clone(),
                 tube: t,
@@ -240,7 +260,7 @@ pub fn summarize(
             for b in 0..present.len() {
                 if a != b {
                     p[a][b] = f_test(&values(&present[a], t), &values(&present[b], t), alt)
-                        .map_err(|e| (present[a].clone(), t, e))?
+                        .map_err(|e| fail(&present[a], t, e))?
                         .p;
                 }
             }

@@ -95,16 +95,17 @@ pub fn run(a: Args) -> Result<(), Failure> {
 }
 
 fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize) {
-    println!(
+    crate::outln!(
         "{} recording: {n_signal} signal and {n_joint} joint samples",
         cal.sensor
     );
-    println!(
+    crate::outln!(
         "  home  alpha_c  = {:.5} deg  ± {:.5} deg (1 sigma)",
-        cal.alpha_c_deg, cal.alpha_c_std_err_deg
+        cal.alpha_c_deg,
+        cal.alpha_c_std_err_deg
     );
     for (k, p) in cal.passes.iter().enumerate() {
-        println!(
+        crate::outln!(
             "  pass {}  alpha_c{} = {:.5} deg  ± {:.5}  ({} samples, {:.3}..{:.3} s, residual RMS {:.4} {}, {} iterations, {})",
             k + 1,
             if k == 0 { 'l' } else { 'r' },
@@ -119,7 +120,7 @@ fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize) {
             p.fit.termination
         );
     }
-    println!(
+    crate::outln!(
         "  lag per direction (backlash + latency): {:.4} deg",
         cal.half_hysteresis_deg
     );
@@ -131,14 +132,14 @@ fn reprocess(dir: &std::path::Path, json: Option<&std::path::Path>) -> Result<()
         ctcr_workflow::WorkflowError::Calibration { .. } => Failure::failed(e),
         other => Failure::input(other),
     })?;
-    println!(
+    crate::outln!(
         "{} session {} ({} rounds)",
         result.sensor,
         dir.display(),
         result.rounds
     );
     for t in &result.tubes {
-        println!(
+        crate::outln!(
             "  tube {}: alpha_c = {:+.5} deg ± {:.5} deg{}",
             t.tube,
             t.alpha_c_deg,

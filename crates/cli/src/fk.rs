@@ -70,7 +70,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
         Ok(s) => s,
         Err(e) => {
             if a.json && matches!(e, ModelError::NotConverged { .. } | ModelError::Singular) {
-                println!("{}", json!({"converged": false, "error": e.to_string()}));
+                crate::outln!("{}", json!({"converged": false, "error": e.to_string()}));
             }
             return Err(model_failure(e));
         }
@@ -99,15 +99,15 @@ pub fn run(a: Args) -> Result<(), Failure> {
             .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))?;
     }
     if a.json {
-        println!(
+        crate::outln!(
             "{}",
             serde_json::to_string_pretty(&solution_json(&sol)).expect("json")
         );
     } else {
         let (p, t) = (sol.tip_m * 1e3, sol.tangent());
-        println!("tip      [{:.6}, {:.6}, {:.6}] mm", p.x, p.y, p.z);
-        println!("tangent  [{:.8}, {:.8}, {:.8}]", t.x, t.y, t.z);
-        println!(
+        crate::outln!("tip      [{:.6}, {:.6}, {:.6}] mm", p.x, p.y, p.z);
+        crate::outln!("tangent  [{:.8}, {:.8}, {:.8}]", t.x, t.y, t.z);
+        crate::outln!(
             "u_z(0)   {:?} 1/m ({} Newton iterations, residual {:.1e} 1/m, stability σ_min {:.3})",
             sol.uz0_per_m
                 .iter()

@@ -166,7 +166,7 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         // A second Ctrl-C while stopping is left to the default handler.
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
-    println!(
+    crate::outln!(
         "ctcr run: robot '{}' ({} tubes), {} sensor, simulated bench (seed {}), session {}",
         robot.name,
         robot.len(),
@@ -176,7 +176,7 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
     );
     let the_plan = plan(&robot, &plan_settings(&cfg)).map_err(Failure::failed)?;
     for note in &the_plan.notes {
-        println!("note: {note}");
+        crate::outln!("note: {note}");
     }
     let started = std::time::Instant::now();
     let result = run_simulated(
@@ -189,14 +189,14 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         &stop,
         &mut |s| {
             if let Some(line) = describe(s) {
-                println!("{line}");
+                crate::outln!("{line}");
             }
         },
     );
     match result {
         Ok(r) => {
             print_table(&r);
-            println!(
+            crate::outln!(
                 "session written to {} in {:.1} s (result.json, session.toml, tubeN/joint.csv, tubeN/signal.csv)",
                 dir.display(),
                 started.elapsed().as_secs_f64()
@@ -211,8 +211,8 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
 }
 
 fn print_table(r: &SessionResult) {
-    println!();
-    println!("tube  alpha_c (deg)   std err (deg)   true home (deg)   error (deg)");
+    crate::outln!();
+    crate::outln!("tube  alpha_c (deg)   std err (deg)   true home (deg)   error (deg)");
     for t in &r.tubes {
         let truth = t
             .true_home_deg
@@ -222,9 +222,13 @@ fn print_table(r: &SessionResult) {
             .error_deg
             .map(|v| format!("{v:+.5}"))
             .unwrap_or_else(|| "-".into());
-        println!(
+        crate::outln!(
             "{:>4}  {:>+13.5}   {:>13.5}   {:>15}   {:>11}",
-            t.tube, t.alpha_c_deg, t.alpha_c_std_err_deg, truth, err
+            t.tube,
+            t.alpha_c_deg,
+            t.alpha_c_std_err_deg,
+            truth,
+            err
         );
     }
 }
@@ -234,7 +238,7 @@ pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
     let (cfg, _) = bench_config(a.bench.as_deref(), a.sensor, None)?;
     let p = plan(&robot, &plan_settings(&cfg)).map_err(Failure::failed)?;
     if a.json {
-        println!(
+        crate::outln!(
             "{}",
             serde_json::to_string_pretty(&p).expect("plan serialises")
         );
@@ -245,7 +249,7 @@ pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
 }
 
 fn print_plan(p: &Plan) {
-    println!(
+    crate::outln!(
         "{} sensor; {}",
         p.sensor,
         if p.common_sensor_pose {
@@ -254,7 +258,7 @@ fn print_plan(p: &Plan) {
             "the sensor is re-placed before each tube"
         }
     );
-    println!(
+    crate::outln!(
         "S-5 retract: beta = {:?} mm",
         p.retract_beta_mm
             .iter()
@@ -262,7 +266,7 @@ fn print_plan(p: &Plan) {
             .collect::<Vec<_>>()
     );
     for t in &p.tubes {
-        println!(
+        crate::outln!(
             "tube {}: S-6 beta = {:?} mm; S-7 sweep {:+.0}..{:+.0} deg; sensor at [{:.2}, {:.2}, {:.2}] mm; tip at home [{:.2}, {:.2}, {:.2}] mm, path radius {:.1} mm, gap {:.2} mm, stability sigma_min {:.3}",
             t.tube,
             t.beta_mm.iter().map(|b| (b * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
@@ -280,6 +284,6 @@ fn print_plan(p: &Plan) {
         );
     }
     for n in &p.notes {
-        println!("note: {n}");
+        crate::outln!("note: {n}");
     }
 }

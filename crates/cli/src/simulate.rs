@@ -68,7 +68,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     };
     let rec = simulate(&cfg, &mut tip).map_err(Failure::input)?;
     rec.write(&a.out).map_err(Failure::input)?;
-    println!(
+    crate::outln!(
         "wrote {} ({} signal, {} joint samples); true home {:.5} deg",
         a.out.display(),
         rec.signal.len(),

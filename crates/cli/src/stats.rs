@@ -115,34 +115,39 @@ fn analyse(
     level: f64,
     alt: Alternative,
 ) -> Result<(Vec<SeriesStats>, Vec<PValues>), Failure> {
-    summarize(rows, level, alt)
-        .map_err(|(s, t, e)| Failure::input(format!("series '{s}', tube {t}: {e}")))
+    summarize(rows, level, alt).map_err(Failure::input)
 }
 
 fn print_stats(stats: &[SeriesStats], ps: &[PValues], level: f64) {
-    println!(
+    crate::outln!(
         "series        tube    N   mean (deg)     sigma (deg)   {:.0} % CI of sigma (deg)",
         level * 100.0
     );
     for s in stats {
-        println!(
+        crate::outln!(
             "{:<12}  {:>4}  {:>3}  {:>+11.5}  {:>13.6}   [{:.6}, {:.6}]",
-            s.series, s.tube, s.n, s.mean_deg, s.sigma_deg, s.ci_low_deg, s.ci_high_deg
+            s.series,
+            s.tube,
+            s.n,
+            s.mean_deg,
+            s.sigma_deg,
+            s.ci_low_deg,
+            s.ci_high_deg
         );
     }
     for m in ps {
-        println!("F-test p-values, tube {}:", m.tube);
-        print!("{:<12}", "");
+        crate::outln!("F-test p-values, tube {}:", m.tube);
+        crate::out!("{:<12}", "");
         for s in &m.series {
-            print!("  {s:>11}");
+            crate::out!("  {s:>11}");
         }
-        println!();
+        crate::outln!();
         for (a, row) in m.p.iter().enumerate() {
-            print!("{:<12}", m.series[a]);
+            crate::out!("{:<12}", m.series[a]);
             for p in row {
-                print!("  {p:>11.3e}");
+                crate::out!("  {p:>11.3e}");
             }
-            println!();
+            crate::outln!();
         }
     }
 }
@@ -209,6 +214,9 @@ pub struct ReproArgs {
     robot: Option<PathBuf>,
 }
 
+/// One repro run: its series, run index and (α_c, true home) per tube.
+type RunHomes = (String, usize, Vec<(f64, f64)>);
+
 pub fn repro(a: ReproArgs) -> Result<(), Failure> {
     if a.runs < 2 {
         return Err(Failure::input(
@@ -246,7 +254,7 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} calibrations ({elapsed}, {eta} left)")
             .expect("template"),
     );
-    let results: Vec<Result<(String, usize, Vec<(f64, f64)>), String>> = jobs
+    let results: Vec<Result<RunHomes, String>> = jobs
         .par_iter()
         .map(|&(si, sensor, run)| {
             let cfg = BenchConfig {
@@ -360,7 +368,7 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
         &a.out.join("fig8-sigma.svg"),
         &a.out.join("fig9-pvalues.svg"),
     )?;
-    println!(
+    crate::outln!(
         "wrote {}/repro.json, repro.csv, fig8-sigma.svg, fig9-pvalues.svg and sessions/",
         a.out.display()
     );
