@@ -35,6 +35,7 @@ mod calibrate;
 mod failure;
 mod fk;
 mod run;
+mod sensitivity;
 mod simulate;
 mod stats;
 
@@ -67,6 +68,8 @@ enum Command {
     Stats(stats::StatsArgs),
     /// The paper's reproducibility experiment on the simulated bench, with accuracy against truth.
     Repro(stats::ReproArgs),
+    /// Sobol sensitivity of tip errors to home-position offsets (the paper's Fig. 3).
+    Sensitivity(sensitivity::Args),
 }
 
 fn main() -> ExitCode {
@@ -79,6 +82,7 @@ fn main() -> ExitCode {
         Command::Plan(a) => run::plan_cmd(a),
         Command::Stats(a) => stats::stats(a),
         Command::Repro(a) => stats::repro(a),
+        Command::Sensitivity(a) => sensitivity::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

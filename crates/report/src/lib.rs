@@ -319,3 +319,92 @@ pub fn pvalue_figure(ps: &[ctcr_calib::stats::PValues], path: &Path) -> Result<(
         .map_err(|e| err(path, e))?;
     root.present().map_err(|e| err(path, e))
 }
+
+/// Like the paper's Fig. 3: total effects S_T of each parameter per
+/// configuration, one panel per output, and a panel of the configurations'
+/// tip positions (x-y and x-z, numbered).
+pub fn sensitivity_figure(
+    names: &[String],
+    panels: &[(&str, Vec<Vec<f64>>)],
+    tips_mm: &[[f64; 3]],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let root = SVGBackend::new(path, (1400, 420 * (panels.len() as u32 + 1))).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let areas = root.split_evenly((panels.len() + 1, 1));
+    for (area, (title, st)) in areas.iter().zip(panels) {
+        let configs = st.len();
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("Total effects S_T: {title}"), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(0.5..(configs as f64 + 0.5), 0.0..1.05)
+            .map_err(|e| err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("configuration")
+            .y_desc("S_T")
+            .x_labels(configs.min(25))
+            .x_label_formatter(&|x| format!("{}", x.round() as i64))
+            .draw()
+            .map_err(|e| err(path, e))?;
+        let w = 0.7 / names.len().max(1) as f64;
+        for (k, name) in names.iter().enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
+            let pts = st.iter().enumerate().map(|(ci, v)| {
+                (
+                    ci as f64 + 1.0 - 0.35 + w * (k as f64 + 0.5),
+                    v[k].clamp(0.0, 1.05),
+                )
+            });
+            chart
+                .draw_series(pts.map(|(x, y)| {
+                    Rectangle::new([(x - 0.4 * w, 0.0), (x + 0.4 * w, y)], c.filled())
+                }))
+                .map_err(|e| err(path, e))?
+                .label(name.clone())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 4), (x + 12, y + 4)], c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(path, e))?;
+    }
+    let halves = areas[panels.len()].split_evenly((1, 2));
+    for (h, (label, axis)) in halves.iter().zip([("y (mm)", 1usize), ("z (mm)", 2usize)]) {
+        let (xmin, xmax) = tips_mm
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), t| (a.min(t[0]), b.max(t[0])));
+        let (vmin, vmax) = tips_mm.iter().fold((f64::MAX, f64::MIN), |(a, b), t| {
+            (a.min(t[axis]), b.max(t[axis]))
+        });
+        let (px, pv) = (0.1 * (xmax - xmin).max(1.0), 0.1 * (vmax - vmin).max(1.0));
+        let mut chart = ChartBuilder::on(h)
+            .caption(
+                format!("Configurations: tip {label} against x"),
+                ("sans-serif", 18),
+            )
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d((xmin - px)..(xmax + px), (vmin - pv)..(vmax + pv))
+            .map_err(|e| err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("x (mm)")
+            .y_desc(label)
+            .draw()
+            .map_err(|e| err(path, e))?;
+        chart
+            .draw_series(tips_mm.iter().enumerate().map(|(i, t)| {
+                EmptyElement::at((t[0], t[axis]))
+                    + Circle::new((0, 0), 4, BLUE.filled())
+                    + Text::new(format!("{}", i + 1), (6, -6), ("sans-serif", 12))
+            }))
+            .map_err(|e| err(path, e))?;
+    }
+    root.present().map_err(|e| err(path, e))
+}

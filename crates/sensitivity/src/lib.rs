@@ -1,0 +1,268 @@
+//! Global variance-based sensitivity analysis.
+//!
+//! * [`Design`]: the A / B sample matrices (N × D in the unit cube) from a
+//!   seeded random or a Sobol' sequence; AB_j is A with column j from B, so a
+//!   study costs N·(D + 2) model evaluations (no second order).
+//! * [`indices`]: SALib 1.6's estimators, so results compare with SALib:
+//!   outputs normalised, V = population variance of [f(A), f(B)],
+//!   S1_j = mean(f(B)·(f(AB_j) − f(A)))/V (Saltelli 2010),
+//!   ST_j = ½ mean((f(A) − f(AB_j))²)/V (Jansen), confidence intervals
+//!   z_{0.975}·std of the estimates over bootstrap resamples of the rows.
+//! * [`study`]: the paper's Fig. 3 — home-position offsets Δα_i, Δβ_i against
+//!   tip position and orientation error, per robot configuration.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+pub mod study;
+
+/// How the base samples are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sampling {
+    /// Seeded pseudo-random (ChaCha8).
+    Random,
+    /// Sobol' low-discrepancy sequence (Joe–Kuo direction numbers), with a
+    /// seeded random digital shift.
+    Sobol,
+}
+
+/// Base sample matrices A and B, row-major, values in [0, 1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Design {
+    /// Rows N.
+    pub n: usize,
+    /// Dimensions D.
+    pub d: usize,
+    /// A (N × D).
+    pub a: Vec<f64>,
+    /// B (N × D).
+    pub b: Vec<f64>,
+}
+
+/// Errors of the analysis.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SensitivityError {
+    /// The design is too small or too wide.
+    #[error(
+        "a Sobol analysis needs N ≥ 2 samples and 1 ≤ D ≤ {max} parameters (got N = {n}, D = {d})"
+    )]
+    Size { n: usize, d: usize, max: usize },
+    /// The outputs have no variance.
+    #[error("the model output does not vary over the design: indices are undefined")]
+    NoVariance,
+    /// Output arrays of the wrong length.
+    #[error("expected {expected} outputs, got {got}")]
+    Length { expected: usize, got: usize },
+}
+
+/// Joe–Kuo (new-joe-kuo-6.21201) for dimensions 2..=13: (s, a, m_1..m_s).
+const JOE_KUO: [(u32, u32, [u32; 5]); 12] = [
+    (1, 0, [1, 0, 0, 0, 0]),
+    (2, 1, [1, 3, 0, 0, 0]),
+    (3, 1, [1, 3, 1, 0, 0]),
+    (3, 2, [1, 1, 1, 0, 0]),
+    (4, 1, [1, 1, 3, 3, 0]),
+    (4, 4, [1, 3, 5, 13, 0]),
+    (5, 2, [1, 1, 5, 5, 17]),
+    (5, 4, [1, 1, 5, 5, 5]),
+    (5, 7, [1, 1, 7, 11, 19]),
+    (5, 11, [1, 1, 5, 1, 1]),
+    (5, 13, [1, 1, 1, 3, 11]),
+    (5, 14, [1, 3, 5, 5, 31]),
+];
+
+/// Most dimensions of a Sobol' design (A and B together use 2D).
+pub const MAX_SOBOL_DIMS: usize = 13;
+
+/// Direction numbers v_k (k = 1..32, scaled to 32 bits) for one dimension.
+fn directions(dim: usize) -> [u32; 32] {
+    let mut v = [0u32; 32];
+    if dim == 0 {
+        for (k, vk) in v.iter_mut().enumerate() {
+            *vk = 1u32 << (31 - k);
+        }
+        return v;
+    }
+    let (s, a, m) = JOE_KUO[dim - 1];
+    let s = s as usize;
+    for k in 0..s.min(32) {
+        v[k] = m[k] << (31 - k);
+    }
+    for k in s..32 {
+        let mut x = v[k - s] ^ (v[k - s] >> s);
+        for j in 1..s {
+            if (a >> (s - 1 - j)) & 1 == 1 {
+                x ^= v[k - j];
+            }
+        }
+        v[k] = x;
+    }
+    v
+}
+
+/// The first `n` points of a `dims`-dimensional Sobol' sequence (Gray-code
+/// order, starting after the origin), row-major.
+pub fn sobol_points(n: usize, dims: usize) -> Vec<f64> {
+    let v: Vec<[u32; 32]> = (0..dims).map(directions).collect();
+    let mut x = vec![0u32; dims];
+    let mut out = Vec::with_capacity(n * dims);
+    for i in 0..n as u64 {
+        // Point i+1: flip by the direction of the lowest zero bit of i.
+        let c = (!i).trailing_zeros() as usize;
+        for j in 0..dims {
+            x[j] ^= v[j][c.min(31)];
+            out.push(x[j] as f64 / 4294967296.0);
+        }
+    }
+    out
+}
+
+impl Design {
+    /// N × D matrices A and B from a seed.
+    pub fn new(
+        n: usize,
+        d: usize,
+        sampling: Sampling,
+        seed: u64,
+    ) -> Result<Self, SensitivityError> {
+        let max = match sampling {
+            Sampling::Random => 64,
+            Sampling::Sobol => MAX_SOBOL_DIMS / 2,
+        };
+        if n < 2 || d == 0 || d > max {
+            return Err(SensitivityError::Size { n, d, max });
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (a, b) = match sampling {
+            Sampling::Random => {
+                let a = (0..n * d).map(|_| rng.gen::<f64>()).collect();
+                let b = (0..n * d).map(|_| rng.gen::<f64>()).collect();
+                (a, b)
+            }
+            Sampling::Sobol => {
+                // A from the first D dimensions of a 2D-dimensional sequence,
+                // B from the last D (Saltelli's construction), shifted.
+                let pts = sobol_points(n, 2 * d);
+                let shift: Vec<f64> = (0..2 * d).map(|_| rng.gen::<f64>()).collect();
+                let at = |i: usize, j: usize| (pts[i * 2 * d + j] + shift[j]).fract();
+                let a = (0..n)
+                    .flat_map(|i| (0..d).map(move |j| (i, j)))
+                    .map(|(i, j)| at(i, j))
+                    .collect();
+                let b = (0..n)
+                    .flat_map(|i| (0..d).map(move |j| (i, j)))
+                    .map(|(i, j)| at(i, d + j))
+                    .collect();
+                (a, b)
+            }
+        };
+        Ok(Self { n, d, a, b })
+    }
+
+    /// Every evaluation point in order: A (N rows), B (N rows), then AB_j for
+    /// j = 0..D (N rows each): N·(D + 2) rows of D.
+    pub fn points(&self) -> Vec<Vec<f64>> {
+        let (n, d) = (self.n, self.d);
+        let row = |m: &[f64], i: usize| m[i * d..(i + 1) * d].to_vec();
+        let mut out = Vec::with_capacity(n * (d + 2));
+        out.extend((0..n).map(|i| row(&self.a, i)));
+        out.extend((0..n).map(|i| row(&self.b, i)));
+        for j in 0..d {
+            out.extend((0..n).map(|i| {
+                let mut r = row(&self.a, i);
+                r[j] = self.b[i * d + j];
+                r
+            }));
+        }
+        out
+    }
+}
+
+/// First-order and total indices with confidence half-widths.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Indices {
+    /// First-order S1 per parameter.
+    pub s1: Vec<f64>,
+    /// Confidence half-width of S1.
+    pub s1_conf: Vec<f64>,
+    /// Total effect ST per parameter.
+    pub st: Vec<f64>,
+    /// Confidence half-width of ST.
+    pub st_conf: Vec<f64>,
+}
+
+fn estimates(fa: &[f64], fb: &[f64], fab: &[Vec<f64>], rows: &[usize]) -> (Vec<f64>, Vec<f64>) {
+    let m = rows.len() as f64;
+    let all: Vec<f64> = rows
+        .iter()
+        .map(|&i| fa[i])
+        .chain(rows.iter().map(|&i| fb[i]))
+        .collect();
+    let mean = all.iter().sum::<f64>() / all.len() as f64;
+    let var = all.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / all.len() as f64;
+    let mut s1 = Vec::with_capacity(fab.len());
+    let mut st = Vec::with_capacity(fab.len());
+    for f in fab {
+        s1.push(rows.iter().map(|&i| fb[i] * (f[i] - fa[i])).sum::<f64>() / m / var);
+        st.push(0.5 * rows.iter().map(|&i| (fa[i] - f[i]).powi(2)).sum::<f64>() / m / var);
+    }
+    (s1, st)
+}
+
+/// Sobol indices from the outputs at [`Design::points`] (in that order).
+/// `resamples` bootstrap resamples (seeded) give the 95 % half-widths.
+pub fn indices(
+    design: &Design,
+    y: &[f64],
+    resamples: usize,
+    seed: u64,
+) -> Result<Indices, SensitivityError> {
+    let (n, d) = (design.n, design.d);
+    let expected = n * (d + 2);
+    if y.len() != expected {
+        return Err(SensitivityError::Length {
+            expected,
+            got: y.len(),
+        });
+    }
+    // SALib normalises the outputs by their mean and standard deviation.
+    let mean = y.iter().sum::<f64>() / y.len() as f64;
+    let sd = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / y.len() as f64).sqrt();
+    if sd.is_nan() || sd <= 0.0 || !sd.is_finite() {
+        return Err(SensitivityError::NoVariance);
+    }
+    let y: Vec<f64> = y.iter().map(|v| (v - mean) / sd).collect();
+    let fa = &y[..n];
+    let fb = &y[n..2 * n];
+    let fab: Vec<Vec<f64>> = (0..d)
+        .map(|j| y[(2 + j) * n..(3 + j) * n].to_vec())
+        .collect();
+    let all: Vec<usize> = (0..n).collect();
+    let (s1, st) = estimates(fa, fb, &fab, &all);
+    let z = 1.959963984540054;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut b1: Vec<Vec<f64>> = vec![Vec::with_capacity(resamples); d];
+    let mut bt: Vec<Vec<f64>> = vec![Vec::with_capacity(resamples); d];
+    for _ in 0..resamples {
+        let rows: Vec<usize> = (0..n).map(|_| rng.gen_range(0..n)).collect();
+        let (r1, rt) = estimates(fa, fb, &fab, &rows);
+        for j in 0..d {
+            b1[j].push(r1[j]);
+            bt[j].push(rt[j]);
+        }
+    }
+    let sd1 = |v: &[f64]| {
+        if v.len() < 2 {
+            return f64::NAN;
+        }
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+    };
+    Ok(Indices {
+        s1,
+        s1_conf: b1.iter().map(|v| z * sd1(v)).collect(),
+        st,
+        st_conf: bt.iter().map(|v| z * sd1(v)).collect(),
+    })
+}
