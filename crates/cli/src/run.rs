@@ -12,8 +12,9 @@ use ctcr_workflow::{plan, Approach, Plan, SessionResult, Step};
 
 use crate::Failure;
 
+/// Robot, bench and sensor choice shared by `run` and `plan`.
 #[derive(clap::Args)]
-pub struct RunArgs {
+pub struct BenchChoice {
     /// Robot file (robot.toml); default: the paper's three-tube robot.
     #[arg(long)]
     robot: Option<PathBuf>,
@@ -23,6 +24,12 @@ pub struct RunArgs {
     /// Sensor kind (overrides the bench file): inductive, hall or em.
     #[arg(long)]
     sensor: Option<SensorKind>,
+}
+
+#[derive(clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    choice: BenchChoice,
     /// Seed of the simulated bench (overrides the bench file).
     #[arg(long)]
     seed: Option<u64>,
@@ -33,15 +40,8 @@ pub struct RunArgs {
 
 #[derive(clap::Args)]
 pub struct PlanArgs {
-    /// Robot file (robot.toml); default: the paper's three-tube robot.
-    #[arg(long)]
-    robot: Option<PathBuf>,
-    /// Bench file (bench.toml); default: the paper's bench.
-    #[arg(long)]
-    bench: Option<PathBuf>,
-    /// Sensor kind (overrides the bench file).
-    #[arg(long)]
-    sensor: Option<SensorKind>,
+    #[command(flatten)]
+    choice: BenchChoice,
     /// Print the plan as JSON.
     #[arg(long)]
     json: bool,
@@ -157,8 +157,8 @@ fn describe(step: &Step) -> Option<String> {
 }
 
 pub fn run(a: RunArgs) -> Result<(), Failure> {
-    let (robot, robot_text) = robot_and_text(a.robot.as_deref())?;
-    let (cfg, bench_text) = bench_config(a.bench.as_deref(), a.sensor, a.seed)?;
+    let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
+    let (cfg, bench_text) = bench_config(a.choice.bench.as_deref(), a.choice.sensor, a.seed)?;
     let dir = a.out.unwrap_or_else(new_session_dir);
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -234,8 +234,8 @@ fn print_table(r: &SessionResult) {
 }
 
 pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
-    let (robot, _) = robot_and_text(a.robot.as_deref())?;
-    let (cfg, _) = bench_config(a.bench.as_deref(), a.sensor, None)?;
+    let (robot, _) = robot_and_text(a.choice.robot.as_deref())?;
+    let (cfg, _) = bench_config(a.choice.bench.as_deref(), a.choice.sensor, None)?;
     let p = plan(&robot, &plan_settings(&cfg)).map_err(Failure::failed)?;
     if a.json {
         crate::outln!(

@@ -161,20 +161,14 @@ impl BenchConfig {
 
     /// Sensor period (s).
     pub fn sensor_period(&self) -> f64 {
-        self.sensor_period_s.unwrap_or(match self.sensor {
-            SensorKind::Inductive => 0.004,
-            SensorKind::Hall => 0.032,
-            SensorKind::Em => 0.128,
-        })
+        self.sensor_period_s
+            .unwrap_or(crate::readout::default_period_s(self.sensor))
     }
 
     /// Sensor noise σ.
     pub fn noise_sigma(&self) -> f64 {
-        self.sensor_noise.unwrap_or(match self.sensor {
-            SensorKind::Inductive => 0.002,
-            SensorKind::Hall => 0.05,
-            SensorKind::Em => 0.04,
-        })
+        self.sensor_noise
+            .unwrap_or(crate::readout::default_noise(self.sensor))
     }
 
     /// Gap at home the planner aims for (mm).

@@ -8,6 +8,26 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::noise::{gaussian, quantize};
 
+/// The reference bench's sample period of a sensor kind (s): MCP3008 4 ms,
+/// TLE493D 32 ms, Aurora 128 ms (paper III-D).
+pub fn default_period_s(kind: SensorKind) -> f64 {
+    match kind {
+        SensorKind::Inductive => 0.004,
+        SensorKind::Hall => 0.032,
+        SensorKind::Em => 0.128,
+    }
+}
+
+/// Default noise σ of a sensor kind in its unit: 2 mV, 0.05 mT per axis,
+/// 0.04 mm per axis.
+pub fn default_noise(kind: SensorKind) -> f64 {
+    match kind {
+        SensorKind::Inductive => 0.002,
+        SensorKind::Hall => 0.05,
+        SensorKind::Em => 0.04,
+    }
+}
+
 /// The ideal physics of the sensor at its pose.
 #[derive(Debug, Clone, Copy)]
 pub enum Physics {

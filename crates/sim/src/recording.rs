@@ -129,20 +129,14 @@ impl RecordingConfig {
 
     /// Sensor sample period (s).
     pub fn sensor_period(&self) -> f64 {
-        self.sensor_period_s.unwrap_or(match self.sensor {
-            SensorKind::Inductive => 0.004,
-            SensorKind::Hall => 0.032,
-            SensorKind::Em => 0.128,
-        })
+        self.sensor_period_s
+            .unwrap_or(crate::readout::default_period_s(self.sensor))
     }
 
     /// Sensor noise standard deviation in its unit (V, mT, mm).
     pub fn noise_sigma(&self) -> f64 {
-        self.noise.unwrap_or(match self.sensor {
-            SensorKind::Inductive => 0.002,
-            SensorKind::Hall => 0.05,
-            SensorKind::Em => 0.04,
-        })
+        self.noise
+            .unwrap_or(crate::readout::default_noise(self.sensor))
     }
 
     /// Sweep half-range (deg): inductive saturates well inside ±60°; the
@@ -314,34 +308,44 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
     })
 }
 
+/// `joint.csv` text (contract: `time_s,alpha_deg`).
+pub fn joint_csv(rows: &[(f64, f64)]) -> String {
+    let mut s = String::with_capacity(rows.len() * 28 + 20);
+    s.push_str("time_s,alpha_deg\n");
+    for (t, a) in rows {
+        s.push_str(&format!("{t:.6},{a:.6}\n"));
+    }
+    s
+}
+
+/// `signal.csv` text: `time_s` and the sensor's columns.
+pub fn signal_csv(columns: &[&str], rows: &[(f64, Vec<f64>)]) -> String {
+    let mut s = String::with_capacity(rows.len() * 40 + 40);
+    s.push_str("time_s");
+    for c in columns {
+        s.push(',');
+        s.push_str(c);
+    }
+    s.push('\n');
+    for (t, row) in rows {
+        s.push_str(&format!("{t:.6}"));
+        for v in row {
+            s.push_str(&format!(",{v:.6}"));
+        }
+        s.push('\n');
+    }
+    s
+}
+
 impl Recording {
     /// `joint.csv` text.
     pub fn joint_csv(&self) -> String {
-        let mut s = String::with_capacity(self.joint.len() * 28);
-        s.push_str("time_s,alpha_deg\n");
-        for (t, a) in &self.joint {
-            s.push_str(&format!("{t:.6},{a:.6}\n"));
-        }
-        s
+        joint_csv(&self.joint)
     }
 
     /// `signal.csv` text.
     pub fn signal_csv(&self) -> String {
-        let mut s = String::with_capacity(self.signal.len() * 40);
-        s.push_str("time_s");
-        for c in &self.signal_columns {
-            s.push(',');
-            s.push_str(c);
-        }
-        s.push('\n');
-        for (t, row) in &self.signal {
-            s.push_str(&format!("{t:.6}"));
-            for v in row {
-                s.push_str(&format!(",{v:.6}"));
-            }
-            s.push('\n');
-        }
-        s
+        signal_csv(&self.signal_columns, &self.signal)
     }
 
     /// Writes `signal.csv`, `joint.csv` and `truth.json` into `dir`.

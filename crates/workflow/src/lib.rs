@@ -476,24 +476,12 @@ impl Recorder {
             detail: e.to_string(),
         };
         std::fs::create_dir_all(dir).map_err(io)?;
-        let mut j = String::from("time_s,alpha_deg\n");
-        for (t, a) in &self.joint {
-            j.push_str(&format!("{t:.6},{a:.6}\n"));
-        }
-        std::fs::write(dir.join("joint.csv"), j).map_err(io)?;
-        let mut s = String::from("time_s");
-        for c in &self.columns {
-            s.push(',');
-            s.push_str(c);
-        }
-        s.push('\n');
-        for (t, v) in &self.signal {
-            s.push_str(&format!("{t:.6}"));
-            for x in v {
-                s.push_str(&format!(",{x:.6}"));
-            }
-            s.push('\n');
-        }
+        std::fs::write(
+            dir.join("joint.csv"),
+            ctcr_sim::recording::joint_csv(&self.joint),
+        )
+        .map_err(io)?;
+        let s = ctcr_sim::recording::signal_csv(&self.columns, &self.signal);
         std::fs::write(dir.join("signal.csv"), s).map_err(io)
     }
 }
