@@ -149,6 +149,10 @@ impl Normalisation {
     }
 }
 
+/// A pass's fit must beat a constant by this F statistic: noise alone gives
+/// F ≈ 1, and 25 lies far in its tail for any realistic sample count.
+const MIN_VARIATION_F: f64 = 25.0;
+
 /// Robust noise level of a sequence: MAD of first differences / √2.
 fn noise_sigma(v: &[f64]) -> f64 {
     if v.len() < 3 {
@@ -265,15 +269,20 @@ pub fn calibrate(
                 detail: "the fitted extremum lies on the edge of the swept range".into(),
             });
         }
-        let (_, ik) = model.linear_params();
-        let gain_z = r.x[ik].abs() / r.std_err(ik).max(1e-300);
-        if gain_z.is_nan() || gain_z <= 5.0 {
+        // Does the model explain the pass significantly better than a
+        // constant? F = ((SS_tot − SS_res)/(k − 1)) / (SS_res/(m − k)); pure
+        // noise gives F ≈ 1. (A single parameter's z-score would mislead:
+        // over a narrow window the shape terms are nearly collinear.)
+        let m_used = vals.len() as f64;
+        let k = model.num_params() as f64;
+        let mean_v = vals.iter().sum::<f64>() / m_used;
+        let ss_tot: f64 = vals.iter().map(|x| (x - mean_v).powi(2)).sum();
+        let ss_res = r.residuals.norm_squared();
+        let f_stat = ((ss_tot - ss_res) / (k - 1.0)) / (ss_res / (m_used - k)).max(1e-300);
+        if f_stat.is_nan() || f_stat <= MIN_VARIATION_F {
             return Err(CalibError::NoExtremum {
                 pass: pass + 1,
-                detail: format!(
-                    "the signal's variation is not significant (gain {:.2} σ)",
-                    gain_z
-                ),
+                detail: format!("the signal's variation is not significant (F = {f_stat:.1} against a constant)"),
             });
         }
         fits.push(PassFit {

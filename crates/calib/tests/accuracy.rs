@@ -183,3 +183,24 @@ fn a_known_signal_delay_can_be_corrected_on_the_sensor_clock() {
         cal.half_hysteresis_deg
     );
 }
+
+#[test]
+fn a_slow_em_tracker_with_about_eighty_samples_in_the_whole_recording_still_calibrates() {
+    // ±30° at 16.7°/s with 1 s rests: ≈ 10.4 s at 128 ms ≈ 81 samples.
+    let kind = SensorKind::Em;
+    let mut z2 = 0.0;
+    for seed in 0..20 {
+        let mut cfg = acceptance_config(kind, 500 + seed);
+        cfg.half_range_deg = Some(30.0);
+        let rec = record(&cfg, &mut circle(&cfg));
+        assert!(
+            (70..=95).contains(&rec.signal.len()),
+            "{} samples",
+            rec.signal.len()
+        );
+        let cal = run(&rec, kind).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        z2 += ((cal.alpha_c_deg - rec.truth.alpha_true_deg) / cal.alpha_c_std_err_deg).powi(2);
+    }
+    let z = (z2 / 20.0).sqrt();
+    assert!((0.5..=1.6).contains(&z), "RMS(error/std err) = {z:.2}");
+}

@@ -300,3 +300,21 @@ fn infeasible_start_is_an_error_not_a_panic() {
         .unwrap_err();
     assert!(e.to_string().contains("outside its bounds"));
 }
+
+#[test]
+fn an_exhausted_budget_is_reported_as_not_converged() {
+    let p = Rosenbrock {
+        lower: [f64::NEG_INFINITY; 2],
+        upper: [f64::INFINITY; 2],
+    };
+    let solver = TrustRegionReflective {
+        max_nfev: Some(3),
+        ..TrustRegionReflective::default()
+    };
+    let r = solver
+        .minimize(&p, DVector::from_vec(vec![-1.2, 1.0]))
+        .unwrap();
+    assert_eq!(r.termination, ctcr_lsq::TerminationReason::MaxEvaluations);
+    assert!(!r.termination.converged());
+    assert!(r.nfev <= 3);
+}
