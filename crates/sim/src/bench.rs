@@ -516,32 +516,6 @@ fn distort(cfg: &BenchConfig, p: [f64; 3]) -> [f64; 3] {
     [p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]]
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn em_distortion_displaces_positions_near_the_metal_only() {
-        let cfg = BenchConfig {
-            sensor: SensorKind::Em,
-            em_distortion_mm: 0.5,
-            em_metal_mm: [0.0, -60.0, 150.0],
-            ..BenchConfig::default()
-        };
-        let shift = |p_mm: [f64; 3]| {
-            let p = p_mm.map(|v| v * 1e-3);
-            let q = distort(&cfg, p);
-            ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt() * 1e3
-        };
-        // 10 mm from the metal: e^(-1/18)·0.5 mm; 300 mm away: nothing.
-        assert!((shift([0.0, -50.0, 150.0]) - 0.5 * (-1.0f64 / 18.0).exp()).abs() < 1e-9);
-        assert!(shift([0.0, 0.0, 450.0]) < 1e-12);
-        // Off by default.
-        let p = [0.0, -0.05, 0.15];
-        assert_eq!(distort(&BenchConfig::default(), p), p);
-    }
-}
-
 /// The bench clock: sleeping advances the world.
 pub struct SimClock(pub WorldRef);
 
@@ -721,5 +695,31 @@ impl Sensor for SimSensor {
         w.sensor_on = false;
         w.tips.clear();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn em_distortion_displaces_positions_near_the_metal_only() {
+        let cfg = BenchConfig {
+            sensor: SensorKind::Em,
+            em_distortion_mm: 0.5,
+            em_metal_mm: [0.0, -60.0, 150.0],
+            ..BenchConfig::default()
+        };
+        let shift = |p_mm: [f64; 3]| {
+            let p = p_mm.map(|v| v * 1e-3);
+            let q = distort(&cfg, p);
+            ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt() * 1e3
+        };
+        // 10 mm from the metal: e^(-1/18)·0.5 mm; 300 mm away: nothing.
+        assert!((shift([0.0, -50.0, 150.0]) - 0.5 * (-1.0f64 / 18.0).exp()).abs() < 1e-9);
+        assert!(shift([0.0, 0.0, 450.0]) < 1e-12);
+        // Off by default.
+        let p = [0.0, -0.05, 0.15];
+        assert_eq!(distort(&BenchConfig::default(), p), p);
     }
 }
