@@ -67,6 +67,9 @@ pub struct BenchConfig {
     pub sensor_timeout_s: f64,
     /// Target gap between target and sensor at home (mm); default per kind.
     pub gap_mm: Option<f64>,
+    /// A fixed sensor pose (mm, base frame) for every tube; default: the
+    /// planner places the sensor (S-1..S-3).
+    pub sensor_pose_mm: Option<[f64; 3]>,
     /// EM reference frame offset along y (mm).
     pub em_reference_y_mm: f64,
     /// EM field distortion near metal: peak displacement (mm); 0 = none.
@@ -100,6 +103,7 @@ impl Default for BenchConfig {
             sensor_noise: None,
             sensor_timeout_s: 0.5,
             gap_mm: None,
+            sensor_pose_mm: None,
             em_reference_y_mm: -30.0,
             em_distortion_mm: 0.0,
             em_metal_mm: [0.0, -60.0, 150.0],

@@ -29,6 +29,8 @@ pub struct PlanSettings {
     pub em_reference_mm: [f64; 3],
     /// How far outer tubes end beyond the base plate when retracted (mm).
     pub retract_end_mm: f64,
+    /// A sensor pose fixed by the user (mm) instead of the planner's.
+    pub fixed_sensor_pose_mm: Option<[f64; 3]>,
 }
 
 /// The plan for one tube.
@@ -202,7 +204,26 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
         };
         n
     ];
-    if settings.sensor != SensorKind::Em {
+    if let (Some(fixed), true) = (
+        settings.fixed_sensor_pose_mm,
+        settings.sensor != SensorKind::Em,
+    ) {
+        common = true;
+        for p in poses.iter_mut() {
+            p.position_mm = fixed;
+        }
+        for (i, t) in tips.iter().enumerate() {
+            let g = t[1] - fixed[1];
+            if !(gmin..=gmax).contains(&g) || (t[2] - fixed[2]).abs() > 2.0 || t[0].abs() > 1.0 {
+                notes.push(format!(
+                    "tube {}: with the sensor at the fixed pose its home tip is {g:.2} mm above it (the {} sensor needs {gmin}-{gmax} mm) and {:.2} mm off in z: expect a weak or saturated signal",
+                    i + 1,
+                    settings.sensor,
+                    t[2] - fixed[2]
+                ));
+            }
+        }
+    } else if settings.sensor != SensorKind::Em {
         // One pose for all tubes: bring every tip to the shortest reach by
         // pulling the longer-reaching tubes back, then put the sensor below
         // the lowest tip; it works if every gap stays in range.

@@ -22,6 +22,7 @@ pub fn plan_settings(cfg: &BenchConfig) -> PlanSettings {
         limits: limits(cfg),
         em_reference_mm: [0.0, cfg.em_reference_y_mm, 0.0],
         retract_end_mm: 5.0,
+        fixed_sensor_pose_mm: cfg.sensor_pose_mm,
     }
 }
 

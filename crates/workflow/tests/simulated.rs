@@ -184,3 +184,34 @@ fn the_planned_sweeps_stay_within_the_limits_and_clear_of_snapping() {
         }
     }
 }
+
+#[test]
+fn a_sensor_pose_fixed_in_the_bench_file_is_used_and_a_bad_one_is_flagged() {
+    let robot = Robot::paper();
+    let auto = plan(&robot, &plan_settings(&config(SensorKind::Hall, 1))).unwrap();
+    // Put the sensor where the planner would for tube 1: fine for tube 1 only.
+    let pose = auto.tubes[0].sensor_pose.position_mm;
+    let cfg = BenchConfig {
+        sensor_pose_mm: Some(pose),
+        ..config(SensorKind::Hall, 1)
+    };
+    let fixed = plan(&robot, &plan_settings(&cfg)).unwrap();
+    assert!(fixed.common_sensor_pose);
+    assert!(fixed
+        .tubes
+        .iter()
+        .all(|t| t.sensor_pose.position_mm == pose));
+    assert!(
+        fixed
+            .notes
+            .iter()
+            .any(|n| n.contains("tube 2") && n.contains("fixed pose")),
+        "{:?}",
+        fixed.notes
+    );
+    assert!(
+        !fixed.notes.iter().any(|n| n.contains("tube 1:")),
+        "{:?}",
+        fixed.notes
+    );
+}
