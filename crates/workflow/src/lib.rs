@@ -15,7 +15,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use ctcr_calib::{CalibError, Settings};
 use ctcr_devices::{Actuators, Clock, DeviceError, Move, Sensor};
 use ctcr_model::{ModelError, Robot};
-use ctcr_sensors::SensorKind;
 use serde::{Deserialize, Serialize};
 
 pub mod plan;
@@ -579,9 +578,4 @@ fn move_and_wait_inner(
         }
     }
     Ok(())
-}
-
-/// Settings of the embedded default run: the paper's robot and bench.
-pub fn default_sensor() -> SensorKind {
-    SensorKind::Inductive
 }
