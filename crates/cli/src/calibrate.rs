@@ -152,7 +152,12 @@ fn reprocess(dir: &std::path::Path, json: Option<&std::path::Path>) -> Result<()
     if let Some(path) = json {
         write_json(path, &result)?;
     }
-    Ok(())
+    match &result.error {
+        Some(e) => Err(Failure::failed(format!(
+            "{e} (the tubes above were calibrated)"
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// Writes the calibration as JSON (contract keys at the top level).

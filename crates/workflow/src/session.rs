@@ -278,59 +278,68 @@ fn has_recording(dir: &Path) -> bool {
 }
 
 /// Reprocesses a session folder from its raw data, with the settings
-/// recorded in `session.toml`: for every `tubeN`, its recording and
-/// `from-above/` (combined as the workflow does), and the earlier rounds in
-/// `roundK/` for inspection.
+/// recorded in `session.toml`, as the workflow did: for every `tubeN`, its
+/// final recordings (`tubeN/` and `tubeN/from-above/`) combined, and the
+/// earlier rounds (`roundK/`) for inspection.
+///
+/// A session that ended early (a failed fit, a sensor timeout, Ctrl-C) has
+/// no final recordings yet: then each tube's latest recorded round stands in,
+/// the tubes that can be calibrated are, and the first failure is reported
+/// in [`SessionResult::error`] rather than discarding the rest.
 pub fn reprocess(dir: &Path) -> Result<SessionResult, WorkflowError> {
     let info = read_info(dir)?;
     let settings = info.settings();
     let mut result = SessionResult::new(info.sensor);
-    let mut tube = 1;
-    loop {
+    for tube in 1.. {
         let td: PathBuf = dir.join(format!("tube{tube}"));
-        if !has_recording(&td) {
-            break;
-        }
-        let mut recs = vec![process_recording(&td, tube, "", &settings)?];
-        if has_recording(&td.join("from-above")) {
-            recs.push(process_recording(
-                &td.join("from-above"),
+        let rounds: Vec<usize> = (1..=crate::MAX_ROUNDS)
+            .take_while(|k| has_recording(&td.join(format!("round{k}"))))
+            .collect();
+        let finished = has_recording(&td);
+        let final_dir = match (finished, rounds.last()) {
+            (true, _) => td.clone(),
+            (false, Some(k)) => td.join(format!("round{k}")),
+            (false, None) => break,
+        };
+        let name = |d: &Path| d.strip_prefix(&td).unwrap_or(d).display().to_string();
+        let outcome = (|| -> Result<TubeResult, WorkflowError> {
+            let mut recs = vec![process_recording(
+                &final_dir,
                 tube,
-                "from-above",
+                &name(&final_dir),
                 &settings,
-            )?);
-        }
-        let mut earlier = Vec::new();
-        let mut rounds = 1;
-        for k in 1..=crate::MAX_ROUNDS {
-            let rd = td.join(format!("round{k}"));
-            if !has_recording(&rd) {
-                break;
+            )?];
+            let above = final_dir.join("from-above");
+            if has_recording(&above) {
+                recs.push(process_recording(&above, tube, &name(&above), &settings)?);
             }
-            rounds = k;
-            // The last round is the one promoted to tubeN itself.
-            if has_recording(&td.join(format!("round{}", k + 1))) {
-                earlier.push(process_recording(
-                    &rd,
-                    tube,
-                    &format!("round{k}"),
-                    &settings,
-                )?);
+            // Earlier rounds: all but the one standing as final (a finished
+            // session's final recordings are copies of its last round).
+            let mut earlier = Vec::new();
+            for &k in rounds.iter().take(rounds.len().saturating_sub(1)) {
+                let rd = td.join(format!("round{k}"));
+                earlier.push(process_recording(&rd, tube, &name(&rd), &settings)?);
                 if has_recording(&rd.join("from-above")) {
                     earlier.push(process_recording(
                         &rd.join("from-above"),
                         tube,
-                        &format!("round{k}/from-above"),
+                        &name(&rd.join("from-above")),
                         &settings,
                     )?);
                 }
             }
+            Ok(combine(tube, &recs, earlier))
+        })();
+        result.rounds = result.rounds.max(rounds.len().max(1));
+        match outcome {
+            Ok(t) => result.tubes.push(t),
+            Err(e) => {
+                result.error = Some(e.to_string());
+                break;
+            }
         }
-        result.rounds = result.rounds.max(rounds);
-        result.tubes.push(combine(tube, &recs, earlier));
-        tube += 1;
     }
-    if result.tubes.is_empty() {
+    if result.tubes.is_empty() && result.error.is_none() {
         return Err(WorkflowError::Session {
             path: dir.to_path_buf(),
             detail: "no tubeN/joint.csv and tubeN/signal.csv recordings in it".into(),

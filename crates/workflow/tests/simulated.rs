@@ -215,3 +215,38 @@ fn a_sensor_pose_fixed_in_the_bench_file_is_used_and_a_bad_one_is_flagged() {
         fixed.notes
     );
 }
+
+#[test]
+fn a_session_that_ended_early_reprocesses_what_it_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("session");
+    let mut cfg = config(SensorKind::Em, 5);
+    // The sensor dies during round 1, after tube 1's recording.
+    cfg.sensor_dropout_at_s = Some(70.0);
+    let e = run(&cfg, &dir).unwrap_err();
+    assert!(e.to_string().contains("timed out"), "{e}");
+    // The tube whose recording was cut short is the last one started.
+    let cut = (1..=3)
+        .rev()
+        .find(|t| dir.join(format!("tube{t}/round1/joint.csv")).exists())
+        .unwrap();
+    assert!(cut >= 2, "the dropout must come after tube 1's recording");
+    let r = reprocess(&dir).unwrap();
+    assert_eq!(
+        r.tubes.len(),
+        cut - 1,
+        "every tube before the cut one is calibrated"
+    );
+    for t in &r.tubes {
+        assert_eq!(t.recordings[0].folder, "round1");
+        assert!(t.error_deg.unwrap().abs() < 0.5);
+    }
+    assert!(
+        r.error
+            .as_deref()
+            .unwrap_or("")
+            .contains(&format!("tube {cut}")),
+        "{:?}",
+        r.error
+    );
+}
