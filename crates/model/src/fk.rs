@@ -739,6 +739,14 @@ impl FkSolver {
                 "backbone spacing must be a positive length".into(),
             ));
         }
+        let length: f64 = robot.tubes.iter().map(|t| t.length_m()).fold(0.0, f64::max);
+        if length / spacing_m > 1e7 {
+            return Err(ModelError::Joints(format!(
+                "a backbone spacing of {:.3e} mm would give more than 10⁷ samples; use at least {:.3e} mm",
+                spacing_m * 1e3,
+                length / 1e7 * 1e3
+            )));
+        }
         let setup = Setup::new(robot, q, self.max_step_m)?;
         let mut u = [0.0; MAX_TUBES];
         u[..setup.n].copy_from_slice(&solution.uz0_per_m);

@@ -155,9 +155,19 @@ impl BenchConfig {
                 return Err(SimError::Setting(format!("bench: {k} must be ≥ 0")));
             }
         }
-        if self.physics_period_s > 0.001 + 1e-12 {
+        if self.physics_period_s > 0.001 + 1e-12 || self.physics_period_s < 1e-5 {
             return Err(SimError::Setting(
-                "bench: physics_period_s must be 1 ms or finer".into(),
+                "bench: physics_period_s must lie between 10 µs and 1 ms".into(),
+            ));
+        }
+        if self.encoder_period_s < 1e-5 || self.sensor_period() < 1e-5 {
+            return Err(SimError::Setting(
+                "bench: encoder and sensor periods must be at least 10 µs".into(),
+            ));
+        }
+        if self.rotation_speed_deg_s < 0.1 || self.translation_speed_mm_s < 0.1 {
+            return Err(SimError::Setting(
+                "bench: speeds must be at least 0.1 deg/s and 0.1 mm/s".into(),
             ));
         }
         Ok(())

@@ -208,6 +208,17 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
     if cfg.backlash_deg < 0.0 || cfg.latency_s < 0.0 || cfg.noise_sigma() < 0.0 {
         return bad("backlash, latency and noise must not be negative");
     }
+    // Bounds that keep a recording to a sane size (≤ ~10⁸ samples).
+    if cfg.joint_period_s < 1e-5 || cfg.sensor_period() < 1e-5 {
+        return bad("sample periods must be at least 10 µs");
+    }
+    let sweep_ok = cfg.half_range() > 0.0 && cfg.half_range() <= 360.0;
+    if !sweep_ok || !(0.0..=60.0).contains(&cfg.rest_s) {
+        return bad("the sweep half-range must be in (0, 360] deg and rests at most 60 s");
+    }
+    if cfg.speed_deg_s < 0.1 {
+        return bad("the rotation speed must be at least 0.1 deg/s");
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let home = cfg
         .true_home_deg
