@@ -115,15 +115,52 @@ fn settings_that_would_never_finish_are_refused_at_once() {
     let tmp = tempfile::tempdir().unwrap();
     let bench = tmp.path().join("bench.toml");
     std::fs::write(&bench, "physics_period_s = 1e-9\n").unwrap();
-    let run = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_ctcr")).args(args).current_dir(tmp.path()).output().unwrap();
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_ctcr"))
+            .args(args)
+            .current_dir(tmp.path())
+            .output()
+            .unwrap()
+    };
     let cases: Vec<Vec<&str>> = vec![
         vec!["run", "--bench", bench.to_str().unwrap()],
-        vec!["simulate-recording", "--sensor", "em", "--out", "x", "--sensor-period-s", "1e-9"],
-        vec!["simulate-recording", "--sensor", "em", "--out", "x", "--half-range-deg", "1e9"],
-        vec!["fk", "--alpha-deg", "0,0,0", "--beta-mm", "-300,-200,-100", "--backbone", "b.csv", "--backbone-step-mm", "1e-9"],
+        vec![
+            "simulate-recording",
+            "--sensor",
+            "em",
+            "--out",
+            "x",
+            "--sensor-period-s",
+            "1e-9",
+        ],
+        vec![
+            "simulate-recording",
+            "--sensor",
+            "em",
+            "--out",
+            "x",
+            "--half-range-deg",
+            "1e9",
+        ],
+        vec![
+            "fk",
+            "--alpha-deg",
+            "0,0,0",
+            "--beta-mm",
+            "-300,-200,-100",
+            "--backbone",
+            "b.csv",
+            "--backbone-step-mm",
+            "1e-9",
+        ],
     ];
     for args in cases {
         let out = run(&args);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
 }

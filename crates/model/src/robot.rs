@@ -157,6 +157,19 @@ impl Robot {
                     "{name}: lengths must be ≥ 0 with a positive total"
                 )));
             }
+            // Beyond these a tube is not a CTCR tube, and the fixed-step
+            // integrator would be wrong (tight curvature) or endless (length).
+            if t.length_m() > 10.0 {
+                return Err(ModelError::InvalidRobot(format!(
+                    "{name}: longer than 10 m"
+                )));
+            }
+            if t.kappa_per_m.abs() > 1000.0 {
+                return Err(ModelError::InvalidRobot(format!(
+                    "{name}: precurvature {} /m is tighter than a 1 mm radius",
+                    t.kappa_per_m
+                )));
+            }
             if t.youngs_pa <= 0.0 {
                 return Err(ModelError::InvalidRobot(format!(
                     "{name}: Young's modulus must be > 0"

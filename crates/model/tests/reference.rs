@@ -495,6 +495,14 @@ fn invalid_robots_are_rejected_with_the_reason() {
             "lengths",
         ),
         ("name = 'x'\n".to_string(), "robot file"),
+        (
+            base.replacen("straight_mm = 439.0", "straight_mm = 43900000.0", 1),
+            "longer than 10 m",
+        ),
+        (
+            base.replacen("kappa_per_m = 9.53", "kappa_per_m = 95300", 1),
+            "tighter than",
+        ),
     ];
     for (text, needle) in cases {
         let e = Robot::from_toml_str(&text).unwrap_err().to_string();
