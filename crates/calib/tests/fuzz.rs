@@ -1,0 +1,69 @@
+//! Mangled recordings never panic: every input gives Ok or a typed error.
+
+mod common;
+
+use common::*;
+use ctcr_calib::{calibrate, io, SensorKind, Settings};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+fn mangle(rng: &mut ChaCha8Rng, text: &str) -> Vec<u8> {
+    let mut b = text.as_bytes().to_vec();
+    match rng.gen_range(0..5) {
+        0 => b.truncate(rng.gen_range(0..b.len())),
+        1 => {
+            for _ in 0..rng.gen_range(1..20) {
+                let i = rng.gen_range(0..b.len());
+                b[i] = rng.gen();
+            }
+        }
+        2 => {
+            // Delete a block of lines.
+            let lines: Vec<&str> = text.lines().collect();
+            let a = rng.gen_range(0..lines.len());
+            let z = (a + rng.gen_range(1..400)).min(lines.len());
+            b = [&lines[..a], &lines[z..]].concat().join("\n").into_bytes();
+        }
+        3 => {
+            // Repeat a block of lines (duplicate timestamps, out of order).
+            let lines: Vec<&str> = text.lines().collect();
+            let a = rng.gen_range(1..lines.len());
+            let z = (a + rng.gen_range(1..200)).min(lines.len());
+            let mut v: Vec<&str> = lines.clone();
+            v.extend_from_slice(&lines[a..z]);
+            b = v.join("\n").into_bytes();
+        }
+        _ => b = (0..rng.gen_range(0..2000)).map(|_| rng.gen()).collect(),
+    }
+    b
+}
+
+#[test]
+fn mangled_recordings_give_ok_or_a_typed_error_never_a_panic() {
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    for kind in SensorKind::ALL {
+        let cfg = acceptance_config(kind, 1);
+        let rec = record(&cfg, &mut circle(&cfg));
+        let (joint_text, signal_text) = (rec.joint_csv(), rec.signal_csv());
+        for _ in 0..150 {
+            let (j, s) = if rng.gen_bool(0.5) {
+                (
+                    mangle(&mut rng, &joint_text),
+                    signal_text.clone().into_bytes(),
+                )
+            } else {
+                (
+                    joint_text.clone().into_bytes(),
+                    mangle(&mut rng, &signal_text),
+                )
+            };
+            let joint = io::read_joint_bytes(Path::new("joint.csv"), &j);
+            let signal = io::read_signal_bytes(Path::new("signal.csv"), &s, kind);
+            if let (Ok(j), Ok(s)) = (joint, signal) {
+                // Whatever the data, a result or an error, never a panic.
+                let _ = calibrate(&j.series, &s.series, &Settings::new(kind));
+            }
+        }
+    }
+}
