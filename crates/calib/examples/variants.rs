@@ -20,6 +20,11 @@ fn main() {
         ("gap x2", |c| c.gap_mm = 2.0 * c.gap()),
         ("latency 100 ms", |c| c.latency_s = 0.1),
         ("backlash 2", |c| c.backlash_deg = 2.0),
+        ("hall dipole", |c| c.hall_dipole = true),
+        ("dipole gap 6", |c| {
+            c.hall_dipole = true;
+            c.gap_mm = 6.0;
+        }),
     ];
     for (name, tweak) in &variants {
         let mut line = format!("{name:<16}");

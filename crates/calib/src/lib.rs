@@ -153,6 +153,33 @@ impl Normalisation {
 /// F ≈ 1, and 25 lies far in its tail for any realistic sample count.
 const MIN_VARIATION_F: f64 = 25.0;
 
+/// Standard error of parameter `k` with the covariance scaled by the noise
+/// seen in second differences of the residuals (time order),
+/// σ² = Σ(Δ²r)²/(6(m − 2)), instead of by the residual variance.
+///
+/// The model is only ever an approximation of the real tip path and field.
+/// A smooth, symmetric misfit leaves α0 unbiased, but it inflates the
+/// residual variance, and the uncertainty with it (25× for a dipole field
+/// fitted with the ring-magnet model); second differences cancel a locally
+/// linear misfit and see the sample-to-sample noise.
+fn noise_scaled_std_err(r: &ctcr_lsq::Report, k: usize, n_params: usize) -> f64 {
+    let res = r.residuals.as_slice();
+    let m = res.len();
+    if m < n_params + 2 {
+        return r.std_err(k);
+    }
+    let fit_var = 2.0 * r.cost / (m - n_params) as f64;
+    let diff_var = res
+        .windows(3)
+        .map(|w| (w[2] - 2.0 * w[1] + w[0]).powi(2))
+        .sum::<f64>()
+        / (6.0 * (m - 2) as f64);
+    if fit_var.is_nan() || fit_var <= 0.0 || !diff_var.is_finite() {
+        return r.std_err(k);
+    }
+    r.std_err(k) * (diff_var / fit_var).sqrt()
+}
+
 /// Robust noise level of a sequence: MAD of first differences / √2.
 fn noise_sigma(v: &[f64]) -> f64 {
     if v.len() < 3 {
@@ -287,7 +314,7 @@ pub fn calibrate(
         }
         fits.push(PassFit {
             alpha_extremum_deg: r.x[0].to_degrees(),
-            std_err_deg: r.std_err(0).to_degrees(),
+            std_err_deg: noise_scaled_std_err(&r, 0, model.num_params()).to_degrees(),
             window_s: [t[idx[0]], t[idx[idx.len() - 1]]],
             params: model
                 .param_names()

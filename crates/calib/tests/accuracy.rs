@@ -204,3 +204,27 @@ fn a_slow_em_tracker_with_about_eighty_samples_in_the_whole_recording_still_cali
     let z = (z2 / 20.0).sqrt();
     assert!((0.5..=1.6).contains(&z), "RMS(error/std err) = {z:.2}");
 }
+
+#[test]
+fn a_dipole_field_unlike_the_fit_model_still_gives_the_home_and_an_uncertainty_that_is_not_optimistic(
+) {
+    // The fit assumes the ring magnet's on-axis field; this Hall sensor sees
+    // a point dipole, so the residuals carry a symmetric misfit.
+    let kind = SensorKind::Hall;
+    let (mut e2, mut z2) = (0.0, 0.0);
+    for seed in 0..40 {
+        let mut cfg = acceptance_config(kind, 2000 + seed);
+        cfg.hall_dipole = true;
+        let rec = record(&cfg, &mut circle(&cfg));
+        let cal = run(&rec, kind).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let e = cal.alpha_c_deg - rec.truth.alpha_true_deg;
+        e2 += e * e;
+        z2 += (e / cal.alpha_c_std_err_deg).powi(2);
+    }
+    let (rms, z) = ((e2 / 40.0).sqrt(), (z2 / 40.0).sqrt());
+    assert!(rms < 0.005, "RMS error {rms:.5}°");
+    assert!(
+        z <= 1.4,
+        "the reported uncertainty must not be optimistic: RMS z = {z:.2}"
+    );
+}

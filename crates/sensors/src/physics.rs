@@ -51,6 +51,11 @@ pub struct HallPhysics {
     pub magnet: RingMagnet,
     /// Background field (T), e.g. the Earth's.
     pub background_t: [f64; 3],
+    /// Field model: `None`, the magnet's on-axis field at the Euclidean
+    /// distance, directed along the displacement (the fit model's own
+    /// assumption); `Some(n)`, a point dipole of the magnet's moment
+    /// (B_r·V/μ0) along the unit vector `n`, a different physics.
+    pub dipole_axis: Option<[f64; 3]>,
 }
 
 impl HallPhysics {
@@ -62,6 +67,21 @@ impl HallPhysics {
             p[2] - self.position_m[2],
         ];
         let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-9);
+        if let Some(n) = self.dipole_axis {
+            // B = (B_r V / 4π r³)(3 (n·r̂) r̂ − n).
+            let m = &self.magnet;
+            let volume = std::f64::consts::PI
+                * (m.outer_radius_m.powi(2) - m.inner_radius_m.powi(2))
+                * m.height_m;
+            let k = m.remanence_t * volume / (4.0 * std::f64::consts::PI * r.powi(3));
+            let u = [d[0] / r, d[1] / r, d[2] / r];
+            let nu = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];
+            return [
+                self.background_t[0] + k * (3.0 * nu * u[0] - n[0]),
+                self.background_t[1] + k * (3.0 * nu * u[1] - n[1]),
+                self.background_t[2] + k * (3.0 * nu * u[2] - n[2]),
+            ];
+        }
         let (b, _) = self.magnet.on_axis(r);
         [
             self.background_t[0] + b * d[0] / r,

@@ -506,6 +506,7 @@ fn readout_for(cfg: &BenchConfig, pose: SensorPose) -> Readout {
             position_m: p,
             magnet: RingMagnet::default(),
             background_t: [0.0; 3],
+            dipole_axis: None,
         }),
         SensorKind::Em => Physics::Em(EmPhysics {
             reference_origin_m: [0.0, cfg.em_reference_y_mm * 1e-3, 0.0],

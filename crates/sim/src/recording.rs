@@ -87,6 +87,9 @@ pub struct RecordingConfig {
     /// component along x (across the sweep) biases the magnitude-based fit;
     /// see the calib README.
     pub hall_background_mt: [f64; 3],
+    /// Hall field model: a point dipole along z instead of the on-axis
+    /// ring-magnet field (to test the fit against physics it does not assume).
+    pub hall_dipole: bool,
     /// Clock origin (s): Unix epoch seconds, as real loggers write.
     pub clock_origin_s: f64,
 }
@@ -112,6 +115,7 @@ impl Default for RecordingConfig {
             sensor_period_s: None,
             noise: None,
             hall_background_mt: [0.0; 3],
+            hall_dipole: false,
             clock_origin_s: 1.7e9,
         }
     }
@@ -279,6 +283,7 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
             position_m: below,
             magnet: RingMagnet::default(),
             background_t: cfg.hall_background_mt.map(|b| b * 1e-3),
+            dipole_axis: cfg.hall_dipole.then_some([0.0, 0.0, 1.0]),
         }),
         SensorKind::Em => Physics::Em(EmPhysics {
             reference_origin_m: [0.0, cfg.em_reference_y_mm * 1e-3, 0.0],
