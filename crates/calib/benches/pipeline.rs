@@ -1,11 +1,11 @@
 //! Processing one inductive recording (≈2,000 signal and 4,000 joint
 //! samples): sync + segmentation + identification. Target: ≤ 5 ms median.
-
-use std::path::Path;
+#[path = "../tests/common/mod.rs"]
+mod common;
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use ctcr_calib::{calibrate, io, SensorKind, Settings};
-use ctcr_sim::{simulate, CircleTip, RecordingConfig};
+use ctcr_calib::{calibrate, SensorKind, Settings};
+use ctcr_sim::RecordingConfig;
 
 fn recording(
     kind: SensorKind,
@@ -16,20 +16,8 @@ fn recording(
     cfg.rest_s = 0.5;
     cfg.sensor_period_s = Some(sensor_period_s);
     cfg.joint_period_s = joint_period_s;
-    let rec = simulate(
-        &cfg,
-        &mut CircleTip {
-            radius_m: 0.02,
-            center_m: [0.0; 3],
-        },
-    )
-    .unwrap();
-    let j = io::read_joint_bytes(Path::new("j"), rec.joint_csv().as_bytes())
-        .unwrap()
-        .series;
-    let s = io::read_signal_bytes(Path::new("s"), rec.signal_csv().as_bytes(), kind)
-        .unwrap()
-        .series;
+    let rec = common::record(&cfg, &mut common::circle(&cfg));
+    let (j, s) = common::streams(&rec, kind);
     (j, s)
 }
 

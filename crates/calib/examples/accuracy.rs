@@ -1,8 +1,8 @@
 //! Accuracy, honesty and efficiency over seeds on simulated recordings.
 //! `cargo run --release -p ctcr-calib --example accuracy -- 200`
-use ctcr_calib::{calibrate, crb, io, SensorKind, Settings};
-use ctcr_sim::{simulate, CircleTip, RecordingConfig};
-use std::path::Path;
+#[path = "../tests/common/mod.rs"]
+mod common;
+use ctcr_calib::{calibrate, crb, SensorKind, Settings};
 
 fn main() {
     let n: u64 = std::env::args()
@@ -13,23 +13,9 @@ fn main() {
         let (mut se, mut sz, mut sb, mut fails) = (0.0, 0.0, 0.0, 0);
         let mut errs = vec![];
         for seed in 0..n {
-            let mut cfg = RecordingConfig::for_sensor(kind, seed);
-            cfg.latency_s = 0.03 * ((seed % 7) as f64 / 6.0);
-            cfg.backlash_deg = (seed % 5) as f64 / 4.0;
-            let rec = simulate(
-                &cfg,
-                &mut CircleTip {
-                    radius_m: cfg.radius_mm * 1e-3,
-                    center_m: [0.0; 3],
-                },
-            )
-            .unwrap();
-            let j = io::read_joint_bytes(Path::new("j"), rec.joint_csv().as_bytes())
-                .unwrap()
-                .series;
-            let s = io::read_signal_bytes(Path::new("s"), rec.signal_csv().as_bytes(), kind)
-                .unwrap()
-                .series;
+            let cfg = common::acceptance_config(kind, seed);
+            let rec = common::record(&cfg, &mut common::circle(&cfg));
+            let (j, s) = common::streams(&rec, kind);
             let settings = Settings::new(kind);
             match calibrate(&j, &s, &settings) {
                 Ok(c) => {

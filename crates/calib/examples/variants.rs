@@ -1,7 +1,8 @@
 //! Robustness to recordings unlike our defaults (dev aid).
-use ctcr_calib::{calibrate, io, SensorKind, Settings};
-use ctcr_sim::{simulate, CircleTip, RecordingConfig};
-use std::path::Path;
+#[path = "../tests/common/mod.rs"]
+mod common;
+use ctcr_calib::{calibrate, SensorKind, Settings};
+use ctcr_sim::RecordingConfig;
 
 fn main() {
     type Tweak = fn(&mut RecordingConfig);
@@ -34,20 +35,8 @@ fn main() {
             for seed in 0..20 {
                 let mut cfg = RecordingConfig::for_sensor(kind, 900 + seed);
                 tweak(&mut cfg);
-                let rec = simulate(
-                    &cfg,
-                    &mut CircleTip {
-                        radius_m: cfg.radius_mm * 1e-3,
-                        center_m: [0.0; 3],
-                    },
-                )
-                .unwrap();
-                let j = io::read_joint_bytes(Path::new("j"), rec.joint_csv().as_bytes())
-                    .unwrap()
-                    .series;
-                let s = io::read_signal_bytes(Path::new("s"), rec.signal_csv().as_bytes(), kind)
-                    .unwrap()
-                    .series;
+                let rec = common::record(&cfg, &mut common::circle(&cfg));
+                let (j, s) = common::streams(&rec, kind);
                 match calibrate(&j, &s, &Settings::new(kind)) {
                     Ok(c) => {
                         let e = c.alpha_c_deg - rec.truth.alpha_true_deg;

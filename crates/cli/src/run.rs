@@ -48,7 +48,7 @@ pub struct PlanArgs {
 }
 
 /// Robot and its file text (recorded in session.toml).
-fn robot_and_text(path: Option<&Path>) -> Result<(Robot, String), Failure> {
+pub(crate) fn robot_and_text(path: Option<&Path>) -> Result<(Robot, String), Failure> {
     match path {
         Some(p) => {
             let text = std::fs::read_to_string(p)

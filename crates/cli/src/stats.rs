@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use ctcr_calib::stats::{summarize, Alternative, PValues, SeriesStats};
-use ctcr_model::{Robot, PAPER_ROBOT_TOML};
 use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::BenchConfig;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -228,18 +227,7 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
             "--manual-sigma-deg must be a non-negative number",
         ));
     }
-    let (robot, robot_text) = match &a.robot {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))?;
-            (
-                Robot::from_toml_str(&text)
-                    .map_err(|e| Failure::input(format!("{}: {e}", p.display())))?,
-                text,
-            )
-        }
-        None => (Robot::paper(), PAPER_ROBOT_TOML.to_string()),
-    };
+    let (robot, robot_text) = crate::run::robot_and_text(a.robot.as_deref())?;
     std::fs::create_dir_all(&a.out)
         .map_err(|e| Failure::input(format!("cannot create {}: {e}", a.out.display())))?;
     // One manual pre-calibration per series (its true homes), then N runs.
