@@ -341,11 +341,6 @@ impl World {
         self.readout = readout_for(&self.cfg, pose);
     }
 
-    /// The bench configuration.
-    pub fn config(&self) -> &BenchConfig {
-        &self.cfg
-    }
-
     fn joints_now(&self) -> Joints {
         Joints {
             alpha_rad: self

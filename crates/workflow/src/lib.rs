@@ -228,6 +228,9 @@ pub fn run(
         let _ = bench.sensor.stop();
         result.error = Some(e.to_string());
     }
+    if let Some(sim) = &info.simulation {
+        result.attach_truth(sim);
+    }
     session::write_result(dir, &result)?;
     outcome.map(|_| result)
 }

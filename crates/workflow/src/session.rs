@@ -200,16 +200,10 @@ pub fn read_info(dir: &Path) -> Result<SessionInfo, WorkflowError> {
     })
 }
 
-/// Writes `result.json`, with the truth attached when the session has it.
+/// Writes `result.json`.
 pub fn write_result(dir: &Path, result: &SessionResult) -> Result<(), WorkflowError> {
-    let mut r = result.clone();
-    if let Ok(info) = read_info(dir) {
-        if let Some(sim) = &info.simulation {
-            r.attach_truth(sim);
-        }
-    }
     let path = dir.join("result.json");
-    let text = serde_json::to_string_pretty(&r).map_err(|e| io_err(&path, e))? + "\n";
+    let text = serde_json::to_string_pretty(result).map_err(|e| io_err(&path, e))? + "\n";
     std::fs::write(&path, text).map_err(|e| io_err(&path, e))
 }
 

@@ -107,9 +107,5 @@ pub fn run_simulated(
         dir,
         info: &info,
     };
-    let mut result = run(&spec, &mut bench, stop, progress)?;
-    if let Some(sim) = &info.simulation {
-        result.attach_truth(sim);
-    }
-    Ok(result)
+    run(&spec, &mut bench, stop, progress)
 }
