@@ -323,8 +323,9 @@ impl Setup {
         dx
     }
 
-    /// Integrates the torsion states (and sensitivities) over all segments.
-    fn shoot(&self, u0: &[f64; MAX_TUBES], with_sens: bool) -> (State, Sens) {
+    /// Integrates the torsion states and their sensitivities to u0 over all
+    /// segments (the no-sensitivity pass is part of `integrate_full`).
+    fn shoot(&self, u0: &[f64; MAX_TUBES]) -> (State, Sens) {
         let (mut x, mut s) = self.initial(u0);
         let d = self.dim();
         let n = self.n;
@@ -336,10 +337,8 @@ impl Setup {
                 for i in 1..n {
                     if seg.present[i] {
                         x[n + i - 1] += seg.len * (x[i] - x[0]);
-                        if with_sens {
-                            for c in 0..n {
-                                s[n + i - 1][c] += seg.len * (s[i][c] - s[0][c]);
-                            }
+                        for c in 0..n {
+                            s[n + i - 1][c] += seg.len * (s[i][c] - s[0][c]);
                         }
                     }
                 }
@@ -351,31 +350,18 @@ impl Setup {
             let mut k3s = k1s;
             let mut k4s = k1s;
             for _ in 0..seg.steps {
-                if with_sens {
-                    let k1 = self.rhs(seg, iks, &x, Some((&s, &mut k1s)));
-                    let (x2, s2) = axpy(&x, &s, &k1, &k1s, 0.5 * h, d, n);
-                    let k2 = self.rhs(seg, iks, &x2, Some((&s2, &mut k2s)));
-                    let (x3, s3) = axpy(&x, &s, &k2, &k2s, 0.5 * h, d, n);
-                    let k3 = self.rhs(seg, iks, &x3, Some((&s3, &mut k3s)));
-                    let (x4, s4) = axpy(&x, &s, &k3, &k3s, h, d, n);
-                    let k4 = self.rhs(seg, iks, &x4, Some((&s4, &mut k4s)));
-                    for r in 0..d {
-                        x[r] += h / 6.0 * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);
-                        for c in 0..n {
-                            s[r][c] += h / 6.0
-                                * (k1s[r][c] + 2.0 * k2s[r][c] + 2.0 * k3s[r][c] + k4s[r][c]);
-                        }
-                    }
-                } else {
-                    let k1 = self.rhs(seg, iks, &x, None);
-                    let x2 = add(&x, &k1, 0.5 * h, d);
-                    let k2 = self.rhs(seg, iks, &x2, None);
-                    let x3 = add(&x, &k2, 0.5 * h, d);
-                    let k3 = self.rhs(seg, iks, &x3, None);
-                    let x4 = add(&x, &k3, h, d);
-                    let k4 = self.rhs(seg, iks, &x4, None);
-                    for r in 0..d {
-                        x[r] += h / 6.0 * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);
+                let k1 = self.rhs(seg, iks, &x, Some((&s, &mut k1s)));
+                let (x2, s2) = axpy(&x, &s, &k1, &k1s, 0.5 * h, d, n);
+                let k2 = self.rhs(seg, iks, &x2, Some((&s2, &mut k2s)));
+                let (x3, s3) = axpy(&x, &s, &k2, &k2s, 0.5 * h, d, n);
+                let k3 = self.rhs(seg, iks, &x3, Some((&s3, &mut k3s)));
+                let (x4, s4) = axpy(&x, &s, &k3, &k3s, h, d, n);
+                let k4 = self.rhs(seg, iks, &x4, Some((&s4, &mut k4s)));
+                for r in 0..d {
+                    x[r] += h / 6.0 * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);
+                    for c in 0..n {
+                        s[r][c] +=
+                            h / 6.0 * (k1s[r][c] + 2.0 * k2s[r][c] + 2.0 * k3s[r][c] + k4s[r][c]);
                     }
                 }
             }
@@ -662,7 +648,7 @@ impl FkSolver {
             r
         };
         let sens_jacobian = |u: &[f64; MAX_TUBES]| {
-            let (x, s) = setup.shoot(u, true);
+            let (x, s) = setup.shoot(u);
             let mut j = [[0.0; MAX_TUBES]; MAX_TUBES];
             for i in 0..n {
                 j[i][..n].copy_from_slice(&s[i][..n]);
