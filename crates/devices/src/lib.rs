@@ -7,6 +7,18 @@
 //! Units at this boundary: degrees, millimetres, seconds, the sensor's unit.
 
 use ctcr_sensors::SensorKind;
+use serde::{Deserialize, Serialize};
+
+pub mod clock_sync;
+pub use clock_sync::{ClockSync, CounterUnwrap};
+
+/// Where the calibration sensor sits (mm, robot base frame, its axes along
+/// the base frame's): chosen by the planner (S-1..S-3) or fixed by the bench.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SensorPose {
+    /// Inductive: face centre; Hall: sensing element; EM: reference origin.
+    pub position_mm: [f64; 3],
+}
 
 /// What a device can report as failure.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
@@ -31,6 +43,16 @@ pub enum DeviceError {
     /// Motion was stopped by the user or a safety stop.
     #[error("motion stopped: {0}")]
     Stopped(String),
+    /// The device answered something that is not its protocol.
+    #[error("{device} answered garbage to '{command}': {detail} (check the baud rate, the port and that this is the right device)")]
+    Protocol {
+        device: String,
+        command: String,
+        detail: String,
+    },
+    /// The connection is gone.
+    #[error("{device} disconnected: {detail} (check the cable and the power, then run `ctcr devices check`)")]
+    Disconnected { device: String, detail: String },
     /// Any other device failure.
     #[error("{device}: {detail}")]
     Other { device: String, detail: String },

@@ -1,0 +1,97 @@
+//! What the protocol servers emulate: the physical side of each device, as
+//! small traits. The simulated bench's real-time world implements them
+//! (`ctcr-bench`), tests implement them with simple fakes, and the servers
+//! in [`crate::galil`], [`crate::aurora`] and [`crate::serial_lines`] only
+//! speak the protocol.
+//!
+//! Every method is called with the plant's own clock advanced to "now":
+//! an implementation runs its physics up to the wall time of the call.
+
+/// Fault injection shared by the servers, chosen on the `ctcr emulate`
+/// command line.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Faults {
+    /// Galil: close the TCP connection after this many `BG` commands.
+    pub drop_connection_after_bg: Option<usize>,
+    /// Galil: answer `?` (error code 1) to the n-th command (1-based)
+    /// after the first `BG`.
+    pub reject_command_after_bg: Option<usize>,
+    /// Delay every reply by this long (s).
+    pub reply_delay_s: f64,
+    /// Aurora: corrupt the CRC of every n-th `BX` reply.
+    pub corrupt_crc_every: Option<usize>,
+    /// Aurora: report the tool as missing (out of volume) from this many
+    /// seconds after `TSTART` on.
+    pub tool_missing_after_s: Option<f64>,
+    /// Sensor (Aurora or serial lines): stop answering / streaming this many
+    /// seconds after the stream starts.
+    pub sensor_stops_after_s: Option<f64>,
+}
+
+/// The motion controller's axes (Galil: A, B, C, … in that order), in
+/// encoder counts.
+pub trait AxisPlant: Send {
+    /// Number of axes the controller has (8 for a DMC-4080).
+    fn axes(&self) -> usize;
+    /// Servo ticks since power-up (1 ms each); the data record's sample
+    /// number is this modulo 65,536.
+    fn servo_ticks(&mut self) -> u64;
+    /// Encoder position of `axis` (counts).
+    fn position_counts(&mut self, axis: usize) -> i64;
+    /// Whether `axis` is moving (profiling).
+    fn is_moving(&mut self, axis: usize) -> bool;
+    /// Starts a trapezoidal move of `axis` to `target_counts` at
+    /// `speed_counts_s`, accelerating at `accel_counts_s2` and decelerating
+    /// at `decel_counts_s2` (all positive). The caller has checked the
+    /// software limits.
+    fn start_move(
+        &mut self,
+        axis: usize,
+        target_counts: i64,
+        speed_counts_s: f64,
+        accel_counts_s2: f64,
+        decel_counts_s2: f64,
+    );
+    /// Decelerates `axis` to a stop (`ST`; `AB` aborts, which this models
+    /// the same way).
+    fn stop(&mut self, axis: usize);
+    /// Redefines the position of `axis` (`DP`): the reading becomes `counts`.
+    fn define_position(&mut self, axis: usize, counts: i64);
+}
+
+/// One tracker frame: what the Aurora measures at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerFrame {
+    /// Frame number (the tracker counts frames from power-up).
+    pub frame: u32,
+    /// Tip coil (the tool) in the field generator's frame (mm), with the
+    /// tracker's noise; `None` when it is out of the volume.
+    pub tool_mm: Option<[f64; 3]>,
+    /// The tool's orientation quaternion (q0, qx, qy, qz).
+    pub tool_quat: [f64; 4],
+    /// Reference tool in the field generator's frame: position (mm) and
+    /// orientation quaternion (q0, qx, qy, qz).
+    pub reference_mm: [f64; 3],
+    /// Reference orientation quaternion (q0, qx, qy, qz).
+    pub reference_quat: [f64; 4],
+}
+
+/// The EM tracker's physical side.
+pub trait TrackerPlant: Send {
+    /// Starts tracking (`TSTART`): frames begin.
+    fn start_tracking(&mut self);
+    /// Stops tracking (`TSTOP`).
+    fn stop_tracking(&mut self);
+    /// The newest complete frame, if tracking has produced one.
+    fn latest_frame(&mut self) -> Option<TrackerFrame>;
+}
+
+/// A sensor read by a microcontroller that streams text lines.
+pub trait LinePlant: Send {
+    /// Starts sampling.
+    fn start(&mut self);
+    /// Stops sampling.
+    fn stop(&mut self);
+    /// Samples taken since the last call: (device time in µs, values).
+    fn take_samples(&mut self) -> Vec<(u64, Vec<f64>)>;
+}
