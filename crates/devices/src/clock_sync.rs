@@ -219,7 +219,8 @@ mod tests {
         // over 2500 stamps every one stays within 6σ of the mean delay,
         // where raw arrival stamps scatter ±2 ms.
         assert!(worst < 6e-4, "worst stamp error {worst}");
-        assert!((sync.rate() - (1.0 - 1e-4)).abs() < 2e-5);
+        // The slope of 500 pairs over 2 s: σ = 1.15 ms / √(500·(2 s)²/12) = 9e-5.
+        assert!((sync.rate() - (1.0 - 1e-4)).abs() < 5e-4);
     }
 
     #[test]
