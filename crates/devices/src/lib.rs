@@ -58,6 +58,39 @@ pub enum DeviceError {
     Other { device: String, detail: String },
 }
 
+/// The range each joint may be commanded to, per tube (innermost first):
+/// a real driver programs them as the controller's software limits and
+/// refuses any target outside them before it is sent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointRanges {
+    /// `[min, max]` rotation reading per tube (deg).
+    pub alpha_deg: Vec<[f64; 2]>,
+    /// `[min, max]` translation reading per tube (mm).
+    pub beta_mm: Vec<[f64; 2]>,
+}
+
+impl JointRanges {
+    /// The first target of `m` outside the ranges, described for an error.
+    pub fn violation(&self, m: &Move) -> Option<String> {
+        let check = |what: &str, unit: &str, targets: &[Option<f64>], ranges: &[[f64; 2]]| {
+            targets.iter().enumerate().find_map(|(i, t)| {
+                let t = (*t)?;
+                let r = ranges.get(i)?;
+                (!t.is_finite() || t < r[0] || t > r[1]).then(|| {
+                    format!(
+                        "tube {} {what} target {t:.4} {unit} is outside [{}, {}] {unit}",
+                        i + 1,
+                        r[0],
+                        r[1]
+                    )
+                })
+            })
+        };
+        check("rotation", "deg", &m.alpha_deg, &self.alpha_deg)
+            .or_else(|| check("translation", "mm", &m.beta_mm, &self.beta_mm))
+    }
+}
+
 /// A coordinated move of several joints: every axis that moves follows one
 /// common trapezoidal profile and arrives at the same time. Because the
 /// translation constraints are linear, a coordinated move between two
