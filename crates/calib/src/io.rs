@@ -1,10 +1,102 @@
-//! Reading `joint.csv` and `signal.csv` (contracts in ARCHITECTURE.md).
+//! Reading and writing `joint.csv` and `signal.csv` (the recording
+//! contracts in `docs/architecture.md`).
 
+use std::io::Write;
 use std::path::Path;
 
 use ctcr_sensors::SensorKind;
 
 use crate::{CalibError, TimeSeries};
+
+/// Streams one recording file: the header `time_s,<columns>`, then one row
+/// per sample, every number in its shortest exact decimal form (nothing of
+/// the raw data is rounded away).
+///
+/// ```
+/// let mut w = ctcr_calib::io::StreamWriter::new(Vec::new(), &["alpha_deg"]).unwrap();
+/// w.row(1.5, &[-0.25]).unwrap();
+/// assert_eq!(String::from_utf8(w.into_inner().unwrap()).unwrap(), "time_s,alpha_deg\n1.5,-0.25\n");
+/// ```
+pub struct StreamWriter<W: Write> {
+    csv: csv::Writer<W>,
+    width: usize,
+}
+
+impl<W: Write> StreamWriter<W> {
+    /// Writes the header to `out`.
+    pub fn new(out: W, columns: &[&str]) -> std::io::Result<Self> {
+        let mut csv = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(out);
+        csv.write_field("time_s").map_err(into_io)?;
+        for c in columns {
+            csv.write_field(c).map_err(into_io)?;
+        }
+        csv.write_record(None::<&[u8]>).map_err(into_io)?;
+        Ok(Self {
+            csv,
+            width: columns.len(),
+        })
+    }
+
+    /// Appends one sample; `values` must have one entry per column.
+    pub fn row(&mut self, time_s: f64, values: &[f64]) -> std::io::Result<()> {
+        if values.len() != self.width {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "a row of {} values for {} columns",
+                    values.len(),
+                    self.width
+                ),
+            ));
+        }
+        let mut buf = ryu::Buffer::new();
+        self.csv.write_field(buf.format(time_s)).map_err(into_io)?;
+        for v in values {
+            self.csv.write_field(buf.format(*v)).map_err(into_io)?;
+        }
+        self.csv.write_record(None::<&[u8]>).map_err(into_io)
+    }
+
+    /// Pushes everything written so far to the underlying writer.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.csv.flush()
+    }
+
+    /// Flushes and returns the underlying writer.
+    pub fn into_inner(self) -> std::io::Result<W> {
+        self.csv.into_inner().map_err(|e| e.into_error())
+    }
+}
+
+fn into_io(e: csv::Error) -> std::io::Error {
+    match e.into_kind() {
+        csv::ErrorKind::Io(e) => e,
+        other => std::io::Error::other(format!("{other:?}")),
+    }
+}
+
+/// `joint.csv` text (`time_s,alpha_deg`) of `(time_s, alpha_deg)` rows.
+pub fn joint_csv(rows: &[(f64, f64)]) -> String {
+    let mut w = StreamWriter::new(Vec::with_capacity(rows.len() * 32 + 20), &["alpha_deg"])
+        .expect("writing to memory cannot fail");
+    for &(t, a) in rows {
+        w.row(t, &[a]).expect("writing to memory cannot fail");
+    }
+    String::from_utf8(w.into_inner().expect("writing to memory cannot fail"))
+        .expect("CSV of numbers is UTF-8")
+}
+
+/// `signal.csv` text: `time_s` and the sensor's `columns`; a row without
+/// one value per column is an `InvalidInput` error.
+pub fn signal_csv(columns: &[&str], rows: &[(f64, Vec<f64>)]) -> std::io::Result<String> {
+    let mut w = StreamWriter::new(Vec::with_capacity(rows.len() * 48 + 40), columns)?;
+    for (t, v) in rows {
+        w.row(*t, v)?;
+    }
+    String::from_utf8(w.into_inner()?).map_err(std::io::Error::other)
+}
 
 /// A recording read from disk, with the repairs that were made.
 #[derive(Debug, Clone)]

@@ -4,10 +4,10 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
+use ctcr_bench::simulated::{plan_settings, run_simulated};
 use ctcr_model::{Robot, PAPER_ROBOT_TOML};
 use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::BenchConfig;
-use ctcr_workflow::simulated::{plan_settings, run_simulated};
 use ctcr_workflow::{plan, Approach, Plan, SessionResult, Step};
 
 use crate::Failure;

@@ -255,7 +255,7 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
                 .out
                 .join("sessions")
                 .join(format!("{sensor}-run{:02}", run + 1));
-            let r = ctcr_workflow::simulated::run_simulated(
+            let r = ctcr_bench::simulated::run_simulated(
                 &robot,
                 &robot_text,
                 &cfg,

@@ -61,6 +61,10 @@ pub struct BenchConfig {
     pub sensor_period_s: Option<f64>,
     /// Sensor latency (s).
     pub sensor_latency_s: f64,
+    /// Jitter of the sensor's sample instants, uniform over this fraction
+    /// of the period (host-stamped samples on the simulated bench). An
+    /// emulated device samples on its own regular clock: 0.
+    pub sensor_jitter: f64,
     /// Sensor noise σ (V, mT per axis, mm per axis); default per kind.
     pub sensor_noise: Option<f64>,
     /// A streaming sensor that delivers nothing for this long times out (s).
@@ -100,6 +104,7 @@ impl Default for BenchConfig {
             physics_period_s: 0.001,
             sensor_period_s: None,
             sensor_latency_s: 0.01,
+            sensor_jitter: 0.1,
             sensor_noise: None,
             sensor_timeout_s: 0.5,
             gap_mm: None,
@@ -147,6 +152,7 @@ impl BenchConfig {
             ("home_spread_deg", self.home_spread_deg),
             ("backlash_deg", self.backlash_deg),
             ("sensor_latency_s", self.sensor_latency_s),
+            ("sensor_jitter", self.sensor_jitter),
             ("sensor_noise", self.noise_sigma()),
             ("em_distortion_mm", self.em_distortion_mm),
         ];
@@ -195,28 +201,23 @@ impl BenchConfig {
     }
 }
 
-/// Where the sensor sits (mm, base frame, axes along the base frame's).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct SensorPose {
-    /// Inductive: face centre; Hall: sensing element; EM: reference origin.
-    pub position_mm: [f64; 3],
+pub use ctcr_devices::SensorPose;
+
+/// A motor axis of the simulated actuation unit: tube `tube`'s rotation
+/// (deg) or translation (mm).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Axis {
+    /// Rotation of a tube (0-based), in degrees.
+    Rotation(usize),
+    /// Translation of a tube (0-based), in millimetres.
+    Translation(usize),
 }
 
-/// An axis in a coordinated move.
+/// One axis' trapezoidal move, started at bench time `t0`.
 #[derive(Debug, Clone, Copy)]
-struct AxisMove {
-    from: f64,
-    to: f64,
-}
-
-#[derive(Debug, Clone)]
-struct ActiveMove {
+struct AxisMotion {
     t0: f64,
     profile: Trapezoid,
-    /// Fraction-space profile length (the leading axis' distance).
-    lead: f64,
-    alpha: Vec<Option<AxisMove>>,
-    beta: Vec<Option<AxisMove>>,
 }
 
 /// The simulated world.
@@ -238,7 +239,8 @@ pub struct World {
     motor_beta_mm: Vec<f64>,
     backlash: Vec<Backlash>,
     tube_alpha_deg: Vec<f64>,
-    active: Option<ActiveMove>,
+    /// Moves in progress: rotations 0..n, then translations n..2n.
+    motions: Vec<Option<AxisMotion>>,
     /// Encoder stream.
     stream_period: Option<f64>,
     next_encoder_t: f64,
@@ -247,7 +249,8 @@ pub struct World {
     readout: Readout,
     sensor_on: bool,
     next_sensor_t: f64,
-    sensor_buf: Vec<SensorSample>,
+    /// Samples taken: (bench time of the sample instant, values).
+    sensor_buf: Vec<(f64, Vec<f64>)>,
     last_sensor_stamp: f64,
     /// Tip history (t, p) for latency interpolation, newest last.
     tips: Vec<(f64, [f64; 3])>,
@@ -269,6 +272,19 @@ impl World {
         beta0_mm: &[f64],
         pose: SensorPose,
     ) -> Result<WorldRef, SimError> {
+        Ok(Rc::new(RefCell::new(Self::build(
+            robot, cfg, beta0_mm, pose,
+        )?)))
+    }
+
+    /// [`World::new`] without the single-threaded handle: the protocol
+    /// emulators share a world between threads behind a mutex.
+    pub fn build(
+        robot: Robot,
+        cfg: BenchConfig,
+        beta0_mm: &[f64],
+        pose: SensorPose,
+    ) -> Result<World, SimError> {
         cfg.validate()?;
         let n = robot.len();
         if beta0_mm.len() != n {
@@ -313,7 +329,7 @@ impl World {
                 .collect(),
             tube_alpha_deg: vec![0.0; n],
             true_home_deg,
-            active: None,
+            motions: vec![None; 2 * n],
             stream_period: None,
             next_encoder_t: 0.0,
             encoder_buf: Vec::new(),
@@ -327,7 +343,92 @@ impl World {
             error: None,
             cfg,
         };
-        Ok(Rc::new(RefCell::new(world)))
+        Ok(world)
+    }
+
+    /// Bench time since the start (s).
+    pub fn time_s(&self) -> f64 {
+        self.t
+    }
+
+    /// Physics steps taken since the start (each `physics_period_s`).
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// The bench settings.
+    pub fn config(&self) -> &BenchConfig {
+        &self.cfg
+    }
+
+    /// Number of tubes.
+    pub fn tubes(&self) -> usize {
+        self.robot.len()
+    }
+
+    /// Motor position of an axis (deg or mm, before the backlash).
+    pub fn motor_position(&self, axis: Axis) -> f64 {
+        match axis {
+            Axis::Rotation(i) => self.motor_alpha_deg[i],
+            Axis::Translation(i) => self.motor_beta_mm[i],
+        }
+    }
+
+    fn motion_slot(&self, axis: Axis) -> usize {
+        match axis {
+            Axis::Rotation(i) => i,
+            Axis::Translation(i) => self.robot.len() + i,
+        }
+    }
+
+    /// Starts a trapezoidal move of one axis to `to` at `speed` and
+    /// `accel` (deg or mm per s, s²), replacing any move of that axis.
+    pub fn start_axis_move(&mut self, axis: Axis, to: f64, speed: f64, accel: f64) {
+        let from = self.motor_position(axis);
+        let slot = self.motion_slot(axis);
+        self.motions[slot] = (to != from && speed > 0.0 && accel > 0.0).then(|| AxisMotion {
+            t0: self.t,
+            profile: Trapezoid::new(from, to, speed, accel),
+        });
+    }
+
+    /// Whether an axis is moving.
+    pub fn is_axis_moving(&self, axis: Axis) -> bool {
+        self.motions[self.motion_slot(axis)].is_some()
+    }
+
+    /// Stops an axis where it is.
+    pub fn stop_axis(&mut self, axis: Axis) {
+        let slot = self.motion_slot(axis);
+        self.motions[slot] = None;
+    }
+
+    /// Starts or stops the sensor's sampling (the sensor's own clock: the
+    /// first sample after a random phase within one period).
+    pub fn set_sensor_on(&mut self, on: bool) {
+        if on && !self.sensor_on {
+            let phase = self.rng.gen::<f64>() * self.cfg.sensor_period();
+            self.next_sensor_t = self.t + phase;
+            self.last_sensor_stamp = self.t;
+            self.sensor_buf.clear();
+        }
+        if !on {
+            self.tips.clear();
+        }
+        self.sensor_on = on;
+    }
+
+    /// Samples whose latency has passed by now, as (bench time of the
+    /// sample instant, values in the sensor's unit), oldest first.
+    pub fn take_sensor_samples(&mut self) -> Vec<(f64, Vec<f64>)> {
+        let due = self.t - self.cfg.sensor_latency_s;
+        let ready = self.sensor_buf.partition_point(|s| s.0 <= due + 1e-12);
+        self.sensor_buf.drain(..ready).collect()
+    }
+
+    /// Why the simulated robot failed (no equilibrium), once.
+    pub fn take_error(&mut self) -> Option<String> {
+        self.error.take()
     }
 
     /// The true home of each tube (joint reading, deg): what only a
@@ -354,20 +455,18 @@ impl World {
     }
 
     fn step_axes(&mut self, t: f64) {
-        if let Some(m) = &self.active {
-            let f = (m.profile.position(t - m.t0) / m.lead).clamp(0.0, 1.0);
-            for (i, ax) in m.alpha.iter().enumerate() {
-                if let Some(a) = ax {
-                    self.motor_alpha_deg[i] = a.from + f * (a.to - a.from);
+        let n = self.robot.len();
+        for slot in 0..2 * n {
+            if let Some(m) = self.motions[slot] {
+                let x = m.profile.position(t - m.t0);
+                if slot < n {
+                    self.motor_alpha_deg[slot] = x;
+                } else {
+                    self.motor_beta_mm[slot - n] = x;
                 }
-            }
-            for (i, ax) in m.beta.iter().enumerate() {
-                if let Some(b) = ax {
-                    self.motor_beta_mm[i] = b.from + f * (b.to - b.from);
+                if t - m.t0 >= m.profile.duration() {
+                    self.motions[slot] = None;
                 }
-            }
-            if t - m.t0 >= m.profile.duration() {
-                self.active = None;
             }
         }
         for i in 0..self.motor_alpha_deg.len() {
@@ -432,7 +531,11 @@ impl World {
                 let period = self.cfg.sensor_period();
                 while self.next_sensor_t <= t {
                     let t_take = self.next_sensor_t;
-                    let jitter = (self.rng.gen::<f64>() - 0.5) * 0.1 * period;
+                    let jitter = if self.cfg.sensor_jitter > 0.0 {
+                        (self.rng.gen::<f64>() - 0.5) * self.cfg.sensor_jitter * period
+                    } else {
+                        0.0
+                    };
                     self.next_sensor_t += period + jitter;
                     let dropped = self.cfg.sensor_dropout_at_s.is_some_and(|d| t_take >= d);
                     if dropped {
@@ -441,12 +544,8 @@ impl World {
                     if let Some(p) = self.tip_at(t_take) {
                         let p = distort(&self.cfg, p);
                         let values = self.readout.read(p, &mut self.rng);
-                        let stamp = t_take + self.cfg.sensor_latency_s;
-                        self.last_sensor_stamp = stamp;
-                        self.sensor_buf.push(SensorSample {
-                            time_s: self.origin + stamp,
-                            values,
-                        });
+                        self.last_sensor_stamp = t_take + self.cfg.sensor_latency_s;
+                        self.sensor_buf.push((t_take, values));
                     }
                 }
             }
@@ -560,30 +659,28 @@ impl Actuators for SimActuators {
                 )));
             }
         }
-        let axes = |targets: &[Option<f64>], now: &[f64]| -> Vec<Option<AxisMove>> {
+        let targets: Vec<(Axis, f64)> =
             (0..n)
-                .map(|i| {
-                    targets
-                        .get(i)
-                        .copied()
-                        .flatten()
-                        .map(|to| AxisMove { from: now[i], to })
-                })
-                .collect()
+                .filter_map(|i| Some((Axis::Rotation(i), m.alpha_deg.get(i).copied().flatten()?)))
+                .chain((0..n).filter_map(|i| {
+                    Some((Axis::Translation(i), m.beta_mm.get(i).copied().flatten()?))
+                }))
+                .collect();
+        let distances: Vec<f64> = targets
+            .iter()
+            .map(|&(ax, to)| (to - w.motor_position(ax)).abs())
+            .collect();
+        let lead_of = |rotation: bool| {
+            targets
+                .iter()
+                .zip(&distances)
+                .filter(|((ax, _), _)| matches!(ax, Axis::Rotation(_)) == rotation)
+                .map(|(_, &d)| d)
+                .fold(0.0, f64::max)
         };
-        let alpha = axes(&m.alpha_deg, &w.motor_alpha_deg);
-        let beta = axes(&m.beta_mm, &w.motor_beta_mm);
-        // The slowest axis (distance / speed) leads; the others scale to it.
-        let lead_rot = alpha
-            .iter()
-            .flatten()
-            .map(|a| (a.to - a.from).abs())
-            .fold(0.0, f64::max);
-        let lead_tr = beta
-            .iter()
-            .flatten()
-            .map(|b| (b.to - b.from).abs())
-            .fold(0.0, f64::max);
+        // The slowest axis (distance / speed) leads; the others scale its
+        // profile to their distance, so every axis arrives at once.
+        let (lead_rot, lead_tr) = (lead_of(true), lead_of(false));
         let (t_rot, t_tr) = (
             lead_rot / m.rotation_speed_deg_s.max(1e-9),
             lead_tr / m.translation_speed_mm_s.max(1e-9),
@@ -611,23 +708,23 @@ impl Actuators for SimActuators {
                 reason: "speed must be positive".into(),
             });
         }
-        let t0 = w.t;
-        w.active = Some(ActiveMove {
-            t0,
-            profile: Trapezoid::new(0.0, lead, v, a),
-            lead,
-            alpha,
-            beta,
-        });
+        for ((ax, to), d) in targets.into_iter().zip(distances) {
+            let scale = d / lead;
+            w.start_axis_move(ax, to, v * scale, a * scale);
+        }
         Ok(())
     }
 
     fn is_moving(&mut self) -> Result<bool, DeviceError> {
-        Ok(self.0.borrow().active.is_some())
+        Ok(self.0.borrow().motions.iter().any(Option::is_some))
     }
 
     fn stop(&mut self) -> Result<(), DeviceError> {
-        self.0.borrow_mut().active = None;
+        self.0
+            .borrow_mut()
+            .motions
+            .iter_mut()
+            .for_each(|m| *m = None);
         Ok(())
     }
 
@@ -668,11 +765,8 @@ impl Sensor for SimSensor {
 
     fn start(&mut self) -> Result<(), DeviceError> {
         let mut w = self.0.borrow_mut();
-        w.sensor_on = true;
-        let phase = w.rng.gen::<f64>() * w.cfg.sensor_period();
-        w.next_sensor_t = w.t + phase;
-        w.last_sensor_stamp = w.t;
-        w.sensor_buf.clear();
+        w.sensor_on = false;
+        w.set_sensor_on(true);
         w.tips.clear();
         Ok(())
     }
@@ -695,15 +789,18 @@ impl Sensor for SimSensor {
         }
         // A sample taken at t arrives `latency` later: deliver only those
         // whose stamp has passed on the bench clock.
-        let now = w.origin + w.t;
-        let ready = w.sensor_buf.partition_point(|s| s.time_s <= now);
-        Ok(w.sensor_buf.drain(..ready).collect())
+        let (origin, latency) = (w.origin, w.cfg.sensor_latency_s);
+        Ok(w.take_sensor_samples()
+            .into_iter()
+            .map(|(t, values)| SensorSample {
+                time_s: origin + t + latency,
+                values,
+            })
+            .collect())
     }
 
     fn stop(&mut self) -> Result<(), DeviceError> {
-        let mut w = self.0.borrow_mut();
-        w.sensor_on = false;
-        w.tips.clear();
+        self.0.borrow_mut().set_sensor_on(false);
         Ok(())
     }
 }
@@ -711,6 +808,12 @@ impl Sensor for SimSensor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_world_can_be_shared_between_threads() {
+        fn send<T: Send>() {}
+        send::<World>();
+    }
 
     #[test]
     fn em_distortion_displaces_positions_near_the_metal_only() {

@@ -324,44 +324,16 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
     })
 }
 
-/// `joint.csv` text (contract: `time_s,alpha_deg`).
-pub fn joint_csv(rows: &[(f64, f64)]) -> String {
-    let mut s = String::with_capacity(rows.len() * 28 + 20);
-    s.push_str("time_s,alpha_deg\n");
-    for (t, a) in rows {
-        s.push_str(&format!("{t:.6},{a:.6}\n"));
-    }
-    s
-}
-
-/// `signal.csv` text: `time_s` and the sensor's columns.
-pub fn signal_csv(columns: &[&str], rows: &[(f64, Vec<f64>)]) -> String {
-    let mut s = String::with_capacity(rows.len() * 40 + 40);
-    s.push_str("time_s");
-    for c in columns {
-        s.push(',');
-        s.push_str(c);
-    }
-    s.push('\n');
-    for (t, row) in rows {
-        s.push_str(&format!("{t:.6}"));
-        for v in row {
-            s.push_str(&format!(",{v:.6}"));
-        }
-        s.push('\n');
-    }
-    s
-}
-
 impl Recording {
     /// `joint.csv` text.
     pub fn joint_csv(&self) -> String {
-        joint_csv(&self.joint)
+        ctcr_calib::io::joint_csv(&self.joint)
     }
 
     /// `signal.csv` text.
     pub fn signal_csv(&self) -> String {
-        signal_csv(&self.signal_columns, &self.signal)
+        ctcr_calib::io::signal_csv(&self.signal_columns, &self.signal)
+            .expect("the simulator writes one value per column")
     }
 
     /// Writes `signal.csv`, `joint.csv` and `truth.json` into `dir`.

@@ -9,9 +9,12 @@
 //! and processing reads them back from disk, so `ctcr calibrate --session`
 //! reproduces the result exactly and a failed fit loses nothing.
 
+use std::fs::File;
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use ctcr_calib::io::StreamWriter;
 use ctcr_calib::{CalibError, Settings};
 use ctcr_devices::{Actuators, Clock, DeviceError, Move, Sensor};
 use ctcr_model::{ModelError, Robot};
@@ -19,7 +22,6 @@ use serde::{Deserialize, Serialize};
 
 pub mod plan;
 pub mod session;
-pub mod simulated;
 
 pub use plan::{plan, JointLimits, Plan, PlanSettings, TubePlan};
 pub use session::{reprocess, SessionInfo, SessionResult, TubeResult};
@@ -420,7 +422,8 @@ fn record_sweep(
     tube_dir: &Path,
 ) -> Result<(), WorkflowError> {
     let i = tp.tube - 1;
-    let mut rec = Recorder::new(i, bench.sensor.columns());
+    let columns = bench.sensor.columns();
+    let mut rec = Recorder::create(i, &columns, tube_dir, bench.clock.now_s())?;
     bench.actuators.start_stream(motion.encoder_period_s)?;
     bench.sensor.start()?;
     let recorded = (|| -> Result<(), WorkflowError> {
@@ -440,51 +443,103 @@ fn record_sweep(
     })();
     let _ = bench.sensor.stop();
     let _ = bench.actuators.stop_stream();
-    rec.write(tube_dir)?;
-    recorded
+    // What arrived between the last poll and the stop is kept too.
+    let tail = rec.drain(bench);
+    rec.finish()?;
+    recorded.and(tail)
 }
 
-/// Both streams of one S-7 motion.
+/// Both streams of one S-7 motion, streamed to `joint.csv` and
+/// `signal.csv` as they arrive and flushed at least once a second of bench
+/// time, so a crash or a power loss loses at most the last second.
 struct Recorder {
     tube: usize,
-    columns: Vec<&'static str>,
-    joint: Vec<(f64, f64)>,
-    signal: Vec<(f64, Vec<f64>)>,
+    dir: PathBuf,
+    joint: StreamWriter<BufWriter<File>>,
+    signal: StreamWriter<BufWriter<File>>,
+    last_flush_s: f64,
 }
 
+/// Raw streams reach the disk at least this often (bench seconds).
+const FLUSH_PERIOD_S: f64 = 1.0;
+
 impl Recorder {
-    fn new(tube: usize, columns: Vec<&'static str>) -> Self {
-        Self {
+    fn create(
+        tube: usize,
+        columns: &[&str],
+        dir: &Path,
+        now_s: f64,
+    ) -> Result<Self, WorkflowError> {
+        let io = |path: &Path, e: std::io::Error| WorkflowError::Io {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
+        std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+        let open = |name: &str, cols: &[&str]| {
+            let path = dir.join(name);
+            let f = File::create(&path).map_err(|e| io(&path, e))?;
+            StreamWriter::new(BufWriter::new(f), cols).map_err(|e| io(&path, e))
+        };
+        Ok(Self {
             tube,
-            columns,
-            joint: Vec::new(),
-            signal: Vec::new(),
+            dir: dir.to_path_buf(),
+            joint: open("joint.csv", &["alpha_deg"])?,
+            signal: open("signal.csv", columns)?,
+            last_flush_s: now_s,
+        })
+    }
+
+    fn io(&self, e: std::io::Error) -> WorkflowError {
+        WorkflowError::Io {
+            path: self.dir.clone(),
+            detail: e.to_string(),
         }
     }
 
     fn drain(&mut self, bench: &mut Bench<'_>) -> Result<(), WorkflowError> {
-        for s in bench.actuators.drain_stream()? {
-            self.joint.push((s.time_s, s.alpha_deg[self.tube]));
+        // Write what each device delivered before reporting its failure.
+        let joint = bench.actuators.drain_stream();
+        let signal = bench.sensor.drain();
+        for s in joint.as_deref().unwrap_or_default() {
+            let alpha = s.alpha_deg.get(self.tube).copied().unwrap_or(f64::NAN);
+            self.joint.row(s.time_s, &[alpha]).map_err(|e| self.io(e))?;
         }
-        for s in bench.sensor.drain()? {
-            self.signal.push((s.time_s, s.values));
+        for s in signal.as_deref().unwrap_or_default() {
+            self.signal
+                .row(s.time_s, &s.values)
+                .map_err(|e| self.io(e))?;
         }
+        let now = bench.clock.now_s();
+        if now - self.last_flush_s >= FLUSH_PERIOD_S {
+            self.flush()?;
+            self.last_flush_s = now;
+        }
+        joint?;
+        signal?;
         Ok(())
     }
 
-    fn write(&self, dir: &Path) -> Result<(), WorkflowError> {
+    fn flush(&mut self) -> Result<(), WorkflowError> {
+        self.joint.flush().map_err(|e| self.io(e))?;
+        self.signal.flush().map_err(|e| self.io(e))
+    }
+
+    /// Flushes and syncs both files to the disk.
+    fn finish(self) -> Result<(), WorkflowError> {
+        let dir = self.dir.clone();
         let io = |e: std::io::Error| WorkflowError::Io {
-            path: dir.to_path_buf(),
+            path: dir.clone(),
             detail: e.to_string(),
         };
-        std::fs::create_dir_all(dir).map_err(io)?;
-        std::fs::write(
-            dir.join("joint.csv"),
-            ctcr_sim::recording::joint_csv(&self.joint),
-        )
-        .map_err(io)?;
-        let s = ctcr_sim::recording::signal_csv(&self.columns, &self.signal);
-        std::fs::write(dir.join("signal.csv"), s).map_err(io)
+        for w in [self.joint, self.signal] {
+            let f = w
+                .into_inner()
+                .map_err(io)?
+                .into_inner()
+                .map_err(|e| io(e.into_error()))?;
+            f.sync_all().map_err(io)?;
+        }
+        Ok(())
     }
 }
 

@@ -1,8 +1,8 @@
 //! S-1..S-3 and the choice of each tube's S-6 pose and S-7 sweep.
 
+use ctcr_devices::SensorPose;
 use ctcr_model::{follow_path, FkSolver, Joints, Robot};
 use ctcr_sensors::SensorKind;
-use ctcr_sim::bench::SensorPose;
 use serde::{Deserialize, Serialize};
 
 use crate::WorkflowError;

@@ -1,5 +1,5 @@
 //! Per-tube statistics of `ctcr run` on the simulated bench over seeds:
-//! `cargo run --release -p ctcr-workflow --example seeds -- inductive 20`.
+//! `cargo run --release -p ctcr-bench --example seeds -- inductive 20`.
 use rayon::prelude::*;
 use std::sync::atomic::AtomicBool;
 
@@ -24,7 +24,7 @@ fn main() {
                 ..Default::default()
             };
             let dir = tempdir(kind, seed);
-            let r = ctcr_workflow::simulated::run_simulated(
+            let r = ctcr_bench::simulated::run_simulated(
                 &robot,
                 ctcr_model::PAPER_ROBOT_TOML,
                 &cfg,

@@ -9,9 +9,11 @@ use ctcr_sim::bench::{
     BenchConfig, SensorPose, SimActuators, SimClock, SimSensor, World, WorldRef,
 };
 
-use crate::plan::{plan, JointLimits, Plan, PlanSettings, TubePlan};
-use crate::session::{SessionInfo, SessionResult, SimulationInfo};
-use crate::{run, Bench, MotionSettings, Operator, RunSpec, Step, WorkflowError};
+use ctcr_workflow::session::{SessionInfo, SessionResult, SimulationInfo};
+use ctcr_workflow::{
+    plan, run, Bench, JointLimits, MotionSettings, Operator, Plan, PlanSettings, RunSpec, Step,
+    TubePlan, WorkflowError,
+};
 
 /// Planner settings for a simulated bench.
 pub fn plan_settings(cfg: &BenchConfig) -> PlanSettings {

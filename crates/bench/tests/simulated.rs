@@ -2,11 +2,11 @@
 
 use std::sync::atomic::AtomicBool;
 
+use ctcr_bench::simulated::{plan_settings, run_simulated};
 use ctcr_devices::DeviceError;
 use ctcr_model::{Robot, PAPER_ROBOT_TOML};
 use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::BenchConfig;
-use ctcr_workflow::simulated::{plan_settings, run_simulated};
 use ctcr_workflow::{plan, reprocess, SessionResult, WorkflowError};
 use rayon::prelude::*;
 
