@@ -6,6 +6,7 @@
 //! end to end without hardware.
 
 pub mod config;
+pub mod realtime;
 pub mod simulated;
 
 pub use config::{ActuatorsChoice, BenchFile, OperatorChoice, SensorChoice, WorkflowTable};

@@ -1,0 +1,469 @@
+//! The simulated world in real time, as the physical side of the protocol
+//! emulators: the same physics as the simulated bench (Cosserat tips,
+//! backlash, encoders, sensor noise and latency, true homes from a seed),
+//! advanced to the wall-clock time of every call.
+//!
+//! [`GalilPlant`], [`TrackerWorld`] and [`LineWorld`] implement the
+//! emulators' plant traits on one shared [`RealTimeWorld`], so the tip the
+//! tracker sees is the one the controller's motors put there.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+
+use ctcr_emulate::plant::{AxisPlant, LinePlant, TrackerFrame, TrackerPlant};
+use ctcr_sensors::SensorKind;
+use ctcr_sim::bench::{Axis, World};
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion};
+
+/// Servo tick of the emulated controller (s): the Galil default.
+const SERVO_TICK_S: f64 = 0.001;
+
+/// A simulated world whose bench time is the wall time since it was built.
+pub struct RealTimeWorld {
+    world: Mutex<World>,
+    start: Instant,
+}
+
+impl RealTimeWorld {
+    /// Starts the world's clock now.
+    pub fn new(world: World) -> Arc<Self> {
+        Arc::new(Self {
+            world: Mutex::new(world),
+            start: Instant::now(),
+        })
+    }
+
+    /// Runs `f` on the world advanced to now.
+    pub fn with<R>(&self, f: impl FnOnce(&mut World) -> R) -> R {
+        let mut w = self.lock();
+        w.advance_to(self.start.elapsed().as_secs_f64());
+        f(&mut w)
+    }
+
+    /// Runs `f` on the world as it is (no physics step), e.g. to read the
+    /// truth.
+    pub fn peek<R>(&self, f: impl FnOnce(&World) -> R) -> R {
+        f(&self.lock())
+    }
+
+    fn lock(&self) -> MutexGuard<'_, World> {
+        // A panic in another server thread leaves a consistent world: every
+        // mutation is a single assignment.
+        self.world.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// How a Galil controller's axes map onto the world's joints: letters
+/// innermost tube first, and the encoder resolutions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AxisMap {
+    /// Rotation axis letters (A..H), innermost tube first.
+    pub rotation_axes: String,
+    /// Translation axis letters, innermost tube first.
+    pub translation_axes: String,
+    /// Rotation encoder counts per degree.
+    pub counts_per_deg: f64,
+    /// Translation encoder counts per millimetre.
+    pub counts_per_mm: f64,
+    /// β at zero counts (mm).
+    pub translation_zero_mm: f64,
+}
+
+/// The emulated DMC-4080's eight axes on the world's motors.
+pub struct GalilPlant {
+    world: Arc<RealTimeWorld>,
+    joints: [Option<Axis>; 8],
+    map: AxisMap,
+    /// `DP` offsets (counts) and the positions of unconnected axes.
+    offset_counts: [i64; 8],
+    idle_counts: [i64; 8],
+}
+
+impl GalilPlant {
+    /// The plant for `map`; letters outside A..H or beyond the robot's
+    /// tubes are refused.
+    pub fn new(world: Arc<RealTimeWorld>, map: AxisMap) -> Result<Self, String> {
+        let tubes = world.peek(|w| w.tubes());
+        let mut joints = [None; 8];
+        for (letters, make) in [
+            (&map.rotation_axes, Axis::Rotation as fn(usize) -> Axis),
+            (
+                &map.translation_axes,
+                Axis::Translation as fn(usize) -> Axis,
+            ),
+        ] {
+            if letters.len() != tubes {
+                return Err(format!(
+                    "axes \"{letters}\" name {} axes for a robot of {tubes} tubes",
+                    letters.len()
+                ));
+            }
+            for (tube, c) in letters.chars().enumerate() {
+                let k = match c.to_ascii_uppercase() {
+                    c @ 'A'..='H' => c as usize - 'A' as usize,
+                    _ => return Err(format!("axis letter '{c}' is not one of A..H")),
+                };
+                if joints[k].is_some() {
+                    return Err(format!("axis {c} is named twice"));
+                }
+                joints[k] = Some(make(tube));
+            }
+        }
+        Ok(Self {
+            world,
+            joints,
+            map,
+            offset_counts: [0; 8],
+            idle_counts: [0; 8],
+        })
+    }
+
+    fn counts_per_unit(&self, joint: Axis) -> f64 {
+        match joint {
+            Axis::Rotation(_) => self.map.counts_per_deg,
+            Axis::Translation(_) => self.map.counts_per_mm,
+        }
+    }
+
+    fn zero(&self, joint: Axis) -> f64 {
+        match joint {
+            Axis::Rotation(_) => 0.0,
+            Axis::Translation(_) => self.map.translation_zero_mm,
+        }
+    }
+}
+
+impl AxisPlant for GalilPlant {
+    fn axes(&self) -> usize {
+        8
+    }
+
+    fn servo_ticks(&mut self) -> u64 {
+        self.world
+            .with(|w| (w.time_s() / SERVO_TICK_S).round() as u64)
+    }
+
+    fn position_counts(&mut self, axis: usize) -> i64 {
+        match self.joints.get(axis).copied().flatten() {
+            Some(j) => {
+                let (k, z) = (self.counts_per_unit(j), self.zero(j));
+                let x = self.world.with(|w| w.motor_position(j));
+                ((x - z) * k).round() as i64 + self.offset_counts[axis]
+            }
+            None => self.idle_counts.get(axis).copied().unwrap_or(0),
+        }
+    }
+
+    fn is_moving(&mut self, axis: usize) -> bool {
+        match self.joints.get(axis).copied().flatten() {
+            Some(j) => self.world.with(|w| w.is_axis_moving(j)),
+            None => false,
+        }
+    }
+
+    fn start_move(
+        &mut self,
+        axis: usize,
+        target_counts: i64,
+        speed_counts_s: f64,
+        accel_counts_s2: f64,
+        decel_counts_s2: f64,
+    ) {
+        match self.joints.get(axis).copied().flatten() {
+            Some(j) => {
+                let (k, z) = (self.counts_per_unit(j), self.zero(j));
+                let to = (target_counts - self.offset_counts[axis]) as f64 / k + z;
+                // One symmetric profile: the slower of the two ramps.
+                let accel = accel_counts_s2.min(decel_counts_s2) / k;
+                self.world
+                    .with(|w| w.start_axis_move(j, to, speed_counts_s / k, accel));
+            }
+            None => {
+                if let Some(c) = self.idle_counts.get_mut(axis) {
+                    *c = target_counts;
+                }
+            }
+        }
+    }
+
+    fn stop(&mut self, axis: usize) {
+        if let Some(j) = self.joints.get(axis).copied().flatten() {
+            self.world.with(|w| w.stop_axis(j));
+        }
+    }
+
+    fn define_position(&mut self, axis: usize, counts: i64) {
+        if axis >= 8 {
+            return;
+        }
+        self.offset_counts[axis] = 0;
+        let raw = self.position_counts(axis);
+        if self.joints[axis].is_some() {
+            self.offset_counts[axis] = counts - raw;
+        } else {
+            self.idle_counts[axis] = counts;
+        }
+    }
+}
+
+/// The reference bench's EM set-up: where the field generator and the
+/// reference tool sit in the robot base frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerGeometry {
+    /// Field generator frame → base frame (mm).
+    pub base_from_generator: Isometry3<f64>,
+    /// Reference tool frame → base frame (mm), what `reference_to_base` in
+    /// bench.toml states.
+    pub base_from_reference: Isometry3<f64>,
+}
+
+impl TrackerGeometry {
+    /// A field generator 250 mm below the robot axis, turned so that none
+    /// of its axes is a base axis (the driver's transforms are exercised),
+    /// and the reference tool at `base_from_reference`.
+    pub fn beside_the_robot(base_from_reference: Isometry3<f64>) -> Self {
+        let rotation = Rotation3::from_euler_angles(0.4, -1.1, 2.3);
+        Self {
+            base_from_generator: Isometry3::from_parts(
+                Translation3::new(30.0, -250.0, 120.0),
+                UnitQuaternion::from_rotation_matrix(&rotation),
+            ),
+            base_from_reference,
+        }
+    }
+}
+
+fn quat(q: &UnitQuaternion<f64>) -> [f64; 4] {
+    [q.w, q.i, q.j, q.k]
+}
+
+/// The Aurora's view of the world: the tip coil and the reference tool in
+/// the field generator's frame, frame numbers on the tracker's own clock.
+pub struct TrackerWorld {
+    world: Arc<RealTimeWorld>,
+    geometry: TrackerGeometry,
+    /// The simulated EM readout is relative to this origin (mm, base).
+    readout_origin_mm: [f64; 3],
+    period_s: f64,
+    latest: Option<TrackerFrame>,
+}
+
+impl TrackerWorld {
+    /// The tracker on an EM world.
+    pub fn new(world: Arc<RealTimeWorld>, geometry: TrackerGeometry) -> Result<Self, String> {
+        let (kind, y, period_s) = world.peek(|w| {
+            let c = w.config();
+            (c.sensor, c.em_reference_y_mm, c.sensor_period())
+        });
+        if kind != SensorKind::Em {
+            return Err(format!(
+                "the emulated Aurora needs an EM world, this one has a {kind} sensor"
+            ));
+        }
+        Ok(Self {
+            world,
+            geometry,
+            readout_origin_mm: [0.0, y, 0.0],
+            period_s,
+            latest: None,
+        })
+    }
+}
+
+impl TrackerPlant for TrackerWorld {
+    fn start_tracking(&mut self) {
+        self.world.with(|w| w.set_sensor_on(true));
+    }
+
+    fn stop_tracking(&mut self) {
+        self.world.with(|w| w.set_sensor_on(false));
+    }
+
+    fn latest_frame(&mut self) -> Option<TrackerFrame> {
+        let samples = self.world.with(|w| w.take_sensor_samples());
+        if let Some((t, v)) = samples.last() {
+            let o = self.readout_origin_mm;
+            let tip_base = Point3::new(v[0] + o[0], v[1] + o[1], v[2] + o[2]);
+            let generator_from_base = self.geometry.base_from_generator.inverse();
+            let tool = generator_from_base * tip_base;
+            let reference = generator_from_base * self.geometry.base_from_reference;
+            self.latest = Some(TrackerFrame {
+                frame: (t / self.period_s).round() as u32,
+                tool_mm: Some([tool.x, tool.y, tool.z]),
+                tool_quat: quat(&generator_from_base.rotation),
+                reference_mm: [
+                    reference.translation.x,
+                    reference.translation.y,
+                    reference.translation.z,
+                ],
+                reference_quat: quat(&reference.rotation),
+            });
+        }
+        self.latest
+    }
+}
+
+/// A microcontroller sampling the world's inductive or Hall sensor on its
+/// own microsecond clock.
+pub struct LineWorld {
+    world: Arc<RealTimeWorld>,
+}
+
+impl LineWorld {
+    /// The line sensor on an inductive or Hall world.
+    pub fn new(world: Arc<RealTimeWorld>) -> Result<Self, String> {
+        let kind = world.peek(|w| w.config().sensor);
+        if kind == SensorKind::Em {
+            return Err(
+                "an EM tracker does not stream serial lines; emulate aurora for the em sensor"
+                    .into(),
+            );
+        }
+        Ok(Self { world })
+    }
+}
+
+impl LinePlant for LineWorld {
+    fn start(&mut self) {
+        self.world.with(|w| w.set_sensor_on(true));
+    }
+
+    fn stop(&mut self) {
+        self.world.with(|w| w.set_sensor_on(false));
+    }
+
+    fn take_samples(&mut self) -> Vec<(u64, Vec<f64>)> {
+        self.world.with(|w| {
+            w.take_sensor_samples()
+                .into_iter()
+                .map(|(t, v)| ((t * 1e6).round() as u64, v))
+                .collect()
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ctcr_devices::SensorPose;
+    use ctcr_model::Robot;
+    use ctcr_sim::bench::BenchConfig;
+
+    fn world(sensor: SensorKind) -> Arc<RealTimeWorld> {
+        let cfg = BenchConfig {
+            sensor,
+            sensor_jitter: 0.0,
+            ..BenchConfig::default()
+        };
+        let w = World::build(
+            Robot::paper(),
+            cfg,
+            &[-400.0, -300.0, -150.0],
+            SensorPose {
+                position_mm: [0.0, -20.0, 100.0],
+            },
+        )
+        .unwrap();
+        RealTimeWorld::new(w)
+    }
+
+    #[test]
+    fn galil_counts_follow_the_motors_and_dp_only_shifts_the_reading() {
+        let rt = world(SensorKind::Inductive);
+        let mut g = GalilPlant::new(
+            rt.clone(),
+            AxisMap {
+                rotation_axes: "ACE".into(),
+                translation_axes: "BDF".into(),
+                counts_per_deg: 150.0,
+                counts_per_mm: 8960.0,
+                translation_zero_mm: 0.0,
+            },
+        )
+        .unwrap();
+        // B is tube 1's translation: β = -400 mm.
+        assert_eq!(g.position_counts(1), -400 * 8960);
+        // A 1.5° move of tube 2's rotation (axis C) at 150 deg/s.
+        g.start_move(2, 225, 22_500.0, 300_000.0, 300_000.0);
+        assert!(g.is_moving(2));
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        assert!(!g.is_moving(2));
+        assert_eq!(g.position_counts(2), 225);
+        assert_eq!(rt.peek(|w| w.motor_position(Axis::Rotation(1))), 1.5);
+        g.define_position(2, 0);
+        assert_eq!(g.position_counts(2), 0);
+        // An unconnected axis (H) holds what it was told.
+        g.start_move(7, 42, 1.0, 1024.0, 1024.0);
+        assert_eq!(g.position_counts(7), 42);
+        assert!(GalilPlant::new(
+            rt,
+            AxisMap {
+                rotation_axes: "AC".into(),
+                translation_axes: "BDF".into(),
+                counts_per_deg: 1.0,
+                counts_per_mm: 1.0,
+                translation_zero_mm: 0.0
+            }
+        )
+        .is_err());
+    }
+
+    #[test]
+    fn tracker_frames_put_the_tip_back_in_the_base_frame_through_the_reference() {
+        let rt = world(SensorKind::Em);
+        let reference = Isometry3::from_parts(
+            Translation3::new(0.0, -30.0, 10.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3),
+        );
+        let geometry = TrackerGeometry::beside_the_robot(reference);
+        let mut t = TrackerWorld::new(rt, geometry).unwrap();
+        t.start_tracking();
+        std::thread::sleep(std::time::Duration::from_millis(400));
+        let f = t.latest_frame().expect("a frame after 400 ms at 128 ms");
+        // What a driver does: tool in the reference frame, then base.
+        let q = |a: [f64; 4]| {
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(a[0], a[1], a[2], a[3]))
+        };
+        let generator_from_reference = Isometry3::from_parts(
+            Translation3::new(f.reference_mm[0], f.reference_mm[1], f.reference_mm[2]),
+            q(f.reference_quat),
+        );
+        let tool = f.tool_mm.unwrap();
+        let in_reference =
+            generator_from_reference.inverse() * Point3::new(tool[0], tool[1], tool[2]);
+        let base = reference * in_reference;
+        // The paper robot retracted: its tip is near the axis, ~0..10 mm out.
+        assert!(base.x.abs() < 30.0 && base.y.abs() < 30.0, "{base}");
+        assert!(base.z > -10.0 && base.z < 150.0, "{base}");
+        // Frame numbers count 128 ms periods.
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let g = t.latest_frame().unwrap();
+        assert!(
+            g.frame >= f.frame + 2 && g.frame <= f.frame + 3,
+            "{} {}",
+            f.frame,
+            g.frame
+        );
+        assert!(LineWorld::new(world(SensorKind::Em)).is_err());
+    }
+
+    #[test]
+    fn line_samples_come_on_the_sensor_period_in_microseconds() {
+        let rt = world(SensorKind::Hall);
+        let mut l = LineWorld::new(rt).unwrap();
+        l.start();
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let s = l.take_samples();
+        assert!(s.len() >= 4, "{} samples in 200 ms at 32 ms", s.len());
+        for w in s.windows(2) {
+            // No jitter: exactly one 32 ms period apart (to the µs).
+            assert!((w[1].0 as i64 - w[0].0 as i64 - 32_000).abs() <= 1);
+            assert_eq!(w[0].1.len(), 3);
+        }
+        assert!(TrackerWorld::new(
+            world(SensorKind::Hall),
+            TrackerGeometry::beside_the_robot(Isometry3::identity())
+        )
+        .is_err());
+    }
+}
