@@ -24,13 +24,10 @@ fn main() {
                 ..Default::default()
             };
             let dir = tempdir(kind, seed);
+            let session =
+                ctcr_bench::Session::simulated(&robot, ctcr_model::PAPER_ROBOT_TOML, &cfg, &dir);
             let r = ctcr_bench::simulated::run_simulated(
-                &robot,
-                ctcr_model::PAPER_ROBOT_TOML,
-                &cfg,
-                None,
-                None,
-                &dir,
+                &session,
                 &AtomicBool::new(false),
                 &mut |_| {},
             )

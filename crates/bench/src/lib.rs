@@ -7,9 +7,11 @@
 
 pub mod config;
 pub mod realtime;
+pub mod session;
 pub mod simulated;
 
 pub use config::{ActuatorsChoice, BenchFile, OperatorChoice, SensorChoice, WorkflowTable};
+pub use session::Session;
 
 /// Errors of building or running a bench.
 #[derive(Debug, thiserror::Error)]

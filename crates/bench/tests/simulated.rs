@@ -3,6 +3,7 @@
 use std::sync::atomic::AtomicBool;
 
 use ctcr_bench::simulated::{plan_settings, run_simulated};
+use ctcr_bench::{BenchFile, Session};
 use ctcr_devices::DeviceError;
 use ctcr_model::{Robot, PAPER_ROBOT_TOML};
 use ctcr_sensors::SensorKind;
@@ -11,16 +12,15 @@ use ctcr_workflow::{plan, reprocess, SessionResult, WorkflowError};
 use rayon::prelude::*;
 
 fn run(cfg: &BenchConfig, dir: &std::path::Path) -> Result<SessionResult, WorkflowError> {
-    run_simulated(
-        &Robot::paper(),
-        PAPER_ROBOT_TOML,
-        cfg,
-        None,
-        None,
-        dir,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    )
+    let session = Session::simulated(&Robot::paper(), PAPER_ROBOT_TOML, cfg, dir);
+    run_simulated(&session, &AtomicBool::new(false), &mut |_| {})
+}
+
+fn bench(cfg: &BenchConfig) -> BenchFile {
+    BenchFile {
+        sim: cfg.clone(),
+        ..BenchFile::default()
+    }
 }
 
 fn config(sensor: SensorKind, seed: u64) -> BenchConfig {
@@ -146,19 +146,13 @@ fn a_plan_that_leaves_the_joint_limits_is_refused_before_anything_moves() {
     let dir = tmp.path().join("session");
     let cfg = config(SensorKind::Hall, 1);
     let robot = Robot::paper();
-    let mut p = plan(&robot, &plan_settings(&cfg)).unwrap();
+    let mut p = plan(&robot, &plan_settings(&bench(&cfg)).unwrap()).unwrap();
     p.tubes[1].alpha_end_deg = cfg.alpha_limit_deg + 10.0;
-    let e = run_simulated(
-        &robot,
-        PAPER_ROBOT_TOML,
-        &cfg,
-        None,
-        Some(p),
-        &dir,
-        &AtomicBool::new(false),
-        &mut |_| {},
-    )
-    .unwrap_err();
+    let session = Session {
+        plan: Some(p),
+        ..Session::simulated(&robot, PAPER_ROBOT_TOML, &cfg, &dir)
+    };
+    let e = run_simulated(&session, &AtomicBool::new(false), &mut |_| {}).unwrap_err();
     assert!(e.to_string().contains("rotation limit"), "{e}");
     assert!(!dir.join("tube1").exists(), "nothing was recorded");
 }
@@ -168,7 +162,7 @@ fn the_planned_sweeps_stay_within_the_limits_and_clear_of_snapping() {
     for sensor in SensorKind::ALL {
         let mut cfg = config(sensor, 1);
         cfg.alpha_limit_deg = 50.0;
-        let p = plan(&Robot::paper(), &plan_settings(&cfg)).unwrap();
+        let p = plan(&Robot::paper(), &plan_settings(&bench(&cfg)).unwrap()).unwrap();
         for t in &p.tubes {
             assert!(
                 t.alpha_start_deg >= -45.0 && t.alpha_end_deg <= 45.0,
@@ -188,14 +182,18 @@ fn the_planned_sweeps_stay_within_the_limits_and_clear_of_snapping() {
 #[test]
 fn a_sensor_pose_fixed_in_the_bench_file_is_used_and_a_bad_one_is_flagged() {
     let robot = Robot::paper();
-    let auto = plan(&robot, &plan_settings(&config(SensorKind::Hall, 1))).unwrap();
+    let auto = plan(
+        &robot,
+        &plan_settings(&bench(&config(SensorKind::Hall, 1))).unwrap(),
+    )
+    .unwrap();
     // Put the sensor where the planner would for tube 1: fine for tube 1 only.
     let pose = auto.tubes[0].sensor_pose.position_mm;
     let cfg = BenchConfig {
         sensor_pose_mm: Some(pose),
         ..config(SensorKind::Hall, 1)
     };
-    let fixed = plan(&robot, &plan_settings(&cfg)).unwrap();
+    let fixed = plan(&robot, &plan_settings(&bench(&cfg)).unwrap()).unwrap();
     assert!(fixed.common_sensor_pose);
     assert!(fixed
         .tubes

@@ -140,24 +140,39 @@ fn reprocess(dir: &std::path::Path, json: Option<&std::path::Path>) -> Result<()
     );
     for t in &result.tubes {
         crate::outln!(
-            "  tube {}: alpha_c = {:+.5} deg ± {:.5} deg{}",
+            "  tube {}: alpha_c = {:+.5} deg ± {:.5} deg from round {}{}",
             t.tube,
             t.alpha_c_deg,
             t.alpha_c_std_err_deg,
+            t.round,
             t.error_deg
                 .map(|e| format!(" (error vs simulated truth {e:+.5} deg)"))
                 .unwrap_or_default()
         );
     }
+    for n in &result.notes {
+        crate::outln!("note: {n}");
+    }
     if let Some(path) = json {
         write_json(path, &result)?;
     }
     match &result.error {
-        Some(e) => Err(Failure::failed(format!(
-            "{e} (the tubes above were calibrated)"
-        ))),
+        Some(e) => Err(Failure::failed(format!("{e} ({})", kept(&result)))),
         None => Ok(()),
     }
+}
+
+/// What an incomplete session kept, said exactly.
+pub(crate) fn kept(result: &ctcr_workflow::SessionResult) -> String {
+    if result.tubes.is_empty() {
+        return "no tube has a complete calibration".into();
+    }
+    let list: Vec<String> = result
+        .tubes
+        .iter()
+        .map(|t| format!("tube {} from round {}", t.tube, t.round))
+        .collect();
+    format!("calibrated: {}", list.join(", "))
 }
 
 /// Writes the calibration as JSON (contract keys at the top level).

@@ -34,6 +34,7 @@ macro_rules! out {
 mod calibrate;
 mod failure;
 mod fk;
+mod hardware;
 mod run;
 mod sensitivity;
 mod simulate;

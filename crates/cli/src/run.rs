@@ -1,14 +1,15 @@
-//! `ctcr run` (the whole workflow on the simulated bench) and `ctcr plan`.
+//! `ctcr run` (the whole workflow on the bench of `--bench`, by default the
+//! simulated paper bench) and `ctcr plan`.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use ctcr_bench::simulated::{plan_settings, run_simulated};
+use ctcr_bench::simulated::run_simulated;
+use ctcr_bench::{BenchFile, Session};
 use ctcr_model::{Robot, PAPER_ROBOT_TOML};
 use ctcr_sensors::SensorKind;
-use ctcr_sim::bench::BenchConfig;
-use ctcr_workflow::{plan, Approach, Plan, SessionResult, Step};
+use ctcr_workflow::{Approach, Plan, SessionResult, Step};
 
 use crate::Failure;
 
@@ -33,9 +34,20 @@ pub struct RunArgs {
     /// Seed of the simulated bench (overrides the bench file).
     #[arg(long)]
     seed: Option<u64>,
-    /// Session folder; default: a new folder under ./sessions/.
+    /// Session folder; default: a new folder under ./sessions/. A folder
+    /// that is not empty is refused unless --resume or --overwrite.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Continue the interrupted session in DIR (or in --out): robot, bench
+    /// and settings must match its session.toml; complete rounds are kept.
+    #[arg(long, value_name = "DIR", num_args = 0..=1)]
+    resume: Option<Option<PathBuf>>,
+    /// Replace the session in --out (its session files only).
+    #[arg(long)]
+    overwrite: bool,
+    /// Do not ask before moving real hardware (unattended runs).
+    #[arg(long)]
+    yes: bool,
 }
 
 #[derive(clap::Args)]
@@ -61,28 +73,108 @@ pub(crate) fn robot_and_text(path: Option<&Path>) -> Result<(Robot, String), Fai
     }
 }
 
-fn bench_config(
+/// The bench file (or the default simulated bench) with the command-line
+/// overrides, and its text for `session.toml`.
+pub(crate) fn bench_file(
     path: Option<&Path>,
     sensor: Option<SensorKind>,
     seed: Option<u64>,
-) -> Result<(BenchConfig, Option<String>), Failure> {
-    let (mut cfg, text) = match path {
+) -> Result<(BenchFile, Option<String>), Failure> {
+    let (mut bench, text) = match path {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))?;
-            let cfg = BenchConfig::from_toml_str(&text)
+            let bench = BenchFile::from_toml_str(&text)
                 .map_err(|e| Failure::input(format!("{}: {e}", p.display())))?;
-            (cfg, Some(text))
+            (bench, Some(text))
         }
-        None => (BenchConfig::default(), None),
+        None => (BenchFile::default(), None),
     };
     if let Some(s) = sensor {
-        cfg.sensor = s;
+        if bench.is_simulated() {
+            bench.sim.sensor = s;
+        } else {
+            let actual = bench.sensor_kind().map_err(Failure::input)?;
+            if actual != s {
+                return Err(Failure::input(format!(
+                    "--sensor {s} does not match the bench's {actual} sensor driver; drop --sensor or change [sensor]"
+                )));
+            }
+        }
     }
     if let Some(s) = seed {
-        cfg.seed = s;
+        bench.sim.seed = s;
     }
-    Ok((cfg, text))
+    Ok((bench, text))
+}
+
+/// Entries a session folder may hold; `--overwrite` removes only these.
+fn is_session_entry(name: &str) -> bool {
+    let tube = name
+        .strip_prefix("tube")
+        .is_some_and(|n| !n.is_empty() && n.chars().all(|c| c.is_ascii_digit()));
+    tube || matches!(
+        name,
+        "session.toml" | "result.json" | "report.html" | ".result.json.tmp" | ".session.toml.tmp"
+    )
+}
+
+/// Decides where the session goes: a new folder, a resumed one, or one
+/// cleared by `--overwrite`; never silently into another session.
+fn session_dir(a: &RunArgs) -> Result<(PathBuf, bool), Failure> {
+    let resume_dir = a.resume.clone().map(|d| d.or_else(|| a.out.clone()));
+    if let Some(d) = resume_dir {
+        let d = d.ok_or_else(|| {
+            Failure::input(
+                "--resume needs the session folder: --resume DIR (or --out DIR --resume)",
+            )
+        })?;
+        if a.overwrite {
+            return Err(Failure::input(
+                "--resume and --overwrite contradict each other; choose one",
+            ));
+        }
+        if !d.join("session.toml").is_file() {
+            return Err(Failure::input(format!(
+                "{} holds no session.toml: there is no session to resume there",
+                d.display()
+            )));
+        }
+        return Ok((d, true));
+    }
+    let dir = a.out.clone().unwrap_or_else(new_session_dir);
+    let entries: Vec<String> = match std::fs::read_dir(&dir) {
+        Ok(rd) => rd
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    if entries.is_empty() {
+        return Ok((dir, false));
+    }
+    if !a.overwrite {
+        return Err(Failure::input(format!(
+            "{} is not empty: give --resume to continue the session in it, --overwrite to replace it, or another --out",
+            dir.display()
+        )));
+    }
+    if let Some(other) = entries.iter().find(|n| !is_session_entry(n)) {
+        return Err(Failure::input(format!(
+            "{} holds '{other}', which is no part of a session: --overwrite only replaces session folders; choose another --out",
+            dir.display()
+        )));
+    }
+    for name in &entries {
+        let p = dir.join(name);
+        let removed = if p.is_dir() {
+            std::fs::remove_dir_all(&p)
+        } else {
+            std::fs::remove_file(&p)
+        };
+        removed.map_err(|e| Failure::input(format!("cannot clear {}: {e}", p.display())))?;
+    }
+    Ok((dir, false))
 }
 
 fn new_session_dir() -> PathBuf {
@@ -158,44 +250,53 @@ fn describe(step: &Step) -> Option<String> {
 
 pub fn run(a: RunArgs) -> Result<(), Failure> {
     let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
-    let (cfg, bench_text) = bench_config(a.choice.bench.as_deref(), a.choice.sensor, a.seed)?;
-    let dir = a.out.unwrap_or_else(new_session_dir);
+    let (bench, bench_text) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, a.seed)?;
+    let (dir, resume) = session_dir(&a)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
-        // A second Ctrl-C while stopping is left to the default handler.
+        // Ctrl-C and SIGTERM stop the motion at the next poll; a second
+        // signal while stopping is left to the default handler.
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
+    let kind = bench.sensor_kind().map_err(Failure::input)?;
+    let what = if bench.is_simulated() {
+        format!("simulated bench (seed {})", bench.sim.seed)
+    } else {
+        "real bench".to_string()
+    };
+    let mut session = Session::new(&robot, &robot_text, bench, &dir);
+    session.bench_toml = bench_text;
+    session.resume = resume;
+    let the_plan = session.plan().map_err(Failure::failed)?;
     crate::outln!(
-        "ctcr run: robot '{}' ({} tubes), {} sensor, simulated bench (seed {}), session {}",
+        "ctcr run: robot '{}' ({} tubes), {kind} sensor, {what}, session {}{}",
         robot.name,
         robot.len(),
-        cfg.sensor,
-        cfg.seed,
-        dir.display()
+        dir.display(),
+        if resume { " (resumed)" } else { "" }
     );
-    let the_plan = plan(&robot, &plan_settings(&cfg)).map_err(Failure::failed)?;
     for note in &the_plan.notes {
         crate::outln!("note: {note}");
     }
+    session.plan = Some(the_plan);
     let started = std::time::Instant::now();
-    let result = run_simulated(
-        &robot,
-        &robot_text,
-        &cfg,
-        bench_text,
-        Some(the_plan),
-        &dir,
-        &stop,
-        &mut |s| {
-            if let Some(line) = describe(s) {
-                crate::outln!("{line}");
-            }
-        },
-    );
+    let mut progress = |s: &Step| {
+        if let Some(line) = describe(s) {
+            crate::outln!("{line}");
+        }
+    };
+    let result = if session.bench.is_simulated() {
+        run_simulated(&session, &stop, &mut progress)
+    } else {
+        crate::hardware::run(&session, a.yes, &stop, &mut progress)?
+    };
     match result {
         Ok(r) => {
             print_table(&r);
+            for n in &r.notes {
+                crate::outln!("note: {n}");
+            }
             crate::outln!(
                 "session written to {} in {:.1} s (result.json, session.toml, tubeN/joint.csv, tubeN/signal.csv)",
                 dir.display(),
@@ -203,10 +304,16 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
             );
             Ok(())
         }
-        Err(e) => Err(Failure::failed(format!(
-            "{e} (recorded data kept in {})",
-            dir.display()
-        ))),
+        Err(e) => {
+            let kept = ctcr_workflow::session::read_result(&dir)
+                .map(|r| crate::calibrate::kept(&r))
+                .unwrap_or_else(|_| "nothing calibrated".into());
+            Err(Failure::failed(format!(
+                "{e} ({kept}; recorded data kept in {}; continue with ctcr run --resume {})",
+                dir.display(),
+                dir.display()
+            )))
+        }
     }
 }
 
@@ -234,9 +341,11 @@ fn print_table(r: &SessionResult) {
 }
 
 pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
-    let (robot, _) = robot_and_text(a.choice.robot.as_deref())?;
-    let (cfg, _) = bench_config(a.choice.bench.as_deref(), a.choice.sensor, None)?;
-    let p = plan(&robot, &plan_settings(&cfg)).map_err(Failure::failed)?;
+    let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
+    let (bench, _) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, None)?;
+    let p = Session::new(&robot, &robot_text, bench, Path::new("."))
+        .plan()
+        .map_err(Failure::failed)?;
     if a.json {
         crate::outln!(
             "{}",

@@ -255,13 +255,9 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
                 .out
                 .join("sessions")
                 .join(format!("{sensor}-run{:02}", run + 1));
+            let session = ctcr_bench::Session::simulated(&robot, &robot_text, &cfg, &dir);
             let r = ctcr_bench::simulated::run_simulated(
-                &robot,
-                &robot_text,
-                &cfg,
-                None,
-                None,
-                &dir,
+                &session,
                 &AtomicBool::new(false),
                 &mut |_| {},
             )

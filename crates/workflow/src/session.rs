@@ -1,14 +1,17 @@
-//! The session folder: `session.toml`, `tubeN/joint.csv`, `tubeN/signal.csv`,
-//! `result.json`; and reprocessing a session from its raw data.
+//! The session's records: `session.toml`, `result.json` (both written
+//! atomically), and reprocessing a session from its raw data. The folder
+//! layout is [`crate::layout`]'s.
 
-use std::path::{Path, PathBuf};
+use std::io::Write;
+use std::path::Path;
 
 use ctcr_calib::{calibrate, io, RingMagnet, Settings};
 use ctcr_sensors::SensorKind;
 use serde::{Deserialize, Serialize};
 
+use crate::layout::{approaches, RecordingDir, SessionLayout, JOINT_FILE, SIGNAL_FILE};
 use crate::plan::Plan;
-use crate::WorkflowError;
+use crate::{Approach, WorkflowError};
 
 /// What a simulation knows that a real bench does not.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -41,6 +44,31 @@ pub struct SessionInfo {
 }
 
 impl SessionInfo {
+    /// Why a session recorded with `self` cannot be resumed as `other`
+    /// (`--resume`), if it cannot: a different robot, bench, sensor,
+    /// processing setting, plan or simulation seed would mix two sessions.
+    pub fn resume_mismatch(&self, other: &SessionInfo) -> Option<String> {
+        let checks = [
+            (self.robot_toml == other.robot_toml, "robot file"),
+            (self.bench_toml == other.bench_toml, "bench file"),
+            (self.sensor == other.sensor, "sensor"),
+            (
+                self.signal_delay_s == other.signal_delay_s && self.magnet_mm == other.magnet_mm,
+                "processing settings",
+            ),
+            (self.plan == other.plan, "plan"),
+            (
+                self.simulation.as_ref().map(|s| s.seed)
+                    == other.simulation.as_ref().map(|s| s.seed),
+                "simulation seed",
+            ),
+        ];
+        checks
+            .iter()
+            .find(|(same, _)| !same)
+            .map(|(_, what)| format!("its {what} differs from this run's"))
+    }
+
     /// Processing settings recorded for this session.
     pub fn settings(&self) -> Settings {
         let [od, id, h] = self.magnet_mm;
@@ -78,6 +106,13 @@ pub struct RecordingResult {
 pub struct TubeResult {
     /// Tube number (1 = innermost).
     pub tube: usize,
+    /// The round whose recordings give this home.
+    #[serde(default)]
+    pub round: usize,
+    /// A later round of this tube that was started but cut (its raw data is
+    /// on disk, unused).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cut_round: Option<usize>,
     /// Home α_c (deg, joint reading): the mean over the final recordings.
     pub alpha_c_deg: f64,
     /// Its standard error (deg).
@@ -106,6 +141,7 @@ pub struct TubeResult {
 /// dependence on the other tubes' backlash offsets cancels.
 pub fn combine(
     tube: usize,
+    round: usize,
     recs: &[RecordingResult],
     earlier_rounds: Vec<RecordingResult>,
 ) -> TubeResult {
@@ -113,6 +149,8 @@ pub fn combine(
     let mean = |f: &dyn Fn(&RecordingResult) -> f64| recs.iter().map(f).sum::<f64>() / k;
     TubeResult {
         tube,
+        round,
+        cut_round: None,
         alpha_c_deg: mean(&|r| r.alpha_c_deg),
         alpha_c_std_err_deg: recs
             .iter()
@@ -141,8 +179,15 @@ pub struct SessionResult {
     /// Rounds run (the last one's recordings define the homes).
     #[serde(default)]
     pub rounds: usize,
-    /// Per tube, in calibration order.
+    /// Whether the rounds settled and every tube's final recordings were
+    /// written; `false` while running and after an early end.
+    #[serde(default)]
+    pub complete: bool,
+    /// Per tube with a complete calibration, in calibration order.
     pub tubes: Vec<TubeResult>,
+    /// What was kept and what was not (cut rounds, fallbacks).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
     /// Why the session ended early, if it did.
     #[serde(default)]
     pub error: Option<String>,
@@ -155,7 +200,9 @@ impl SessionResult {
             sensor,
             seed: None,
             rounds: 0,
+            complete: false,
             tubes: Vec::new(),
+            notes: Vec::new(),
             error: None,
         }
     }
@@ -179,12 +226,28 @@ fn io_err(path: &Path, e: impl std::fmt::Display) -> WorkflowError {
     }
 }
 
+/// Writes `text` to `path` atomically: a temporary file beside it, synced,
+/// then renamed over it, so a reader (or a crash) never sees half a file.
+pub fn write_atomic(path: &Path, text: &str) -> Result<(), WorkflowError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write().map_err(|e| io_err(path, e))
+}
+
 /// Writes `session.toml` (creating the folder).
 pub fn write_info(dir: &Path, info: &SessionInfo) -> Result<(), WorkflowError> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     let text = toml::to_string_pretty(info).map_err(|e| io_err(dir, e))?;
-    let path = dir.join("session.toml");
-    std::fs::write(&path, text).map_err(|e| io_err(&path, e))
+    write_atomic(&dir.join("session.toml"), &text)
 }
 
 /// Reads `session.toml`.
@@ -200,11 +263,21 @@ pub fn read_info(dir: &Path) -> Result<SessionInfo, WorkflowError> {
     })
 }
 
-/// Writes `result.json`.
+/// Reads `result.json`.
+pub fn read_result(dir: &Path) -> Result<SessionResult, WorkflowError> {
+    let path = dir.join("result.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
+    serde_json::from_str(&text).map_err(|e| WorkflowError::Session {
+        path,
+        detail: e.to_string(),
+    })
+}
+
+/// Writes `result.json` atomically.
 pub fn write_result(dir: &Path, result: &SessionResult) -> Result<(), WorkflowError> {
     let path = dir.join("result.json");
     let text = serde_json::to_string_pretty(result).map_err(|e| io_err(&path, e))? + "\n";
-    std::fs::write(&path, text).map_err(|e| io_err(&path, e))
+    write_atomic(&path, &text)
 }
 
 /// S-8..S-10 on one recording's files in `dir`.
@@ -215,8 +288,8 @@ pub fn process_recording(
     settings: &Settings,
 ) -> Result<RecordingResult, WorkflowError> {
     let wrap = |e| WorkflowError::Calibration { tube, source: e };
-    let joint = io::read_joint(&dir.join("joint.csv")).map_err(wrap)?;
-    let signal = io::read_signal(&dir.join("signal.csv"), settings.sensor).map_err(wrap)?;
+    let joint = io::read_joint(&dir.join(JOINT_FILE)).map_err(wrap)?;
+    let signal = io::read_signal(&dir.join(SIGNAL_FILE), settings.sensor).map_err(wrap)?;
     let c = calibrate(&joint.series, &signal.series, settings).map_err(wrap)?;
     Ok(RecordingResult {
         folder: folder.to_string(),
@@ -230,113 +303,142 @@ pub fn process_recording(
     })
 }
 
-/// Folder of tube `tube`'s recording in round `round` (a one-tube robot has
-/// a single round, recorded in `tubeN` itself).
-pub fn round_dir(dir: &Path, tube: usize, round: usize, tubes: usize) -> PathBuf {
-    let td = dir.join(format!("tube{tube}"));
-    if tubes == 1 {
-        td
-    } else {
-        td.join(format!("round{round}"))
-    }
-}
-
-/// Copies the converged round's recordings to `tubeN/` and
-/// `tubeN/from-above/`, the files the session contract names.
-pub fn promote_round(
-    dir: &Path,
+/// Processes the recordings of one round of a tube.
+pub fn process_round(
+    recs: &[RecordingDir],
     tube: usize,
-    round: usize,
-    tubes: usize,
-) -> Result<(), WorkflowError> {
-    if tubes == 1 {
-        return Ok(());
-    }
-    let td = dir.join(format!("tube{tube}"));
-    let src = round_dir(dir, tube, round, tubes);
-    for sub in ["", "from-above"] {
-        let (from, to) = (src.join(sub), td.join(sub));
-        if !has_recording(&from) {
-            continue;
-        }
-        std::fs::create_dir_all(&to).map_err(|e| io_err(&to, e))?;
-        for f in ["joint.csv", "signal.csv"] {
-            std::fs::copy(from.join(f), to.join(f)).map_err(|e| io_err(&to.join(f), e))?;
-        }
-    }
-    Ok(())
+    settings: &Settings,
+) -> Result<Vec<RecordingResult>, WorkflowError> {
+    recs.iter()
+        .map(|r| process_recording(&r.path, tube, &r.name, settings))
+        .collect()
 }
 
-fn has_recording(dir: &Path) -> bool {
-    dir.join("joint.csv").exists() && dir.join("signal.csv").exists()
+/// What a session folder holds for one tube: its complete rounds, processed.
+#[derive(Debug, Clone)]
+pub struct TubeHistory {
+    /// Tube number.
+    pub tube: usize,
+    /// Combined result of each round completed and processed, in order
+    /// (round k at index k − 1).
+    pub rounds: Vec<TubeResult>,
+    /// The first round on disk that is not usable (cut, or its fit failed),
+    /// and why.
+    pub unusable: Option<(usize, String)>,
 }
 
-/// Reprocesses a session folder from its raw data, with the settings
-/// recorded in `session.toml`, as the workflow did: for every `tubeN`, its
-/// final recordings (`tubeN/` and `tubeN/from-above/`) combined, and the
-/// earlier rounds (`roundK/`) for inspection.
-///
-/// A session that ended early (a failed fit, a sensor timeout, Ctrl-C) has
-/// no final recordings yet: then each tube's latest recorded round stands in,
-/// the tubes that can be calibrated are, and the first failure is reported
-/// in [`SessionResult::error`] rather than discarding the rest.
-pub fn reprocess(dir: &Path) -> Result<SessionResult, WorkflowError> {
-    let info = read_info(dir)?;
-    let settings = info.settings();
-    let mut result = SessionResult::new(info.sensor);
-    for tube in 1.. {
-        let td: PathBuf = dir.join(format!("tube{tube}"));
-        let rounds: Vec<usize> = (1..=crate::MAX_ROUNDS)
-            .take_while(|k| has_recording(&td.join(format!("round{k}"))))
-            .collect();
-        let finished = has_recording(&td);
-        let final_dir = match (finished, rounds.last()) {
-            (true, _) => td.clone(),
-            (false, Some(k)) => td.join(format!("round{k}")),
-            (false, None) => break,
-        };
-        let name = |d: &Path| d.strip_prefix(&td).unwrap_or(d).display().to_string();
-        let outcome = (|| -> Result<TubeResult, WorkflowError> {
-            let mut recs = vec![process_recording(
-                &final_dir,
-                tube,
-                &name(&final_dir),
-                &settings,
-            )?];
-            let above = final_dir.join("from-above");
-            if has_recording(&above) {
-                recs.push(process_recording(&above, tube, &name(&above), &settings)?);
-            }
-            // Earlier rounds: all but the one standing as final (a finished
-            // session's final recordings are copies of its last round).
-            let mut earlier = Vec::new();
-            for &k in rounds.iter().take(rounds.len().saturating_sub(1)) {
-                let rd = td.join(format!("round{k}"));
-                earlier.push(process_recording(&rd, tube, &name(&rd), &settings)?);
-                if has_recording(&rd.join("from-above")) {
-                    earlier.push(process_recording(
-                        &rd.join("from-above"),
-                        tube,
-                        &name(&rd.join("from-above")),
-                        &settings,
-                    )?);
-                }
-            }
-            Ok(combine(tube, &recs, earlier))
-        })();
-        result.rounds = result.rounds.max(rounds.len().max(1));
-        match outcome {
-            Ok(t) => result.tubes.push(t),
+impl TubeHistory {
+    /// `result.json`'s entry: the latest round, with the earlier rounds'
+    /// recordings for inspection and the cut round if any.
+    pub fn latest(&self) -> Option<TubeResult> {
+        let (last, earlier) = self.rounds.split_last()?;
+        let mut t = last.clone();
+        t.earlier_rounds = earlier.iter().flat_map(|r| r.recordings.clone()).collect();
+        t.cut_round = self.unusable.as_ref().map(|(k, _)| *k);
+        Some(t)
+    }
+}
+
+/// Reads and processes every complete round of `tube`, stopping at the
+/// first round that is cut or does not calibrate.
+pub fn scan_tube(layout: &SessionLayout, tube: usize, settings: &Settings) -> TubeHistory {
+    let mut h = TubeHistory {
+        tube,
+        rounds: Vec::new(),
+        unusable: None,
+    };
+    for k in layout.rounds_on_disk(tube) {
+        if !layout.round_complete(tube, k) {
+            h.unusable = Some((
+                k,
+                format!("tube {tube}: round {k} was cut before its recording ended"),
+            ));
+            break;
+        }
+        match process_round(&layout.round(tube, k), tube, settings) {
+            Ok(recs) => h.rounds.push(combine(tube, k, &recs, Vec::new())),
             Err(e) => {
-                result.error = Some(e.to_string());
+                h.unusable = Some((k, e.to_string()));
                 break;
             }
         }
     }
+    h
+}
+
+/// The final recordings of a settled tube (`tubeN/`, `tubeN/from-above/`)
+/// in place of its last round's folders, which they copy.
+pub fn promote(layout: &SessionLayout, t: &mut TubeResult) -> Result<(), WorkflowError> {
+    if layout.tubes() <= 1 {
+        return Ok(());
+    }
+    let from = layout.round(t.tube, t.round);
+    for (rec, src) in t.recordings.iter_mut().zip(&from) {
+        let approach = if src.name.ends_with("from-above") {
+            Approach::FromAbove
+        } else {
+            Approach::FromBelow
+        };
+        let to = layout.final_recording(t.tube, approach);
+        std::fs::create_dir_all(&to.path).map_err(|e| io_err(&to.path, e))?;
+        // The marker goes last: a crash mid-copy leaves no complete final.
+        for f in [JOINT_FILE, SIGNAL_FILE, crate::layout::COMPLETE_MARKER] {
+            std::fs::copy(src.path.join(f), to.path.join(f))
+                .map_err(|e| io_err(&to.path.join(f), e))?;
+        }
+        rec.folder = to.name;
+    }
+    Ok(())
+}
+
+/// Reprocesses a session folder from its raw data, with the settings
+/// recorded in `session.toml`, as the workflow did: per tube the latest
+/// complete round (the final `tubeN/` recordings of a settled session), the
+/// earlier rounds for inspection. A tube whose later round was cut or did
+/// not calibrate keeps its latest complete round, and says so in
+/// [`SessionResult::notes`]; a tube with no complete round is not listed,
+/// and the first such failure is [`SessionResult::error`].
+pub fn reprocess(dir: &Path) -> Result<SessionResult, WorkflowError> {
+    let info = read_info(dir)?;
+    let settings = info.settings();
+    let tubes = info.plan.tubes.len();
+    let layout = SessionLayout::new(dir, tubes);
+    let mut result = SessionResult::new(info.sensor);
+    let mut settled = tubes > 0;
+    for tp in &info.plan.tubes {
+        let tube = tp.tube;
+        let h = scan_tube(&layout, tube, &settings);
+        result.rounds = result.rounds.max(layout.rounds_on_disk(tube).len());
+        let Some(mut t) = h.latest() else {
+            settled = false;
+            let why = h
+                .unusable
+                .map(|(_, why)| why)
+                .unwrap_or_else(|| format!("tube {tube}: nothing was recorded"));
+            result.error.get_or_insert(why);
+            continue;
+        };
+        if let Some((k, why)) = &h.unusable {
+            result.notes.push(format!(
+                "tube {tube}: round {} kept; round {k} not used ({why})",
+                t.round
+            ));
+        }
+        if h.unusable.is_none() && layout.final_complete(tube) {
+            // The final folders copy the last round: name them as the run did.
+            for (rec, &a) in t.recordings.iter_mut().zip(approaches(t.round, tubes)) {
+                rec.folder = layout.final_recording(tube, a).name;
+            }
+        } else {
+            settled = false;
+        }
+        result.tubes.push(t);
+    }
+    result.complete = settled && result.error.is_none();
     if result.tubes.is_empty() && result.error.is_none() {
         return Err(WorkflowError::Session {
             path: dir.to_path_buf(),
-            detail: "no tubeN/joint.csv and tubeN/signal.csv recordings in it".into(),
+            detail: "no tubeN recordings in it".into(),
         });
     }
     if let Some(sim) = &info.simulation {
