@@ -10,5 +10,6 @@
 pub mod aurora;
 pub mod galil;
 pub mod mcp3008;
+pub mod polled;
 pub mod serial_lines;
 pub mod tle493d;

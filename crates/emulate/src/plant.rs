@@ -26,6 +26,8 @@ pub struct Faults {
     /// Sensor (Aurora or serial lines): stop answering / streaming this many
     /// seconds after the stream starts.
     pub sensor_stops_after_s: Option<f64>,
+    /// Serial lines: replace every n-th data line with a line of garbage.
+    pub garbage_lines_every: Option<usize>,
 }
 
 /// The motion controller's axes (Galil: A, B, C, … in that order), in
