@@ -4,12 +4,11 @@ use ctcr_lsq::{Loss, Problem, TrustRegionReflective};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 
-/// Box–Muller standard normal from a seeded RNG.
+/// Standard normal deviate from a seeded RNG (`rand_distr`'s ziggurat).
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.gen::<f64>().max(1e-300);
-    let u2: f64 = rng.gen();
-    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    StandardNormal.sample(rng)
 }
 
 struct Rosenbrock {

@@ -1,0 +1,370 @@
+//! The trust-region reflective solver: options and the outer iteration.
+
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+
+use crate::bounds::{cl_scaling_vector, make_strictly_feasible};
+use crate::report::covariance;
+use crate::step::{select_step, solve_trust_region, update_radius, Model};
+use crate::termination::check_termination;
+use crate::{Loss, LsqError, Problem, Report, TerminationReason, EPS};
+
+/// How parameters are scaled inside the trust region.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum XScale {
+    /// Inverse Jacobian column norms, updated as the fit proceeds (SciPy `x_scale='jac'`).
+    #[default]
+    Jacobian,
+    /// A fixed characteristic scale per parameter.
+    Fixed(Vec<f64>),
+}
+
+/// Trust-region reflective solver. Tolerances follow SciPy's defaults.
+#[derive(Debug, Clone)]
+pub struct TrustRegionReflective {
+    /// Relative cost-reduction tolerance.
+    pub ftol: f64,
+    /// Relative step tolerance.
+    pub xtol: f64,
+    /// First-order optimality tolerance.
+    pub gtol: f64,
+    /// Evaluation budget; `None` means 100·n.
+    pub max_nfev: Option<usize>,
+    /// Robust loss.
+    pub loss: Loss,
+    /// Loss scale C (residuals of size ≫ C are down-weighted).
+    pub f_scale: f64,
+    /// Parameter scaling.
+    pub x_scale: XScale,
+}
+
+impl Default for TrustRegionReflective {
+    fn default() -> Self {
+        Self {
+            ftol: 1e-8,
+            xtol: 1e-8,
+            gtol: 1e-8,
+            max_nfev: None,
+            loss: Loss::Linear,
+            f_scale: 1.0,
+            x_scale: XScale::Jacobian,
+        }
+    }
+}
+
+impl TrustRegionReflective {
+    /// Solver with a robust loss and its scale.
+    pub fn with_loss(loss: Loss, f_scale: f64) -> Self {
+        Self {
+            loss,
+            f_scale,
+            ..Self::default()
+        }
+    }
+
+    /// Robust cost ½ Σ C² ρ(f²/C²).
+    fn cost(&self, f: &DVector<f64>) -> f64 {
+        if self.loss == Loss::Linear {
+            return 0.5 * f.norm_squared();
+        }
+        let c2 = self.f_scale * self.f_scale;
+        0.5 * f
+            .iter()
+            .map(|&r| c2 * self.loss.rho(r * r / c2).0)
+            .sum::<f64>()
+    }
+
+    /// Gram matrix and gradient of the loss-scaled problem (SciPy
+    /// `scale_for_robust_loss_function`), in one pass over the rows.
+    fn model(&self, f: &DVector<f64>, jac: &mut DMatrix<f64>, fs: &mut DVector<f64>) -> Model {
+        fs.copy_from(f);
+        if self.loss != Loss::Linear {
+            let c2 = self.f_scale * self.f_scale;
+            for i in 0..f.len() {
+                let z = f[i] * f[i] / c2;
+                let (_, r1, r2) = self.loss.rho(z);
+                let r2 = r2 / c2;
+                let js = (r1 + 2.0 * r2 * f[i] * f[i]).max(EPS).sqrt();
+                fs[i] = f[i] * r1 / js;
+                let mut row = jac.row_mut(i);
+                row *= js;
+            }
+        }
+        // Column dot products on contiguous column-major storage: much faster
+        // than a generic product for tall, thin J.
+        let n = jac.ncols();
+        let m = jac.nrows();
+        let cols = jac.as_slice();
+        let col = |k: usize| &cols[k * m..(k + 1) * m];
+        // Rows outside a column's non-zero range contribute nothing, and many
+        // models (segmentations, piecewise functions) are banded: restrict
+        // each dot product to the overlap of the two ranges.
+        let ranges: Vec<(usize, usize)> = (0..n)
+            .map(|k| {
+                let c = col(k);
+                match c.iter().position(|&v| v != 0.0) {
+                    Some(a) => (a, m - c.iter().rev().position(|&v| v != 0.0).unwrap_or(0)),
+                    None => (0, 0),
+                }
+            })
+            .collect();
+        let mut gram = DMatrix::zeros(n, n);
+        let mut grad = DVector::zeros(n);
+        for i in 0..n {
+            for j in i..n {
+                let (a, b) = (ranges[i].0.max(ranges[j].0), ranges[i].1.min(ranges[j].1));
+                let d = if a < b {
+                    dot(&col(i)[a..b], &col(j)[a..b])
+                } else {
+                    0.0
+                };
+                gram[(i, j)] = d;
+                gram[(j, i)] = d;
+            }
+            let (a, b) = ranges[i];
+            grad[i] = if a < b {
+                dot(&col(i)[a..b], &fs.as_slice()[a..b])
+            } else {
+                0.0
+            };
+        }
+        Model { gram, grad }
+    }
+
+    /// Minimise `problem` from `x0`.
+    pub fn minimize<P: Problem + ?Sized>(
+        &self,
+        problem: &P,
+        x0: DVector<f64>,
+    ) -> Result<Report, LsqError> {
+        let n = problem.num_params();
+        let m = problem.num_residuals();
+        if n == 0 || m < n || x0.len() != n {
+            return Err(LsqError::BadDimensions { m, n });
+        }
+        let (lb, ub) = problem.bounds();
+        for k in 0..n {
+            if !(x0[k] >= lb[k] && x0[k] <= ub[k]) || lb[k] >= ub[k] {
+                return Err(LsqError::InfeasibleStart {
+                    index: k,
+                    value: x0[k],
+                    lower: lb[k],
+                    upper: ub[k],
+                });
+            }
+        }
+        let fixed_scale = match &self.x_scale {
+            XScale::Jacobian => None,
+            XScale::Fixed(s) => {
+                if s.len() != n || s.iter().any(|&v| !(v > 0.0 && v.is_finite())) {
+                    return Err(LsqError::BadScale);
+                }
+                Some(DVector::from_column_slice(s))
+            }
+        };
+        let max_nfev = self.max_nfev.unwrap_or(100 * n).max(1);
+
+        let mut x = make_strictly_feasible(&x0, &lb, &ub, 1e-10);
+        let mut f = DVector::zeros(m);
+        let mut jac = DMatrix::zeros(m, n);
+        let mut fs = DVector::zeros(m);
+        problem.residuals(&x, &mut f);
+        problem.jacobian(&x, &mut jac);
+        if f.iter().chain(jac.iter()).any(|v| !v.is_finite()) {
+            return Err(LsqError::NonFiniteStart);
+        }
+        let mut nfev = 1;
+        let mut njev = 1;
+        let mut cost = self.cost(&f);
+        let mut model = self.model(&f, &mut jac, &mut fs);
+
+        let mut scale_inv = match &fixed_scale {
+            Some(s) => s.map(|v| 1.0 / v),
+            None => jac_scale_inv(&model.gram, None),
+        };
+        let (v0, dv0) = cl_scaling_vector(&x, &model.grad, &lb, &ub);
+        let mut delta = {
+            let mut v = v0;
+            for k in 0..n {
+                if dv0[k] != 0.0 {
+                    v[k] *= scale_inv[k];
+                }
+            }
+            let d: f64 = (0..n)
+                .map(|k| (x0[k] * scale_inv[k] / v[k].sqrt()).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            if d == 0.0 || !d.is_finite() {
+                1.0
+            } else {
+                d
+            }
+        };
+
+        let mut alpha = 0.0;
+        let mut termination = None;
+        let mut iterations = 0;
+        let mut f_new = DVector::zeros(m);
+        let mut optimality;
+        loop {
+            let (mut v, dv) = cl_scaling_vector(&x, &model.grad, &lb, &ub);
+            optimality = model.grad.component_mul(&v).amax();
+            if optimality < self.gtol {
+                termination = Some(TerminationReason::GradientTolerance);
+            }
+            if termination.is_some() || nfev >= max_nfev {
+                break;
+            }
+            let scale = scale_inv.map(|v| 1.0 / v);
+            for k in 0..n {
+                if dv[k] != 0.0 {
+                    v[k] *= scale_inv[k];
+                }
+            }
+            // Variables in the "hat" space: x = x_k + d ∘ x̂.
+            let d = DVector::from_iterator(n, (0..n).map(|k| v[k].sqrt() * scale[k]));
+            let diag_h =
+                DVector::from_iterator(n, (0..n).map(|k| model.grad[k] * dv[k] * scale[k]));
+            let g_h = d.component_mul(&model.grad);
+            // SVD of the augmented [J D; diag(√diag_h)] from its Gram matrix.
+            let mut aug = model.gram.clone();
+            for r in 0..n {
+                for c in 0..n {
+                    aug[(r, c)] *= d[r] * d[c];
+                }
+                aug[(r, r)] += diag_h[r];
+            }
+            let eig = SymmetricEigen::new(aug);
+            let mut order: Vec<usize> = (0..n).collect();
+            order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+            let s = DVector::from_iterator(
+                n,
+                order.iter().map(|&k| eig.eigenvalues[k].max(0.0).sqrt()),
+            );
+            let vmat = DMatrix::from_fn(n, n, |r, c| eig.eigenvectors[(r, order[c])]);
+            let suf = vmat.tr_mul(&g_h);
+            let theta = (1.0 - optimality).max(0.995);
+
+            let mut actual_reduction = -1.0;
+            let mut x_new = x.clone();
+            let mut cost_new = cost;
+            while actual_reduction <= 0.0 && nfev < max_nfev {
+                let (p_h, a) = solve_trust_region(m, &suf, &s, &vmat, delta, alpha);
+                alpha = a;
+                let p = d.component_mul(&p_h);
+                let (step, step_h, predicted) = select_step(
+                    &x, &model, &diag_h, &g_h, p, p_h, &d, delta, &lb, &ub, theta,
+                );
+                x_new = make_strictly_feasible(&(&x + &step), &lb, &ub, 0.0);
+                problem.residuals(&x_new, &mut f_new);
+                nfev += 1;
+                let step_h_norm = step_h.norm();
+                if f_new.iter().any(|v| !v.is_finite()) {
+                    delta = 0.25 * step_h_norm;
+                    continue;
+                }
+                cost_new = self.cost(&f_new);
+                actual_reduction = cost - cost_new;
+                let (delta_new, ratio) = update_radius(
+                    delta,
+                    actual_reduction,
+                    predicted,
+                    step_h_norm,
+                    step_h_norm > 0.95 * delta,
+                );
+                let step_norm = step.norm();
+                termination = check_termination(
+                    actual_reduction,
+                    cost,
+                    step_norm,
+                    x.norm(),
+                    ratio,
+                    self.ftol,
+                    self.xtol,
+                );
+                if termination.is_some() {
+                    break;
+                }
+                if delta_new > 0.0 {
+                    alpha *= delta / delta_new;
+                }
+                delta = delta_new;
+            }
+            if actual_reduction > 0.0 {
+                x = x_new;
+                std::mem::swap(&mut f, &mut f_new);
+                cost = cost_new;
+                problem.jacobian(&x, &mut jac);
+                njev += 1;
+                model = self.model(&f, &mut jac, &mut fs);
+                if fixed_scale.is_none() {
+                    scale_inv = jac_scale_inv(&model.gram, Some(&scale_inv));
+                }
+            }
+            iterations += 1;
+        }
+        let termination = termination.unwrap_or(TerminationReason::MaxEvaluations);
+        let (covariance, rank) = covariance(&model.gram, cost, m, n);
+        let active_mask = (0..n)
+            .map(|k| {
+                let tol = self.xtol * lb[k].abs().max(1.0);
+                let tolu = self.xtol * ub[k].abs().max(1.0);
+                if lb[k].is_finite() && x[k] - lb[k] <= tol {
+                    -1
+                } else if ub[k].is_finite() && ub[k] - x[k] <= tolu {
+                    1
+                } else {
+                    0
+                }
+            })
+            .collect();
+        Ok(Report {
+            x,
+            cost,
+            residuals: f,
+            termination,
+            nfev,
+            njev,
+            iterations,
+            optimality,
+            active_mask,
+            covariance,
+            rank,
+        })
+    }
+}
+
+/// Dot product with four accumulators (lets the compiler vectorise).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0; 4];
+    let chunks = a.len() / 4;
+    for c in 0..chunks {
+        for l in 0..4 {
+            acc[l] += a[4 * c + l] * b[4 * c + l];
+        }
+    }
+    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    for k in 4 * chunks..a.len() {
+        s += a[k] * b[k];
+    }
+    s
+}
+
+/// Inverse characteristic scale from Jacobian column norms (√ diag JᵀJ),
+/// never decreasing, as SciPy `compute_jac_scale`.
+fn jac_scale_inv(gram: &DMatrix<f64>, old: Option<&DVector<f64>>) -> DVector<f64> {
+    let n = gram.nrows();
+    DVector::from_iterator(
+        n,
+        (0..n).map(|k| {
+            let mut s = gram[(k, k)].max(0.0).sqrt();
+            if let Some(o) = old {
+                s = s.max(o[k]);
+            }
+            if s == 0.0 {
+                1.0
+            } else {
+                s
+            }
+        }),
+    )
+}
