@@ -48,6 +48,14 @@ pub enum SensitivityError {
         "a Sobol analysis needs N ≥ 2 samples and 1 ≤ D ≤ {max} parameters (got N = {n}, D = {d})"
     )]
     Size { n: usize, d: usize, max: usize },
+    /// A Sobol' sequence of more dimensions than there are direction numbers.
+    #[error("a Sobol' sequence has 1 to {max} dimensions here (asked for {dims}); use random sampling for more")]
+    SobolDimensions {
+        /// Dimensions asked for.
+        dims: usize,
+        /// [`MAX_SOBOL_DIMS`].
+        max: usize,
+    },
     /// The outputs have no variance.
     #[error("the model output does not vary over the design: indices are undefined")]
     NoVariance,
@@ -56,24 +64,83 @@ pub enum SensitivityError {
     Length { expected: usize, got: usize },
 }
 
-/// Joe–Kuo (new-joe-kuo-6.21201) for dimensions 2..=13: (s, a, m_1..m_s).
-const JOE_KUO: [(u32, u32, [u32; 5]); 12] = [
-    (1, 0, [1, 0, 0, 0, 0]),
-    (2, 1, [1, 3, 0, 0, 0]),
-    (3, 1, [1, 3, 1, 0, 0]),
-    (3, 2, [1, 1, 1, 0, 0]),
-    (4, 1, [1, 1, 3, 3, 0]),
-    (4, 4, [1, 3, 5, 13, 0]),
-    (5, 2, [1, 1, 5, 5, 17]),
-    (5, 4, [1, 1, 5, 5, 5]),
-    (5, 7, [1, 1, 7, 11, 19]),
-    (5, 11, [1, 1, 5, 1, 1]),
-    (5, 13, [1, 1, 1, 3, 11]),
-    (5, 14, [1, 3, 5, 5, 31]),
+/// Joe–Kuo direction numbers (file new-joe-kuo-6.21201 of "Constructing
+/// Sobol sequences with better two-dimensional projections", SIAM J. Sci.
+/// Comput. 30, 2008) for dimensions 2..=64: the degree s of the primitive
+/// polynomial, its middle coefficients a as an integer, and m_1..m_s (zero
+/// padded). Dimension 1 is van der Corput's. The test
+/// `sobol_points_match_scipy_joe_kuo_in_all_64_dimensions` checks every
+/// dimension against SciPy's unscrambled `qmc.Sobol`, which reads the same file.
+#[rustfmt::skip]
+const JOE_KUO: [(u32, u32, [u32; 9]); MAX_SOBOL_DIMS - 1] = [
+    (1, 0, [1, 0, 0, 0, 0, 0, 0, 0, 0]), // dimension 2
+    (2, 1, [1, 3, 0, 0, 0, 0, 0, 0, 0]), // dimension 3
+    (3, 1, [1, 3, 1, 0, 0, 0, 0, 0, 0]), // dimension 4
+    (3, 2, [1, 1, 1, 0, 0, 0, 0, 0, 0]), // dimension 5
+    (4, 1, [1, 1, 3, 3, 0, 0, 0, 0, 0]), // dimension 6
+    (4, 4, [1, 3, 5, 13, 0, 0, 0, 0, 0]), // dimension 7
+    (5, 2, [1, 1, 5, 5, 17, 0, 0, 0, 0]), // dimension 8
+    (5, 4, [1, 1, 5, 5, 5, 0, 0, 0, 0]), // dimension 9
+    (5, 7, [1, 1, 7, 11, 19, 0, 0, 0, 0]), // dimension 10
+    (5, 11, [1, 1, 5, 1, 1, 0, 0, 0, 0]), // dimension 11
+    (5, 13, [1, 1, 1, 3, 11, 0, 0, 0, 0]), // dimension 12
+    (5, 14, [1, 3, 5, 5, 31, 0, 0, 0, 0]), // dimension 13
+    (6, 1, [1, 3, 3, 9, 7, 49, 0, 0, 0]), // dimension 14
+    (6, 13, [1, 1, 1, 15, 21, 21, 0, 0, 0]), // dimension 15
+    (6, 16, [1, 3, 1, 13, 27, 49, 0, 0, 0]), // dimension 16
+    (6, 19, [1, 1, 1, 15, 7, 5, 0, 0, 0]), // dimension 17
+    (6, 22, [1, 3, 1, 15, 13, 25, 0, 0, 0]), // dimension 18
+    (6, 25, [1, 1, 5, 5, 19, 61, 0, 0, 0]), // dimension 19
+    (7, 1, [1, 3, 7, 11, 23, 15, 103, 0, 0]), // dimension 20
+    (7, 4, [1, 3, 7, 13, 13, 15, 69, 0, 0]), // dimension 21
+    (7, 7, [1, 1, 3, 13, 7, 35, 63, 0, 0]), // dimension 22
+    (7, 8, [1, 3, 5, 9, 1, 25, 53, 0, 0]), // dimension 23
+    (7, 14, [1, 3, 1, 13, 9, 35, 107, 0, 0]), // dimension 24
+    (7, 19, [1, 3, 1, 5, 27, 61, 31, 0, 0]), // dimension 25
+    (7, 21, [1, 1, 5, 11, 19, 41, 61, 0, 0]), // dimension 26
+    (7, 28, [1, 3, 5, 3, 3, 13, 69, 0, 0]), // dimension 27
+    (7, 31, [1, 1, 7, 13, 1, 19, 1, 0, 0]), // dimension 28
+    (7, 32, [1, 3, 7, 5, 13, 19, 59, 0, 0]), // dimension 29
+    (7, 37, [1, 1, 3, 9, 25, 29, 41, 0, 0]), // dimension 30
+    (7, 41, [1, 3, 5, 13, 23, 1, 55, 0, 0]), // dimension 31
+    (7, 42, [1, 3, 7, 3, 13, 59, 17, 0, 0]), // dimension 32
+    (7, 50, [1, 3, 1, 3, 5, 53, 69, 0, 0]), // dimension 33
+    (7, 55, [1, 1, 5, 5, 23, 33, 13, 0, 0]), // dimension 34
+    (7, 56, [1, 1, 7, 7, 1, 61, 123, 0, 0]), // dimension 35
+    (7, 59, [1, 1, 7, 9, 13, 61, 49, 0, 0]), // dimension 36
+    (7, 62, [1, 3, 3, 5, 3, 55, 33, 0, 0]), // dimension 37
+    (8, 14, [1, 3, 1, 15, 31, 13, 49, 245, 0]), // dimension 38
+    (8, 21, [1, 3, 5, 15, 31, 59, 63, 97, 0]), // dimension 39
+    (8, 22, [1, 3, 1, 11, 11, 11, 77, 249, 0]), // dimension 40
+    (8, 38, [1, 3, 1, 11, 27, 43, 71, 9, 0]), // dimension 41
+    (8, 47, [1, 1, 7, 15, 21, 11, 81, 45, 0]), // dimension 42
+    (8, 49, [1, 3, 7, 3, 25, 31, 65, 79, 0]), // dimension 43
+    (8, 50, [1, 3, 1, 1, 19, 11, 3, 205, 0]), // dimension 44
+    (8, 52, [1, 1, 5, 9, 19, 21, 29, 157, 0]), // dimension 45
+    (8, 56, [1, 3, 7, 11, 1, 33, 89, 185, 0]), // dimension 46
+    (8, 67, [1, 3, 3, 3, 15, 9, 79, 71, 0]), // dimension 47
+    (8, 70, [1, 3, 7, 11, 15, 39, 119, 27, 0]), // dimension 48
+    (8, 84, [1, 1, 3, 1, 11, 31, 97, 225, 0]), // dimension 49
+    (8, 97, [1, 1, 1, 3, 23, 43, 57, 177, 0]), // dimension 50
+    (8, 103, [1, 3, 7, 7, 17, 17, 37, 71, 0]), // dimension 51
+    (8, 115, [1, 3, 1, 5, 27, 63, 123, 213, 0]), // dimension 52
+    (8, 122, [1, 1, 3, 5, 11, 43, 53, 133, 0]), // dimension 53
+    (9, 8, [1, 3, 5, 5, 29, 17, 47, 173, 479]), // dimension 54
+    (9, 13, [1, 3, 3, 11, 3, 1, 109, 9, 69]), // dimension 55
+    (9, 16, [1, 1, 1, 5, 17, 39, 23, 5, 343]), // dimension 56
+    (9, 22, [1, 3, 1, 5, 25, 15, 31, 103, 499]), // dimension 57
+    (9, 25, [1, 1, 1, 11, 11, 17, 63, 105, 183]), // dimension 58
+    (9, 44, [1, 1, 5, 11, 9, 29, 97, 231, 363]), // dimension 59
+    (9, 47, [1, 1, 5, 15, 19, 45, 41, 7, 383]), // dimension 60
+    (9, 52, [1, 3, 7, 7, 31, 19, 83, 137, 221]), // dimension 61
+    (9, 55, [1, 1, 1, 3, 23, 15, 111, 223, 83]), // dimension 62
+    (9, 59, [1, 1, 5, 13, 31, 15, 55, 25, 161]), // dimension 63
+    (9, 62, [1, 1, 3, 13, 25, 47, 39, 87, 257]), // dimension 64
 ];
 
-/// Most dimensions of a Sobol' design (A and B together use 2D).
-pub const MAX_SOBOL_DIMS: usize = 13;
+/// Most dimensions of a Sobol' sequence; a design uses 2D of them (A and B),
+/// so D ≤ 32 parameters (a 4-tube robot's home offsets need D = 8).
+pub const MAX_SOBOL_DIMS: usize = 64;
 
 /// Direction numbers v_k (k = 1..32, scaled to 32 bits) for one dimension.
 fn directions(dim: usize) -> [u32; 32] {
@@ -86,7 +153,7 @@ fn directions(dim: usize) -> [u32; 32] {
     }
     let (s, a, m) = JOE_KUO[dim - 1];
     let s = s as usize;
-    for k in 0..s.min(32) {
+    for k in 0..s {
         v[k] = m[k] << (31 - k);
     }
     for k in s..32 {
@@ -102,8 +169,15 @@ fn directions(dim: usize) -> [u32; 32] {
 }
 
 /// The first `n` points of a `dims`-dimensional Sobol' sequence (Gray-code
-/// order, starting after the origin), row-major.
-pub fn sobol_points(n: usize, dims: usize) -> Vec<f64> {
+/// order, starting after the origin), row-major; 1 ≤ `dims` ≤
+/// [`MAX_SOBOL_DIMS`].
+pub fn sobol_points(n: usize, dims: usize) -> Result<Vec<f64>, SensitivityError> {
+    if dims == 0 || dims > MAX_SOBOL_DIMS {
+        return Err(SensitivityError::SobolDimensions {
+            dims,
+            max: MAX_SOBOL_DIMS,
+        });
+    }
     let v: Vec<[u32; 32]> = (0..dims).map(directions).collect();
     let mut x = vec![0u32; dims];
     let mut out = Vec::with_capacity(n * dims);
@@ -115,7 +189,7 @@ pub fn sobol_points(n: usize, dims: usize) -> Vec<f64> {
             out.push(x[j] as f64 / 4294967296.0);
         }
     }
-    out
+    Ok(out)
 }
 
 impl Design {
@@ -143,7 +217,7 @@ impl Design {
             Sampling::Sobol => {
                 // A from the first D dimensions of a 2D-dimensional sequence,
                 // B from the last D (Saltelli's construction), shifted.
-                let pts = sobol_points(n, 2 * d);
+                let pts = sobol_points(n, 2 * d)?;
                 let shift: Vec<f64> = (0..2 * d).map(|_| rng.gen::<f64>()).collect();
                 let at = |i: usize, j: usize| (pts[i * 2 * d + j] + shift[j]).fract();
                 let a = (0..n)

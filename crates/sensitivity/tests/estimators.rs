@@ -67,9 +67,9 @@ fn a_linear_model_has_first_order_equal_to_total_equal_to_its_variance_shares() 
 #[test]
 fn sobol_points_stratify_every_dimension() {
     // The first 2^k points of each dimension fall one per interval of 2^-k.
-    let (k, dims) = (8, 13);
+    let (k, dims) = (8, ctcr_sensitivity::MAX_SOBOL_DIMS);
     let n = 1 << k;
-    let pts = sobol_points(n, dims);
+    let pts = sobol_points(n, dims).unwrap();
     for j in 0..dims {
         let mut seen = vec![false; n];
         // Points 1..2^k plus the origin form the net; we skip the origin,
@@ -79,6 +79,54 @@ fn sobol_points_stratify_every_dimension() {
         }
         assert_eq!(seen.iter().filter(|s| !**s).count(), 1, "dimension {j}");
     }
+}
+
+/// Joe–Kuo's published direction numbers (new-joe-kuo-6.21201) in every
+/// dimension: points 1000 and 65535 (Gray-code order, the origin is point 0,
+/// which `sobol_points` skips) of SciPy 1.17's `qmc.Sobol(d=64,
+/// scramble=False, bits=32)`, which reads the same file, times 2³². Point
+/// 65535 combines direction numbers v_1..v_16, so the recurrence beyond the
+/// initial m_1..m_s (s ≤ 9) is checked too.
+#[test]
+fn sobol_points_match_scipy_joe_kuo_in_all_64_dimensions() {
+    #[rustfmt::skip]
+    const P1000: [u64; 64] = [943718400, 415236096, 2227175424, 2906652672, 1203765248, 3896508416, 197132288, 3862953984, 2151677952, 297795584, 364904448, 1094713344, 692060160, 1648361472, 616562688, 1589641216, 3091202048, 1480589312, 4257218560, 3116367872, 2243952640, 2361393152, 4081057792, 2319450112, 2503999488, 3896508416, 171966464, 4206886912, 255852544, 1463812096, 633339904, 624951296, 1270874112, 2545942528, 3443523584, 3309305856, 3644850176, 3569352704, 1321205760, 2059403264, 3921674240, 1094713344, 4123000832, 3015704576, 3611295744, 398458880, 3745513472, 3946840064, 4290772992, 2059403264, 1514143744, 2218786816, 3233808384, 1883242496, 541065216, 3829399552, 1950351360, 339738624, 3795845120, 2453667840, 1916796928, 2587885568, 1111490560, 1916796928];
+    #[rustfmt::skip]
+    const P65535: [u64; 64] = [65536, 4294901760, 2421489664, 3271884800, 1085997056, 2344288256, 2221342720, 3125346304, 3844407296, 703922176, 739180544, 308740096, 4013359104, 1409875968, 1977548800, 2058420224, 687538176, 800260096, 566296576, 1879244800, 2432892928, 1828782080, 188940288, 1195573248, 1257439232, 2909863936, 3216179200, 2895183872, 356974592, 4202496000, 3425107968, 2186215424, 3769565184, 911015936, 2985623552, 2220687360, 3874422784, 3571777536, 1937309696, 1870725120, 1781858304, 1650524160, 4257939456, 522780672, 1910571008, 2343895040, 3855941632, 1033961472, 1882128384, 1057685504, 4237623296, 3541237760, 948895744, 3662610432, 2269970432, 185008128, 3100573696, 3389980672, 3424190464, 1492189184, 1427832832, 166133760, 1693384704, 1272905728];
+    let dims = ctcr_sensitivity::MAX_SOBOL_DIMS;
+    assert_eq!(dims, 64);
+    let pts = sobol_points(65535, dims).unwrap();
+    for (point, want) in [(1000, &P1000), (65535, &P65535)] {
+        let row = &pts[(point - 1) * dims..point * dims];
+        for j in 0..dims {
+            assert_eq!(
+                (row[j] * 4294967296.0) as u64,
+                want[j],
+                "point {point}, dimension {}",
+                j + 1
+            );
+        }
+    }
+}
+
+/// A 4-tube robot's home offsets are D = 8 parameters: a Sobol' design of
+/// 2D = 16 sequence dimensions must exist; beyond 64 dimensions it is a
+/// typed error, not a panic.
+#[test]
+fn sobol_designs_reach_32_parameters_and_refuse_more() {
+    let d8 = Design::new(64, 8, Sampling::Sobol, 1).unwrap();
+    assert_eq!((d8.a.len(), d8.b.len()), (64 * 8, 64 * 8));
+    assert!(d8.a.iter().chain(&d8.b).all(|v| (0.0..1.0).contains(v)));
+    assert!(Design::new(16, 32, Sampling::Sobol, 1).is_ok());
+    assert!(matches!(
+        Design::new(16, 33, Sampling::Sobol, 1),
+        Err(ctcr_sensitivity::SensitivityError::Size { max: 32, .. })
+    ));
+    assert!(matches!(
+        sobol_points(4, 65),
+        Err(ctcr_sensitivity::SensitivityError::SobolDimensions { dims: 65, max: 64 })
+    ));
+    assert!(sobol_points(4, 0).is_err());
 }
 
 #[test]
