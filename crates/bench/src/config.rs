@@ -86,6 +86,8 @@ pub struct WorkflowTable {
     pub encoder_period_s: Option<f64>,
     /// Rest before, between and after the passes (s); default 1.
     pub rest_s: Option<f64>,
+    /// Speed of positioning moves (deg/s); default 30.
+    pub positioning_speed_deg_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -229,11 +231,16 @@ impl BenchFile {
                     BenchError::Config(format!("[workflow]: {}", e.message()))
                 })?,
         };
-        if let Some(v) = workflow.rotation_speed_deg_s {
-            if !(v.is_finite() && (0.1..=360.0).contains(&v)) {
-                return Err(BenchError::Config(
-                    "[workflow] rotation_speed_deg_s must lie between 0.1 and 360".into(),
-                ));
+        for (key, v) in [
+            ("rotation_speed_deg_s", workflow.rotation_speed_deg_s),
+            ("positioning_speed_deg_s", workflow.positioning_speed_deg_s),
+        ] {
+            if let Some(v) = v {
+                if !(v.is_finite() && (0.1..=360.0).contains(&v)) {
+                    return Err(BenchError::Config(format!(
+                        "[workflow] {key} must lie between 0.1 and 360"
+                    )));
+                }
             }
         }
         if let Some(r) = workflow.max_rounds {

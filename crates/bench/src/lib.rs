@@ -6,6 +6,8 @@
 //! end to end without hardware.
 
 pub mod config;
+pub mod emulator;
+pub mod hardware;
 pub mod realtime;
 pub mod session;
 pub mod simulated;

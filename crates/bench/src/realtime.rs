@@ -18,6 +18,10 @@ use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion};
 /// Servo tick of the emulated controller (s): the Galil default.
 const SERVO_TICK_S: f64 = 0.001;
 
+/// The Aurora measures at 40 Hz and numbers its frames at that rate; a
+/// slower sample stream (the paper's 128 ms) delivers every n-th frame.
+pub const AURORA_FRAME_S: f64 = 0.025;
+
 /// A simulated world whose bench time is the wall time since it was built.
 pub struct RealTimeWorld {
     world: Mutex<World>,
@@ -244,12 +248,12 @@ pub struct TrackerWorld {
     geometry: TrackerGeometry,
     /// The simulated EM readout is relative to this origin (mm, base).
     readout_origin_mm: [f64; 3],
-    period_s: f64,
     latest: Option<TrackerFrame>,
 }
 
 impl TrackerWorld {
-    /// The tracker on an EM world.
+    /// The tracker on an EM world whose sample period is a whole number of
+    /// the Aurora's 25 ms frames (so that every sample is a frame).
     pub fn new(world: Arc<RealTimeWorld>, geometry: TrackerGeometry) -> Result<Self, String> {
         let (kind, y, period_s) = world.peek(|w| {
             let c = w.config();
@@ -260,46 +264,67 @@ impl TrackerWorld {
                 "the emulated Aurora needs an EM world, this one has a {kind} sensor"
             ));
         }
+        let frames = period_s / AURORA_FRAME_S;
+        if frames < 0.999 || (frames - frames.round()).abs() > 1e-6 {
+            return Err(format!(
+                "the emulated Aurora samples on its 25 ms frames; a period of {period_s} s is not a whole number of them"
+            ));
+        }
         Ok(Self {
             world,
             geometry,
             readout_origin_mm: [0.0, y, 0.0],
-            period_s,
             latest: None,
         })
+    }
+
+    /// The nearest sample period the tracker can deliver: whole frames.
+    pub fn frame_period_s(period_s: f64) -> f64 {
+        (period_s / AURORA_FRAME_S).round().max(1.0) * AURORA_FRAME_S
     }
 }
 
 impl TrackerPlant for TrackerWorld {
     fn start_tracking(&mut self) {
+        // A new stream starts with new frames, never the last one of the
+        // stream before.
+        self.latest = None;
         self.world.with(|w| w.set_sensor_on(true));
     }
 
     fn stop_tracking(&mut self) {
+        self.latest = None;
         self.world.with(|w| w.set_sensor_on(false));
     }
 
     fn latest_frame(&mut self) -> Option<TrackerFrame> {
-        let samples = self.world.with(|w| w.take_sensor_samples());
+        let (samples, now) = self.world.with(|w| (w.take_sensor_samples(), w.time_s()));
+        let generator_from_base = self.geometry.base_from_generator.inverse();
+        let reference = generator_from_base * self.geometry.base_from_reference;
+        let frame = |t: f64| (t / AURORA_FRAME_S).round() as u32;
+        let mut f = self.latest.unwrap_or(TrackerFrame {
+            // Before the first sample the tracker still counts frames; the
+            // tool has no position yet.
+            frame: frame(now),
+            tool_mm: None,
+            tool_quat: quat(&generator_from_base.rotation),
+            reference_mm: [
+                reference.translation.x,
+                reference.translation.y,
+                reference.translation.z,
+            ],
+            reference_quat: quat(&reference.rotation),
+        });
         if let Some((t, v)) = samples.last() {
             let o = self.readout_origin_mm;
-            let tip_base = Point3::new(v[0] + o[0], v[1] + o[1], v[2] + o[2]);
-            let generator_from_base = self.geometry.base_from_generator.inverse();
-            let tool = generator_from_base * tip_base;
-            let reference = generator_from_base * self.geometry.base_from_reference;
-            self.latest = Some(TrackerFrame {
-                frame: (t / self.period_s).round() as u32,
-                tool_mm: Some([tool.x, tool.y, tool.z]),
-                tool_quat: quat(&generator_from_base.rotation),
-                reference_mm: [
-                    reference.translation.x,
-                    reference.translation.y,
-                    reference.translation.z,
-                ],
-                reference_quat: quat(&reference.rotation),
-            });
+            let tool = generator_from_base * Point3::new(v[0] + o[0], v[1] + o[1], v[2] + o[2]);
+            // The sample phase is not on the frame grid: a constant
+            // offset, which the driver's clock fit absorbs.
+            f.frame = frame(*t);
+            f.tool_mm = Some([tool.x, tool.y, tool.z]);
+            self.latest = Some(f);
         }
-        self.latest
+        Some(f)
     }
 }
 
@@ -353,6 +378,7 @@ mod tests {
         let cfg = BenchConfig {
             sensor,
             sensor_jitter: 0.0,
+            sensor_period_s: (sensor == SensorKind::Em).then_some(0.125),
             ..BenchConfig::default()
         };
         let w = World::build(
@@ -435,15 +461,12 @@ mod tests {
         // The paper robot retracted: its tip is near the axis, ~0..10 mm out.
         assert!(base.x.abs() < 30.0 && base.y.abs() < 30.0, "{base}");
         assert!(base.z > -10.0 && base.z < 150.0, "{base}");
-        // Frame numbers count 128 ms periods.
+        // Frame numbers count the Aurora's 25 ms frames: 5 per 125 ms sample.
         std::thread::sleep(std::time::Duration::from_millis(300));
         let g = t.latest_frame().unwrap();
-        assert!(
-            g.frame >= f.frame + 2 && g.frame <= f.frame + 3,
-            "{} {}",
-            f.frame,
-            g.frame
-        );
+        let d = g.frame - f.frame;
+        assert!((10..=15).contains(&d), "{} {}", f.frame, g.frame);
+        assert_eq!(d % 5, 0, "whole samples apart");
         assert!(LineWorld::new(world(SensorKind::Em)).is_err());
     }
 

@@ -41,3 +41,23 @@ impl From<CalibError> for Failure {
         }
     }
 }
+
+/// Whether a path names standard output (`-`).
+pub fn is_stdout(path: &std::path::Path) -> bool {
+    path == std::path::Path::new("-")
+}
+
+/// Writes `bytes` to the file `path`, or to standard output when it is `-`
+/// (the data asked for is written even under `--quiet`).
+pub fn write_output(path: &std::path::Path, bytes: &[u8]) -> Result<(), Failure> {
+    use std::io::Write as _;
+    if is_stdout(path) {
+        let mut out = std::io::stdout().lock();
+        return out
+            .write_all(bytes)
+            .and_then(|()| out.flush())
+            .map_err(|e| Failure::input(format!("cannot write to standard output: {e}")));
+    }
+    std::fs::write(path, bytes)
+        .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))
+}

@@ -1,20 +1,39 @@
 //! `ctcr`: rotational home calibration of concentric tube continuum robots.
 //!
 //! A thin binary: it parses flags, calls the libraries and turns their
-//! errors into one `error: …` line and an exit status (0 success, 2 unusable
-//! input or flags, 1 data read but no calibration possible).
+//! errors into one `error: …` line and an exit status, the same for every
+//! subcommand: 0 success, 2 unusable input or flags, 1 the input was read
+//! but gave no result.
 
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
 
-/// `println!` that ends the program quietly when stdout is closed (e.g.
-/// `ctcr stats … | head`) instead of panicking.
+/// `--quiet`: nothing but errors on the terminal (files and `-` outputs that
+/// were asked for are still written).
+static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// Whether `--quiet` was given.
+pub fn quiet() -> bool {
+    QUIET.load(Ordering::Relaxed)
+}
+
+/// Prints `warning: …` on stderr unless `--quiet`.
+pub fn warn(message: impl std::fmt::Display) {
+    if !quiet() {
+        eprintln!("warning: {message}");
+    }
+}
+
+/// `println!` for human-readable output: silent under `--quiet`, and it ends
+/// the program quietly when stdout is closed (e.g. `ctcr stats … | head`)
+/// instead of panicking.
 #[macro_export]
 macro_rules! outln {
     ($($t:tt)*) => {{
         use std::io::Write as _;
-        if writeln!(std::io::stdout(), $($t)*).is_err() {
+        if !$crate::quiet() && writeln!(std::io::stdout(), $($t)*).is_err() {
             std::process::exit(0);
         }
     }};
@@ -25,7 +44,7 @@ macro_rules! outln {
 macro_rules! out {
     ($($t:tt)*) => {{
         use std::io::Write as _;
-        if write!(std::io::stdout(), $($t)*).is_err() {
+        if !$crate::quiet() && write!(std::io::stdout(), $($t)*).is_err() {
             std::process::exit(0);
         }
     }};
@@ -33,6 +52,8 @@ macro_rules! out {
 
 mod calibrate;
 mod failure;
+mod emulate;
+mod figure;
 mod fk;
 mod hardware;
 mod run;
@@ -40,7 +61,7 @@ mod sensitivity;
 mod simulate;
 mod stats;
 
-pub use failure::Failure;
+pub use failure::{write_output, Failure};
 
 #[derive(Parser)]
 #[command(
@@ -49,6 +70,9 @@ pub use failure::Failure;
     about = "Rotational home calibration of concentric tube continuum robots"
 )]
 struct Cli {
+    /// Print nothing but errors (files and `-` outputs asked for are still written).
+    #[arg(long, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -71,10 +95,15 @@ enum Command {
     Repro(stats::ReproArgs),
     /// Sobol sensitivity of tip errors to home-position offsets (the paper's Fig. 3).
     Sensitivity(sensitivity::Args),
+    /// Real bench devices: `ctcr devices check --bench FILE`.
+    Devices(hardware::DevicesArgs),
+    /// Serve the simulated world over the Galil / NDI Aurora / serial-line protocols (loopback, ptys).
+    Emulate(emulate::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    QUIET.store(cli.quiet, Ordering::Relaxed);
     let result = match cli.command {
         Command::Calibrate(a) => calibrate::run(a),
         Command::SimulateRecording(a) => simulate::run(a),
@@ -84,6 +113,8 @@ fn main() -> ExitCode {
         Command::Stats(a) => stats::stats(a),
         Command::Repro(a) => stats::repro(a),
         Command::Sensitivity(a) => sensitivity::run(a),
+        Command::Devices(a) => hardware::devices(a),
+        Command::Emulate(a) => emulate::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

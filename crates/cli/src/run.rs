@@ -357,7 +357,7 @@ pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn print_plan(p: &Plan) {
+pub(crate) fn print_plan(p: &Plan) {
     crate::outln!(
         "{} sensor; {}",
         p.sensor,
