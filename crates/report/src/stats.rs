@@ -1,0 +1,202 @@
+//! The paper's Figs. 8 and 9: reproducibility σ and F-test p-values per tube.
+
+use std::path::Path;
+
+use ctcr_calib::stats::{PValues, SeriesStats};
+use plotters::prelude::*;
+
+use crate::error::{draw_err, non_empty};
+use crate::style::{caption_and_legend, category_tick, log_tick, Area, Entry, Marker, PALETTE};
+use crate::PlotError;
+
+/// The 5 % significance level drawn on the p-value figure.
+const SIGNIFICANCE: f64 = 0.05;
+
+/// Like the paper's Fig. 8: σ of each series per tube on a log scale with
+/// its confidence interval as whiskers. Refused with [`PlotError::Empty`]
+/// without statistics.
+pub fn reproducibility_figure(stats: &[SeriesStats], path: &Path) -> Result<(), PlotError> {
+    non_empty(path, stats.len(), "the list of series statistics")?;
+    let mut series: Vec<&str> = Vec::new();
+    let mut tubes: Vec<usize> = Vec::new();
+    for s in stats {
+        if !series.contains(&s.series.as_str()) {
+            series.push(&s.series);
+        }
+        if !tubes.contains(&s.tube) {
+            tubes.push(s.tube);
+        }
+    }
+    let lo = stats
+        .iter()
+        .map(|s| s.ci_low_deg)
+        .filter(|v| *v > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let hi = stats.iter().map(|s| s.ci_high_deg).fold(0.0, f64::max);
+    let (lo, hi) = if lo.is_finite() && hi > 0.0 {
+        (lo / 2.0, hi * 2.0)
+    } else {
+        (1e-4, 1.0)
+    };
+    let entries: Vec<Entry> = series
+        .iter()
+        .enumerate()
+        .map(|(k, name)| Entry::new(*name, Marker::Dot(PALETTE[k % PALETTE.len()])))
+        .collect();
+    let tube_names: Vec<String> = tubes.iter().map(|t| t.to_string()).collect();
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let draw = || -> Result<(), String> {
+        let plot = caption_and_legend(
+            &root,
+            "Reproducibility σ per tube (whiskers: confidence interval)",
+            &entries,
+        )?;
+        let mut chart = log_chart(&plot, tubes.len(), lo..hi, "σ (deg)", &tube_names)?;
+        let w = 0.6 / series.len() as f64;
+        for (k, name) in series.iter().enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
+            let pts: Vec<(f64, &SeriesStats)> = stats
+                .iter()
+                .filter(|s| s.series == *name)
+                .filter_map(|s| {
+                    tubes
+                        .iter()
+                        .position(|t| *t == s.tube)
+                        .map(|ti| (ti as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), s))
+                })
+                .collect();
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|(x, s)| Circle::new((*x, s.sigma_deg.max(lo)), 5, c.filled())),
+                )
+                .map_err(|e| e.to_string())?;
+            for (x, s) in &pts {
+                chart
+                    .draw_series(LineSeries::new(
+                        vec![(*x, s.ci_low_deg.max(lo)), (*x, s.ci_high_deg.max(lo))],
+                        BLACK.stroke_width(1),
+                    ))
+                    .map_err(|e| e.to_string())?;
+            }
+        }
+        Ok(())
+    };
+    draw().map_err(|e| draw_err(path, e))?;
+    root.present().map_err(|e| draw_err(path, e))
+}
+
+/// Like the paper's Fig. 9: F-test p-values of each pair of series per tube
+/// on a log scale, with the 5 % significance line (dashed). Refused with
+/// [`PlotError::Empty`] when no tube has two series to compare.
+pub fn pvalue_figure(ps: &[PValues], path: &Path) -> Result<(), PlotError> {
+    let mut pairs: Vec<String> = Vec::new();
+    let mut pts: Vec<(usize, usize, f64)> = Vec::new(); // (tube index, pair index, p)
+    for (ti, m) in ps.iter().enumerate() {
+        let n = m.series.len();
+        if m.p.len() != n || m.p.iter().any(|row| row.len() != n) {
+            return Err(PlotError::Mismatch {
+                path: path.display().to_string(),
+                detail: format!(
+                    "tube {}: {n} series need a {n} × {n} p-value matrix",
+                    m.tube
+                ),
+            });
+        }
+        for a in 0..n {
+            for b in a + 1..n {
+                let name = format!("{}-{}", m.series[a], m.series[b]);
+                let k = pairs.iter().position(|p| *p == name).unwrap_or_else(|| {
+                    pairs.push(name.clone());
+                    pairs.len() - 1
+                });
+                pts.push((ti, k, m.p[a][b]));
+            }
+        }
+    }
+    non_empty(path, pts.len(), "the list of series pairs to compare")?;
+    let lo = pts
+        .iter()
+        .map(|p| p.2)
+        .filter(|p| *p > 0.0)
+        .fold(1e-3, f64::min)
+        / 3.0;
+    let mut entries: Vec<Entry> = pairs
+        .iter()
+        .enumerate()
+        .map(|(k, name)| Entry::new(name.clone(), Marker::Dot(PALETTE[k % PALETTE.len()])))
+        .collect();
+    entries.push(Entry::new("p = 0.05", Marker::Dashed(BLACK)));
+    let tube_names: Vec<String> = ps.iter().map(|m| m.tube.to_string()).collect();
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let draw = || -> Result<(), String> {
+        let plot = caption_and_legend(
+            &root,
+            "F-test p-values (H0: equal variances); dashed: 5 %",
+            &entries,
+        )?;
+        let mut chart = log_chart(&plot, ps.len(), lo.max(1e-300)..1.5, "p", &tube_names)?;
+        let w = 0.6 / pairs.len() as f64;
+        for (k, _) in pairs.iter().enumerate() {
+            let c = PALETTE[k % PALETTE.len()];
+            chart
+                .draw_series(pts.iter().filter(|p| p.1 == k && p.2.is_finite()).map(|p| {
+                    Circle::new(
+                        (p.0 as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), p.2.max(lo)),
+                        5,
+                        c.filled(),
+                    )
+                }))
+                .map_err(|e| e.to_string())?;
+        }
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(0.5, SIGNIFICANCE), (ps.len() as f64 + 0.5, SIGNIFICANCE)],
+                8,
+                6,
+                BLACK.stroke_width(1),
+            ))
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    };
+    draw().map_err(|e| draw_err(path, e))?;
+    root.present().map_err(|e| draw_err(path, e))
+}
+
+/// Tubes 1..=n (labelled by `tube_names`) against a log-scaled `y`.
+fn log_chart<'a, 'b>(
+    plot: &'a Area<'b>,
+    n: usize,
+    y: std::ops::Range<f64>,
+    y_desc: &str,
+    tube_names: &[String],
+) -> Result<
+    ChartContext<
+        'a,
+        SVGBackend<'b>,
+        Cartesian2d<
+            plotters::coord::types::RangedCoordf64,
+            plotters::coord::combinators::LogCoord<f64>,
+        >,
+    >,
+    String,
+> {
+    let mut chart = ChartBuilder::on(plot)
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.5..(n as f64 + 0.5), y.log_scale())
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("tube")
+        .y_desc(y_desc)
+        .x_labels(n)
+        .x_label_formatter(&|x| category_tick(*x, tube_names))
+        .y_label_formatter(&log_tick)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
