@@ -234,6 +234,22 @@ impl Operator for FixtureOperator {
     }
 }
 
+/// The operator a real bench uses: the emulator's fixture channel when
+/// the bench names it, else `person`.
+pub fn operator_for<'a>(
+    bench: &BenchFile,
+    person: &'a mut dyn Operator,
+    fixture: &'a mut Option<FixtureOperator>,
+) -> &'a mut dyn Operator {
+    if let OperatorChoice::Emulator { address } = &bench.operator {
+        *fixture = Some(FixtureOperator::new(address));
+    }
+    match fixture.as_mut() {
+        Some(f) => f,
+        None => person,
+    }
+}
+
 /// Runs the whole workflow on connected devices with wall-clock time.
 /// `operator` is asked to place the sensor before each tube, unless the
 /// bench names the emulator's fixture channel as its operator.
@@ -244,19 +260,10 @@ pub fn run_on_devices(
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Step),
 ) -> Result<SessionResult, WorkflowError> {
-    let the_plan = session.plan().map_err(|e| match e {
-        BenchError::Workflow(w) => w,
-        other => WorkflowError::Plan(other.to_string()),
-    })?;
+    let the_plan = crate::simulated::plan_of(session)?;
     let info = session.info(&the_plan);
-    let mut fixture = match &session.bench.operator {
-        OperatorChoice::Emulator { address } => Some(FixtureOperator::new(address)),
-        _ => None,
-    };
-    let operator: &mut dyn Operator = match fixture.as_mut() {
-        Some(f) => f,
-        None => operator,
-    };
+    let mut fixture = None;
+    let operator = operator_for(&session.bench, operator, &mut fixture);
     let clock = WallClock;
     let mut bench = Bench {
         actuators: devices.actuators.as_mut(),

@@ -5,6 +5,7 @@
 //! protocol emulators ([`realtime`]), so the real drivers are exercised
 //! end to end without hardware.
 
+pub mod align;
 pub mod config;
 pub mod emulator;
 pub mod hardware;

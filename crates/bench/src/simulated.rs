@@ -23,6 +23,66 @@ impl Operator for SimOperator {
     }
 }
 
+/// The simulated bench's devices on one world.
+pub struct SimulatedDevices {
+    world: WorldRef,
+    actuators: SimActuators,
+    sensor: SimSensor,
+    clock: SimClock,
+    operator: SimOperator,
+}
+
+impl SimulatedDevices {
+    /// A world for `session`'s robot and settings, at the plan's S-5 pose
+    /// with the sensor where the plan puts it for the first tube.
+    pub fn new(session: &Session, the_plan: &ctcr_workflow::Plan) -> Result<Self, WorkflowError> {
+        let first_pose = the_plan
+            .tubes
+            .first()
+            .map(|t| t.sensor_pose)
+            .unwrap_or(SensorPose {
+                position_mm: [0.0; 3],
+            });
+        let world = World::new(
+            session.robot.clone(),
+            session.bench.sim.clone(),
+            &the_plan.retract_beta_mm,
+            first_pose,
+        )
+        .map_err(|e| WorkflowError::Plan(e.to_string()))?;
+        Ok(Self {
+            actuators: SimActuators(world.clone()),
+            sensor: SimSensor(world.clone()),
+            clock: SimClock(world.clone()),
+            operator: SimOperator(world.clone()),
+            world,
+        })
+    }
+
+    /// The true homes (deg).
+    pub fn true_home_deg(&self) -> Vec<f64> {
+        self.world.borrow().true_home_deg().to_vec()
+    }
+
+    /// The devices as the workflow's bench.
+    pub fn bench(&mut self) -> Bench<'_> {
+        Bench {
+            actuators: &mut self.actuators,
+            sensor: &mut self.sensor,
+            clock: &self.clock,
+            operator: &mut self.operator,
+        }
+    }
+}
+
+/// The session's plan, as a workflow error if it cannot be made.
+pub(crate) fn plan_of(session: &Session) -> Result<ctcr_workflow::Plan, WorkflowError> {
+    session.plan().map_err(|e| match e {
+        crate::BenchError::Workflow(w) => w,
+        other => WorkflowError::Plan(other.to_string()),
+    })
+}
+
 /// Runs the whole workflow on the simulated bench (the session's
 /// `bench.sim` settings), writing the session to its folder.
 pub fn run_simulated(
@@ -31,36 +91,13 @@ pub fn run_simulated(
     progress: &mut dyn FnMut(&Step),
 ) -> Result<SessionResult, WorkflowError> {
     let cfg = &session.bench.sim;
-    let the_plan = session.plan().map_err(|e| match e {
-        crate::BenchError::Workflow(w) => w,
-        other => WorkflowError::Plan(other.to_string()),
-    })?;
-    let start_pose = the_plan.retract_beta_mm.clone();
-    let first_pose = the_plan
-        .tubes
-        .first()
-        .map(|t| t.sensor_pose)
-        .unwrap_or(SensorPose {
-            position_mm: [0.0; 3],
-        });
-    let world = World::new(session.robot.clone(), cfg.clone(), &start_pose, first_pose)
-        .map_err(|e| WorkflowError::Plan(e.to_string()))?;
-    let truth = world.borrow().true_home_deg().to_vec();
+    let the_plan = plan_of(session)?;
+    let mut devices = SimulatedDevices::new(session, &the_plan)?;
     let mut info = session.info(&the_plan);
     info.simulation = Some(SimulationInfo {
         seed: cfg.seed,
-        true_home_deg: truth,
+        true_home_deg: devices.true_home_deg(),
     });
-    let mut actuators = SimActuators(world.clone());
-    let mut sensor = SimSensor(world.clone());
-    let clock = SimClock(world.clone());
-    let mut operator = SimOperator(world.clone());
-    let mut bench = Bench {
-        actuators: &mut actuators,
-        sensor: &mut sensor,
-        clock: &clock,
-        operator: &mut operator,
-    };
     let spec = RunSpec {
         robot: &session.robot,
         plan: &the_plan,
@@ -71,5 +108,5 @@ pub fn run_simulated(
         info: &info,
         resume: session.resume,
     };
-    run(&spec, &mut bench, stop, progress)
+    run(&spec, &mut devices.bench(), stop, progress)
 }

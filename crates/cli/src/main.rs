@@ -50,6 +50,7 @@ macro_rules! out {
     }};
 }
 
+mod align;
 mod calibrate;
 mod failure;
 mod emulate;
@@ -95,6 +96,8 @@ enum Command {
     Repro(stats::ReproArgs),
     /// Sobol sensitivity of tip errors to home-position offsets (the paper's Fig. 3).
     Sensitivity(sensitivity::Args),
+    /// S-3 assistance: sweep one tube at its pose and show the signal until the sensor is placed well.
+    Align(align::Args),
     /// Real bench devices: `ctcr devices check --bench FILE`.
     Devices(hardware::DevicesArgs),
     /// Serve the simulated world over the Galil / NDI Aurora / serial-line protocols (loopback, ptys).
@@ -113,6 +116,7 @@ fn main() -> ExitCode {
         Command::Stats(a) => stats::stats(a),
         Command::Repro(a) => stats::repro(a),
         Command::Sensitivity(a) => sensitivity::run(a),
+        Command::Align(a) => align::run(a),
         Command::Devices(a) => hardware::devices(a),
         Command::Emulate(a) => emulate::run(a),
     };

@@ -18,13 +18,13 @@ use crate::Failure;
 pub struct BenchChoice {
     /// Robot file (robot.toml); default: the paper's three-tube robot.
     #[arg(long)]
-    robot: Option<PathBuf>,
+    pub(crate) robot: Option<PathBuf>,
     /// Bench file (bench.toml); default: the paper's bench, simulated.
     #[arg(long)]
-    bench: Option<PathBuf>,
+    pub(crate) bench: Option<PathBuf>,
     /// Sensor kind (overrides the bench file): inductive, hall or em.
     #[arg(long)]
-    sensor: Option<SensorKind>,
+    pub(crate) sensor: Option<SensorKind>,
 }
 
 #[derive(clap::Args)]

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
 use ctcr_calib::CalibError;
-use ctcr_devices::{Actuators, Clock, DeviceError, Sensor};
+use ctcr_devices::{Actuators, Clock, DeviceError, Move, Sensor};
 use ctcr_model::{ModelError, Robot};
 use serde::{Deserialize, Serialize};
 
@@ -176,6 +176,47 @@ pub struct RunSpec<'a> {
     /// Continue the interrupted session in `dir` (its `session.toml` must
     /// match `info`) instead of starting a new one.
     pub resume: bool,
+}
+
+/// Sends one move after checking it against the rotation limit, and waits
+/// for it, calling `on_poll` at every poll (to drain streams); `stop` (set
+/// by Ctrl-C or SIGTERM) stops the motion at the next poll.
+pub fn execute_move(
+    bench: &mut Bench<'_>,
+    m: &Move,
+    limits: &JointLimits,
+    poll_s: f64,
+    stop: &AtomicBool,
+    on_poll: &mut dyn FnMut(&mut Bench<'_>) -> Result<(), WorkflowError>,
+) -> Result<(), WorkflowError> {
+    let limit = limits.alpha_limit_deg;
+    if let Some(a) = m
+        .alpha_deg
+        .iter()
+        .flatten()
+        .find(|a| !a.is_finite() || a.abs() > limit)
+    {
+        return Err(WorkflowError::Device(DeviceError::Limit(format!(
+            "refusing to command α = {a:.3}° beyond ±{limit}°"
+        ))));
+    }
+    bench.actuators.start_move(m)?;
+    while bench.actuators.is_moving()? {
+        check_stop(bench, stop)?;
+        bench.clock.sleep_s(poll_s);
+        on_poll(bench)?;
+    }
+    Ok(())
+}
+
+/// Stops the motion and reports [`WorkflowError::Interrupted`] once `stop`
+/// is set.
+pub fn check_stop(bench: &mut Bench<'_>, stop: &AtomicBool) -> Result<(), WorkflowError> {
+    if stop.load(std::sync::atomic::Ordering::SeqCst) {
+        bench.actuators.stop()?;
+        return Err(WorkflowError::Interrupted);
+    }
+    Ok(())
 }
 
 /// Runs S-4..S-12 for every tube and writes the session folder.

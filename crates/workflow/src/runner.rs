@@ -1,10 +1,10 @@
 //! S-4..S-12 over the device traits, round by round, with the session's
 //! records kept current on disk.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use ctcr_calib::Settings;
-use ctcr_devices::{DeviceError, Move};
+use ctcr_devices::Move;
 
 use crate::layout::{approaches, RecordingDir, SessionLayout};
 use crate::plan::TubePlan;
@@ -376,11 +376,7 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
     }
 
     fn check_stop(&mut self) -> Result<(), WorkflowError> {
-        if self.stop.load(Ordering::SeqCst) {
-            self.bench.actuators.stop()?;
-            return Err(WorkflowError::Interrupted);
-        }
-        Ok(())
+        crate::check_stop(self.bench, self.stop)
     }
 
     fn rest(&mut self, rec: &mut Recorder) -> Result<(), WorkflowError> {
@@ -425,25 +421,16 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
     /// Sends one move (after checking it against the limits) and waits for
     /// it, draining the streams into `rec` while it runs.
     fn execute(&mut self, m: &Move, mut rec: Option<&mut Recorder>) -> Result<(), WorkflowError> {
-        let limit = self.spec.limits.alpha_limit_deg;
-        if let Some(a) = m
-            .alpha_deg
-            .iter()
-            .flatten()
-            .find(|a| !a.is_finite() || a.abs() > limit)
-        {
-            return Err(WorkflowError::Device(DeviceError::Limit(format!(
-                "refusing to command α = {a:.3}° beyond ±{limit}°"
-            ))));
-        }
-        self.bench.actuators.start_move(m)?;
-        while self.bench.actuators.is_moving()? {
-            self.check_stop()?;
-            self.bench.clock.sleep_s(self.spec.motion.poll_s);
-            if let Some(r) = rec.as_deref_mut() {
-                r.drain(self.bench)?;
-            }
-        }
-        Ok(())
+        crate::execute_move(
+            self.bench,
+            m,
+            self.spec.limits,
+            self.spec.motion.poll_s,
+            self.stop,
+            &mut |bench| match rec.as_deref_mut() {
+                Some(r) => r.drain(bench),
+                None => Ok(()),
+            },
+        )
     }
 }

@@ -1,0 +1,353 @@
+//! End to end through the real drivers and protocols: `ctcr emulate`
+//! serves the simulated world over Galil TCP, an Aurora pty or a
+//! serial-lines pty (loopback and ptys only, ports chosen free), and
+//! `ctcr run --bench` calibrates through them. Every child process is
+//! bounded in time and killed on the way out.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const CTCR: &str = env!("CARGO_BIN_EXE_ctcr");
+
+/// The emulated bench of one sensor: fast enough for CI (one round, the
+/// paper's procedure; quick moves), ports chosen by the emulator.
+fn template(sensor: &str, seed: u64) -> String {
+    let (sensor_table, speed) = match sensor {
+        "em" => (
+            "[sensor]\ndriver = \"ndi-aurora\"\nport = \"/dev/ttyUSB0\"\ntool = \"TIPCOIL1\"\nreference = \"REFTOOL1\"\nreference_to_base = { rotation = [[0, -1, 0], [1, 0, 0], [0, 0, 1]], translation_mm = [5, -30, 2] }\n".to_string(),
+            30,
+        ),
+        kind => (
+            format!("[sensor]\ndriver = \"serial-lines\"\nport = \"/dev/ttyACM0\"\nkind = \"{kind}\"\n"),
+            60,
+        ),
+    };
+    format!(
+        "seed = {seed}\ntranslation_speed_mm_s = 150\n\n[actuators]\ndriver = \"galil\"\naddress = \"127.0.0.1:0\"\n\n{sensor_table}\n[operator]\ndriver = \"emulator\"\naddress = \"127.0.0.1:0\"\n\n{}",
+        workflow(speed)
+    )
+}
+
+fn workflow(speed: u32) -> String {
+    format!(
+        "[workflow]\nrotation_speed_deg_s = {speed}\npositioning_speed_deg_s = 120\nmax_rounds = 1\nrest_s = 0.3\n"
+    )
+}
+
+/// A child killed when dropped.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs `ctcr args…` to completion within `limit` (killed past it).
+fn ctcr(args: &[&str], limit: Duration) -> Output {
+    let mut child = Command::new(CTCR)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("ctcr {args:?} took longer than {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.wait_with_output().unwrap()
+}
+
+struct Emulation {
+    _child: Guard,
+    bench: PathBuf,
+    truth: Vec<f64>,
+    log: PathBuf,
+}
+
+/// Starts `ctcr emulate` and waits until it has written its bench file.
+fn emulate(dir: &Path, devices: &[&str], template: &str, faults: &[&str]) -> Emulation {
+    std::fs::create_dir_all(dir).unwrap();
+    let tpl = dir.join("template.toml");
+    std::fs::write(&tpl, template).unwrap();
+    let (bench, truth, log) = (dir.join("bench.toml"), dir.join("truth.json"), dir.join("galil.log"));
+    let mut args: Vec<String> = devices.iter().map(|s| s.to_string()).collect();
+    for (k, v) in [
+        ("--bench", &tpl),
+        ("--write-bench", &bench),
+        ("--truth", &truth),
+        ("--log", &log),
+    ] {
+        args.push(k.into());
+        args.push(v.display().to_string());
+    }
+    args.extend(["--duration-s".into(), "300".into()]);
+    args.extend(faults.iter().map(|s| s.to_string()));
+    let child = Command::new(CTCR)
+        .arg("emulate")
+        .args(&args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let g = Guard(child);
+    let start = Instant::now();
+    while !bench.exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "the emulator did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+    let truth = t["true_home_deg"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    Emulation {
+        _child: g,
+        bench,
+        truth,
+        log,
+    }
+}
+
+fn result(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap()
+}
+
+fn homes(r: &serde_json::Value) -> Vec<(f64, f64)> {
+    r["tubes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t["alpha_c_deg"].as_f64().unwrap(),
+                t["alpha_c_std_err_deg"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// Every `PA` the controller received, in counts, per axis letter.
+fn pa_targets(log: &Path) -> Vec<Vec<Option<i64>>> {
+    std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .flat_map(|l| l.split(';'))
+        .filter_map(|c| c.trim().strip_prefix("PA"))
+        .map(|args| {
+            args.trim()
+                .split(',')
+                .map(|v| v.trim().parse::<i64>().ok())
+                .collect()
+        })
+        .collect()
+}
+
+/// The paper robot's ranges in counts: ±180° at 150 counts/deg; β of tube
+/// k in [−L_k, 0] at 8960 counts/mm (axes A..F: α1 β1 α2 β2 α3 β3).
+fn assert_within_joint_limits(log: &Path, alpha_limit_deg: f64) {
+    let lengths_mm = [505.0, 342.0, 175.0];
+    let targets = pa_targets(log);
+    assert!(!targets.is_empty(), "the controller received moves");
+    for t in &targets {
+        for (axis, v) in t.iter().enumerate() {
+            let Some(c) = v else { continue };
+            let ok = if axis % 2 == 0 {
+                (*c as f64 / 150.0).abs() <= alpha_limit_deg + 1e-9
+            } else {
+                let beta = *c as f64 / 8960.0;
+                beta <= 1e-9 && beta >= -lengths_mm[axis / 2] - 1e-9
+            };
+            assert!(ok, "PA {t:?}: axis {} beyond the joint limits", axis);
+        }
+    }
+}
+
+/// The whole workflow through the emulators for one sensor, compared with
+/// the simulated bench on the same settings and seed (same physics, same
+/// true homes): within 4 combined standard errors, and near the truth.
+fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(&tmp.path().join("emu"), devices, &template(sensor, seed), &[]);
+    let out = tmp.path().join("session");
+    let o = ctcr(
+        &["run", "--bench", em.bench.to_str().unwrap(), "--yes", "--out", out.to_str().unwrap()],
+        Duration::from_secs(240),
+    );
+    assert!(
+        o.status.success(),
+        "{sensor}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let r = result(&out);
+    assert_eq!(r["complete"], true);
+    for t in 1..=3 {
+        for f in ["joint.csv", "signal.csv", "complete.json", "round1/signal.csv"] {
+            assert!(out.join(format!("tube{t}/{f}")).is_file(), "tube{t}/{f}");
+        }
+    }
+    // The simulated bench with the same world settings.
+    let sim_bench = tmp.path().join("sim.toml");
+    let speed = if sensor == "em" { 30 } else { 60 };
+    std::fs::write(
+        &sim_bench,
+        format!(
+            "seed = {seed}\nsensor = \"{sensor}\"\ntranslation_speed_mm_s = 150\n{}",
+            workflow(speed)
+        ),
+    )
+    .unwrap();
+    let sim_out = tmp.path().join("sim");
+    let s = ctcr(
+        &["run", "--bench", sim_bench.to_str().unwrap(), "--out", sim_out.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    let sim = result(&sim_out);
+    for (k, ((a, sa), (b, sb))) in homes(&r).into_iter().zip(homes(&sim)).enumerate() {
+        let sd = (sa * sa + sb * sb).sqrt();
+        assert!(
+            (a - b).abs() <= 4.0 * sd,
+            "{sensor} tube {}: emulated {a:.5} ± {sa:.5} vs simulated {b:.5} ± {sb:.5}",
+            k + 1
+        );
+        let truth = em.truth[k];
+        assert!(
+            (a - truth).abs() < 0.2,
+            "{sensor} tube {}: {a:.4} vs true {truth:.4}",
+            k + 1
+        );
+    }
+    // Reprocessing the session reproduces its homes.
+    let json = tmp.path().join("again.json");
+    let c = ctcr(
+        &["calibrate", "--session", out.to_str().unwrap(), "--json", json.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let again: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(homes(&again), homes(&r), "reprocessed homes equal the run's");
+    assert_within_joint_limits(&em.log, 180.0);
+}
+
+#[test]
+fn inductive_through_galil_and_serial_lines() {
+    end_to_end("inductive", &["galil", "serial-lines"], 3);
+}
+
+#[test]
+fn hall_through_galil_and_serial_lines() {
+    end_to_end("hall", &["galil", "serial-lines"], 4);
+}
+
+#[test]
+fn em_through_galil_and_the_aurora() {
+    end_to_end("em", &["galil", "aurora"], 5);
+}
+
+/// An injected fault ends the run cleanly: one `error:` line, exit 1,
+/// motion stopped (`ST` after the last `BG`), the recording on disk and
+/// the error in `result.json`.
+fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(&tmp.path().join("emu"), devices, &template(sensor, 7), faults);
+    let out = tmp.path().join("session");
+    let o = ctcr(
+        &["run", "--bench", em.bench.to_str().unwrap(), "--yes", "--out", out.to_str().unwrap()],
+        Duration::from_secs(120),
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{faults:?}: {stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "{faults:?}: one line: {stderr}");
+    assert!(lines[0].starts_with("error: "), "{stderr}");
+    assert!(
+        lines[0].to_lowercase().contains(expect),
+        "{faults:?}: '{expect}' in {stderr}"
+    );
+    let log = std::fs::read_to_string(&em.log).unwrap_or_default();
+    let commands: Vec<&str> = log.lines().flat_map(|l| l.split(';')).map(str::trim).collect();
+    if let Some(last_bg) = commands.iter().rposition(|c| c.starts_with("BG")) {
+        assert!(
+            commands[last_bg..].iter().any(|c| *c == "ST" || c.starts_with("ST ")),
+            "{faults:?}: no ST after the last BG"
+        );
+    }
+    let r = result(&out);
+    assert!(r["error"].as_str().is_some(), "{faults:?}: error in result.json");
+    let rec = out.join("tube1/round1");
+    let joint = std::fs::read_to_string(rec.join("joint.csv")).unwrap();
+    assert!(joint.lines().count() > 10, "{faults:?}: the recording is on disk");
+    assert!(!rec.join("complete.json").exists(), "{faults:?}: a cut recording is marked as such");
+}
+
+#[test]
+fn a_dropped_controller_connection_mid_sweep_ends_the_run_cleanly() {
+    // BG 1 retracts, 2-3 bring tube 1 to its pose, 4 starts the first sweep.
+    fault(
+        "inductive",
+        &["galil", "serial-lines"],
+        &["--drop-connection-after-bg", "4"],
+        "galil",
+    );
+}
+
+#[test]
+fn a_rejected_controller_command_ends_the_run_cleanly() {
+    fault(
+        "inductive",
+        &["galil", "serial-lines"],
+        &["--reject-command-after-bg", "400"],
+        "refused",
+    );
+}
+
+#[test]
+fn a_serial_sensor_that_stops_ends_the_run_cleanly() {
+    fault(
+        "inductive",
+        &["galil", "serial-lines"],
+        &["--sensor-stops-after-s", "1.5"],
+        "timed out",
+    );
+}
+
+#[test]
+fn corrupt_tracker_replies_or_a_tool_out_of_volume_end_the_run_cleanly() {
+    fault("em", &["galil", "aurora"], &["--corrupt-crc-every", "1"], "timed out");
+    fault("em", &["galil", "aurora"], &["--tool-missing-after-s", "2"], "timed out");
+}
+
+#[test]
+fn slow_controller_replies_are_a_timeout_before_anything_moves() {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(
+        &tmp.path().join("emu"),
+        &["galil", "serial-lines"],
+        &template("inductive", 7),
+        &["--reply-delay-s", "2.5"],
+    );
+    let out = tmp.path().join("session");
+    let o = ctcr(
+        &["run", "--bench", em.bench.to_str().unwrap(), "--yes", "--out", out.to_str().unwrap()],
+        Duration::from_secs(120),
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.starts_with("error: ") && stderr.lines().count() == 1, "{stderr}");
+    assert!(stderr.contains("timed out"), "{stderr}");
+    assert!(pa_targets(&em.log).is_empty(), "nothing moved");
+}
