@@ -3,6 +3,8 @@
 use std::path::Path;
 
 use ctcr_calib::stats::{PValues, SeriesStats};
+use plotters::coord::combinators::LogCoord;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::error::{draw_err, non_empty};
@@ -38,53 +40,48 @@ pub fn reproducibility_figure(stats: &[SeriesStats], path: &Path) -> Result<(), 
     } else {
         (1e-4, 1.0)
     };
-    let entries: Vec<Entry> = series
-        .iter()
-        .enumerate()
-        .map(|(k, name)| Entry::new(*name, Marker::Dot(PALETTE[k % PALETTE.len()])))
-        .collect();
+    let entries = dot_entries(&series);
     let tube_names: Vec<String> = tubes.iter().map(|t| t.to_string()).collect();
-    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let draw = || -> Result<(), String> {
-        let plot = caption_and_legend(
-            &root,
-            "Reproducibility σ per tube (whiskers: confidence interval)",
-            &entries,
-        )?;
-        let mut chart = log_chart(&plot, tubes.len(), lo..hi, "σ (deg)", &tube_names)?;
-        let w = 0.6 / series.len() as f64;
-        for (k, name) in series.iter().enumerate() {
-            let c = PALETTE[k % PALETTE.len()];
-            let pts: Vec<(f64, &SeriesStats)> = stats
-                .iter()
-                .filter(|s| s.series == *name)
-                .filter_map(|s| {
-                    tubes
-                        .iter()
-                        .position(|t| *t == s.tube)
-                        .map(|ti| (ti as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), s))
-                })
-                .collect();
-            chart
-                .draw_series(
-                    pts.iter()
-                        .map(|(x, s)| Circle::new((*x, s.sigma_deg.max(lo)), 5, c.filled())),
-                )
-                .map_err(|e| e.to_string())?;
-            for (x, s) in &pts {
+    let caption = "Reproducibility σ per tube (whiskers: confidence interval)";
+    log_figure(
+        path,
+        caption,
+        &entries,
+        &tube_names,
+        lo..hi,
+        "σ (deg)",
+        |chart| {
+            let w = 0.6 / series.len() as f64;
+            for (k, name) in series.iter().enumerate() {
+                let c = PALETTE[k % PALETTE.len()];
+                let pts: Vec<(f64, &SeriesStats)> = stats
+                    .iter()
+                    .filter(|s| s.series == *name)
+                    .filter_map(|s| {
+                        tubes
+                            .iter()
+                            .position(|t| *t == s.tube)
+                            .map(|ti| (ti as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), s))
+                    })
+                    .collect();
                 chart
-                    .draw_series(LineSeries::new(
-                        vec![(*x, s.ci_low_deg.max(lo)), (*x, s.ci_high_deg.max(lo))],
-                        BLACK.stroke_width(1),
-                    ))
+                    .draw_series(
+                        pts.iter()
+                            .map(|(x, s)| Circle::new((*x, s.sigma_deg.max(lo)), 5, c.filled())),
+                    )
                     .map_err(|e| e.to_string())?;
+                for (x, s) in &pts {
+                    chart
+                        .draw_series(LineSeries::new(
+                            vec![(*x, s.ci_low_deg.max(lo)), (*x, s.ci_high_deg.max(lo))],
+                            BLACK.stroke_width(1),
+                        ))
+                        .map_err(|e| e.to_string())?;
+                }
             }
-        }
-        Ok(())
-    };
-    draw().map_err(|e| draw_err(path, e))?;
-    root.present().map_err(|e| draw_err(path, e))
+            Ok(())
+        },
+    )
 }
 
 /// Like the paper's Fig. 9: F-test p-values of each pair of series per tube
@@ -122,44 +119,74 @@ pub fn pvalue_figure(ps: &[PValues], path: &Path) -> Result<(), PlotError> {
         .filter(|p| *p > 0.0)
         .fold(1e-3, f64::min)
         / 3.0;
-    let mut entries: Vec<Entry> = pairs
-        .iter()
-        .enumerate()
-        .map(|(k, name)| Entry::new(name.clone(), Marker::Dot(PALETTE[k % PALETTE.len()])))
-        .collect();
+    let mut entries = dot_entries(&pairs);
     entries.push(Entry::new("p = 0.05", Marker::Dashed(BLACK)));
     let tube_names: Vec<String> = ps.iter().map(|m| m.tube.to_string()).collect();
+    let caption = "F-test p-values (H0: equal variances); dashed: 5 %";
+    log_figure(
+        path,
+        caption,
+        &entries,
+        &tube_names,
+        lo.max(1e-300)..1.5,
+        "p",
+        |chart| {
+            let w = 0.6 / pairs.len() as f64;
+            for (k, _) in pairs.iter().enumerate() {
+                let c = PALETTE[k % PALETTE.len()];
+                chart
+                    .draw_series(pts.iter().filter(|p| p.1 == k && p.2.is_finite()).map(|p| {
+                        Circle::new(
+                            (p.0 as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), p.2.max(lo)),
+                            5,
+                            c.filled(),
+                        )
+                    }))
+                    .map_err(|e| e.to_string())?;
+            }
+            chart
+                .draw_series(DashedLineSeries::new(
+                    vec![(0.5, SIGNIFICANCE), (ps.len() as f64 + 0.5, SIGNIFICANCE)],
+                    8,
+                    6,
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(|e| e.to_string())?;
+            Ok(())
+        },
+    )
+}
+
+/// One dot legend entry per name, in palette order.
+fn dot_entries<S: AsRef<str>>(names: &[S]) -> Vec<Entry> {
+    names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| Entry::new(n.as_ref(), Marker::Dot(PALETTE[k % PALETTE.len()])))
+        .collect()
+}
+
+/// The chart both figures draw on: tubes against a log axis.
+type LogChart<'a, 'b> =
+    ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, LogCoord<f64>>>;
+
+/// A 900 × 500 figure at `path`: caption, legend band, and a log chart of
+/// the tubes against `y` that `body` draws on.
+fn log_figure(
+    path: &Path,
+    caption: &str,
+    entries: &[Entry],
+    tube_names: &[String],
+    y: std::ops::Range<f64>,
+    y_desc: &str,
+    body: impl FnOnce(&mut LogChart) -> Result<(), String>,
+) -> Result<(), PlotError> {
     let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
     let draw = || -> Result<(), String> {
-        let plot = caption_and_legend(
-            &root,
-            "F-test p-values (H0: equal variances); dashed: 5 %",
-            &entries,
-        )?;
-        let mut chart = log_chart(&plot, ps.len(), lo.max(1e-300)..1.5, "p", &tube_names)?;
-        let w = 0.6 / pairs.len() as f64;
-        for (k, _) in pairs.iter().enumerate() {
-            let c = PALETTE[k % PALETTE.len()];
-            chart
-                .draw_series(pts.iter().filter(|p| p.1 == k && p.2.is_finite()).map(|p| {
-                    Circle::new(
-                        (p.0 as f64 + 1.0 - 0.3 + w * (k as f64 + 0.5), p.2.max(lo)),
-                        5,
-                        c.filled(),
-                    )
-                }))
-                .map_err(|e| e.to_string())?;
-        }
-        chart
-            .draw_series(DashedLineSeries::new(
-                vec![(0.5, SIGNIFICANCE), (ps.len() as f64 + 0.5, SIGNIFICANCE)],
-                8,
-                6,
-                BLACK.stroke_width(1),
-            ))
-            .map_err(|e| e.to_string())?;
-        Ok(())
+        let plot = caption_and_legend(&root, caption, entries)?;
+        let mut chart = log_chart(&plot, y, y_desc, tube_names)?;
+        body(&mut chart)
     };
     draw().map_err(|e| draw_err(path, e))?;
     root.present().map_err(|e| draw_err(path, e))
@@ -168,21 +195,11 @@ pub fn pvalue_figure(ps: &[PValues], path: &Path) -> Result<(), PlotError> {
 /// Tubes 1..=n (labelled by `tube_names`) against a log-scaled `y`.
 fn log_chart<'a, 'b>(
     plot: &'a Area<'b>,
-    n: usize,
     y: std::ops::Range<f64>,
     y_desc: &str,
     tube_names: &[String],
-) -> Result<
-    ChartContext<
-        'a,
-        SVGBackend<'b>,
-        Cartesian2d<
-            plotters::coord::types::RangedCoordf64,
-            plotters::coord::combinators::LogCoord<f64>,
-        >,
-    >,
-    String,
-> {
+) -> Result<LogChart<'a, 'b>, String> {
+    let n = tube_names.len();
     let mut chart = ChartBuilder::on(plot)
         .margin(15)
         .x_label_area_size(35)

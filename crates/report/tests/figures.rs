@@ -56,28 +56,30 @@ fn elements<'a>(svg: &'a str, name: &str) -> Vec<(&'a str, &'a str)> {
         .collect()
 }
 
-fn texts(svg: &str) -> Vec<SvgText> {
-    elements(svg, "text")
+/// Each `name` element turned into a value by `make(tag, text)`.
+fn parse<T>(svg: &str, name: &str, make: impl Fn(&str, &str) -> T) -> Vec<T> {
+    elements(svg, name)
         .into_iter()
-        .map(|(tag, body)| SvgText {
-            x: num(tag, "x"),
-            y: num(tag, "y"),
-            size: num(tag, "font-size"),
-            anchor: attr(tag, "text-anchor").unwrap_or_default(),
-            text: body.trim().to_string(),
-        })
+        .map(|(tag, body)| make(tag, body))
         .collect()
 }
 
+fn texts(svg: &str) -> Vec<SvgText> {
+    parse(svg, "text", |tag, body| SvgText {
+        x: num(tag, "x"),
+        y: num(tag, "y"),
+        size: num(tag, "font-size"),
+        anchor: attr(tag, "text-anchor").unwrap_or_default(),
+        text: body.trim().to_string(),
+    })
+}
+
 fn circles(svg: &str) -> Vec<SvgCircle> {
-    elements(svg, "circle")
-        .into_iter()
-        .map(|(tag, _)| SvgCircle {
-            cx: num(tag, "cx"),
-            cy: num(tag, "cy"),
-            r: num(tag, "r"),
-        })
-        .collect()
+    parse(svg, "circle", |tag, _| SvgCircle {
+        cx: num(tag, "cx"),
+        cy: num(tag, "cy"),
+        r: num(tag, "r"),
+    })
 }
 
 /// Two-point polylines: ((x0, y0), (x1, y1)).
@@ -266,23 +268,22 @@ fn legends_do_not_cover_data() {
         stat("em", 2, 0.9),
     ];
     reproducibility_figure(&stats, &o.path).unwrap();
-    let svg = read(&o.path);
-    let band = legend_bottom(&texts(&svg), &["inductive", "hall", "em"]);
-    let data: Vec<SvgCircle> = circles(&svg).into_iter().filter(|c| c.r == 5.0).collect();
-    assert_eq!(data.len(), 3);
-    assert!(
-        data.iter().all(|c| c.cy - c.r > band),
-        "{data:?} vs band {band}"
-    );
+    assert_data_below_legend(&o.path, &["inductive", "hall", "em"], 3);
 
     let o = out("p.svg");
     let mut near_one = pvalues(1, &["inductive", "hall", "em"], 1.0);
     near_one.p[0][2] = 0.97;
     pvalue_figure(&[near_one], &o.path).unwrap();
-    let svg = read(&o.path);
-    let band = legend_bottom(&texts(&svg), &["inductive-hall", "inductive-em", "hall-em"]);
+    assert_data_below_legend(&o.path, &["inductive-hall", "inductive-em", "hall-em"], 3);
+}
+
+/// The figure at `path` has `points` data dots (radius 5), all below the
+/// legend band that holds `labels`.
+fn assert_data_below_legend(path: &Path, labels: &[&str], points: usize) {
+    let svg = read(path);
+    let band = legend_bottom(&texts(&svg), labels);
     let data: Vec<SvgCircle> = circles(&svg).into_iter().filter(|c| c.r == 5.0).collect();
-    assert_eq!(data.len(), 3);
+    assert_eq!(data.len(), points);
     assert!(
         data.iter().all(|c| c.cy - c.r > band),
         "{data:?} vs band {band}"
