@@ -36,9 +36,15 @@ mod tests {
         let tail = z.iter().filter(|v| v.abs() > 2.0).count() as f64 / n as f64;
         let se = (1.0 / n as f64).sqrt();
         assert!(mean.abs() < 5.0 * se, "mean {mean}");
-        assert!((var - 1.0).abs() < 5.0 * (2.0f64).sqrt() * se, "variance {var}");
+        assert!(
+            (var - 1.0).abs() < 5.0 * (2.0f64).sqrt() * se,
+            "variance {var}"
+        );
         let p = 0.0455;
-        assert!((tail - p).abs() < 5.0 * (p * (1.0 - p) / n as f64).sqrt(), "tail {tail}");
+        assert!(
+            (tail - p).abs() < 5.0 * (p * (1.0 - p) / n as f64).sqrt(),
+            "tail {tail}"
+        );
     }
 
     /// Same seed, same stream: recordings are reproducible from their seed.
