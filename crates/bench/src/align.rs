@@ -9,7 +9,9 @@ use ctcr_calib::sync::synchronize;
 use ctcr_calib::TimeSeries;
 use ctcr_devices::Move;
 use ctcr_sensors::SensorKind;
-use ctcr_workflow::{check_stop, execute_move, Bench, JointLimits, MotionSettings, Plan, WorkflowError};
+use ctcr_workflow::{
+    check_stop, execute_move, Bench, JointLimits, MotionSettings, Plan, WorkflowError,
+};
 use serde::Serialize;
 
 /// What one alignment sweep showed.
@@ -28,7 +30,7 @@ pub struct AlignReport {
     /// Distance of the signal from the sensor's range limits (its unit);
     /// `None` for a tracker.
     pub saturation_margin: Option<f64>,
-    /// Samples in flat runs at one value (a saturated or stuck sensor).
+    /// Samples at a rail of the readout (a saturated sensor).
     pub flat_samples: usize,
     /// Signal span / noise σ (noise from the second differences).
     pub snr: f64,
@@ -86,36 +88,46 @@ pub fn analyse(
     let (joint, _) = TimeSeries::repaired("joint", joint);
     let (sig, _) = TimeSeries::repaired("signal", rows);
     let s = synchronize(&joint, &sig, 0.0).map_err(calib)?;
-    let n = s.value.len();
-    let ends = 0.5 * (s.value[0] + s.value[n - 1]);
+    let (lo, hi) = s
+        .alpha_deg
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), a| {
+            (l.min(*a), h.max(*a))
+        });
+    // The signal at the sweep's two ends (its outer 5 %), which a sweep
+    // there and back passes twice: the extremum departs most from them.
+    let mean_near = |edge: f64| {
+        let near: Vec<f64> = s
+            .alpha_deg
+            .iter()
+            .zip(&s.value)
+            .filter(|(a, _)| (*a - edge).abs() <= 0.05 * (hi - lo))
+            .map(|(_, v)| *v)
+            .collect();
+        near.iter().sum::<f64>() / near.len().max(1) as f64
+    };
+    let ends = 0.5 * (mean_near(lo) + mean_near(hi));
     let (k, _) = s
         .value
         .iter()
         .enumerate()
         .map(|(k, v)| (k, (v - ends).abs()))
         .fold((0, f64::MIN), |a, b| if b.1 > a.1 { b } else { a });
-    let (lo, hi) = s
-        .alpha_deg
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), a| (l.min(*a), h.max(*a)));
     let extremum = s.alpha_deg[k];
     let inside = extremum > lo + 0.15 * (hi - lo) && extremum < hi - 0.15 * (hi - lo);
-    // Runs of ≥ 5 identical samples: the ADC or field at a rail, or stuck.
-    let mut flat = 0;
-    let mut run = 1;
-    for w in s.value.windows(2) {
-        if w[1] == w[0] {
-            run += 1;
-        } else {
-            if run >= 5 {
-                flat += run;
-            }
-            run = 1;
-        }
-    }
-    if run >= 5 {
-        flat += run;
-    }
+    // Samples at a rail of the readout (within 0.5 % of its range): an
+    // ADC or a field component at its limit. Repeated codes elsewhere are
+    // only quantisation.
+    let flat = match limit {
+        Some((l, h)) => signal
+            .iter()
+            .filter(|(_, v)| {
+                v.iter()
+                    .any(|c| c - l < 0.005 * (h - l) || h - c < 0.005 * (h - l))
+            })
+            .count(),
+        None => 0,
+    };
     // Noise from second differences: σ² = var(Δ²v)/6 for white noise.
     let mut d2: Vec<f64> = s
         .value
@@ -126,7 +138,11 @@ pub fn analyse(
     let sigma = d2.get(d2.len() / 2).copied().unwrap_or(0.0) / 0.6745 / 6f64.sqrt();
     let span = s.value.iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b))
         - s.value.iter().fold(f64::INFINITY, |a, b| a.min(*b));
-    let snr = if sigma > 0.0 { span / sigma } else { f64::INFINITY };
+    let snr = if sigma > 0.0 {
+        span / sigma
+    } else {
+        f64::INFINITY
+    };
     let mut advice = Vec::new();
     if !inside {
         advice.push(format!(
@@ -141,9 +157,14 @@ pub fn analyse(
         }
     }
     if snr < 30.0 {
-        advice.push(format!(
-            "the signal spans only {snr:.0}× its noise: move the sensor closer to the target"
-        ));
+        advice.push(match kind {
+            SensorKind::Em => format!(
+                "the tip moves only {snr:.0}× the tracker's noise: sweep wider (--half-range-deg)"
+            ),
+            _ => format!(
+                "the signal spans only {snr:.0}× its noise: move the sensor closer to the target"
+            ),
+        });
     }
     Ok(AlignReport {
         alpha_deg: s.alpha_deg,
@@ -181,7 +202,10 @@ pub fn align(
         .iter()
         .find(|t| t.tube == tube)
         .ok_or_else(|| WorkflowError::Plan(format!("the robot has no tube {tube}")))?;
-    let half = half_range_deg.abs().min(tp.alpha_end_deg).min(-tp.alpha_start_deg);
+    let half = half_range_deg
+        .abs()
+        .min(tp.alpha_end_deg)
+        .min(-tp.alpha_start_deg);
     if !(half.is_finite() && half > 1.0) {
         return Err(WorkflowError::Plan(format!(
             "tube {tube}: an alignment sweep needs more than ±1° inside the planned sweep"
@@ -199,11 +223,25 @@ pub fn align(
     };
     let nothing = &mut |_: &mut Bench<'_>| Ok(());
     let (poll, pos) = (motion.poll_s, motion.positioning_speed_deg_s);
-    execute_move(bench, &mv(vec![0.0; n], Some(&plan.retract_beta_mm), pos), limits, poll, stop, nothing)?;
+    execute_move(
+        bench,
+        &mv(vec![0.0; n], Some(&plan.retract_beta_mm), pos),
+        limits,
+        poll,
+        stop,
+        nothing,
+    )?;
     bench.operator.place_sensor(tube, tp)?;
     let mut alpha = vec![0.0; n];
     alpha[tube - 1] = -half;
-    execute_move(bench, &mv(alpha.clone(), Some(&tp.beta_mm), pos), limits, poll, stop, nothing)?;
+    execute_move(
+        bench,
+        &mv(alpha.clone(), Some(&tp.beta_mm), pos),
+        limits,
+        poll,
+        stop,
+        nothing,
+    )?;
     let kind = bench.sensor.kind();
     loop {
         let mut joint = Vec::new();
@@ -212,7 +250,10 @@ pub fn align(
         bench.sensor.start()?;
         let mut collect = |b: &mut Bench<'_>| -> Result<(), WorkflowError> {
             for s in b.actuators.drain_stream()? {
-                joint.push((s.time_s, s.alpha_deg.get(tube - 1).copied().unwrap_or(f64::NAN)));
+                joint.push((
+                    s.time_s,
+                    s.alpha_deg.get(tube - 1).copied().unwrap_or(f64::NAN),
+                ));
             }
             for s in b.sensor.drain()? {
                 signal.push((s.time_s, s.values));
@@ -251,36 +292,62 @@ mod tests {
     #[test]
     fn analysis_finds_the_extremum_the_margin_and_flat_runs() {
         // An inductive dip at +5° over a ±30° sweep, 4 ms samples.
-        let joint: Vec<(f64, f64)> = (0..=3000).map(|k| (k as f64 * 1e-3, -30.0 + 0.02 * k as f64)).collect();
+        let joint: Vec<(f64, f64)> = (0..=3000)
+            .map(|k| (k as f64 * 1e-3, -30.0 + 0.02 * k as f64))
+            .collect();
         let signal: Vec<(f64, Vec<f64>)> = (0..750)
             .map(|k| {
                 let t = k as f64 * 4e-3;
                 let a: f64 = -30.0 + 20.0 * t;
                 let noise = if k % 2 == 0 { 0.001 } else { -0.001 };
-                (t, vec![1.0 + 0.5 * (1.0 - ((a - 5.0).to_radians()).cos()) * 10.0 + noise])
+                (
+                    t,
+                    vec![1.0 + 0.5 * (1.0 - ((a - 5.0).to_radians()).cos()) * 10.0 + noise],
+                )
             })
             .collect();
         let r = analyse(SensorKind::Inductive, joint.clone(), signal.clone()).unwrap();
-        assert!((r.extremum_alpha_deg - 5.0).abs() < 0.2, "{}", r.extremum_alpha_deg);
+        assert!(
+            (r.extremum_alpha_deg - 5.0).abs() < 0.2,
+            "{}",
+            r.extremum_alpha_deg
+        );
         assert!(r.extremum_inside);
         assert!((r.saturation_margin.unwrap() - 1.0).abs() < 0.01);
         assert_eq!(r.flat_samples, 0);
         assert!(r.advice.is_empty(), "{:?}", r.advice);
-        // Clipped at 1.1 V (saturation), the dip flat: said so.
-        let clipped: Vec<(f64, Vec<f64>)> = signal.iter().map(|(t, v)| (*t, vec![v[0].max(1.1)])).collect();
+        // Clipped at the ADC's 0 V rail (saturation): said so.
+        let clipped: Vec<(f64, Vec<f64>)> = signal
+            .iter()
+            .map(|(t, v)| (*t, vec![(v[0] - 1.1).max(0.0)]))
+            .collect();
         let r = analyse(SensorKind::Inductive, joint.clone(), clipped).unwrap();
         assert!(r.flat_samples > 5);
-        assert!(r.advice.iter().any(|a| a.contains("move the sensor away")), "{:?}", r.advice);
+        assert!(
+            r.advice.iter().any(|a| a.contains("move the sensor away")),
+            "{:?}",
+            r.advice
+        );
         // The dip at the sweep's end: not in front of the sensor.
         let edge: Vec<(f64, Vec<f64>)> = (0..750)
             .map(|k| {
                 let t = k as f64 * 4e-3;
                 let a: f64 = -30.0 + 20.0 * t;
-                (t, vec![1.0 + 0.2 * (a - 30.0).powi(2) / 900.0 + if k % 2 == 0 { 1e-3 } else { -1e-3 }])
+                (
+                    t,
+                    vec![
+                        1.0 + 0.2 * (a - 30.0).powi(2) / 900.0
+                            + if k % 2 == 0 { 1e-3 } else { -1e-3 },
+                    ],
+                )
             })
             .collect();
         let r = analyse(SensorKind::Inductive, joint, edge).unwrap();
         assert!(!r.extremum_inside);
-        assert!(r.advice.iter().any(|a| a.contains("edge")), "{:?}", r.advice);
+        assert!(
+            r.advice.iter().any(|a| a.contains("edge")),
+            "{:?}",
+            r.advice
+        );
     }
 }

@@ -50,11 +50,15 @@ fn plot(r: &AlignReport, cols: usize, rows: usize) -> Vec<String> {
     let (a0, a1) = r
         .alpha_deg
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), a| (l.min(*a), h.max(*a)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), a| {
+            (l.min(*a), h.max(*a))
+        });
     let (v0, v1) = r
         .value
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(*v), h.max(*v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(*v), h.max(*v))
+        });
     let mut grid = vec![vec![' '; cols]; rows];
     let scale = |x: f64, lo: f64, hi: f64, n: usize| {
         (((x - lo) / (hi - lo).max(1e-12)) * (n - 1) as f64).round() as usize
@@ -144,7 +148,11 @@ pub fn run(a: Args) -> Result<(), Failure> {
         show(r);
         done += 1;
         if let Some(n) = budget {
-            return if done >= n { AlignNext::Accept } else { AlignNext::Again };
+            return if done >= n {
+                AlignNext::Accept
+            } else {
+                AlignNext::Again
+            };
         }
         eprint!("[Enter] sweep again after moving the sensor, [a] accept, [q] quit: ");
         let _ = std::io::stderr().flush();
@@ -161,11 +169,22 @@ pub fn run(a: Args) -> Result<(), Failure> {
     let (lim, mot) = (limits(&session.bench.sim), motion(&session.bench));
     let outcome = if session.bench.is_simulated() {
         let mut devices = SimulatedDevices::new(&session, &the_plan).map_err(Failure::failed)?;
-        align(&mut devices.bench(), &the_plan, a.tube, a.half_range_deg, &lim, &mot, &stop, &mut next)
+        align(
+            &mut devices.bench(),
+            &the_plan,
+            a.tube,
+            a.half_range_deg,
+            &lim,
+            &mot,
+            &stop,
+            &mut next,
+        )
     } else {
         if !a.yes {
             if !interactive {
-                return Err(Failure::input("give --yes to move real hardware unattended"));
+                return Err(Failure::input(
+                    "give --yes to move real hardware unattended",
+                ));
             }
             eprint!("Move tube {} to its S-6 pose and sweep it? [y/N] ", a.tube);
             let _ = std::io::stderr().flush();
@@ -185,14 +204,24 @@ pub fn run(a: Args) -> Result<(), Failure> {
             clock: &clock,
             operator,
         };
-        align(&mut bench, &the_plan, a.tube, a.half_range_deg, &lim, &mot, &stop, &mut next)
+        align(
+            &mut bench,
+            &the_plan,
+            a.tube,
+            a.half_range_deg,
+            &lim,
+            &mot,
+            &stop,
+            &mut next,
+        )
     };
     match outcome.map_err(Failure::failed)? {
-        (_, AlignNext::Quit) => Err(Failure::failed("alignment stopped without accepting a placement")),
-        (r, _) if a.sweeps.is_some() && !r.advice.is_empty() => Err(Failure::failed(format!(
-            "the placement still needs a change: {}",
-            r.advice.join("; ")
-        ))),
+        (_, AlignNext::Quit) => Err(Failure::failed(
+            "alignment stopped without accepting a placement",
+        )),
+        (r, _) if a.sweeps.is_some() && !r.advice.is_empty() => Err(Failure::failed(
+            "the placement still needs a change (see the advice above)",
+        )),
         _ => {
             crate::outln!("placement accepted for tube {}", a.tube);
             Ok(())

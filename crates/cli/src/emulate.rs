@@ -130,8 +130,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     let _ = std::io::stdout().flush();
     let started = Instant::now();
     while !stop.load(Ordering::SeqCst)
-        && a
-            .duration_s
+        && a.duration_s
             .is_none_or(|d| started.elapsed().as_secs_f64() < d)
     {
         std::thread::sleep(Duration::from_millis(50));

@@ -43,8 +43,7 @@ fn confirm(question: &str) -> bool {
     eprint!("{question} [y/N] ");
     let _ = std::io::stderr().flush();
     let mut line = String::new();
-    std::io::stdin().lock().read_line(&mut line).is_ok()
-        && matches!(line.trim(), "y" | "Y" | "yes")
+    std::io::stdin().lock().read_line(&mut line).is_ok() && matches!(line.trim(), "y" | "Y" | "yes")
 }
 
 /// Which tubes need the operator to place the sensor before them.
@@ -52,7 +51,13 @@ fn placements(p: &Plan, first_placed: bool) -> Vec<bool> {
     p.tubes
         .iter()
         .enumerate()
-        .map(|(k, _)| if k == 0 { !first_placed } else { !p.common_sensor_pose })
+        .map(|(k, _)| {
+            if k == 0 {
+                !first_placed
+            } else {
+                !p.common_sensor_pose
+            }
+        })
         .collect()
 }
 
@@ -120,7 +125,9 @@ pub fn devices(a: DevicesArgs) -> Result<(), Failure> {
     let (robot, _) = robot_and_text(robot.as_deref())?;
     let (bench, _) = bench_file(Some(&bench), None, None)?;
     if bench.is_simulated() {
-        crate::outln!("the bench file names no driver: it is the simulated bench, nothing to check");
+        crate::outln!(
+            "the bench file names no driver: it is the simulated bench, nothing to check"
+        );
         return Ok(());
     }
     bench.check().map_err(Failure::input)?;

@@ -78,7 +78,11 @@ fn emulate(dir: &Path, devices: &[&str], template: &str, faults: &[&str]) -> Emu
     std::fs::create_dir_all(dir).unwrap();
     let tpl = dir.join("template.toml");
     std::fs::write(&tpl, template).unwrap();
-    let (bench, truth, log) = (dir.join("bench.toml"), dir.join("truth.json"), dir.join("galil.log"));
+    let (bench, truth, log) = (
+        dir.join("bench.toml"),
+        dir.join("truth.json"),
+        dir.join("galil.log"),
+    );
     let mut args: Vec<String> = devices.iter().map(|s| s.to_string()).collect();
     for (k, v) in [
         ("--bench", &tpl),
@@ -102,7 +106,10 @@ fn emulate(dir: &Path, devices: &[&str], template: &str, faults: &[&str]) -> Emu
     let g = Guard(child);
     let start = Instant::now();
     while !bench.exists() {
-        assert!(start.elapsed() < Duration::from_secs(20), "the emulator did not start");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the emulator did not start"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
     let t: serde_json::Value =
@@ -180,10 +187,22 @@ fn assert_within_joint_limits(log: &Path, alpha_limit_deg: f64) {
 /// true homes): within 4 combined standard errors, and near the truth.
 fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
     let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(&tmp.path().join("emu"), devices, &template(sensor, seed), &[]);
+    let em = emulate(
+        &tmp.path().join("emu"),
+        devices,
+        &template(sensor, seed),
+        &[],
+    );
     let out = tmp.path().join("session");
     let o = ctcr(
-        &["run", "--bench", em.bench.to_str().unwrap(), "--yes", "--out", out.to_str().unwrap()],
+        &[
+            "run",
+            "--bench",
+            em.bench.to_str().unwrap(),
+            "--yes",
+            "--out",
+            out.to_str().unwrap(),
+        ],
         Duration::from_secs(240),
     );
     assert!(
@@ -194,7 +213,12 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
     let r = result(&out);
     assert_eq!(r["complete"], true);
     for t in 1..=3 {
-        for f in ["joint.csv", "signal.csv", "complete.json", "round1/signal.csv"] {
+        for f in [
+            "joint.csv",
+            "signal.csv",
+            "complete.json",
+            "round1/signal.csv",
+        ] {
             assert!(out.join(format!("tube{t}/{f}")).is_file(), "tube{t}/{f}");
         }
     }
@@ -211,7 +235,13 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
     .unwrap();
     let sim_out = tmp.path().join("sim");
     let s = ctcr(
-        &["run", "--bench", sim_bench.to_str().unwrap(), "--out", sim_out.to_str().unwrap()],
+        &[
+            "run",
+            "--bench",
+            sim_bench.to_str().unwrap(),
+            "--out",
+            sim_out.to_str().unwrap(),
+        ],
         Duration::from_secs(60),
     );
     assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
@@ -233,13 +263,23 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
     // Reprocessing the session reproduces its homes.
     let json = tmp.path().join("again.json");
     let c = ctcr(
-        &["calibrate", "--session", out.to_str().unwrap(), "--json", json.to_str().unwrap()],
+        &[
+            "calibrate",
+            "--session",
+            out.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ],
         Duration::from_secs(60),
     );
     assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
     let again: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(homes(&again), homes(&r), "reprocessed homes equal the run's");
+    assert_eq!(
+        homes(&again),
+        homes(&r),
+        "reprocessed homes equal the run's"
+    );
     assert_within_joint_limits(&em.log, 180.0);
 }
 
@@ -263,10 +303,22 @@ fn em_through_galil_and_the_aurora() {
 /// the error in `result.json`.
 fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
     let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(&tmp.path().join("emu"), devices, &template(sensor, 7), faults);
+    let em = emulate(
+        &tmp.path().join("emu"),
+        devices,
+        &template(sensor, 7),
+        faults,
+    );
     let out = tmp.path().join("session");
     let o = ctcr(
-        &["run", "--bench", em.bench.to_str().unwrap(), "--yes", "--out", out.to_str().unwrap()],
+        &[
+            "run",
+            "--bench",
+            em.bench.to_str().unwrap(),
+            "--yes",
+            "--out",
+            out.to_str().unwrap(),
+        ],
         Duration::from_secs(120),
     );
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -279,19 +331,34 @@ fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
         "{faults:?}: '{expect}' in {stderr}"
     );
     let log = std::fs::read_to_string(&em.log).unwrap_or_default();
-    let commands: Vec<&str> = log.lines().flat_map(|l| l.split(';')).map(str::trim).collect();
+    let commands: Vec<&str> = log
+        .lines()
+        .flat_map(|l| l.split(';'))
+        .map(str::trim)
+        .collect();
     if let Some(last_bg) = commands.iter().rposition(|c| c.starts_with("BG")) {
         assert!(
-            commands[last_bg..].iter().any(|c| *c == "ST" || c.starts_with("ST ")),
+            commands[last_bg..]
+                .iter()
+                .any(|c| *c == "ST" || c.starts_with("ST ")),
             "{faults:?}: no ST after the last BG"
         );
     }
     let r = result(&out);
-    assert!(r["error"].as_str().is_some(), "{faults:?}: error in result.json");
+    assert!(
+        r["error"].as_str().is_some(),
+        "{faults:?}: error in result.json"
+    );
     let rec = out.join("tube1/round1");
     let joint = std::fs::read_to_string(rec.join("joint.csv")).unwrap();
-    assert!(joint.lines().count() > 10, "{faults:?}: the recording is on disk");
-    assert!(!rec.join("complete.json").exists(), "{faults:?}: a cut recording is marked as such");
+    assert!(
+        joint.lines().count() > 10,
+        "{faults:?}: the recording is on disk"
+    );
+    assert!(
+        !rec.join("complete.json").exists(),
+        "{faults:?}: a cut recording is marked as such"
+    );
 }
 
 #[test]
@@ -327,8 +394,18 @@ fn a_serial_sensor_that_stops_ends_the_run_cleanly() {
 
 #[test]
 fn corrupt_tracker_replies_or_a_tool_out_of_volume_end_the_run_cleanly() {
-    fault("em", &["galil", "aurora"], &["--corrupt-crc-every", "1"], "timed out");
-    fault("em", &["galil", "aurora"], &["--tool-missing-after-s", "2"], "timed out");
+    fault(
+        "em",
+        &["galil", "aurora"],
+        &["--corrupt-crc-every", "1"],
+        "timed out",
+    );
+    fault(
+        "em",
+        &["galil", "aurora"],
+        &["--tool-missing-after-s", "2"],
+        "timed out",
+    );
 }
 
 #[test]
@@ -342,12 +419,22 @@ fn slow_controller_replies_are_a_timeout_before_anything_moves() {
     );
     let out = tmp.path().join("session");
     let o = ctcr(
-        &["run", "--bench", em.bench.to_str().unwrap(), "--yes", "--out", out.to_str().unwrap()],
+        &[
+            "run",
+            "--bench",
+            em.bench.to_str().unwrap(),
+            "--yes",
+            "--out",
+            out.to_str().unwrap(),
+        ],
         Duration::from_secs(120),
     );
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(stderr.starts_with("error: ") && stderr.lines().count() == 1, "{stderr}");
+    assert!(
+        stderr.starts_with("error: ") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
     assert!(stderr.contains("timed out"), "{stderr}");
     assert!(pa_targets(&em.log).is_empty(), "nothing moved");
 }
