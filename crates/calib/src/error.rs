@@ -17,8 +17,10 @@ pub enum CalibError {
     Empty { path: PathBuf },
     #[error("{path} is not a readable text CSV ({detail}); export the recording as comma-separated UTF-8 text")]
     NotText { path: PathBuf, detail: String },
-    #[error("{path} looks semicolon-separated; ctcr expects commas (e.g. `tr ';' ','`)")]
+    #[error("{path} looks semicolon-separated; ctcr reads commas or tabs (semicolon files usually carry decimal commas: export with decimal points and commas, or e.g. `tr ';' ','` when the numbers use points)")]
     Semicolon { path: PathBuf },
+    #[error("{path} has no header row (its first line '{first}' is all numbers): name its columns in order (ctcr calibrate --columns for the signal, --joint-columns for the joint)")]
+    NoHeader { path: PathBuf, first: String },
     #[error("{path} has no column '{column}' (found: {found}); {hint}")]
     MissingColumn {
         path: PathBuf,
@@ -56,6 +58,15 @@ pub enum CalibError {
         reason: String,
         sensor: String,
     },
+    #[error("pass {pass}: the sensor saturates at the extremum ({samples} samples stuck at {level:.4} {unit}; {detail}), so the pass's extremum and the home are unknown; {advice}")]
+    SaturatedExtremum {
+        pass: usize,
+        samples: usize,
+        level: f64,
+        unit: &'static str,
+        detail: String,
+        advice: String,
+    },
     #[error("invalid setting: {0}")]
     Setting(String),
     #[error(transparent)]
@@ -72,6 +83,7 @@ impl CalibError {
                 | CalibError::Empty { .. }
                 | CalibError::NotText { .. }
                 | CalibError::Semicolon { .. }
+                | CalibError::NoHeader { .. }
                 | CalibError::MissingColumn { .. }
                 | CalibError::BadRow { .. }
                 | CalibError::TooFewSamples { .. }

@@ -99,32 +99,141 @@ pub fn signal_csv(columns: &[&str], rows: &[(f64, Vec<f64>)]) -> std::io::Result
 }
 
 /// A recording read from disk, with the repairs that were made.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Loaded {
     /// The series (joint: degrees; signal: the sensor's unit).
     pub series: TimeSeries,
     /// Human-readable notes on repaired rows.
     pub warnings: Vec<String>,
+    /// The raw columns the series was computed from, in the series' order,
+    /// when it is not a column itself (Hall: bx, by, bz before the
+    /// magnitude). One axis at its limit saturates the sensor although the
+    /// magnitude is not constant; the calibration looks at each of them.
+    pub columns: Vec<Vec<f64>>,
+}
+
+/// Unit of a time column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TimeUnit {
+    /// Seconds (the contract's `time_s`).
+    #[default]
+    S,
+    /// Milliseconds.
+    Ms,
+    /// Microseconds.
+    Us,
+    /// Nanoseconds.
+    Ns,
+}
+
+impl TimeUnit {
+    /// Seconds per unit.
+    pub fn seconds(self) -> f64 {
+        match self {
+            TimeUnit::S => 1.0,
+            TimeUnit::Ms => 1e-3,
+            TimeUnit::Us => 1e-6,
+            TimeUnit::Ns => 1e-9,
+        }
+    }
+}
+
+impl std::str::FromStr for TimeUnit {
+    type Err = CalibError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "s" => Ok(TimeUnit::S),
+            "ms" => Ok(TimeUnit::Ms),
+            "us" | "µs" => Ok(TimeUnit::Us),
+            "ns" => Ok(TimeUnit::Ns),
+            other => Err(CalibError::Setting(format!(
+                "unknown time unit '{other}': use s, ms, us or ns"
+            ))),
+        }
+    }
+}
+
+/// How a recording file that is not in ctcr's own layout is to be read.
+/// The default reads the contract: a header row, `time_s` in seconds and
+/// the sensor kind's column names.
+#[derive(Debug, Clone, Default)]
+pub struct Layout {
+    /// Column names of a file without a header row, in order. `None`: the
+    /// first row is the header. A file given names whose first row holds no
+    /// number at all has its header row replaced by them (with a warning).
+    pub names: Option<Vec<String>>,
+    /// Name of the time column; `None`: `time_s`.
+    pub time_column: Option<String>,
+    /// Unit of the time column.
+    pub time_unit: TimeUnit,
+    /// Names of the value columns; `None`: the contract's. Joint: one, the
+    /// angle in degrees. Signal: inductive one; Hall three (bx, by, bz; the
+    /// magnitude is used) or one (the magnitude); EM three (x, y, z; y is
+    /// used) or one (y).
+    pub value_columns: Option<Vec<String>>,
+}
+
+impl Layout {
+    fn time(&self) -> &str {
+        self.time_column.as_deref().unwrap_or("time_s")
+    }
+
+    fn values(&self, what: &str, allowed: &[usize]) -> Result<Option<&[String]>, CalibError> {
+        match &self.value_columns {
+            Some(v) if !allowed.contains(&v.len()) => Err(CalibError::Setting(format!(
+                "{what} takes {} value column(s), {} were given ({})",
+                allowed
+                    .iter()
+                    .map(|n| n.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" or "),
+                v.len(),
+                v.join(",")
+            ))),
+            Some(v) => Ok(Some(v.as_slice())),
+            None => Ok(None),
+        }
+    }
 }
 
 /// Reads `joint.csv`: columns `time_s,alpha_deg`.
 pub fn read_joint(path: &Path) -> Result<Loaded, CalibError> {
-    let bytes = read_bytes(path)?;
-    read_joint_bytes(path, &bytes)
+    read_joint_as(path, &Layout::default())
 }
 
 /// Reads `signal.csv` for a sensor kind; the kind chooses the columns.
 pub fn read_signal(path: &Path, kind: SensorKind) -> Result<Loaded, CalibError> {
-    let bytes = read_bytes(path)?;
-    read_signal_bytes(path, &bytes, kind)
+    read_signal_as(path, kind, [0.0; 3], &Layout::default())
 }
 
 /// [`read_joint`] on bytes already in memory (`path` names them in errors).
 pub fn read_joint_bytes(path: &Path, bytes: &[u8]) -> Result<Loaded, CalibError> {
-    let table = Table::parse(path, bytes)?;
-    let t = table.column(&["time_s"], "the joint stream needs `time_s,alpha_deg`")?;
-    let a = table.column(&["alpha_deg"], "the joint stream needs `time_s,alpha_deg`")?;
-    table.series("joint", |row| Ok((row[t], row[a])))
+    read_joint_bytes_as(path, bytes, &Layout::default())
+}
+
+/// [`read_joint`] of a file in another layout.
+pub fn read_joint_as(path: &Path, layout: &Layout) -> Result<Loaded, CalibError> {
+    let bytes = read_bytes(path)?;
+    read_joint_bytes_as(path, &bytes, layout)
+}
+
+/// [`read_joint_as`] on bytes already in memory.
+pub fn read_joint_bytes_as(
+    path: &Path,
+    bytes: &[u8],
+    layout: &Layout,
+) -> Result<Loaded, CalibError> {
+    let table = Table::parse(path, bytes, layout.names.as_deref())?;
+    let alpha = layout
+        .values("the joint stream", &[1])?
+        .map_or("alpha_deg", |v| v[0].as_str());
+    let hint = format!(
+        "the joint stream needs `{},{alpha}` (other names: --time-column, --alpha-column)",
+        layout.time()
+    );
+    let t = table.column(&[layout.time()], &hint)?;
+    let a = table.column(&[alpha], &hint)?;
+    table.series("joint", layout.time_unit, &[], |row| Ok((row[t], row[a])))
 }
 
 /// [`read_signal`] on bytes already in memory.
@@ -133,7 +242,7 @@ pub fn read_signal_bytes(
     bytes: &[u8],
     kind: SensorKind,
 ) -> Result<Loaded, CalibError> {
-    read_signal_bytes_with(path, bytes, kind, [0.0; 3])
+    read_signal_bytes_as(path, bytes, kind, [0.0; 3], &Layout::default())
 }
 
 /// [`read_signal`] subtracting a background field (mT) measured without the
@@ -143,8 +252,7 @@ pub fn read_signal_with(
     kind: SensorKind,
     hall_background_mt: [f64; 3],
 ) -> Result<Loaded, CalibError> {
-    let bytes = read_bytes(path)?;
-    read_signal_bytes_with(path, &bytes, kind, hall_background_mt)
+    read_signal_as(path, kind, hall_background_mt, &Layout::default())
 }
 
 /// [`read_signal_with`] on bytes already in memory.
@@ -154,34 +262,87 @@ pub fn read_signal_bytes_with(
     kind: SensorKind,
     hall_background_mt: [f64; 3],
 ) -> Result<Loaded, CalibError> {
-    let table = Table::parse(path, bytes)?;
-    let t = table.column(&["time_s"], "every signal file needs a `time_s` column")?;
+    read_signal_bytes_as(path, bytes, kind, hall_background_mt, &Layout::default())
+}
+
+/// [`read_signal_with`] of a file in another layout.
+pub fn read_signal_as(
+    path: &Path,
+    kind: SensorKind,
+    hall_background_mt: [f64; 3],
+    layout: &Layout,
+) -> Result<Loaded, CalibError> {
+    let bytes = read_bytes(path)?;
+    read_signal_bytes_as(path, &bytes, kind, hall_background_mt, layout)
+}
+
+/// [`read_signal_as`] on bytes already in memory.
+pub fn read_signal_bytes_as(
+    path: &Path,
+    bytes: &[u8],
+    kind: SensorKind,
+    hall_background_mt: [f64; 3],
+    layout: &Layout,
+) -> Result<Loaded, CalibError> {
+    let table = Table::parse(path, bytes, layout.names.as_deref())?;
+    let time = layout.time();
+    let t = table.column(
+        &[time],
+        &format!("every signal file needs a `{time}` column (another name: --time-column)"),
+    )?;
+    let unit = layout.time_unit;
+    let mapped = " (other names: --value-columns)";
     match kind {
         SensorKind::Inductive => {
-            let v = table.column(&["value"], "an inductive signal is `time_s,value`")?;
-            table.series("signal", |row| Ok((row[t], row[v])))
+            let name = layout
+                .values("an inductive signal", &[1])?
+                .map_or("value", |v| v[0].as_str());
+            let v = table.column(
+                &[name],
+                &format!("an inductive signal is `{time},{name}`{mapped}"),
+            )?;
+            table.series("signal", unit, &[], |row| Ok((row[t], row[v])))
         }
         SensorKind::Hall => {
-            if let Some(b) = table.find("b_mT") {
-                return table.series("signal", |row| Ok((row[t], row[b])));
+            let names = layout.values("a Hall signal", &[1, 3])?;
+            let magnitude = match names {
+                Some([b]) => Some(b.as_str()),
+                Some(_) => None,
+                None => table.find("b_mT").map(|_| "b_mT"),
+            };
+            if let Some(b) = magnitude {
+                let b = table.column(&[b], &format!("a Hall signal is `{time},{b}`{mapped}"))?;
+                return table.series("signal", unit, &[], |row| Ok((row[t], row[b])));
             }
-            let hint = "a Hall signal is `time_s,bx_mT,by_mT,bz_mT` or `time_s,b_mT`";
-            let bx = table.column(&["bx_mT"], hint)?;
-            let by = table.column(&["by_mT"], hint)?;
-            let bz = table.column(&["bz_mT"], hint)?;
+            let axes: Vec<&str> = match names {
+                Some(v) => v.iter().map(String::as_str).collect(),
+                None => vec!["bx_mT", "by_mT", "bz_mT"],
+            };
+            let hint = format!(
+                "a Hall signal is `{time},{}` or `{time},b_mT`{mapped}",
+                axes.join(",")
+            );
+            let bx = table.column(&[axes[0]], &hint)?;
+            let by = table.column(&[axes[1]], &hint)?;
+            let bz = table.column(&[axes[2]], &hint)?;
             let [gx, gy, gz] = hall_background_mt;
-            table.series("signal", |row| {
+            table.series("signal", unit, &[bx, by, bz], |row| {
                 let b = ((row[bx] - gx).powi(2) + (row[by] - gy).powi(2) + (row[bz] - gz).powi(2))
                     .sqrt();
                 Ok((row[t], b))
             })
         }
         SensorKind::Em => {
+            let y_name = match layout.values("an EM signal", &[1, 3])? {
+                Some([y]) => y.as_str(),
+                Some(v) => v[1].as_str(),
+                None => "y_mm",
+            };
             let y = table.column(
-                &["y_mm"],
-                "an EM signal is `time_s,x_mm,y_mm,z_mm` (y is used)",
+                &[y_name],
+                &format!("an EM signal is `{time},x_mm,{y_name},z_mm` (y is used){mapped}"),
             )?;
-            table.series("signal", |row| Ok((row[t], row[y])))
+            table.series("signal", unit, &[], |row| Ok((row[t], row[y])))
         }
     }
 }
@@ -193,17 +354,49 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>, CalibError> {
     })
 }
 
+/// Field separator of a CSV text, from its first line that is neither blank
+/// nor a comment: tab (a tab is never part of a number), else comma.
+/// Semicolons are refused: files that use them usually write decimal commas,
+/// which would be misread.
+pub fn delimiter(path: &Path, text: &str) -> Result<u8, CalibError> {
+    let first = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .unwrap_or("");
+    if first.contains('\t') {
+        Ok(b'\t')
+    } else if first.contains(',') || !first.contains(';') {
+        Ok(b',')
+    } else {
+        Err(CalibError::Semicolon {
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+/// Why a field is not a number, with a hint for decimal commas.
+fn not_a_number(f: &str) -> String {
+    if f.contains(',') && f.replace(',', ".").parse::<f64>().is_ok() {
+        format!("'{f}' is not a number (decimal commas are not read; export with decimal points)")
+    } else {
+        format!("'{f}' is not a number")
+    }
+}
+
 /// A numeric CSV table: header names and rows of parsed numbers.
 struct Table<'a> {
     path: &'a Path,
     header: Vec<String>,
+    /// Where the column names come from, for messages.
+    names_given: bool,
     /// (line number, values) per data row.
     rows: Vec<(u64, Vec<f64>)>,
     warnings: Vec<String>,
 }
 
 impl<'a> Table<'a> {
-    fn parse(path: &'a Path, bytes: &[u8]) -> Result<Self, CalibError> {
+    fn parse(path: &'a Path, bytes: &[u8], names: Option<&[String]>) -> Result<Self, CalibError> {
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Err(CalibError::Empty {
                 path: path.to_path_buf(),
@@ -219,49 +412,79 @@ impl<'a> Table<'a> {
             path: path.to_path_buf(),
             detail: format!("invalid UTF-8 at byte {}", e.valid_up_to()),
         })?;
+        let delim = delimiter(path, text)?;
         let ends_with_newline = text.ends_with('\n');
         let mut reader = csv::ReaderBuilder::new()
             .comment(Some(b'#'))
+            .delimiter(delim)
+            .has_headers(false)
             .flexible(true)
             .trim(csv::Trim::All)
             .from_reader(text.as_bytes());
-        let header: Vec<String> = reader
-            .headers()
-            .map_err(|e| CalibError::NotText {
-                path: path.to_path_buf(),
-                detail: e.to_string(),
-            })?
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-        if header.len() == 1 && header[0].contains(';') {
-            return Err(CalibError::Semicolon {
-                path: path.to_path_buf(),
-            });
-        }
-        let width = header.len();
+        let not_text = |e: csv::Error| CalibError::NotText {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
         let mut records = Vec::new();
         for rec in reader.records() {
-            let rec = rec.map_err(|e| CalibError::NotText {
-                path: path.to_path_buf(),
-                detail: e.to_string(),
-            })?;
+            let rec = rec.map_err(not_text)?;
             let line = rec.position().map(|p| p.line()).unwrap_or(0);
             records.push((line, rec));
         }
-        let mut rows = Vec::with_capacity(records.len());
         let mut warnings = Vec::new();
+        let first_is_header = records
+            .first()
+            .is_some_and(|(_, r)| r.iter().all(|f| f.parse::<f64>().is_err()));
+        let header: Vec<String> = match names {
+            Some(names) => {
+                if first_is_header {
+                    let (_, rec) = records.remove(0);
+                    warnings.push(format!(
+                        "{}: replaced its header row ({}) by the given column names ({})",
+                        path.display(),
+                        rec.iter().collect::<Vec<_>>().join(","),
+                        names.join(",")
+                    ));
+                }
+                names.to_vec()
+            }
+            None => {
+                if records.is_empty() {
+                    return Err(CalibError::Empty {
+                        path: path.to_path_buf(),
+                    });
+                }
+                let (_, rec) = records.remove(0);
+                let header: Vec<String> = rec.iter().map(str::to_string).collect();
+                // A first row that is all numbers is data: the header is missing.
+                if header.iter().all(|f| f.parse::<f64>().is_ok()) {
+                    return Err(CalibError::NoHeader {
+                        path: path.to_path_buf(),
+                        first: header.join(","),
+                    });
+                }
+                header
+            }
+        };
+        let width = header.len();
+        let mut rows = Vec::with_capacity(records.len());
         let last = records.len().saturating_sub(1);
+        let whose = if names.is_some() {
+            "column names were given"
+        } else {
+            "the header has"
+        };
         for (i, (line, rec)) in records.iter().enumerate() {
             let parsed: Result<Vec<f64>, String> = if rec.len() < width {
-                Err(format!("{} fields, the header has {width}", rec.len()))
+                Err(if names.is_some() {
+                    format!("{} fields, {width} {whose}", rec.len())
+                } else {
+                    format!("{} fields, {whose} {width}", rec.len())
+                })
             } else {
                 rec.iter()
                     .take(width)
-                    .map(|f| {
-                        f.parse::<f64>()
-                            .map_err(|_| format!("'{f}' is not a number"))
-                    })
+                    .map(|f| f.parse::<f64>().map_err(|_| not_a_number(f)))
                     .collect()
             };
             match parsed {
@@ -283,6 +506,7 @@ impl<'a> Table<'a> {
         Ok(Self {
             path,
             header,
+            names_given: names.is_some(),
             rows,
             warnings,
         })
@@ -299,20 +523,30 @@ impl<'a> Table<'a> {
             .ok_or_else(|| CalibError::MissingColumn {
                 path: self.path.to_path_buf(),
                 column: names[0].to_string(),
-                found: self.header.join(","),
+                found: if self.names_given {
+                    format!("{} (as named)", self.header.join(","))
+                } else {
+                    self.header.join(",")
+                },
                 hint: hint.to_string(),
             })
     }
 
-    /// Extracts (time, value) per row, rejecting non-finite numbers.
+    /// Extracts (time, value) per row, rejecting non-finite numbers; times
+    /// are converted from `unit` to seconds. The `raw` columns (indices) go
+    /// along into [`Loaded::columns`], in the repaired series' order.
     fn series(
         self,
         name: &str,
+        unit: TimeUnit,
+        raw: &[usize],
         pick: impl Fn(&[f64]) -> Result<(f64, f64), CalibError>,
     ) -> Result<Loaded, CalibError> {
+        let scale = unit.seconds();
         let mut out = Vec::with_capacity(self.rows.len());
         for (line, row) in &self.rows {
             let (t, v) = pick(row)?;
+            let t = t * scale;
             if !t.is_finite() || !v.is_finite() {
                 return Err(CalibError::BadRow {
                     path: self.path.to_path_buf(),
@@ -327,11 +561,19 @@ impl<'a> Table<'a> {
                 path: self.path.to_path_buf(),
             });
         }
-        let (series, mut w) =
-            TimeSeries::repaired(&format!("{} ({name})", self.path.display()), out);
+        let (series, kept, mut w) =
+            TimeSeries::repaired_indexed(&format!("{} ({name})", self.path.display()), out);
+        let columns = raw
+            .iter()
+            .map(|&c| kept.iter().map(|&k| self.rows[k].1[c]).collect())
+            .collect();
         let mut warnings = self.warnings;
         warnings.append(&mut w);
-        Ok(Loaded { series, warnings })
+        Ok(Loaded {
+            series,
+            warnings,
+            columns,
+        })
     }
 }
 

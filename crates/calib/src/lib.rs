@@ -18,6 +18,7 @@ pub mod crb;
 pub mod error;
 pub mod identify;
 pub mod io;
+pub mod saturation;
 pub mod segment;
 pub mod series;
 pub mod stats;
@@ -25,6 +26,7 @@ pub mod sync;
 
 pub use ctcr_sensors::{RingMagnet, SensorKind};
 pub use error::CalibError;
+pub use saturation::{Place, Saturation};
 pub use segment::{FitDiagnostics, Segmentation};
 pub use series::TimeSeries;
 pub use sync::{MotionPhases, Synced};
@@ -115,7 +117,12 @@ pub struct Calibration {
     pub segmentation: Segmentation,
     /// Per-pass identification.
     pub passes: [PassFit; 2],
-    /// Repairs and remarks on the input.
+    /// Noise σ of the signal in its rest phases (sensor unit), if measurable.
+    pub rest_noise: Option<f64>,
+    /// Saturated samples removed from the passes' flanks (S-9).
+    pub saturation: Vec<Saturation>,
+    /// Repairs of the input and remarks on it (saturation, implausible lag,
+    /// sweep or speed, model misfit), in the order found.
     pub warnings: Vec<String>,
     /// Normalisation used by the segmentation: time origin/span, value min/span.
     #[serde(skip)]
@@ -200,15 +207,160 @@ fn median(v: &[f64]) -> Option<f64> {
     Some(*w.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1)
 }
 
+/// Residual RMS above this multiple of the rests' noise is reported as a
+/// model misfit: a model that describes the signal leaves residuals at the
+/// noise level (the simulated sensors stay below 1.5×).
+const MISFIT_RATIO: f64 = 3.0;
+
+/// A lag per direction (backlash plus latency) above this is implausible for
+/// a geared rotation stage and hints at a clock offset between the streams.
+const MAX_PLAUSIBLE_LAG_DEG: f64 = 2.0;
+
+/// Joint sweeps narrower than this look like radians written as degrees.
+const MIN_PLAUSIBLE_SWEEP_DEG: f64 = 1.0;
+
+/// Plausible rotation speeds of a calibration pass (deg/s); outside, the
+/// time column's unit is probably not seconds.
+const PLAUSIBLE_SPEED_DEG_S: (f64, f64) = (0.05, 5000.0);
+
+/// A saturated extremum is refused when the fit of the rest of the pass puts
+/// the true extremum beyond the saturated level by more than this many
+/// noise σ (a flat top that is only quantisation stays within about one).
+const CLIP_OVERSHOOT_SIGMAS: f64 = 4.0;
+
+/// What a calibration found before it finished or stopped: a failed
+/// calibration still tells how far it got (`ctcr calibrate --json` writes it).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Diagnostics {
+    /// Signal samples inside the joint stream's time range (after the delay shift).
+    pub synced_samples: usize,
+    /// Motion phases found in the joint stream.
+    pub motion: Option<MotionPhases>,
+    /// Joint sweep |α_far − α_start| (deg).
+    pub sweep_deg: Option<f64>,
+    /// Joint speed of each pass by the recording's clock (deg/s).
+    pub pass_speed_deg_s: Option<[f64; 2]>,
+    /// Noise σ of the signal in its rest phases (sensor unit), from
+    /// sample-to-sample differences; `None` when the rests are too short or
+    /// saturated.
+    pub rest_noise: Option<f64>,
+    /// Shortest run of identical values at the signal's extremes treated as
+    /// saturation (learnt from the rests); `None`: repetition marks nothing.
+    pub saturation_min_run: Option<usize>,
+    /// Section boundaries t_C,k|k+1 (s, input clock) once segmented.
+    pub segments_s: Option<[f64; 4]>,
+    /// Segmentation fit diagnostics once segmented.
+    pub segmentation: Option<FitDiagnostics>,
+    /// Saturated samples found, per pass.
+    pub saturation: Vec<Saturation>,
+    /// Passes identified before the stop.
+    pub passes: Vec<PassFit>,
+    /// Repairs and remarks so far.
+    pub warnings: Vec<String>,
+}
+
+/// A failed calibration: the error, and the [`Diagnostics`] gathered before it.
+#[derive(Debug, thiserror::Error)]
+#[error("{error}")]
+pub struct CalibFailure {
+    /// What went wrong.
+    pub error: CalibError,
+    /// What was found before.
+    pub diagnostics: Box<Diagnostics>,
+}
+
 /// Calibrates one tube from its joint and signal streams.
+///
+/// Saturation is found from the scalar signal alone (runs of identical
+/// values at its extremes); [`calibrate_loaded`] also uses what the reader
+/// saw in the raw columns and keeps the reader's warnings.
 pub fn calibrate(
     joint: &TimeSeries,
     signal: &TimeSeries,
     settings: &Settings,
 ) -> Result<Calibration, CalibError> {
+    calibrate_columns(joint, signal, &[], settings).map_err(|f| f.error)
+}
+
+/// [`calibrate`] on recordings read by [`io`]: the signal's raw columns
+/// ([`io::Loaded::columns`], e.g. a Hall sensor's axes) are searched for
+/// saturation too, and the reader's repairs lead the result's warnings.
+pub fn calibrate_loaded(
+    joint: &io::Loaded,
+    signal: &io::Loaded,
+    settings: &Settings,
+) -> Result<Calibration, CalibFailure> {
+    let mut read: Vec<String> = joint
+        .warnings
+        .iter()
+        .chain(&signal.warnings)
+        .cloned()
+        .collect();
+    match calibrate_columns(&joint.series, &signal.series, &signal.columns, settings) {
+        Ok(mut c) => {
+            read.append(&mut c.warnings);
+            c.warnings = read;
+            Ok(c)
+        }
+        Err(mut f) => {
+            read.append(&mut f.diagnostics.warnings);
+            f.diagnostics.warnings = read;
+            Err(f)
+        }
+    }
+}
+
+/// [`calibrate`] that also searches raw columns the signal was computed from
+/// for saturation (`columns[c][i]` is column c at `signal` sample i; columns
+/// of another length are ignored), and keeps the diagnostics of a failure.
+pub fn calibrate_columns(
+    joint: &TimeSeries,
+    signal: &TimeSeries,
+    columns: &[Vec<f64>],
+    settings: &Settings,
+) -> Result<Calibration, CalibFailure> {
+    let mut d = Diagnostics::default();
+    run(joint, signal, columns, settings, &mut d).map_err(|error| CalibFailure {
+        error,
+        diagnostics: Box::new(d),
+    })
+}
+
+fn run(
+    joint: &TimeSeries,
+    signal: &TimeSeries,
+    columns: &[Vec<f64>],
+    settings: &Settings,
+    d: &mut Diagnostics,
+) -> Result<Calibration, CalibError> {
     let synced = sync::synchronize(joint, signal, settings.signal_delay_s)?;
+    d.synced_samples = synced.time_s.len();
     // The joint stream over the overlap only: rests outside it carry no signal.
     let motion = sync::motion_phases(joint)?;
+    d.motion = Some(motion);
+    let unit = settings.sensor.unit();
+    let sweep_deg = (motion.alpha_far_deg - motion.alpha_start_deg).abs();
+    d.sweep_deg = Some(sweep_deg);
+    if sweep_deg < MIN_PLAUSIBLE_SWEEP_DEG {
+        d.warnings.push(format!(
+            "the joint sweeps only {sweep_deg:.4}°: if alpha_deg holds radians, convert it to degrees (× 57.2958)"
+        ));
+    }
+    let pass_speed = [
+        sweep_deg / (motion.pass1_end_s - motion.pass1_start_s),
+        (motion.alpha_far_deg - motion.alpha_end_deg).abs()
+            / (motion.pass2_end_s - motion.pass2_start_s),
+    ];
+    d.pass_speed_deg_s = Some(pass_speed);
+    let (slow, fast) = (
+        pass_speed[0].min(pass_speed[1]),
+        pass_speed[0].max(pass_speed[1]),
+    );
+    if slow < PLAUSIBLE_SPEED_DEG_S.0 || fast > PLAUSIBLE_SPEED_DEG_S.1 {
+        d.warnings.push(format!(
+            "by the recording's clock the passes run at {slow:.3}..{fast:.3}°/s: if the time column is not in seconds, give its unit (--time-unit ms, us or ns)"
+        ));
+    }
     let (t, v) = (&synced.time_s, &synced.value);
     let n = t.len();
     let (vmin, vmax) = v
@@ -233,7 +385,6 @@ pub fn calibrate(
         norm.t(motion.pass2_end_s),
     ];
     // Joint speed during the passes, in degrees per normalised time.
-    let sweep_deg = (motion.alpha_far_deg - motion.alpha_start_deg).abs();
     let speed = [
         sweep_deg / (m[1] - m[0]).max(1e-9),
         (motion.alpha_far_deg - motion.alpha_end_deg).abs() / (m[3] - m[2]).max(1e-9),
@@ -246,6 +397,7 @@ pub fn calibrate(
         .min_by(|a, b| segment::cost(&tn, &vn, t_r, a).total_cmp(&segment::cost(&tn, &vn, t_r, b)))
         .expect("two start candidates");
     let (seg, _report) = segment::fit(&tn, &vn, t_r, &p0)?;
+    d.segmentation = Some(seg.fit.clone());
     let tc = [seg.params[0], seg.params[1], seg.params[2], seg.params[3]];
     if !(tc[0] < tc[1] && tc[1] <= tc[2] && tc[2] < tc[3]) {
         return Err(CalibError::Segmentation(format!(
@@ -253,9 +405,17 @@ pub fn calibrate(
             tc[0], tc[1], tc[2], tc[3]
         )));
     }
+    d.segments_s = Some(tc.map(|x| norm.t_inv(x)));
+    // The segmentation only selects each pass's samples (which are trimmed
+    // again below); an exhausted budget with ordered boundaries is usable.
+    if seg.fit.termination == "max_nfev" {
+        d.warnings.push("segmentation (eq. 5) used its whole evaluation budget; its section boundaries were used as found".into());
+    }
+    let rests = Rests::new(&synced, &motion, columns, signal.len());
+    d.rest_noise = rests.noise;
+    d.saturation_min_run = (rests.min_run != usize::MAX).then_some(rests.min_run);
     let model = settings.model();
     let levels = [seg.params[12], seg.params[13], seg.params[14]];
-    let mut fits = Vec::with_capacity(2);
     for pass in 0..2 {
         // Window: the fitted section, widened by the blending half-width and
         // kept inside the pass's motion.
@@ -263,9 +423,59 @@ pub fn calibrate(
             (tc[2 * pass] - t_r).max(m[2 * pass]),
             (tc[2 * pass + 1] + t_r).min(m[2 * pass + 1]),
         );
-        let idx: Vec<usize> = (0..n).filter(|&i| tn[i] >= ta && tn[i] <= tb).collect();
-        let idx = trim_constant(&idx, &vn, levels[pass], levels[pass + 1], sigma_n);
+        let window: Vec<usize> = (0..n).filter(|&i| tn[i] >= ta && tn[i] <= tb).collect();
+        // Saturated samples nearer the pass's extremum than its rest level
+        // are at the extremum; the others lie on a flank.
+        let base = 0.5 * (levels[pass] + levels[pass + 1]);
+        let ext = window
+            .iter()
+            .map(|&i| vn[i])
+            .max_by(|a, b| (a - base).abs().total_cmp(&(b - base).abs()))
+            .unwrap_or(base);
+        let (at_ext, on_flank): (Vec<usize>, Vec<usize>) = window
+            .iter()
+            .copied()
+            .filter(|&i| rests.marked[i])
+            .partition(|&i| (vn[i] - ext).abs() < (vn[i] - base).abs());
+        if !on_flank.is_empty() {
+            let level = median(&on_flank.iter().map(|&i| v[i]).collect::<Vec<_>>()).unwrap_or(0.0);
+            d.saturation.push(Saturation {
+                pass: pass + 1,
+                place: saturation::Place::Flank,
+                samples: on_flank.len(),
+                level,
+            });
+            d.warnings.push(format!(
+                "pass {}: removed {} samples where the sensor sat at its limit ({level:.4} {unit}) on a flank before the fit (S-9)",
+                pass + 1,
+                on_flank.len()
+            ));
+        }
+        let idx = trim_constant(&window, &vn, levels[pass], levels[pass + 1], sigma_n);
+        let idx: Vec<usize> = idx.into_iter().filter(|i| !on_flank.contains(i)).collect();
         let need = model.num_params() + 3;
+        if at_ext.len() >= 2 {
+            let ctx = ClipCheck {
+                model: model.as_ref(),
+                settings,
+                synced: &synced,
+                idx: &idx,
+                at_ext: &at_ext,
+                side: (ext - base).signum(),
+                noise: rests.noise,
+                quantum: rests.quantum,
+                need,
+            };
+            if let Some(e) = ctx.refuse(pass + 1)? {
+                d.saturation.push(Saturation {
+                    pass: pass + 1,
+                    place: saturation::Place::Extremum,
+                    samples: at_ext.len(),
+                    level: median(&at_ext.iter().map(|&i| v[i]).collect::<Vec<_>>()).unwrap_or(0.0),
+                });
+                return Err(e);
+            }
+        }
         if idx.len() < need {
             return Err(CalibError::NoExtremum {
                 pass: pass + 1,
@@ -312,7 +522,21 @@ pub fn calibrate(
                 detail: format!("the signal's variation is not significant (F = {f_stat:.1} against a constant)"),
             });
         }
-        fits.push(PassFit {
+        let fit = FitDiagnostics::from_report(&r);
+        if let Some(noise) = rests.noise {
+            // Quantisation adds q²/12 of variance that differences may miss.
+            let floor = noise.max(rests.quantum / 12f64.sqrt());
+            let ratio = fit.residual_rms / floor;
+            if ratio > MISFIT_RATIO {
+                d.warnings.push(format!(
+                    "pass {}: the fit's residuals (RMS {:.4} {unit}) are {ratio:.1}× the noise in the rests ({floor:.4} {unit}): the {} model does not describe this signal well (check --sensor, the target's geometry, or a disturbed or clipped signal); the home may be biased",
+                    pass + 1,
+                    fit.residual_rms,
+                    settings.sensor
+                ));
+            }
+        }
+        d.passes.push(PassFit {
             alpha_extremum_deg: r.x[0].to_degrees(),
             std_err_deg: noise_scaled_std_err(&r, 0, model.num_params()).to_degrees(),
             window_s: [t[idx[0]], t[idx[idx.len() - 1]]],
@@ -322,20 +546,21 @@ pub fn calibrate(
                 .zip(r.x.iter())
                 .map(|(k, v)| (k.to_string(), *v))
                 .collect(),
-            fit: FitDiagnostics::from_report(&r),
+            fit,
             alpha_deg: idx.iter().map(|&i| synced.alpha_deg[i]).collect(),
             value: vals,
             p: r.x.as_slice().to_vec(),
         });
     }
-    let second = fits.pop().expect("two passes");
-    let first = fits.pop().expect("two passes");
+    let second = d.passes.pop().expect("two passes");
+    let first = d.passes.pop().expect("two passes");
     let (al, ar) = (first.alpha_extremum_deg, second.alpha_extremum_deg);
-    let mut warnings = Vec::new();
-    // The segmentation only selects each pass's samples (which are trimmed
-    // again below); an exhausted budget with ordered boundaries is usable.
-    if seg.fit.termination == "max_nfev" {
-        warnings.push("segmentation (eq. 5) used its whole evaluation budget; its section boundaries were used as found".into());
+    let half_hysteresis_deg = 0.5 * (al - ar);
+    if half_hysteresis_deg.abs() > MAX_PLAUSIBLE_LAG_DEG {
+        d.warnings.push(format!(
+            "the lag per direction is {:.3}° (over {MAX_PLAUSIBLE_LAG_DEG}°, more than backlash and latency explain): the two streams may not share one clock (check --signal-delay-s and the recorders' clocks)",
+            half_hysteresis_deg.abs()
+        ));
     }
     Ok(Calibration {
         sensor: settings.sensor,
@@ -343,16 +568,245 @@ pub fn calibrate(
         alpha_cl_deg: al,
         alpha_cr_deg: ar,
         alpha_c_std_err_deg: 0.5 * (first.std_err_deg.powi(2) + second.std_err_deg.powi(2)).sqrt(),
-        half_hysteresis_deg: 0.5 * (al - ar),
+        half_hysteresis_deg,
         segments_s: tc.map(|x| norm.t_inv(x)),
         signal_delay_s: settings.signal_delay_s,
         motion,
         segmentation: seg,
         passes: [first, second],
-        warnings,
+        rest_noise: rests.noise,
+        saturation: std::mem::take(&mut d.saturation),
+        warnings: std::mem::take(&mut d.warnings),
         normalisation: norm,
         synced,
     })
+}
+
+/// The rest phases' statistics and the saturated samples they reveal.
+struct Rests {
+    /// Per synced sample: saturated.
+    marked: Vec<bool>,
+    /// Shortest run of identical values counted as saturation.
+    min_run: usize,
+    /// Noise σ in the rests (sensor unit), if measurable.
+    noise: Option<f64>,
+    /// Smallest step between consecutive values (the quantisation, if any).
+    quantum: f64,
+}
+
+impl Rests {
+    fn new(synced: &Synced, motion: &MotionPhases, columns: &[Vec<f64>], n_signal: usize) -> Self {
+        let (t, v) = (&synced.time_s, &synced.value);
+        let n = t.len();
+        let moving = |x: f64| {
+            (motion.pass1_start_s..=motion.pass1_end_s).contains(&x)
+                || (motion.pass2_start_s..=motion.pass2_end_s).contains(&x)
+        };
+        // The cores of the rests: their ends next to a pass are left out, as
+        // the tube settles and the sensor's latency lets motion leak in.
+        let (t0, t1) = (t[0], t[n - 1]);
+        let cores = [
+            (
+                t0,
+                motion.pass1_start_s - 0.25 * (motion.pass1_start_s - t0),
+            ),
+            (
+                motion.pass1_end_s + 0.25 * (motion.pass2_start_s - motion.pass1_end_s),
+                motion.pass2_start_s - 0.25 * (motion.pass2_start_s - motion.pass1_end_s),
+            ),
+            (motion.pass2_end_s + 0.25 * (t1 - motion.pass2_end_s), t1),
+        ];
+        let at_rest = |x: f64| cores.iter().any(|(a, b)| x >= *a && x <= *b);
+        let moving_pairs = || (0..n - 1).filter(move |&i| moving(t[i]) && moving(t[i + 1]));
+        let n_moving = t.iter().filter(|&&x| moving(x)).count();
+        // A sensor at its limit repeats one value while the target moves;
+        // how long noise and quantisation alone repeat values is learnt from
+        // the moving samples away from the extremes.
+        let marks = |x: &[f64]| -> (Vec<bool>, usize) {
+            let (lo, hi) = x
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)));
+            let p_equal = saturation::equal_pair_rate(x, moving_pairs(), lo, hi);
+            let min_run = p_equal.map_or(saturation::MIN_RUN, |p| saturation::min_run(p, n_moving));
+            // A column that never varies (an unused axis) has no limit to sit at.
+            if lo >= hi {
+                return (vec![false; x.len()], min_run);
+            }
+            // An extreme far from the rest level is reached only while the
+            // target passes; a short run there already is saturation (a
+            // quantised flat top is told apart by the refit of the pass).
+            // Near the rest level, slow changes repeat values for a while.
+            let rest: Vec<f64> = (0..n).filter(|&k| at_rest(t[k])).map(|k| x[k]).collect();
+            let rest_level = median(&rest).unwrap_or(0.5 * (lo + hi));
+            let run_for = |level: f64| {
+                if (level - rest_level).abs() > 0.5 * (hi - lo) {
+                    saturation::MIN_RUN
+                } else {
+                    min_run
+                }
+            };
+            let mut marked = saturation::mark(x, &[], 1);
+            // Keep the runs with enough samples in motion.
+            let mut start = 0;
+            for i in 1..=x.len() {
+                if i == x.len() || marked[i] != marked[start] || x[i] != x[start] {
+                    if marked[start] {
+                        let in_motion = (start..i).filter(|&k| moving(t[k])).count();
+                        if in_motion < run_for(x[start]) {
+                            marked[start..i].iter_mut().for_each(|m| *m = false);
+                        }
+                    }
+                    start = i;
+                }
+            }
+            (marked, min_run)
+        };
+        let (mut marked, min_run) = marks(v);
+        for c in columns.iter().filter(|c| c.len() == n_signal) {
+            let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
+            for (m, x) in marked.iter_mut().zip(marks(&synced_c).0) {
+                *m |= x;
+            }
+        }
+        let (mut s2, mut count) = (0.0, 0usize);
+        for i in 0..n - 1 {
+            if at_rest(t[i]) && at_rest(t[i + 1]) && !marked[i] && !marked[i + 1] {
+                s2 += (v[i + 1] - v[i]).powi(2);
+                count += 1;
+            }
+        }
+        let noise = (count >= 6 && s2 > 0.0).then(|| (s2 / (2.0 * count as f64)).sqrt());
+        let quantum = v
+            .windows(2)
+            .map(|w| (w[1] - w[0]).abs())
+            .filter(|d| *d > 0.0)
+            .fold(f64::INFINITY, f64::min);
+        Self {
+            marked,
+            min_run,
+            noise,
+            quantum: if quantum.is_finite() { quantum } else { 0.0 },
+        }
+    }
+}
+
+/// Whether saturated samples at a pass's extremum hide the extremum.
+struct ClipCheck<'a> {
+    model: &'a dyn ctcr_sensors::PassModel,
+    settings: &'a Settings,
+    synced: &'a Synced,
+    /// The pass's samples after trimming, saturated ones included.
+    idx: &'a [usize],
+    /// The saturated samples at the extremum.
+    at_ext: &'a [usize],
+    /// +1 when the extremum is a maximum, −1 a minimum.
+    side: f64,
+    noise: Option<f64>,
+    quantum: f64,
+    need: usize,
+}
+
+impl ClipCheck<'_> {
+    /// Fits the pass without the saturated samples: if the model then puts
+    /// the extremum beyond their level by more than the noise allows, the
+    /// sensor clipped it and the pass is refused; a flat top that is only
+    /// quantisation stays within the noise and is kept.
+    fn refuse(&self, pass: usize) -> Result<Option<CalibError>, CalibError> {
+        let v = &self.synced.value;
+        let level = median(&self.at_ext.iter().map(|&i| v[i]).collect::<Vec<_>>()).unwrap_or(0.0);
+        let unit = self.settings.sensor.unit();
+        let clipped = |overshoot: Option<f64>, advice: String| CalibError::SaturatedExtremum {
+            pass,
+            samples: self.at_ext.len(),
+            level,
+            unit,
+            detail: match overshoot {
+                Some(o) => format!("fitted without them, the extremum lies {o:.4} {unit} beyond"),
+                None => "too little of the pass is left without them to fit it".into(),
+            },
+            advice,
+        };
+        let rest: Vec<usize> = self
+            .idx
+            .iter()
+            .copied()
+            .filter(|i| !self.at_ext.contains(i))
+            .collect();
+        let generic = || self.generic_advice();
+        if rest.len() < self.need {
+            return Ok(Some(clipped(None, generic())));
+        }
+        let alpha: Vec<f64> = rest
+            .iter()
+            .map(|&i| self.synced.alpha_deg[i].to_radians())
+            .collect();
+        let vals: Vec<f64> = rest.iter().map(|&i| v[i]).collect();
+        let Ok((r, _)) = identify::fit_pass(self.model, &alpha, &vals) else {
+            return Ok(Some(clipped(None, generic())));
+        };
+        if !r.termination.converged() {
+            return Ok(Some(clipped(None, generic())));
+        }
+        let p = r.x.as_slice();
+        let mut g = vec![0.0; p.len()];
+        let peak = self.model.eval(p[0], p, &mut g);
+        let overshoot = self.side * (peak - level);
+        let noise = self.noise.unwrap_or_else(|| r.residual_rms());
+        let limit = (CLIP_OVERSHOOT_SIGMAS * noise).max(2.0 * self.quantum);
+        // NaN (no usable fit) counts as no evidence of clipping.
+        if overshoot.is_nan() || overshoot <= limit {
+            return Ok(None);
+        }
+        let advice = match self.settings.sensor {
+            SensorKind::Hall => self.hall_advice(p, level).unwrap_or_else(generic),
+            _ => generic(),
+        };
+        Ok(Some(clipped(Some(overshoot), advice)))
+    }
+
+    fn generic_advice(&self) -> String {
+        match self.settings.sensor {
+            SensorKind::Em => "keep the tracked coil inside the tracker's measurement volume (move the field generator or the reference) and record again".into(),
+            _ => "move the sensor farther from the target until its reading at the home stays inside the sensor's range with some margin (check it live while placing the sensor, S-3), and record again".into(),
+        }
+    }
+
+    /// The Hall model knows the magnet's field as a function of distance, so
+    /// it can say how much farther the sensor must be for the field at the
+    /// home to stay 10 % below the saturated level.
+    fn hall_advice(&self, p: &[f64], level: f64) -> Option<String> {
+        let (c, k, e) = (p[1], p[2], p[3]);
+        let unit = RingMagnet {
+            remanence_t: 1.0,
+            ..self.settings.magnet
+        };
+        let b = |s: f64| unit.on_axis(s).0;
+        let target = 0.9 * (level - c) / k;
+        if !(target > 0.0 && target.is_finite()) {
+            return None;
+        }
+        // The field falls beyond its on-axis peak; search there.
+        let s_peak = (0..=400)
+            .map(|i| i as f64 * 5e-5)
+            .max_by(|a, b_| b(*a).total_cmp(&b(*b_)))?;
+        let (mut lo, mut hi) = (e.max(s_peak), 0.3);
+        if !(b(lo) > target && b(hi) < target) {
+            return None;
+        }
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if b(mid) > target {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        // Gain and gap trade off in the fit, so only the change is reliable.
+        let farther_mm = (hi - e) * 1e3;
+        Some(format!(
+            "move the sensor about {farther_mm:.1} mm farther from the target, so the field at the home stays inside the sensor's range, and record again"
+        ))
+    }
 }
 
 /// S-9's "removing constant sensor values": drops samples at either end of a

@@ -15,22 +15,32 @@ impl TimeSeries {
     /// Builds a series, repairing what can be repaired: rows are sorted by
     /// time, and samples that repeat an earlier timestamp are dropped (the
     /// first is kept). Each repair is described in the returned warnings.
-    pub fn repaired(name: &str, mut rows: Vec<(f64, f64)>) -> (Self, Vec<String>) {
+    pub fn repaired(name: &str, rows: Vec<(f64, f64)>) -> (Self, Vec<String>) {
+        let (s, _, w) = Self::repaired_indexed(name, rows);
+        (s, w)
+    }
+
+    /// [`TimeSeries::repaired`] that also returns, for each sample kept, its
+    /// index in `rows` (so other per-row data can follow the repair).
+    pub fn repaired_indexed(name: &str, rows: Vec<(f64, f64)>) -> (Self, Vec<usize>, Vec<String>) {
         let mut warnings = Vec::new();
-        if rows.windows(2).any(|w| w[1].0 < w[0].0) {
+        let mut rows: Vec<(usize, (f64, f64))> = rows.into_iter().enumerate().collect();
+        if rows.windows(2).any(|w| w[1].1 .0 < w[0].1 .0) {
             warnings.push(format!("{name}: rows were not in time order; sorted them"));
-            rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+            // Stable: of rows with one timestamp, the first in the file stays first.
+            rows.sort_by(|a, b| a.1 .0.total_cmp(&b.1 .0));
         }
         let before = rows.len();
-        rows.dedup_by(|b, a| b.0 == a.0);
+        rows.dedup_by(|b, a| b.1 .0 == a.1 .0);
         if rows.len() < before {
             warnings.push(format!(
                 "{name}: dropped {} samples with a duplicate timestamp",
                 before - rows.len()
             ));
         }
-        let (time_s, value) = rows.into_iter().unzip();
-        (Self { time_s, value }, warnings)
+        let kept = rows.iter().map(|r| r.0).collect();
+        let (time_s, value) = rows.into_iter().map(|r| r.1).unzip();
+        (Self { time_s, value }, kept, warnings)
     }
 
     /// Number of samples.

@@ -184,8 +184,33 @@ pub struct PValues {
     pub p: Vec<Vec<f64>>,
 }
 
-/// σ per series and tube, and per tube the p-value matrix.
-pub type Summary = (Vec<SeriesStats>, Vec<PValues>);
+/// A series that is summarised only partly, and why: one calibration (no
+/// σ), or no spread at all (σ = 0, no F-test).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SeriesNote {
+    /// Series name.
+    pub series: String,
+    /// Tube number.
+    pub tube: usize,
+    /// Number of calibrations N.
+    pub n: usize,
+    /// Mean home (deg).
+    pub mean_deg: f64,
+    /// What could not be computed, in words.
+    pub reason: String,
+}
+
+/// σ per series and tube, per tube the p-value matrix, and the series that
+/// could be summarised only partly.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Summary {
+    /// σ and its interval of every series with N ≥ 2 (zero spread included).
+    pub series: Vec<SeriesStats>,
+    /// Per tube, the F-test p-values between its series with a spread.
+    pub p_values: Vec<PValues>,
+    /// Series with N = 1 (no σ) or zero spread (no F-test).
+    pub notes: Vec<SeriesNote>,
+}
 
 /// A series that cannot be summarised, and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -201,7 +226,10 @@ pub struct SeriesError {
 
 /// Summarises (series, tube, α_c) rows: σ with its CI per series and tube,
 /// and per tube the matrix of F-test p-values. Series and tubes keep the
-/// order in which they first appear.
+/// order in which they first appear. A series with one calibration has no
+/// σ and one without spread no F-test: both are listed in
+/// [`Summary::notes`] and the rest is summarised. A value that is not
+/// finite, or a confidence level outside (0, 1), is an error.
 pub fn summarize(
     rows: &[(String, usize, f64)],
     level: f64,
@@ -228,16 +256,41 @@ pub fn summarize(
             .map(|r| r.2)
             .collect()
     };
-    let mut out = Vec::new();
+    if !(level > 0.0 && level < 1.0) {
+        let (s, t) = rows.first().map_or(("", 0), |r| (r.0.as_str(), r.1));
+        return Err(fail(s, t, StatsError::Confidence(level)));
+    }
+    let mut out = Summary {
+        series: Vec::new(),
+        p_values: Vec::new(),
+        notes: Vec::new(),
+    };
     for &t in &tubes {
+        let mut testable = Vec::new();
         for s in &series {
             let v = values(s, t);
             if v.is_empty() {
                 continue;
             }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(fail(s, t, StatsError::NotFinite));
+            }
+            let note = |reason: String| SeriesNote {
+                series: s.clone(),
+                tube: t,
+                n: v.len(),
+                mean_deg: mean(&v),
+                reason,
+            };
+            if v.len() < 2 {
+                out.notes.push(note(
+                    "one calibration: σ needs at least 2 (eq. 9 divides by N − 1)".into(),
+                ));
+                continue;
+            }
             let sigma = std_dev(&v).map_err(|e| fail(s, t, e))?;
             let (lo, hi) = sigma_interval(sigma, v.len(), level).map_err(|e| fail(s, t, e))?;
-            out.push(SeriesStats {
+            out.series.push(SeriesStats {
                 series: s.clone(),
                 tube: t,
                 n: v.len(),
@@ -246,30 +299,72 @@ pub fn summarize(
                 ci_low_deg: lo,
                 ci_high_deg: hi,
             });
+            if sigma == 0.0 {
+                out.notes.push(note(format!(
+                    "all {} values are equal: σ = 0, and the F-test needs a spread",
+                    v.len()
+                )));
+            } else {
+                testable.push(s.clone());
+            }
         }
-    }
-    let mut ps = Vec::new();
-    for &t in &tubes {
-        let present: Vec<String> = series
-            .iter()
-            .filter(|s| !values(s, t).is_empty())
-            .cloned()
-            .collect();
-        let mut p = vec![vec![1.0; present.len()]; present.len()];
-        for a in 0..present.len() {
-            for b in 0..present.len() {
+        let mut p = vec![vec![1.0; testable.len()]; testable.len()];
+        for a in 0..testable.len() {
+            for b in 0..testable.len() {
                 if a != b {
-                    p[a][b] = f_test(&values(&present[a], t), &values(&present[b], t), alt)
-                        .map_err(|e| fail(&present[a], t, e))?
+                    p[a][b] = f_test(&values(&testable[a], t), &values(&testable[b], t), alt)
+                        .map_err(|e| fail(&testable[a], t, e))?
                         .p;
                 }
             }
         }
-        ps.push(PValues {
+        out.p_values.push(PValues {
             tube: t,
-            series: present,
+            series: testable,
             p,
         });
     }
-    Ok((out, ps))
+    Ok(out)
+}
+
+#[cfg(test)]
+mod summary_tests {
+    use super::*;
+
+    #[test]
+    fn a_single_calibration_or_zero_spread_is_noted_and_the_rest_summarised() {
+        let rows: Vec<(String, usize, f64)> = [
+            ("a", 1, 0.0),
+            ("a", 1, 1.0),
+            ("a", 1, 2.0),
+            ("b", 1, 0.5),
+            ("c", 1, 0.3),
+            ("c", 1, 0.3),
+            ("d", 1, 1.0),
+            ("d", 1, 3.0),
+        ]
+        .iter()
+        .map(|(s, t, v)| (s.to_string(), *t, *v))
+        .collect();
+        let s = summarize(&rows, 0.95, Alternative::TwoSided).unwrap();
+        // σ for a, c (zero) and d; b has none.
+        let names: Vec<&str> = s.series.iter().map(|x| x.series.as_str()).collect();
+        assert_eq!(names, ["a", "c", "d"]);
+        assert_eq!(s.series[1].sigma_deg, 0.0);
+        // Notes for b (N = 1) and c (no spread), with their means.
+        assert_eq!(s.notes.len(), 2);
+        assert_eq!((s.notes[0].series.as_str(), s.notes[0].n), ("b", 1));
+        assert_eq!(s.notes[0].mean_deg, 0.5);
+        assert!(s.notes[1].reason.contains("equal"));
+        // The F-test runs between a and d only: σ_a² = 1, σ_d² = 2.
+        assert_eq!(s.p_values[0].series, ["a", "d"]);
+        assert!(s.p_values[0].p[0][1] > 0.0 && s.p_values[0].p[0][1] < 1.0);
+    }
+
+    #[test]
+    fn a_value_that_is_not_finite_is_still_an_error() {
+        let rows = vec![("a".to_string(), 1, 1.0), ("a".to_string(), 1, f64::NAN)];
+        let e = summarize(&rows, 0.95, Alternative::TwoSided).unwrap_err();
+        assert_eq!(e.error, StatsError::NotFinite);
+    }
 }

@@ -11,6 +11,8 @@ pub struct Synced {
     pub value: Vec<f64>,
     /// Joint angle at each sensor timestamp (degrees).
     pub alpha_deg: Vec<f64>,
+    /// Index of each kept sample in the input signal series.
+    pub index: Vec<usize>,
 }
 
 /// Interpolates the joint stream onto the sensor timestamps shifted by
@@ -42,11 +44,12 @@ pub fn synchronize(
     let (j0, j1) = (joint.time_s[0], joint.time_s[joint.len() - 1]);
     let mut out = Synced::default();
     let mut hint = 0;
-    for (&t, &v) in signal.time_s.iter().zip(&signal.value) {
+    for (i, (&t, &v)) in signal.time_s.iter().zip(&signal.value).enumerate() {
         let tc = t - signal_delay_s;
         if tc < j0 || tc > j1 {
             continue;
         }
+        out.index.push(i);
         out.alpha_deg.push(joint.interpolate(tc, &mut hint));
         out.time_s.push(tc);
         out.value.push(v);
@@ -69,7 +72,7 @@ pub fn synchronize(
 }
 
 /// Start and end of the two passes of the S-7 motion, from the joint stream.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct MotionPhases {
     /// Pass 1 starts moving (s).
     pub pass1_start_s: f64,

@@ -209,12 +209,16 @@ fn a_slow_em_tracker_with_about_eighty_samples_in_the_whole_recording_still_cali
 fn a_dipole_field_unlike_the_fit_model_still_gives_the_home_and_an_uncertainty_that_is_not_optimistic(
 ) {
     // The fit assumes the ring magnet's on-axis field; this Hall sensor sees
-    // a point dipole, so the residuals carry a symmetric misfit.
+    // a point dipole, so the residuals carry a symmetric misfit. At 4.5 mm
+    // the dipole's field (≈ 83 mT) stays inside the TLE493D's ±160 mT; at
+    // the default 3 mm (≈ 280 mT) one axis saturates at the extremum, which
+    // S-9 refuses (tests/saturation.rs).
     let kind = SensorKind::Hall;
     let (mut e2, mut z2) = (0.0, 0.0);
     for seed in 0..40 {
         let mut cfg = acceptance_config(kind, 2000 + seed);
         cfg.hall_dipole = true;
+        cfg.gap_mm = 4.5;
         let rec = record(&cfg, &mut circle(&cfg));
         let cal = run(&rec, kind).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
         let e = cal.alpha_c_deg - rec.truth.alpha_true_deg;

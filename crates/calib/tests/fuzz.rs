@@ -1,4 +1,5 @@
-//! Mangled recordings never panic: every input gives Ok or a typed error.
+//! Mangled recordings never panic: every input gives Ok or a typed error,
+//! and every Ok is a usable home.
 
 mod common;
 
@@ -42,6 +43,7 @@ fn mangle(rng: &mut ChaCha8Rng, text: &str) -> Vec<u8> {
 #[test]
 fn mangled_recordings_give_ok_or_a_typed_error_never_a_panic() {
     let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let mut oks = 0;
     for kind in SensorKind::ALL {
         let cfg = acceptance_config(kind, 1);
         let rec = record(&cfg, &mut circle(&cfg));
@@ -62,8 +64,30 @@ fn mangled_recordings_give_ok_or_a_typed_error_never_a_panic() {
             let signal = io::read_signal_bytes(Path::new("signal.csv"), &s, kind);
             if let (Ok(j), Ok(s)) = (joint, signal) {
                 // Whatever the data, a result or an error, never a panic.
-                let _ = calibrate(&j.series, &s.series, &Settings::new(kind));
+                if let Ok(c) = calibrate(&j.series, &s.series, &Settings::new(kind)) {
+                    // An Ok is a home the robot can be sent to: a finite
+                    // joint reading inside the swept range, with a finite,
+                    // positive uncertainty.
+                    let (lo, hi) = j
+                        .series
+                        .value
+                        .iter()
+                        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+                    assert!(
+                        c.alpha_c_deg.is_finite() && (lo..=hi).contains(&c.alpha_c_deg),
+                        "{kind}: home {} outside the sweep {lo}..{hi}",
+                        c.alpha_c_deg
+                    );
+                    assert!(
+                        c.alpha_c_std_err_deg.is_finite() && c.alpha_c_std_err_deg > 0.0,
+                        "{kind}: std err {}",
+                        c.alpha_c_std_err_deg
+                    );
+                    oks += 1;
+                }
             }
         }
     }
+    // Many mangled recordings still calibrate: the assertions above ran.
+    assert!(oks > 50, "only {oks} recordings calibrated");
 }

@@ -1,29 +1,78 @@
 //! `ctcr calibrate`: one recording → one home angle.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use ctcr_calib::{calibrate, io, Calibration, RingMagnet, SensorKind, Settings};
+use ctcr_calib::io::{Layout, TimeUnit};
+use ctcr_calib::{
+    calibrate_loaded, io, Calibration, Diagnostics, RingMagnet, SensorKind, Settings,
+};
+use serde_json::json;
 
+use crate::failure::is_stdout;
 use crate::Failure;
+
+/// Unit of the recordings' time columns.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum TimeUnitArg {
+    /// Seconds.
+    S,
+    /// Milliseconds.
+    Ms,
+    /// Microseconds.
+    Us,
+    /// Nanoseconds.
+    Ns,
+}
+
+impl From<TimeUnitArg> for TimeUnit {
+    fn from(u: TimeUnitArg) -> Self {
+        match u {
+            TimeUnitArg::S => TimeUnit::S,
+            TimeUnitArg::Ms => TimeUnit::Ms,
+            TimeUnitArg::Us => TimeUnit::Us,
+            TimeUnitArg::Ns => TimeUnit::Ns,
+        }
+    }
+}
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Reprocess a session folder written by `ctcr run` (instead of --signal/--joint).
-    #[arg(long, conflicts_with_all = ["signal", "joint", "sensor", "plot"])]
+    #[arg(long, conflicts_with_all = ["signal", "joint", "sensor", "plot", "time_column", "value_columns", "alpha_column", "columns", "joint_columns", "time_unit"])]
     session: Option<PathBuf>,
     /// Sensor kind: inductive, hall or em.
     #[arg(long, required_unless_present = "session")]
     sensor: Option<SensorKind>,
-    /// Sensor recording (CSV; columns per sensor kind).
+    /// Sensor recording (CSV, comma- or tab-separated; columns per sensor kind).
     #[arg(long, required_unless_present = "session")]
     signal: Option<PathBuf>,
-    /// Joint recording (CSV: time_s,alpha_deg).
+    /// Joint recording (CSV, comma- or tab-separated: time_s,alpha_deg).
     #[arg(long, required_unless_present = "session")]
     joint: Option<PathBuf>,
-    /// Write the result as JSON here.
+    /// Name of the time column in both files (default time_s).
+    #[arg(long)]
+    time_column: Option<String>,
+    /// Unit of the time columns.
+    #[arg(long, value_enum, default_value = "s")]
+    time_unit: TimeUnitArg,
+    /// Signal value column(s), comma-separated: inductive one; hall bx,by,bz
+    /// or one magnitude; em x,y,z or one y (default: the sensor's contract names).
+    #[arg(long, value_delimiter = ',')]
+    value_columns: Option<Vec<String>>,
+    /// Name of the joint angle column (degrees; default alpha_deg).
+    #[arg(long)]
+    alpha_column: Option<String>,
+    /// The signal file has no header row: its column names, in order, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    columns: Option<Vec<String>>,
+    /// The joint file has no header row: its column names, in order, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    joint_columns: Option<Vec<String>>,
+    /// Write the result as JSON here (`-`: standard output); a failed
+    /// calibration writes its error and diagnostics.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Draw the segmentation and both pass fits (SVG).
+    /// Draw the segmentation and both pass fits (.svg or .png).
     #[arg(long)]
     plot: Option<PathBuf>,
     /// Sensor clock delay (s): a sample stamped t was taken at t − delay.
@@ -40,72 +89,166 @@ pub struct Args {
     magnet_height_mm: f64,
     /// Hall: background field measured without the target, subtracted from
     /// bx,by,bz before the magnitude (mT, "bx,by,bz").
-    #[arg(
-        long,
-        value_delimiter = ',',
-        num_args = 3,
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     hall_background_mt: Option<Vec<f64>>,
+}
+
+/// What a failed calibration had gathered when it stopped.
+#[derive(Default)]
+struct Gathered {
+    /// Reader repairs and pipeline remarks.
+    warnings: Vec<String>,
+    /// The pipeline's diagnostics, once it ran.
+    diagnostics: Option<Diagnostics>,
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
     if let Some(dir) = &a.session {
         return reprocess(dir, a.json.as_deref());
     }
+    if let Some(p) = &a.plot {
+        crate::figure::format_of(p, "--plot")?;
+    }
+    let mut gathered = Gathered::default();
+    match calibrate_files(&a, &mut gathered) {
+        Ok((cal, settings, n_signal, n_joint)) => {
+            for w in &cal.warnings {
+                crate::warn(w);
+            }
+            let to_stderr = a.json.as_deref().is_some_and(is_stdout);
+            print_summary(&cal, n_signal, n_joint, to_stderr);
+            if let Some(path) = &a.json {
+                write_json(path, &cal)?;
+            }
+            if let Some(path) = &a.plot {
+                crate::figure::write(path, "--plot", |svg| {
+                    ctcr_report::calibration_figure(&cal, &settings, svg)
+                })?;
+            }
+            Ok(())
+        }
+        Err(f) => {
+            if let Some(d) = &gathered.diagnostics {
+                // Warnings found before the stop may explain it.
+                for w in &d.warnings {
+                    crate::warn(w);
+                }
+            } else {
+                for w in &gathered.warnings {
+                    crate::warn(w);
+                }
+            }
+            if let Some(path) = &a.json {
+                let warnings = gathered
+                    .diagnostics
+                    .as_ref()
+                    .map_or(&gathered.warnings, |d| &d.warnings);
+                write_json(
+                    path,
+                    &json!({
+                        "error": f.message,
+                        "exit_status": f.code,
+                        "warnings": warnings,
+                        "diagnostics": gathered.diagnostics,
+                    }),
+                )?;
+            }
+            Err(f)
+        }
+    }
+}
+
+/// Reads both recordings and calibrates; whatever was learnt before a
+/// failure is left in `gathered`.
+fn calibrate_files(
+    a: &Args,
+    gathered: &mut Gathered,
+) -> Result<(Calibration, Settings, usize, usize), Failure> {
     let (Some(sensor), Some(signal_path), Some(joint_path)) =
-        (a.sensor, a.signal.clone(), a.joint.clone())
+        (a.sensor, a.signal.as_deref(), a.joint.as_deref())
     else {
         return Err(Failure::input(
             "give --sensor, --signal and --joint, or --session DIR",
         ));
     };
-    let magnet = RingMagnet::from_mm(a.magnet_od_mm, a.magnet_id_mm, a.magnet_height_mm, 1.0);
     if !(a.magnet_od_mm > a.magnet_id_mm && a.magnet_id_mm >= 0.0 && a.magnet_height_mm > 0.0) {
         return Err(Failure::input(
             "magnet geometry needs OD > ID ≥ 0 and height > 0 (mm)",
         ));
     }
+    let magnet = RingMagnet::from_mm(a.magnet_od_mm, a.magnet_id_mm, a.magnet_height_mm, 1.0);
     let background = match a.hall_background_mt.as_deref() {
-        Some([x, y, z]) => [*x, *y, *z],
-        _ => [0.0; 3],
+        None => [0.0; 3],
+        Some(&[x, y, z]) => [x, y, z],
+        Some(other) => {
+            return Err(Failure::input(format!(
+                "--hall-background-mt takes three values, bx,by,bz in mT (got {})",
+                other.len()
+            )))
+        }
     };
     let settings = Settings {
         sensor,
         signal_delay_s: a.signal_delay_s,
         magnet,
     };
-    let joint = io::read_joint(&joint_path)?;
-    let signal = io::read_signal_with(&signal_path, sensor, background)?;
-    for w in joint.warnings.iter().chain(&signal.warnings) {
-        eprintln!("warning: {w}");
+    for (flag, names) in [
+        ("--columns", &a.columns),
+        ("--joint-columns", &a.joint_columns),
+        ("--value-columns", &a.value_columns),
+    ] {
+        if let Some(n) = names {
+            if n.iter().any(|c| c.trim().is_empty()) {
+                return Err(Failure::input(format!(
+                    "{flag} has an empty column name ('{}')",
+                    n.join(",")
+                )));
+            }
+        }
     }
-    let cal = calibrate(&joint.series, &signal.series, &settings)?;
-    for w in &cal.warnings {
-        eprintln!("warning: {w}");
-    }
-    print_summary(&cal, signal.series.len(), joint.series.len());
-    if let Some(path) = &a.json {
-        write_json(path, &cal)?;
-    }
-    if let Some(path) = &a.plot {
-        ctcr_report::calibration_figure(&cal, &settings, path).map_err(Failure::failed)?;
-    }
-    Ok(())
+    let layout = |names: &Option<Vec<String>>, values: Option<Vec<String>>| Layout {
+        names: names.clone(),
+        time_column: a.time_column.clone(),
+        time_unit: a.time_unit.into(),
+        value_columns: values,
+    };
+    let joint = io::read_joint_as(
+        joint_path,
+        &layout(&a.joint_columns, a.alpha_column.clone().map(|c| vec![c])),
+    )?;
+    gathered.warnings.extend(joint.warnings.iter().cloned());
+    let signal = io::read_signal_as(
+        signal_path,
+        sensor,
+        background,
+        &layout(&a.columns, a.value_columns.clone()),
+    )?;
+    gathered.warnings.extend(signal.warnings.iter().cloned());
+    let counts = (signal.series.len(), joint.series.len());
+    let cal = calibrate_loaded(&joint, &signal, &settings).map_err(|f| {
+        let failure = Failure::from(f.error);
+        gathered.diagnostics = Some(*f.diagnostics);
+        failure
+    })?;
+    Ok((cal, settings, counts.0, counts.1))
 }
 
-fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize) {
-    crate::outln!(
-        "{} recording: {n_signal} signal and {n_joint} joint samples",
-        cal.sensor
-    );
-    crate::outln!(
-        "  home  alpha_c  = {:.5} deg  ± {:.5} deg (1 sigma)",
-        cal.alpha_c_deg,
-        cal.alpha_c_std_err_deg
-    );
+fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize, to_stderr: bool) {
+    if crate::quiet() {
+        return;
+    }
+    let mut lines = vec![
+        format!(
+            "{} recording: {n_signal} signal and {n_joint} joint samples",
+            cal.sensor
+        ),
+        format!(
+            "  home  alpha_c  = {:.5} deg  ± {:.5} deg (1 sigma)",
+            cal.alpha_c_deg, cal.alpha_c_std_err_deg
+        ),
+    ];
     for (k, p) in cal.passes.iter().enumerate() {
-        crate::outln!(
+        lines.push(format!(
             "  pass {}  alpha_c{} = {:.5} deg  ± {:.5}  ({} samples, {:.3}..{:.3} s, residual RMS {:.4} {}, {} iterations, {})",
             k + 1,
             if k == 0 { 'l' } else { 'r' },
@@ -118,16 +261,24 @@ fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize) {
             cal.sensor.unit(),
             p.fit.iterations,
             p.fit.termination
-        );
+        ));
     }
-    crate::outln!(
+    lines.push(format!(
         "  lag per direction (backlash + latency): {:.4} deg",
         cal.half_hysteresis_deg
-    );
+    ));
+    for l in lines {
+        // With `--json -` standard output carries the JSON alone.
+        if to_stderr {
+            eprintln!("{l}");
+        } else {
+            crate::outln!("{l}");
+        }
+    }
 }
 
 /// Reprocesses a session folder and prints/writes its `tubes` structure.
-fn reprocess(dir: &std::path::Path, json: Option<&std::path::Path>) -> Result<(), Failure> {
+fn reprocess(dir: &Path, json: Option<&Path>) -> Result<(), Failure> {
     let result = ctcr_workflow::reprocess(dir).map_err(|e| match e {
         ctcr_workflow::WorkflowError::Calibration { .. } => Failure::failed(e),
         other => Failure::input(other),
@@ -175,9 +326,8 @@ pub(crate) fn kept(result: &ctcr_workflow::SessionResult) -> String {
     format!("calibrated: {}", list.join(", "))
 }
 
-/// Writes the calibration as JSON (contract keys at the top level).
-pub fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> Result<(), Failure> {
+/// Writes a value as pretty JSON to `path` (`-`: standard output).
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Failure> {
     let text = serde_json::to_string_pretty(value).map_err(Failure::failed)? + "\n";
-    std::fs::write(path, text)
-        .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))
+    crate::write_output(path, text.as_bytes())
 }

@@ -66,7 +66,10 @@ pub fn write<E: std::fmt::Display>(
             let drawn = draw(&tmp).map_err(Failure::failed);
             let svg = drawn.and_then(|()| {
                 std::fs::read_to_string(&tmp).map_err(|e| {
-                    Failure::failed(format!("cannot read the drawn figure {}: {e}", tmp.display()))
+                    Failure::failed(format!(
+                        "cannot read the drawn figure {}: {e}",
+                        tmp.display()
+                    ))
                 })
             });
             // Best effort: a leftover temporary file is harmless.
@@ -138,8 +141,14 @@ mod tests {
 
     #[test]
     fn only_svg_and_png_are_accepted() {
-        assert_eq!(format_of(Path::new("a.svg"), "--plot").unwrap(), Format::Svg);
-        assert_eq!(format_of(Path::new("a.PNG"), "--plot").unwrap(), Format::Png);
+        assert_eq!(
+            format_of(Path::new("a.svg"), "--plot").unwrap(),
+            Format::Svg
+        );
+        assert_eq!(
+            format_of(Path::new("a.PNG"), "--plot").unwrap(),
+            Format::Png
+        );
         for bad in ["a.pdf", "a", "-"] {
             assert_eq!(format_of(Path::new(bad), "--plot").unwrap_err().code, 2);
         }

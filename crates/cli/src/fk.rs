@@ -20,10 +20,11 @@ pub struct Args {
     /// Translations β_i (mm, ≤ 0), innermost first: b1,b2,b3.
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     beta_mm: Vec<f64>,
-    /// Print the result as JSON.
+    /// Print the result as JSON (standard output, also under --quiet).
     #[arg(long)]
     json: bool,
-    /// Write the backbone (s_mm,x_mm,y_mm,z_mm) to this CSV file.
+    /// Write the backbone (s_mm,x_mm,y_mm,z_mm) to this CSV file (`-`:
+    /// standard output, the summary then goes to stderr).
     #[arg(long)]
     backbone: Option<PathBuf>,
     /// Backbone sample spacing (mm).
@@ -32,7 +33,7 @@ pub struct Args {
     /// Batch input: CSV with alpha1_deg..alphaN_deg,beta1_mm..betaN_mm.
     #[arg(long, requires = "out", conflicts_with_all = ["alpha_deg", "beta_mm", "backbone"])]
     configs: Option<PathBuf>,
-    /// Batch output CSV.
+    /// Batch output CSV (`-`: standard output).
     #[arg(long, requires = "configs")]
     out: Option<PathBuf>,
 }
@@ -64,13 +65,20 @@ pub fn run(a: Args) -> Result<(), Failure> {
             robot.name
         )));
     }
+    let backbone_to_stdout = a.backbone.as_deref().is_some_and(crate::failure::is_stdout);
+    if backbone_to_stdout && a.json {
+        return Err(Failure::input(
+            "--json prints to standard output: write the backbone to a file, or drop --json",
+        ));
+    }
     let q = Joints::from_deg_mm(&a.alpha_deg, &a.beta_mm);
     let solver = FkSolver::default();
     let sol = match solver.solve(&robot, &q) {
         Ok(s) => s,
         Err(e) => {
             if a.json && matches!(e, ModelError::NotConverged { .. } | ModelError::Singular) {
-                crate::outln!("{}", json!({"converged": false, "error": e.to_string()}));
+                let text = json!({"converged": false, "error": e.to_string()}).to_string() + "\n";
+                crate::write_output(Path::new("-"), text.as_bytes())?;
             }
             return Err(model_failure(e));
         }
@@ -95,28 +103,35 @@ pub fn run(a: Args) -> Result<(), Failure> {
                 v.z
             ));
         }
-        std::fs::write(path, text)
-            .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))?;
+        crate::write_output(path, text.as_bytes())?;
     }
     if a.json {
-        crate::outln!(
-            "{}",
-            serde_json::to_string_pretty(&solution_json(&sol)).expect("json")
-        );
-    } else {
+        let text = serde_json::to_string_pretty(&solution_json(&sol)).map_err(Failure::failed)?;
+        crate::write_output(Path::new("-"), (text + "\n").as_bytes())?;
+    } else if !crate::quiet() {
         let (p, t) = (sol.tip_m * 1e3, sol.tangent());
-        crate::outln!("tip      [{:.6}, {:.6}, {:.6}] mm", p.x, p.y, p.z);
-        crate::outln!("tangent  [{:.8}, {:.8}, {:.8}]", t.x, t.y, t.z);
-        crate::outln!(
-            "u_z(0)   {:?} 1/m ({} Newton iterations, residual {:.1e} 1/m, stability σ_min {:.3})",
-            sol.uz0_per_m
-                .iter()
-                .map(|u| (u * 1e6).round() / 1e6)
-                .collect::<Vec<_>>(),
-            sol.iterations,
-            sol.residual_per_m,
-            sol.min_singular_value()
-        );
+        let lines = [
+            format!("tip      [{:.6}, {:.6}, {:.6}] mm", p.x, p.y, p.z),
+            format!("tangent  [{:.8}, {:.8}, {:.8}]", t.x, t.y, t.z),
+            format!(
+                "u_z(0)   {:?} 1/m ({} Newton iterations, residual {:.1e} 1/m, stability σ_min {:.3})",
+                sol.uz0_per_m
+                    .iter()
+                    .map(|u| (u * 1e6).round() / 1e6)
+                    .collect::<Vec<_>>(),
+                sol.iterations,
+                sol.residual_per_m,
+                sol.min_singular_value()
+            ),
+        ];
+        for l in lines {
+            // The backbone owns standard output when it is written there.
+            if backbone_to_stdout {
+                eprintln!("{l}");
+            } else {
+                crate::outln!("{l}");
+            }
+        }
     }
     Ok(())
 }
@@ -202,7 +217,13 @@ fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
         })();
         rows.push((row, fields, parsed));
     }
-    let bar = if rows.len() >= 2000 {
+    if rows.is_empty() {
+        return Err(Failure::input(format!(
+            "{} holds no configurations (only a header)",
+            configs.display()
+        )));
+    }
+    let bar = if rows.len() >= 2000 && !crate::quiet() {
         let b = ProgressBar::new(rows.len() as u64);
         b.set_style(
             ProgressStyle::with_template("{bar:40} {pos}/{len} configurations ({eta} left)")
@@ -225,8 +246,8 @@ fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
         })
         .collect();
     bar.finish_and_clear();
-    let mut w = csv::Writer::from_path(out)
-        .map_err(|e| Failure::input(format!("cannot write {}: {e}", out.display())))?;
+    // Built in memory, written once: `-` and files alike.
+    let mut w = csv::Writer::from_writer(Vec::new());
     let mut head = header.clone();
     for c in [
         "tip_x_mm",
@@ -261,7 +282,7 @@ fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
             }
             Err(e) => {
                 failed += 1;
-                eprintln!("warning: row {row}: {e}");
+                crate::warn(format!("row {row}: {e}"));
                 rec.extend(std::iter::repeat_n("nan".to_string(), 6));
                 rec.push("false".into());
                 rec.push(e.clone());
@@ -269,18 +290,33 @@ fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
         }
         w.write_record(&rec).map_err(write_err)?;
     }
-    w.flush()
+    let bytes = w
+        .into_inner()
         .map_err(|e| Failure::input(format!("cannot write {}: {e}", out.display())))?;
-    eprintln!(
-        "solved {} of {} configurations{}; wrote {}",
-        rows.len() - failed,
-        rows.len(),
-        if failed > 0 {
-            format!(" ({failed} reported above)")
-        } else {
-            String::new()
-        },
-        out.display()
-    );
+    crate::write_output(out, &bytes)?;
+    if !crate::quiet() {
+        eprintln!(
+            "solved {} of {} configurations{}; wrote {}",
+            rows.len() - failed,
+            rows.len(),
+            if failed > 0 {
+                format!(" ({failed} reported above)")
+            } else {
+                String::new()
+            },
+            if crate::failure::is_stdout(out) {
+                "standard output".to_string()
+            } else {
+                out.display().to_string()
+            }
+        );
+    }
+    if failed == rows.len() {
+        return Err(Failure::failed(format!(
+            "no configuration of {} could be solved (see the error column of {})",
+            configs.display(),
+            out.display()
+        )));
+    }
     Ok(())
 }

@@ -52,8 +52,8 @@ macro_rules! out {
 
 mod align;
 mod calibrate;
-mod failure;
 mod emulate;
+mod failure;
 mod figure;
 mod fk;
 mod hardware;

@@ -12,7 +12,8 @@ pub struct Args {
     /// Sensor kind: inductive, hall or em.
     #[arg(long)]
     sensor: SensorKind,
-    /// Output folder for signal.csv, joint.csv and truth.json.
+    /// Output folder for signal.csv, joint.csv and truth.json (three files:
+    /// not `-`).
     #[arg(long)]
     out: PathBuf,
     /// Seed of the random true home, noise and timing.
@@ -42,9 +43,18 @@ pub struct Args {
     /// Sensor sample period (s).
     #[arg(long)]
     sensor_period_s: Option<f64>,
+    /// Clip the recorded readout to "low,high" (sensor unit, every column),
+    /// as an amplifier rail or a narrower ADC range would: a saturated sensor.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    clip: Option<Vec<f64>>,
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
+    if crate::failure::is_stdout(&a.out) {
+        return Err(Failure::input(
+            "--out names a folder for signal.csv, joint.csv and truth.json; standard output cannot hold three files",
+        ));
+    }
     let mut cfg = RecordingConfig::for_sensor(a.sensor, a.seed);
     cfg.true_home_deg = a.home_deg;
     if let Some(v) = a.backlash_deg {
@@ -62,6 +72,16 @@ pub fn run(a: Args) -> Result<(), Failure> {
     cfg.half_range_deg = a.half_range_deg;
     cfg.noise = a.noise;
     cfg.sensor_period_s = a.sensor_period_s;
+    cfg.clip = match a.clip.as_deref() {
+        None => None,
+        Some(&[lo, hi]) => Some([lo, hi]),
+        Some(other) => {
+            return Err(Failure::input(format!(
+                "--clip takes two values, low,high (got {})",
+                other.len()
+            )))
+        }
+    };
     let mut tip = CircleTip {
         radius_m: cfg.radius_mm * 1e-3,
         center_m: [0.0; 3],

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use ctcr_calib::stats::{summarize, Alternative, PValues, SeriesStats};
+use ctcr_calib::stats::{summarize, Alternative, PValues, SeriesStats, Summary};
 use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::BenchConfig;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -41,11 +41,11 @@ pub struct StatsArgs {
     /// F-test alternative.
     #[arg(long, value_enum, default_value_t = Tail::TwoSided)]
     alternative: Tail,
-    /// Write the statistics as JSON.
+    /// Write the statistics as JSON (`-`: standard output).
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Write the σ figure (like the paper's Fig. 8) to this SVG; the p-value
-    /// figure (Fig. 9) goes beside it with `-pvalues` in its name.
+    /// Write the σ figure (like the paper's Fig. 8) to this .svg or .png; the
+    /// p-value figure (Fig. 9) goes beside it with `-pvalues` in its name.
     #[arg(long)]
     plot: Option<PathBuf>,
 }
@@ -53,7 +53,17 @@ pub struct StatsArgs {
 fn read_rows(path: &Path) -> Result<Vec<(String, usize, f64)>, Failure> {
     let bytes = std::fs::read(path)
         .map_err(|e| Failure::input(format!("cannot read {}: {e}", path.display())))?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| {
+        Failure::input(format!(
+            "{} is not UTF-8 text (invalid byte at {}); export the series as CSV",
+            path.display(),
+            e.valid_up_to()
+        ))
+    })?;
+    // The same separators as `ctcr calibrate`: comma or tab, not semicolon.
+    let delimiter = ctcr_calib::io::delimiter(path, text)?;
     let mut r = csv::ReaderBuilder::new()
+        .delimiter(delimiter)
         .comment(Some(b'#'))
         .trim(csv::Trim::All)
         .flexible(true)
@@ -113,42 +123,64 @@ fn analyse(
     rows: &[(String, usize, f64)],
     level: f64,
     alt: Alternative,
-) -> Result<(Vec<SeriesStats>, Vec<PValues>), Failure> {
+) -> Result<Summary, Failure> {
     summarize(rows, level, alt).map_err(Failure::input)
 }
 
-fn print_stats(stats: &[SeriesStats], ps: &[PValues], level: f64) {
-    crate::outln!(
+/// The statistics table, p-values and notes; on stderr when stdout carries
+/// JSON (`--json -`).
+fn print_summary(summary: &Summary, level: f64, to_stderr: bool) {
+    if crate::quiet() {
+        return;
+    }
+    let text = String::from_utf8_lossy(&stats_text(summary, level)).into_owned();
+    if to_stderr {
+        eprint!("{text}");
+    } else {
+        crate::out!("{text}");
+    }
+}
+
+/// [`print_summary`]'s text.
+fn stats_text(summary: &Summary, level: f64) -> Vec<u8> {
+    use std::io::Write as _;
+    let mut out = Vec::new();
+    // Writing to memory cannot fail.
+    let _ = writeln!(
+        out,
         "series        tube    N   mean (deg)     sigma (deg)   {:.0} % CI of sigma (deg)",
         level * 100.0
     );
-    for s in stats {
-        crate::outln!(
+    for s in &summary.series {
+        let _ = writeln!(
+            out,
             "{:<12}  {:>4}  {:>3}  {:>+11.5}  {:>13.6}   [{:.6}, {:.6}]",
-            s.series,
-            s.tube,
-            s.n,
-            s.mean_deg,
-            s.sigma_deg,
-            s.ci_low_deg,
-            s.ci_high_deg
+            s.series, s.tube, s.n, s.mean_deg, s.sigma_deg, s.ci_low_deg, s.ci_high_deg
         );
     }
-    for m in ps {
-        crate::outln!("F-test p-values, tube {}:", m.tube);
-        crate::out!("{:<12}", "");
+    for m in summary.p_values.iter().filter(|m| !m.series.is_empty()) {
+        let _ = writeln!(out, "F-test p-values, tube {}:", m.tube);
+        let _ = write!(out, "{:<12}", "");
         for s in &m.series {
-            crate::out!("  {s:>11}");
+            let _ = write!(out, "  {s:>11}");
         }
-        crate::outln!();
+        let _ = writeln!(out);
         for (a, row) in m.p.iter().enumerate() {
-            crate::out!("{:<12}", m.series[a]);
+            let _ = write!(out, "{:<12}", m.series[a]);
             for p in row {
-                crate::out!("  {p:>11.3e}");
+                let _ = write!(out, "  {p:>11.3e}");
             }
-            crate::outln!();
+            let _ = writeln!(out);
         }
     }
+    for n in &summary.notes {
+        let _ = writeln!(
+            out,
+            "note: series '{}', tube {} (N = {}, mean {:+.5} deg): {}",
+            n.series, n.tube, n.n, n.mean_deg, n.reason
+        );
+    }
+    out
 }
 
 fn figures(
@@ -157,8 +189,10 @@ fn figures(
     sigma_path: &Path,
     p_path: &Path,
 ) -> Result<(), Failure> {
-    ctcr_report::reproducibility_figure(stats, sigma_path).map_err(Failure::failed)?;
-    ctcr_report::pvalue_figure(ps, p_path).map_err(Failure::failed)
+    crate::figure::write(sigma_path, "--plot", |p| {
+        ctcr_report::reproducibility_figure(stats, p)
+    })?;
+    crate::figure::write(p_path, "--plot", |p| ctcr_report::pvalue_figure(ps, p))
 }
 
 pub fn stats(a: StatsArgs) -> Result<(), Failure> {
@@ -167,26 +201,39 @@ pub fn stats(a: StatsArgs) -> Result<(), Failure> {
             "--confidence must lie strictly between 0 and 1",
         ));
     }
+    let pvalue_path = match &a.plot {
+        Some(p) => {
+            crate::figure::format_of(p, "--plot")?;
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_else(|| "stats".into());
+            let ext = p
+                .extension()
+                .map(|e| e.to_string_lossy().to_string())
+                .unwrap_or_else(|| "svg".into());
+            Some(p.with_file_name(format!("{stem}-pvalues.{ext}")))
+        }
+        None => None,
+    };
     let rows = read_rows(&a.file)?;
-    let (stats, ps) = analyse(&rows, a.confidence, a.alternative.into())?;
-    print_stats(&stats, &ps, a.confidence);
+    let summary = analyse(&rows, a.confidence, a.alternative.into())?;
+    let json_to_stdout = a.json.as_deref().is_some_and(crate::failure::is_stdout);
+    print_summary(&summary, a.confidence, json_to_stdout);
     if let Some(p) = &a.json {
         crate::calibrate::write_json(
             p,
-            &json!({"confidence": a.confidence, "series": stats, "p_values": ps}),
+            &json!({"confidence": a.confidence, "series": summary.series, "p_values": summary.p_values, "notes": summary.notes}),
         )?;
     }
-    if let Some(p) = &a.plot {
-        let stem = p
-            .file_stem()
-            .map(|s| s.to_string_lossy().to_string())
-            .unwrap_or_else(|| "stats".into());
-        figures(
-            &stats,
-            &ps,
-            p,
-            &p.with_file_name(format!("{stem}-pvalues.svg")),
-        )?;
+    if summary.series.is_empty() {
+        return Err(Failure::failed(format!(
+            "no series in {} has two or more calibrations of a tube: σ needs N ≥ 2",
+            a.file.display()
+        )));
+    }
+    if let (Some(p), Some(pv)) = (&a.plot, &pvalue_path) {
+        figures(&summary.series, &summary.p_values, p, pv)?;
     }
     Ok(())
 }
@@ -220,6 +267,22 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
     if a.runs < 2 {
         return Err(Failure::input(
             "--runs must be at least 2 (σ needs two calibrations)",
+        ));
+    }
+    if let Some(dup) = a
+        .sensors
+        .iter()
+        .enumerate()
+        .find(|(i, s)| a.sensors[..*i].contains(s))
+        .map(|(_, s)| s)
+    {
+        return Err(Failure::input(format!(
+            "--sensors names {dup} twice: each series needs its own sensor (e.g. --sensors inductive,hall,em)"
+        )));
+    }
+    if crate::failure::is_stdout(&a.out) {
+        return Err(Failure::input(
+            "--out names a folder (repro.json, repro.csv, figures, sessions/); it cannot be standard output",
         ));
     }
     if !(a.manual_sigma_deg >= 0.0 && a.manual_sigma_deg.is_finite()) {
@@ -306,8 +369,9 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
     }
     table.sort_by(|x, y| (x.1, &x.0, x.2).cmp(&(y.1, &y.0, y.2)));
     let rows: Vec<(String, usize, f64)> = table.iter().map(|r| (r.0.clone(), r.1, r.3)).collect();
-    let (stats, ps) = analyse(&rows, 0.95, Alternative::TwoSided)?;
-    print_stats(&stats, &ps, 0.95);
+    let summary = analyse(&rows, 0.95, Alternative::TwoSided)?;
+    print_summary(&summary, 0.95, false);
+    let (stats, ps) = (&summary.series, &summary.p_values);
     let series_json: Vec<serde_json::Value> = stats
         .iter()
         .map(|s| {
@@ -347,8 +411,8 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
     std::fs::write(&csv_path, csv)
         .map_err(|e| Failure::input(format!("cannot write {}: {e}", csv_path.display())))?;
     figures(
-        &stats,
-        &ps,
+        stats,
+        ps,
         &a.out.join("fig8-sigma.svg"),
         &a.out.join("fig9-pvalues.svg"),
     )?;

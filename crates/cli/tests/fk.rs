@@ -173,3 +173,98 @@ fn bad_fk_input_exits_2_with_one_error_line() {
         );
     }
 }
+
+#[test]
+fn a_batch_in_which_no_row_solves_exits_1_and_one_without_rows_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let header = "alpha1_deg,alpha2_deg,alpha3_deg,beta1_mm,beta2_mm,beta3_mm\n";
+    let run = |name: &str, body: &str, out: &str| {
+        let input = dir.path().join(name);
+        std::fs::write(&input, format!("{header}{body}")).unwrap();
+        ctcr(&["fk", "--configs", input.to_str().unwrap(), "--out", out])
+    };
+    let out_csv = dir.path().join("out.csv");
+    // Every row read, none solvable (β order violated, a NaN): exit 1, and
+    // the output still says why for each row.
+    let out = run(
+        "none.csv",
+        "0,0,0,-300,-100,-200\n1,2,NaN,-300,-200,-100\n",
+        out_csv.to_str().unwrap(),
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.lines().filter(|l| l.starts_with("error:")).count(),
+        1,
+        "{err}"
+    );
+    assert!(err.contains("no configuration"), "{err}");
+    let text = std::fs::read_to_string(&out_csv).unwrap();
+    assert_eq!(
+        text.lines().filter(|l| l.contains(",false,")).count(),
+        2,
+        "{text}"
+    );
+    // A header alone is unusable input.
+    let out = run("empty.csv", "", out_csv.to_str().unwrap());
+    assert_eq!(out.status.code(), Some(2));
+    // One solvable row among them: success, written to standard output.
+    let out = run(
+        "one.csv",
+        "0,0,0,-300,-100,-200\n30,-40,10,-300,-200,-100\n",
+        "-",
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.starts_with("alpha1_deg,") && stdout.lines().count() == 3,
+        "{stdout}"
+    );
+}
+
+#[test]
+fn robot_file_syntax_errors_give_the_line_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "name = \"x\"\n[[tube]]\nod_mm = 1.0\nid_mm = \"thin\"\n",
+    )
+    .unwrap();
+    let out = ctcr(&[
+        "fk",
+        "--robot",
+        bad.to_str().unwrap(),
+        "--alpha-deg",
+        "0",
+        "--beta-mm",
+        "-1",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("line 4, column 9"), "{err}");
+}
+
+#[test]
+fn quiet_prints_nothing_but_json_asked_for_still_comes() {
+    let args = [
+        "fk",
+        "--alpha-deg",
+        "10,20,30",
+        "--beta-mm",
+        "-250,-150,-50",
+        "--quiet",
+    ];
+    let out = ctcr(&args);
+    assert!(out.status.success());
+    assert!(out.stdout.is_empty() && out.stderr.is_empty());
+    let mut with_json = args.to_vec();
+    with_json.push("--json");
+    let out = ctcr(&with_json);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["converged"], true);
+}

@@ -60,9 +60,9 @@ fn bad_series_files_exit_2_with_one_error_line() {
             "no column 'tube'",
         ),
         (
-            "one.csv",
-            "series,tube,alpha_c_deg\na,1,0.5\nb,1,0.1\nb,1,0.2\n",
-            "at least 2 values",
+            "semicolon.csv",
+            "series;tube;alpha_c_deg\na;1;0,5\na;1;0,7\n",
+            "semicolon",
         ),
         (
             "nan.csv",
@@ -127,4 +127,109 @@ fn repro_writes_the_experiment_and_automated_beats_manual() {
     ] {
         assert!(out_dir.join(f).exists(), "{f}");
     }
+}
+
+fn stats_of(dir: &std::path::Path, name: &str, text: &str, extra: &[&str]) -> Output {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    let mut args = vec!["stats", p.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    ctcr(&args)
+}
+
+#[test]
+fn a_series_with_one_calibration_or_no_spread_is_reported_and_the_rest_summarised() {
+    // b has N = 1 (no σ), c has no spread (σ = 0, no F-test); a and d are
+    // summarised and F-tested against each other.
+    let tmp = tempfile::tempdir().unwrap();
+    let json = tmp.path().join("out.json");
+    let out = stats_of(
+        tmp.path(),
+        "mixed.csv",
+        "series,tube,alpha_c_deg\na,1,0\na,1,1\na,1,2\nb,1,0.5\nc,1,0.3\nc,1,0.3\nd,1,1\nd,1,3\n",
+        &["--json", json.to_str().unwrap()],
+    );
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("note: series 'b', tube 1 (N = 1"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("note: series 'c'"), "{stdout}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let names: Vec<&str> = v["series"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["series"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["a", "c", "d"]);
+    assert_eq!(v["notes"].as_array().unwrap().len(), 2);
+    assert_eq!(v["p_values"][0]["series"], serde_json::json!(["a", "d"]));
+}
+
+#[test]
+fn series_that_all_hold_one_calibration_exit_1_after_reporting_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = stats_of(
+        tmp.path(),
+        "ones.csv",
+        "series,tube,alpha_c_deg\na,1,0.5\nb,1,0.1\n",
+        &[],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.lines().filter(|l| l.starts_with("error:")).count(),
+        1,
+        "{err}"
+    );
+    assert!(err.contains("N ≥ 2"), "{err}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("note: series 'a'"));
+}
+
+#[test]
+fn tab_separated_series_are_read_and_json_goes_to_standard_output() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = stats_of(
+        tmp.path(),
+        "tabs.tsv",
+        "series\ttube\talpha_c_deg\na\t1\t1\na\t1\t2\na\t1\t3\n",
+        &["--json", "-"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Standard output is the JSON alone; the table went to stderr.
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((v["series"][0]["sigma_deg"].as_f64().unwrap() - 1.0).abs() < 1e-12);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("sigma (deg)"));
+}
+
+#[test]
+fn repro_refuses_the_same_sensor_twice_with_one_line_and_exit_2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("repro");
+    let out = ctcr(&[
+        "repro",
+        "--runs",
+        "2",
+        "--sensors",
+        "hall,hall",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(lines[0].contains("hall twice"), "{}", lines[0]);
+    // Refused before anything was written.
+    assert!(!dir.exists());
 }

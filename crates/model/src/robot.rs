@@ -86,8 +86,18 @@ impl Robot {
 
     /// Parses and validates `robot.toml` text.
     pub fn from_toml_str(text: &str) -> Result<Self, ModelError> {
-        let file: RobotFile =
-            toml::from_str(text).map_err(|e| ModelError::RobotFile(e.message().to_string()))?;
+        let file: RobotFile = toml::from_str(text).map_err(|e| {
+            // The position lets the user find the mistake in the file.
+            let at = e
+                .span()
+                .and_then(|span| text.get(..span.start))
+                .map(|before| {
+                    let line = before.matches('\n').count() + 1;
+                    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+                    format!("line {line}, column {column}: ")
+                });
+            ModelError::RobotFile(format!("{}{}", at.unwrap_or_default(), e.message()))
+        })?;
         let tubes = file
             .tube
             .iter()

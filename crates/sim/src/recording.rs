@@ -92,6 +92,12 @@ pub struct RecordingConfig {
     pub hall_dipole: bool,
     /// Clock origin (s): Unix epoch seconds, as real loggers write.
     pub clock_origin_s: f64,
+    /// Output range `[low, high]` of the recorded readout, in the sensor's
+    /// unit and applied to every column after noise and quantisation: an
+    /// amplifier rail or an ADC full scale narrower than the sensor's own
+    /// range, which clips the signal (the saturation of S-9). `None`: only
+    /// the device's own range (MCP3008 0..3.3 V, TLE493D ±160 mT per axis).
+    pub clip: Option<[f64; 2]>,
 }
 
 impl Default for RecordingConfig {
@@ -117,6 +123,7 @@ impl Default for RecordingConfig {
             hall_background_mt: [0.0; 3],
             hall_dipole: false,
             clock_origin_s: 1.7e9,
+            clip: None,
         }
     }
 }
@@ -223,6 +230,11 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
     if cfg.speed_deg_s < 0.1 {
         return bad("the rotation speed must be at least 0.1 deg/s");
     }
+    if let Some([lo, hi]) = cfg.clip {
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return bad("the clip range must be two finite values, low < high");
+        }
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let home = cfg
         .true_home_deg
@@ -305,7 +317,10 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
         k += 1;
         let phi = (tube_at(t_take) - home).to_radians();
         let p = tip.tip_m(phi)?;
-        let row = readout.read(p, &mut rng);
+        let mut row = readout.read(p, &mut rng);
+        if let Some([lo, hi]) = cfg.clip {
+            row.iter_mut().for_each(|x| *x = x.clamp(lo, hi));
+        }
         signal.push((origin + stamp, row));
     }
     Ok(Recording {

@@ -1,0 +1,295 @@
+//! `ctcr calibrate` on the files a lab has: other column names and time
+//! units, tabs, no header row, JSON to standard output, failures that still
+//! write their JSON, PNG figures and `--quiet`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ctcr(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ctcr"))
+        .args(args)
+        .output()
+        .expect("run ctcr")
+}
+
+/// A simulated inductive recording in `dir` (signal.csv, joint.csv).
+fn simulate(dir: &Path, sensor: &str) {
+    let out = ctcr(&[
+        "simulate-recording",
+        "--sensor",
+        sensor,
+        "--out",
+        dir.to_str().unwrap(),
+        "--seed",
+        "8",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn calibrate(sensor: &str, signal: &Path, joint: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "calibrate",
+        "--sensor",
+        sensor,
+        "--signal",
+        signal.to_str().unwrap(),
+        "--joint",
+        joint.to_str().unwrap(),
+        "--json",
+        "-",
+    ];
+    args.extend_from_slice(extra);
+    ctcr(&args)
+}
+
+/// The JSON a successful `--json -` printed.
+fn result(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("standard output is the JSON alone")
+}
+
+/// Rewrites a CSV file line by line.
+fn rewrite(src: &Path, dst: PathBuf, f: impl Fn(usize, &str) -> Option<String>) -> PathBuf {
+    let text = std::fs::read_to_string(src).unwrap();
+    let lines: Vec<String> = text
+        .lines()
+        .enumerate()
+        .filter_map(|(i, l)| f(i, l))
+        .collect();
+    std::fs::write(&dst, lines.join("\n") + "\n").unwrap();
+    dst
+}
+
+fn one_error_line(out: &Output, code: i32, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{err}");
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(
+        lines[0].contains(needle),
+        "expected '{needle}' in {}",
+        lines[0]
+    );
+}
+
+#[test]
+fn other_names_units_separators_and_no_header_give_the_same_home() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    simulate(d, "inductive");
+    let (signal, joint) = (d.join("signal.csv"), d.join("joint.csv"));
+    let reference = result(&calibrate("inductive", &signal, &joint, &[]));
+    let home = reference["alpha_c_deg"].as_f64().unwrap();
+    let same = |v: serde_json::Value, tol: f64, what: &str| {
+        let h = v["alpha_c_deg"].as_f64().unwrap();
+        assert!((h - home).abs() <= tol, "{what}: {h} vs {home}");
+    };
+    // Renamed columns, mapped with --time-column, --alpha-column, --value-columns.
+    let rename = |from: &Path, name: &str, header: &str| {
+        rewrite(from, d.join(name), |i, l| {
+            Some(if i == 0 {
+                header.to_string()
+            } else {
+                l.to_string()
+            })
+        })
+    };
+    let s2 = rename(&signal, "s2.csv", "t,volts");
+    let j2 = rename(&joint, "j2.csv", "t,angle");
+    let flags = [
+        "--time-column",
+        "t",
+        "--alpha-column",
+        "angle",
+        "--value-columns",
+        "volts",
+    ];
+    same(
+        result(&calibrate("inductive", &s2, &j2, &flags)),
+        0.0,
+        "renamed",
+    );
+    // Without the mapping the missing column is named, with the flag to use.
+    let out = calibrate("inductive", &s2, &j2, &[]);
+    one_error_line(&out, 2, "--time-column");
+    // Milliseconds.
+    let to_ms = |from: &Path, name: &str| {
+        rewrite(from, d.join(name), |i, l| {
+            Some(if i == 0 {
+                l.replace("time_s", "time_ms")
+            } else {
+                let (t, rest) = l.split_once(',').unwrap();
+                format!("{},{rest}", t.parse::<f64>().unwrap() * 1e3)
+            })
+        })
+    };
+    let (s3, j3) = (to_ms(&signal, "s3.csv"), to_ms(&joint, "j3.csv"));
+    let ms = ["--time-column", "time_ms", "--time-unit", "ms"];
+    same(
+        result(&calibrate("inductive", &s3, &j3, &ms)),
+        1e-6,
+        "milliseconds",
+    );
+    // Read as seconds, the passes crawl: the warning names --time-unit.
+    let out = calibrate("inductive", &s3, &j3, &["--time-column", "time_ms"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--time-unit"));
+    // Tab-separated.
+    let tabs =
+        |from: &Path, name: &str| rewrite(from, d.join(name), |_, l| Some(l.replace(',', "\t")));
+    let (s4, j4) = (tabs(&signal, "s4.tsv"), tabs(&joint, "j4.tsv"));
+    same(result(&calibrate("inductive", &s4, &j4, &[])), 0.0, "tabs");
+    // No header row: names with --columns and --joint-columns.
+    let bare = |from: &Path, name: &str| {
+        rewrite(from, d.join(name), |i, l| (i > 0).then(|| l.to_string()))
+    };
+    let (s5, j5) = (bare(&signal, "s5.csv"), bare(&joint, "j5.csv"));
+    let names = [
+        "--columns",
+        "time_s,value",
+        "--joint-columns",
+        "time_s,alpha_deg",
+    ];
+    same(
+        result(&calibrate("inductive", &s5, &j5, &names)),
+        0.0,
+        "no header",
+    );
+    one_error_line(
+        &calibrate("inductive", &s5, &joint, &[]),
+        2,
+        "no header row",
+    );
+}
+
+#[test]
+fn a_failed_calibration_still_writes_its_json_with_the_error_and_diagnostics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    simulate(d, "inductive");
+    // A constant signal: read fine, no calibration possible.
+    let flat = rewrite(&d.join("signal.csv"), d.join("flat.csv"), |i, l| {
+        Some(if i == 0 {
+            l.to_string()
+        } else {
+            format!("{},1.5", l.split(',').next().unwrap())
+        })
+    });
+    let json = d.join("fail.json");
+    let out = ctcr(&[
+        "calibrate",
+        "--sensor",
+        "inductive",
+        "--signal",
+        flat.to_str().unwrap(),
+        "--joint",
+        d.join("joint.csv").to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    one_error_line(&out, 1, "constant");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(v["error"].as_str().unwrap().contains("constant"));
+    assert_eq!(v["exit_status"], 1);
+    // What was found before the stop: the synchronised samples and motion.
+    assert!(v["diagnostics"]["synced_samples"].as_u64().unwrap() > 1000);
+    assert!(v["diagnostics"]["motion"]["pass1_start_s"].is_f64());
+    // Unusable input writes the error too (no diagnostics: nothing ran).
+    let out = calibrate("inductive", &d.join("nope.csv"), &d.join("joint.csv"), &[]);
+    assert_eq!(out.status.code(), Some(2));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["error"].as_str().unwrap().contains("cannot read"));
+    assert!(v["diagnostics"].is_null());
+}
+
+#[test]
+fn plots_are_svg_or_png_with_text_and_other_extensions_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    simulate(d, "hall");
+    let (signal, joint) = (d.join("signal.csv"), d.join("joint.csv"));
+    let png = d.join("fit.png");
+    result(&calibrate(
+        "hall",
+        &signal,
+        &joint,
+        &["--plot", png.to_str().unwrap()],
+    ));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // 1500×500 as drawn (IHDR width and height).
+    let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+    assert_eq!((w, h), (1500, 500));
+    for bad in ["fit.pdf", "fit"] {
+        let p = d.join(bad);
+        one_error_line(
+            &calibrate("hall", &signal, &joint, &["--plot", p.to_str().unwrap()]),
+            2,
+            ".svg or .png",
+        );
+        assert!(!p.exists());
+    }
+}
+
+#[test]
+fn quiet_leaves_only_errors_and_the_outputs_asked_for() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    simulate(d, "hall");
+    // A truncated last line: a repair whose warning --quiet suppresses.
+    let mut text = std::fs::read_to_string(d.join("signal.csv")).unwrap();
+    text.push_str("1700000099.1,0.1");
+    let cut = d.join("cut.csv");
+    std::fs::write(&cut, text).unwrap();
+    let joint = d.join("joint.csv");
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "calibrate",
+            "--sensor",
+            "hall",
+            "--signal",
+            cut.to_str().unwrap(),
+            "--joint",
+            joint.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        ctcr(&a)
+    };
+    let loud = args(&[]);
+    assert!(String::from_utf8_lossy(&loud.stderr).contains("warning: "));
+    assert!(!loud.stdout.is_empty());
+    let quiet = args(&["--quiet"]);
+    assert!(quiet.status.success());
+    assert!(quiet.stdout.is_empty() && quiet.stderr.is_empty());
+    let json = args(&["--quiet", "--json", "-"]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert!(v["warnings"][0].as_str().unwrap().contains("truncated"));
+    assert!(json.stderr.is_empty());
+    // Errors still show.
+    let bad = ctcr(&[
+        "calibrate",
+        "--quiet",
+        "--sensor",
+        "hall",
+        "--signal",
+        "nope.csv",
+        "--joint",
+        "nope.csv",
+    ]);
+    one_error_line(&bad, 2, "cannot read");
+}
+
+#[test]
+fn a_recording_folder_cannot_be_standard_output() {
+    let out = ctcr(&["simulate-recording", "--sensor", "em", "--out", "-"]);
+    one_error_line(&out, 2, "three files");
+}

@@ -1,0 +1,206 @@
+//! S-9's saturation and the plausibility warnings through `ctcr calibrate`.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn ctcr(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ctcr"))
+        .args(args)
+        .output()
+        .expect("run ctcr")
+}
+
+fn simulate(dir: &Path, sensor: &str, extra: &[&str]) -> f64 {
+    let mut args = vec![
+        "simulate-recording",
+        "--sensor",
+        sensor,
+        "--out",
+        dir.to_str().unwrap(),
+        "--seed",
+        "4",
+    ];
+    args.extend_from_slice(extra);
+    let out = ctcr(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    truth["alpha_true_deg"].as_f64().unwrap()
+}
+
+fn calibrate(dir: &Path, sensor: &str) -> (Output, serde_json::Value) {
+    let json = dir.join("result.json");
+    let out = ctcr(&[
+        "calibrate",
+        "--sensor",
+        sensor,
+        "--signal",
+        dir.join("signal.csv").to_str().unwrap(),
+        "--joint",
+        dir.join("joint.csv").to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let v = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (out, v)
+}
+
+fn error_line(out: &Output) -> String {
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    lines[0].to_string()
+}
+
+#[test]
+fn a_clipped_extremum_exits_1_with_advice_and_the_json_says_where() {
+    let tmp = tempfile::tempdir().unwrap();
+    // The inductive minimum (≈ 0.55 V) clipped at 0.7 V by the readout.
+    simulate(tmp.path(), "inductive", &["--clip", "0.7,3.3"]);
+    let (out, v) = calibrate(tmp.path(), "inductive");
+    assert_eq!(out.status.code(), Some(1));
+    let line = error_line(&out);
+    assert!(
+        line.contains("saturates at the extremum") && line.contains("0.7000 V"),
+        "{line}"
+    );
+    assert!(line.contains("move the sensor farther"), "{line}");
+    assert_eq!(v["exit_status"], 1);
+    assert_eq!(v["diagnostics"]["saturation"][0]["place"], "extremum");
+    assert_eq!(v["diagnostics"]["saturation"][0]["pass"], 1);
+}
+
+#[test]
+fn a_hall_sensor_too_close_is_told_how_many_mm_to_move() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 1.5 mm: ≈ 199 mT at the home, beyond the TLE493D's ±160 mT.
+    simulate(tmp.path(), "hall", &["--gap-mm", "1.5"]);
+    let (out, _) = calibrate(tmp.path(), "hall");
+    assert_eq!(out.status.code(), Some(1));
+    let line = error_line(&out);
+    assert!(line.contains("mm farther from the target"), "{line}");
+}
+
+#[test]
+fn clipped_flanks_are_removed_with_a_counted_warning_and_the_home_is_kept() {
+    let tmp = tempfile::tempdir().unwrap();
+    let truth = simulate(tmp.path(), "inductive", &["--clip", "0,2.0"]);
+    let (out, v) = calibrate(tmp.path(), "inductive");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches("warning: pass").count(), 2, "{stderr}");
+    let warnings = v["warnings"].as_array().unwrap();
+    for (k, s) in v["saturation"].as_array().unwrap().iter().enumerate() {
+        assert_eq!(s["place"], "flank");
+        let n = s["samples"].as_u64().unwrap();
+        assert!(n > 10);
+        assert!(warnings[k]
+            .as_str()
+            .unwrap()
+            .contains(&format!("removed {n} samples")));
+    }
+    assert!((v["alpha_c_deg"].as_f64().unwrap() - truth).abs() < 0.01);
+}
+
+#[test]
+fn an_implausible_lag_is_warned_about() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 0.2 s of sensor latency: 3.3° per direction.
+    simulate(tmp.path(), "inductive", &["--latency-s", "0.2"]);
+    let (out, v) = calibrate(tmp.path(), "inductive");
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("clock"));
+    assert!(v["warnings"][0]
+        .as_str()
+        .unwrap()
+        .contains("lag per direction"));
+}
+
+#[test]
+fn a_sweep_in_radians_is_warned_about() {
+    let tmp = tempfile::tempdir().unwrap();
+    simulate(tmp.path(), "hall", &["--half-range-deg", "25"]);
+    let joint = tmp.path().join("joint.csv");
+    let text = std::fs::read_to_string(&joint).unwrap();
+    let radians: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                return l.to_string();
+            }
+            let (t, a) = l.split_once(',').unwrap();
+            format!("{t},{}", a.parse::<f64>().unwrap().to_radians())
+        })
+        .collect();
+    std::fs::write(&joint, radians.join("\n") + "\n").unwrap();
+    let (out, v) = calibrate(tmp.path(), "hall");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("radians"));
+    assert!(v["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("radians")));
+}
+
+#[test]
+fn residuals_far_above_the_rest_noise_are_warned_about() {
+    let tmp = tempfile::tempdir().unwrap();
+    simulate(tmp.path(), "inductive", &[]);
+    let (_, clean) = calibrate(tmp.path(), "inductive");
+    assert!(clean["warnings"].as_array().unwrap().is_empty());
+    // A vibration of ±20 mV (10 noise σ) inside the fitted pass windows only.
+    let windows: Vec<[f64; 2]> = clean["passes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            [
+                p["window_s"][0].as_f64().unwrap(),
+                p["window_s"][1].as_f64().unwrap(),
+            ]
+        })
+        .collect();
+    let signal = tmp.path().join("signal.csv");
+    let text = std::fs::read_to_string(&signal).unwrap();
+    let shaken: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                return l.to_string();
+            }
+            let (t, v) = l.split_once(',').unwrap();
+            let tv: f64 = t.parse().unwrap();
+            let inside = windows.iter().any(|w| tv >= w[0] && tv <= w[1]);
+            let d = if inside {
+                if i % 2 == 0 {
+                    0.02
+                } else {
+                    -0.02
+                }
+            } else {
+                0.0
+            };
+            format!("{t},{}", v.parse::<f64>().unwrap() + d)
+        })
+        .collect();
+    std::fs::write(&signal, shaken.join("\n") + "\n").unwrap();
+    let (out, v) = calibrate(tmp.path(), "inductive");
+    assert!(out.status.success());
+    let misfits = v["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|w| w.as_str().unwrap().contains("noise in the rests"))
+        .count();
+    assert_eq!(misfits, 2, "{}", v["warnings"]);
+}
