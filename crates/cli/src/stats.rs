@@ -300,7 +300,11 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
         .enumerate()
         .flat_map(|(si, &s)| (0..a.runs).map(move |r| (si, s, r)))
         .collect();
-    let bar = ProgressBar::new(jobs.len() as u64);
+    let bar = if crate::quiet() {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(jobs.len() as u64)
+    };
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} calibrations ({elapsed}, {eta} left)")
             .expect("template"),

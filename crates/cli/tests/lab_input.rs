@@ -293,3 +293,32 @@ fn a_recording_folder_cannot_be_standard_output() {
     let out = ctcr(&["simulate-recording", "--sensor", "em", "--out", "-"]);
     one_error_line(&out, 2, "three files");
 }
+
+#[test]
+fn a_hall_background_is_three_values_and_a_zero_one_changes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    simulate(d, "hall");
+    let (signal, joint) = (d.join("signal.csv"), d.join("joint.csv"));
+    let plain = result(&calibrate("hall", &signal, &joint, &[]));
+    let zero = result(&calibrate(
+        "hall",
+        &signal,
+        &joint,
+        &["--hall-background-mt", "0,0,0"],
+    ));
+    assert_eq!(plain["alpha_c_deg"], zero["alpha_c_deg"]);
+    // A background along z shifts the magnitude, so the fit differs.
+    let shifted = result(&calibrate(
+        "hall",
+        &signal,
+        &joint,
+        &["--hall-background-mt", "0,0,-0.5"],
+    ));
+    assert_ne!(plain["alpha_c_deg"], shifted["alpha_c_deg"]);
+    one_error_line(
+        &calibrate("hall", &signal, &joint, &["--hall-background-mt", "0,0"]),
+        2,
+        "three values",
+    );
+}

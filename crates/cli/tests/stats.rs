@@ -233,3 +233,27 @@ fn repro_refuses_the_same_sensor_twice_with_one_line_and_exit_2() {
     // Refused before anything was written.
     assert!(!dir.exists());
 }
+
+#[test]
+fn stats_figures_can_be_png_and_other_extensions_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = "series,tube,alpha_c_deg\na,1,1\na,1,2\na,1,4\nb,1,1\nb,1,1.5\nb,1,1.7\n";
+    let png = tmp.path().join("fig.png");
+    let out = stats_of(
+        tmp.path(),
+        "s.csv",
+        text,
+        &["--plot", png.to_str().unwrap()],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for p in [png, tmp.path().join("fig-pvalues.png")] {
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", p.display());
+    }
+    let out = stats_of(tmp.path(), "s.csv", text, &["--plot", "fig.jpg"]);
+    assert_eq!(out.status.code(), Some(2));
+}
