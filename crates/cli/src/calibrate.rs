@@ -279,18 +279,38 @@ fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize, to_stderr: 
 
 /// Reprocesses a session folder and prints/writes its `tubes` structure.
 fn reprocess(dir: &Path, json: Option<&Path>) -> Result<(), Failure> {
-    let result = ctcr_workflow::reprocess(dir).map_err(|e| match e {
-        ctcr_workflow::WorkflowError::Calibration { .. } => Failure::failed(e),
-        other => Failure::input(other),
-    })?;
-    crate::outln!(
+    let result = match ctcr_workflow::reprocess(dir) {
+        Ok(r) => r,
+        Err(e) => {
+            let f = match e {
+                ctcr_workflow::WorkflowError::Calibration { .. } => Failure::failed(e),
+                other => Failure::input(other),
+            };
+            // As for one recording: the JSON asked for says what went wrong.
+            if let Some(path) = json {
+                write_json(path, &json!({"error": f.message, "exit_status": f.code}))?;
+            }
+            return Err(f);
+        }
+    };
+    let to_stderr = json.is_some_and(is_stdout);
+    let say = |line: String| {
+        if to_stderr {
+            if !crate::quiet() {
+                eprintln!("{line}");
+            }
+        } else {
+            crate::outln!("{line}");
+        }
+    };
+    say(format!(
         "{} session {} ({} rounds)",
         result.sensor,
         dir.display(),
         result.rounds
-    );
+    ));
     for t in &result.tubes {
-        crate::outln!(
+        say(format!(
             "  tube {}: alpha_c = {:+.5} deg ± {:.5} deg from round {}{}",
             t.tube,
             t.alpha_c_deg,
@@ -299,10 +319,10 @@ fn reprocess(dir: &Path, json: Option<&Path>) -> Result<(), Failure> {
             t.error_deg
                 .map(|e| format!(" (error vs simulated truth {e:+.5} deg)"))
                 .unwrap_or_default()
-        );
+        ));
     }
     for n in &result.notes {
-        crate::outln!("note: {n}");
+        say(format!("note: {n}"));
     }
     if let Some(path) = json {
         write_json(path, &result)?;

@@ -322,3 +322,37 @@ fn a_hall_background_is_three_values_and_a_zero_one_changes_nothing() {
         "three values",
     );
 }
+
+#[test]
+fn session_reprocessing_writes_json_to_standard_output_and_its_failures_too() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("session");
+    let run = ctcr(&["run", "--out", dir.to_str().unwrap(), "--quiet"]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let out = ctcr(&[
+        "calibrate",
+        "--session",
+        dir.to_str().unwrap(),
+        "--json",
+        "-",
+    ]);
+    let v = result(&out);
+    assert_eq!(v["tubes"].as_array().unwrap().len(), 3);
+    // The summary went to stderr.
+    assert!(String::from_utf8_lossy(&out.stderr).contains("tube 1: alpha_c"));
+    let missing = tmp.path().join("nothing-here");
+    let out = ctcr(&[
+        "calibrate",
+        "--session",
+        missing.to_str().unwrap(),
+        "--json",
+        "-",
+    ]);
+    one_error_line(&out, 2, "session");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["exit_status"], 2);
+}
