@@ -253,9 +253,13 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
             "{sensor} tube {}: emulated {a:.5} ± {sa:.5} vs simulated {b:.5} ± {sb:.5}",
             k + 1
         );
+        // One round (the paper's procedure) keeps the tubes' coupling bias,
+        // up to a few tenths of a degree for Hall (see the workflow README);
+        // it is in the simulated bench's result too. Against the truth only
+        // "far better than visual alignment" holds for one round.
         let truth = em.truth[k];
         assert!(
-            (a - truth).abs() < 0.2,
+            (a - truth).abs() < 1.0,
             "{sensor} tube {}: {a:.4} vs true {truth:.4}",
             k + 1
         );

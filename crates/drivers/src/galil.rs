@@ -1467,6 +1467,7 @@ impl Actuators for Galil {
             unwrap: CounterUnwrap::new(1 << 16),
             sync: ClockSync::new(SYNC_WINDOW),
             last_count: None,
+            reconnects_at_start: lock(&self.link).reconnects,
         };
         let buf = Arc::clone(&self.stream_buf);
         let period = Duration::from_secs_f64(period_s.max(MIN_POLL_PERIOD_S));
@@ -1513,6 +1514,8 @@ struct Poller {
     unwrap: CounterUnwrap,
     sync: ClockSync,
     last_count: Option<u64>,
+    /// The link's reconnect count when the stream started.
+    reconnects_at_start: usize,
 }
 
 impl Poller {
@@ -1546,6 +1549,15 @@ impl Poller {
     }
 
     fn poll(&mut self) -> Result<Option<EncoderSample>, DeviceError> {
+        // A reconnect while streaming (by this thread or a command) left a
+        // gap of at least one timeout in the stream: the recording is cut,
+        // never silently bridged.
+        if lock(&self.link).reconnects != self.reconnects_at_start {
+            return Err(DeviceError::Disconnected {
+                device: self.device.clone(),
+                detail: "the connection dropped during the encoder stream and was restored, leaving a gap in the recording".into(),
+            });
+        }
         let first = std::mem::replace(&mut self.first, false);
         if self.use_qr {
             let reply = lock(&self.link).record("QR");

@@ -641,18 +641,31 @@ fn disconnected(name: &str, e: &std::io::Error) -> DeviceError {
     }
 }
 
-/// Reads and drops whatever is waiting on the port; true when that ended
-/// at a line boundary (or nothing was waiting), so the next byte starts a
-/// line.
+/// How long [`discard_pending`] keeps reading: lines the device sent while
+/// nobody read sit in the kernel's tty buffers (the line discipline's and
+/// the driver's flip buffers, up to tens of kB, seconds of data) and reach
+/// the line discipline in bursts; read for long enough that they are gone.
+const SETTLE: Duration = Duration::from_millis(60);
+
+/// Reads and drops whatever is waiting on the port, and keeps doing so for
+/// [`SETTLE`]; true when that ended at a line boundary (or nothing was
+/// waiting), so the next byte starts a line. Stale lines left in the
+/// buffers would otherwise arrive at once with old counters and put
+/// samples taken before the stream started into it.
 fn discard_pending(port: &mut TTYPort) -> std::io::Result<bool> {
     let mut at_boundary = true;
     let mut buf = [0u8; 4096];
+    let settle_until = Instant::now() + SETTLE;
     // Bounded: a device streaming faster than this loop drains is cut off
     // after 1 MiB, mid-line at worst (then the fragment is skipped).
     for _ in 0..256 {
         let waiting = port.bytes_to_read().map_err(std::io::Error::from)? as usize;
         if waiting == 0 {
-            break;
+            if Instant::now() >= settle_until {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+            continue;
         }
         let n = waiting.min(buf.len());
         match port.read(&mut buf[..n]) {
