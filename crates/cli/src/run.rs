@@ -297,6 +297,18 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
             for n in &r.notes {
                 crate::outln!("note: {n}");
             }
+            for t in &r.tubes {
+                for rec in &t.recordings {
+                    for w in &rec.warnings {
+                        let at = if rec.folder.is_empty() {
+                            "final"
+                        } else {
+                            &rec.folder
+                        };
+                        crate::outln!("warning: tube {} ({at}): {w}", t.tube);
+                    }
+                }
+            }
             crate::outln!(
                 "session written to {} in {:.1} s (result.json, session.toml, tubeN/joint.csv, tubeN/signal.csv)",
                 dir.display(),

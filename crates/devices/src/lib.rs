@@ -173,6 +173,15 @@ pub trait Clock {
     fn sleep_s(&self, dt_s: f64);
 }
 
+/// A host clock for drivers' stream threads (Unix epoch seconds by
+/// default; tests inject their own).
+pub type HostClock = std::sync::Arc<dyn Fn() -> f64 + Send + Sync>;
+
+/// The host clock of [`WallClock`], for drivers' threads.
+pub fn unix_clock() -> HostClock {
+    std::sync::Arc::new(|| WallClock.now_s())
+}
+
 /// Wall-clock time for real hardware: Unix epoch seconds.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct WallClock;

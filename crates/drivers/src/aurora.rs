@@ -59,18 +59,7 @@ const CLOCK_FIT_WINDOW: usize = 200;
 /// How long `identify` tracks to measure the frame rate.
 const RATE_MEASUREMENT: Duration = Duration::from_millis(600);
 
-/// The host clock stamps are taken from (seconds; Unix epoch by default).
-pub type HostClock = Arc<dyn Fn() -> f64 + Send + Sync>;
-
-/// Unix epoch seconds of the system clock.
-pub fn unix_clock() -> HostClock {
-    Arc::new(|| {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs_f64())
-            .unwrap_or(0.0)
-    })
-}
+pub use ctcr_devices::{unix_clock, HostClock};
 
 /// Which port handle a tool is.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]

@@ -89,21 +89,7 @@ const IDENTIFY_ROUND_TRIPS: usize = 10;
 
 const AXIS_LETTERS: &[u8; 8] = b"ABCDEFGH";
 
-/// Host clock used to stamp samples: seconds on the host's time base.
-///
-/// Called from the caller's thread and from the poll thread, hence
-/// `Send + Sync`.
-pub type HostClock = Arc<dyn Fn() -> f64 + Send + Sync>;
-
-/// The default host clock: Unix epoch seconds from the system clock.
-pub fn unix_clock() -> HostClock {
-    Arc::new(|| {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs_f64())
-            .unwrap_or(0.0)
-    })
-}
+pub use ctcr_devices::{unix_clock, HostClock};
 
 fn default_rotation_axes() -> String {
     "ACE".to_string()

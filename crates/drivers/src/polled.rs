@@ -28,19 +28,7 @@ use std::time::{Duration, Instant};
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_sensors::SensorKind;
 
-/// The host clock samples are stamped on: seconds, Unix epoch by default
-/// ([`unix_clock`]); tests inject their own.
-pub type HostClock = Arc<dyn Fn() -> f64 + Send + Sync>;
-
-/// Wall-clock time as Unix epoch seconds, the bench's host clock.
-pub fn unix_clock() -> HostClock {
-    Arc::new(|| {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs_f64())
-            .unwrap_or(0.0)
-    })
-}
+pub use ctcr_devices::{unix_clock, HostClock};
 
 /// Most samples kept between two drains before the stream fails (about
 /// an hour at 250 Hz): a caller that never drains would otherwise grow

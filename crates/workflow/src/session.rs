@@ -5,7 +5,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use ctcr_calib::{calibrate, io, RingMagnet, Settings};
+use ctcr_calib::{calibrate_loaded, io, RingMagnet, Settings};
 use ctcr_sensors::SensorKind;
 use serde::{Deserialize, Serialize};
 
@@ -99,6 +99,10 @@ pub struct RecordingResult {
     pub segments_s: [f64; 4],
     /// Samples recorded: signal, joint.
     pub samples: [usize; 2],
+    /// What the calibration of this recording warned about (saturated
+    /// samples removed, implausible lag, misfit, repaired rows).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
 }
 
 /// One tube's calibration in `result.json`.
@@ -290,7 +294,8 @@ pub fn process_recording(
     let wrap = |e| WorkflowError::Calibration { tube, source: e };
     let joint = io::read_joint(&dir.join(JOINT_FILE)).map_err(wrap)?;
     let signal = io::read_signal(&dir.join(SIGNAL_FILE), settings.sensor).map_err(wrap)?;
-    let c = calibrate(&joint.series, &signal.series, settings).map_err(wrap)?;
+    // With what the reader saw (raw Hall axes at their limit, repairs).
+    let c = calibrate_loaded(&joint, &signal, settings).map_err(|f| wrap(f.error))?;
     Ok(RecordingResult {
         folder: folder.to_string(),
         alpha_c_deg: c.alpha_c_deg,
@@ -300,6 +305,7 @@ pub fn process_recording(
         half_hysteresis_deg: c.half_hysteresis_deg,
         segments_s: c.segments_s,
         samples: [signal.series.len(), joint.series.len()],
+        warnings: c.warnings,
     })
 }
 
