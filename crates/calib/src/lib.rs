@@ -411,7 +411,8 @@ fn run(
     if seg.fit.termination == "max_nfev" {
         d.warnings.push("segmentation (eq. 5) used its whole evaluation budget; its section boundaries were used as found".into());
     }
-    let rests = Rests::new(&synced, &motion, columns, signal.len());
+    let axis_full_scale = (settings.sensor == SensorKind::Hall).then_some(HALL_FULL_SCALE_MT);
+    let rests = Rests::new(&synced, &motion, columns, signal.len(), axis_full_scale);
     d.rest_noise = rests.noise;
     d.saturation_min_run = (rests.min_run != usize::MAX).then_some(rests.min_run);
     let model = settings.model();
@@ -582,6 +583,12 @@ fn run(
     })
 }
 
+/// The TLE493D-W2B6's full scale per axis (mT, ×1 range).
+const HALL_FULL_SCALE_MT: f64 = 160.0;
+
+/// A raw axis within this fraction of its full scale sits at its limit.
+const AXIS_AT_FULL_SCALE: f64 = 0.99;
+
 /// The rest phases' statistics and the saturated samples they reveal.
 struct Rests {
     /// Per synced sample: saturated.
@@ -595,7 +602,18 @@ struct Rests {
 }
 
 impl Rests {
-    fn new(synced: &Synced, motion: &MotionPhases, columns: &[Vec<f64>], n_signal: usize) -> Self {
+    /// `axis_full_scale`: the readout limit of each raw column (the
+    /// TLE493D's ±160 mT), when known. A raw axis saturates only there: a
+    /// run of equal values at a smooth component's own extreme elsewhere is
+    /// quantisation, and with the axes at hand the magnitude's own runs say
+    /// nothing more.
+    fn new(
+        synced: &Synced,
+        motion: &MotionPhases,
+        columns: &[Vec<f64>],
+        n_signal: usize,
+        axis_full_scale: Option<f64>,
+    ) -> Self {
         let (t, v) = (&synced.time_s, &synced.value);
         let n = t.len();
         let moving = |x: f64| {
@@ -661,11 +679,23 @@ impl Rests {
             }
             (marked, min_run)
         };
+        let axes: Vec<&Vec<f64>> = columns.iter().filter(|c| c.len() == n_signal).collect();
         let (mut marked, min_run) = marks(v);
-        for c in columns.iter().filter(|c| c.len() == n_signal) {
-            let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
-            for (m, x) in marked.iter_mut().zip(marks(&synced_c).0) {
-                *m |= x;
+        if let (Some(full), false) = (axis_full_scale, axes.is_empty()) {
+            marked.iter_mut().for_each(|m| *m = false);
+            for c in axes {
+                let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
+                let (cm, _) = marks(&synced_c);
+                for ((m, x), value) in marked.iter_mut().zip(cm).zip(&synced_c) {
+                    *m |= x && value.abs() >= AXIS_AT_FULL_SCALE * full;
+                }
+            }
+        } else {
+            for c in axes {
+                let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
+                for (m, x) in marked.iter_mut().zip(marks(&synced_c).0) {
+                    *m |= x;
+                }
             }
         }
         let (mut s2, mut count) = (0.0, 0usize);

@@ -1,5 +1,5 @@
 //! The checks that must hold for the torsionally compliant model
-//! (shared/reference/ctcr-model.md), and agreement with an independent,
+//! (Rucker, Webster et al. 2010; see docs/architecture.md), and agreement with an independent,
 //! adaptive high-accuracy implementation written here from the equations.
 
 use ctcr_model::{FkSolver, Joints, Robot, Tube};
