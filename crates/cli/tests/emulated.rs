@@ -13,6 +13,11 @@ const CTCR: &str = env!("CARGO_BIN_EXE_ctcr");
 /// The emulated bench of one sensor: fast enough for CI (one round, the
 /// paper's procedure; quick moves), ports chosen by the emulator.
 fn template(sensor: &str, seed: u64) -> String {
+    template_with(sensor, seed, "")
+}
+
+/// [`template`] with extra top-level keys.
+fn template_with(sensor: &str, seed: u64, top: &str) -> String {
     let (sensor_table, speed) = match sensor {
         "em" => (
             "[sensor]\ndriver = \"ndi-aurora\"\nport = \"/dev/ttyUSB0\"\ntool = \"TIPCOIL1\"\nreference = \"REFTOOL1\"\nreference_to_base = { rotation = [[0, -1, 0], [1, 0, 0], [0, 0, 1]], translation_mm = [5, -30, 2] }\n".to_string(),
@@ -24,7 +29,7 @@ fn template(sensor: &str, seed: u64) -> String {
         ),
     };
     format!(
-        "seed = {seed}\ntranslation_speed_mm_s = 150\n\n[actuators]\ndriver = \"galil\"\naddress = \"127.0.0.1:0\"\n\n{sensor_table}\n[operator]\ndriver = \"emulator\"\naddress = \"127.0.0.1:0\"\n\n{}",
+        "seed = {seed}\ntranslation_speed_mm_s = 150\n{top}\n[actuators]\ndriver = \"galil\"\naddress = \"127.0.0.1:0\"\n\n{sensor_table}\n[operator]\ndriver = \"emulator\"\naddress = \"127.0.0.1:0\"\n\n{}",
         workflow(speed)
     )
 }
@@ -228,7 +233,7 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
     std::fs::write(
         &sim_bench,
         format!(
-            "seed = {seed}\nsensor = \"{sensor}\"\ntranslation_speed_mm_s = 150\n{}",
+            "seed = {seed}\nsensor = \"{sensor}\"\ntranslation_speed_mm_s = 150\n{top}{}",
             workflow(speed)
         ),
     )
@@ -284,22 +289,24 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
         homes(&r),
         "reprocessed homes equal the run's"
     );
-    assert_within_joint_limits(&em.log, 180.0);
+    assert_within_joint_limits(&em.log, alpha_limit_deg);
 }
 
 #[test]
 fn inductive_through_galil_and_serial_lines() {
-    end_to_end("inductive", &["galil", "serial-lines"], 3);
+    // A tighter rotation limit than the planner's ±60° sweep: the sweeps
+    // shrink, and no command beyond ±45° ever reaches the controller.
+    end_to_end("inductive", &["galil", "serial-lines"], 3, 45.0);
 }
 
 #[test]
 fn hall_through_galil_and_serial_lines() {
-    end_to_end("hall", &["galil", "serial-lines"], 4);
+    end_to_end("hall", &["galil", "serial-lines"], 4, 180.0);
 }
 
 #[test]
 fn em_through_galil_and_the_aurora() {
-    end_to_end("em", &["galil", "aurora"], 5);
+    end_to_end("em", &["galil", "aurora"], 5, 180.0);
 }
 
 /// An injected fault ends the run cleanly: one `error:` line, exit 1,
@@ -441,4 +448,162 @@ fn slow_controller_replies_are_a_timeout_before_anything_moves() {
     );
     assert!(stderr.contains("timed out"), "{stderr}");
     assert!(pa_targets(&em.log).is_empty(), "nothing moved");
+}
+
+#[test]
+fn devices_check_identifies_the_emulated_controller_and_tracker() {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(
+        &tmp.path().join("emu"),
+        &["galil", "aurora"],
+        &template("em", 8),
+        &[],
+    );
+    let o = ctcr(
+        &["devices", "check", "--bench", em.bench.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(out.contains("Galil controller serial"), "{out}");
+    assert!(out.contains("QR data record"), "{out}");
+    assert!(out.contains("TIPCOIL1"), "{out}");
+    assert!(out.contains("all devices answered"), "{out}");
+    // Nothing moved.
+    assert!(pa_targets(&em.log).is_empty());
+}
+
+#[test]
+fn a_real_bench_moves_only_after_confirmation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(
+        &tmp.path().join("emu"),
+        &["galil", "serial-lines"],
+        &template("hall", 9),
+        &[],
+    );
+    let out = tmp.path().join("session");
+    // No terminal to ask and no --yes: refused before connecting.
+    let o = ctcr(
+        &[
+            "run",
+            "--bench",
+            em.bench.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(30),
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--yes"), "{stderr}");
+    assert!(
+        !em.log.exists() || pa_targets(&em.log).is_empty(),
+        "nothing moved"
+    );
+}
+
+#[test]
+fn sigterm_stops_the_motion_and_keeps_the_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(
+        &tmp.path().join("emu"),
+        &["galil", "serial-lines"],
+        &template("inductive", 10),
+        &[],
+    );
+    let out = tmp.path().join("session");
+    let mut child = Command::new(CTCR)
+        .args([
+            "run",
+            "--bench",
+            em.bench.to_str().unwrap(),
+            "--yes",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until tube 1's sweep is being recorded, then SIGTERM.
+    let start = Instant::now();
+    let signal = out.join("tube1/round1/signal.csv");
+    while std::fs::metadata(&signal).map(|m| m.len()).unwrap_or(0) < 2000 {
+        if start.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("the sweep did not start");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let st_before = std::fs::read_to_string(&em.log)
+        .unwrap()
+        .matches("ST")
+        .count();
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let t = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            panic!("ctcr run did not stop on SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("stopped by the user"), "{stderr}");
+    let log = std::fs::read_to_string(&em.log).unwrap();
+    assert!(log.matches("ST").count() > st_before, "ST after the signal");
+    let r = result(&out);
+    assert!(r["error"].as_str().unwrap().contains("stopped"));
+    assert!(std::fs::read_to_string(&signal).unwrap().lines().count() > 20);
+}
+
+#[test]
+fn align_sweeps_through_the_drivers_and_finds_the_extremum_near_the_home() {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(
+        &tmp.path().join("emu"),
+        &["galil", "serial-lines"],
+        &template("hall", 11),
+        &[],
+    );
+    let o = ctcr(
+        &[
+            "align",
+            "--bench",
+            em.bench.to_str().unwrap(),
+            "--tube",
+            "1",
+            "--sweeps",
+            "1",
+            "--yes",
+        ],
+        Duration::from_secs(90),
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let at: f64 = out
+        .split("extremum at ")
+        .nth(1)
+        .and_then(|r| r.split('°').next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("{out}"));
+    // The Hall peak sits at the tube's true home, within backlash and lag.
+    assert!((at - em.truth[0]).abs() < 2.0, "{at} vs {}", em.truth[0]);
+    assert!(out.contains("placement accepted"), "{out}");
 }
