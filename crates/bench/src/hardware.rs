@@ -27,6 +27,22 @@ pub struct Devices {
     pub sensor: Box<dyn Sensor + Send>,
 }
 
+impl Devices {
+    /// The devices as the workflow's bench, on wall-clock time.
+    pub fn bench<'a>(
+        &'a mut self,
+        clock: &'a WallClock,
+        operator: &'a mut dyn Operator,
+    ) -> Bench<'a> {
+        Bench {
+            actuators: self.actuators.as_mut(),
+            sensor: self.sensor.as_mut(),
+            clock,
+            operator,
+        }
+    }
+}
+
 /// What `ctcr devices check` reports of each device.
 #[derive(Debug, Clone)]
 pub enum Identity {
@@ -115,9 +131,7 @@ pub fn connect(bench: &BenchFile, robot: &ctcr_model::Robot) -> Result<Devices, 
 fn connect_sensor(bench: &BenchFile) -> Result<Box<dyn Sensor + Send>, BenchError> {
     Ok(match &bench.sensor {
         SensorChoice::Aurora(t) => Box::new(Aurora::open(table_into(t, "sensor")?)?),
-        SensorChoice::SerialLines(t) => {
-            Box::new(SerialLines::open(&table_into(t, "sensor")?)?)
-        }
+        SensorChoice::SerialLines(t) => Box::new(SerialLines::open(&table_into(t, "sensor")?)?),
         SensorChoice::Mcp3008(t) => Box::new(mcp3008::open(&table_into(t, "sensor")?)?),
         SensorChoice::Tle493d(t) => Box::new(tle493d::open(&table_into(t, "sensor")?)?),
         SensorChoice::Sim => {
@@ -154,8 +168,8 @@ pub fn identify(
                 Ok(Identity::SerialLines(s.identify()?))
             }))
         }
-        SensorChoice::Mcp3008(_) | SensorChoice::Tle493d(_) => Some(
-            connect_sensor(bench).and_then(|mut s| {
+        SensorChoice::Mcp3008(_) | SensorChoice::Tle493d(_) => {
+            Some(connect_sensor(bench).and_then(|mut s| {
                 // A bus sensor has no identity to ask for: it shows itself
                 // by delivering samples at its rate.
                 const WINDOW_S: f64 = 0.5;
@@ -167,8 +181,8 @@ pub fn identify(
                     samples,
                     rate_hz: samples as f64 / WINDOW_S,
                 })
-            }),
-        ),
+            }))
+        }
         SensorChoice::Sim => None,
     };
     if let Some(s) = sensor {
@@ -194,13 +208,10 @@ impl FixtureOperator {
     /// Sends one line and returns the reply line.
     pub fn request(&self, line: &str) -> Result<String, DeviceError> {
         let dev = || "emulator fixture".to_string();
-        let addr = self
-            .address
-            .parse()
-            .map_err(|e| DeviceError::Other {
-                device: dev(),
-                detail: format!("address {}: {e}", self.address),
-            })?;
+        let addr = self.address.parse().map_err(|e| DeviceError::Other {
+            device: dev(),
+            detail: format!("address {}: {e}", self.address),
+        })?;
         let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(2)).map_err(|e| {
             DeviceError::Disconnected {
                 device: dev(),
@@ -265,12 +276,7 @@ pub fn run_on_devices(
     let mut fixture = None;
     let operator = operator_for(&session.bench, operator, &mut fixture);
     let clock = WallClock;
-    let mut bench = Bench {
-        actuators: devices.actuators.as_mut(),
-        sensor: devices.sensor.as_mut(),
-        clock: &clock,
-        operator,
-    };
+    let mut bench = devices.bench(&clock, operator);
     let spec = RunSpec {
         robot: &session.robot,
         plan: &the_plan,

@@ -12,7 +12,7 @@ use ctcr_bench::session::{limits, motion};
 use ctcr_bench::simulated::SimulatedDevices;
 use ctcr_bench::Session;
 use ctcr_devices::WallClock;
-use ctcr_workflow::{Bench, Operator, TubePlan, WorkflowError};
+use ctcr_workflow::{Operator, TubePlan, WorkflowError};
 
 use crate::run::{bench_file, robot_and_text};
 use crate::Failure;
@@ -186,11 +186,8 @@ pub fn run(a: Args) -> Result<(), Failure> {
                     "give --yes to move real hardware unattended",
                 ));
             }
-            eprint!("Move tube {} to its S-6 pose and sweep it? [y/N] ", a.tube);
-            let _ = std::io::stderr().flush();
-            let mut line = String::new();
-            let _ = std::io::stdin().lock().read_line(&mut line);
-            if !matches!(line.trim(), "y" | "Y" | "yes") {
+            let question = format!("Move tube {} to its S-6 pose and sweep it?", a.tube);
+            if !crate::hardware::confirm(&question) {
                 return Err(Failure::input("not confirmed; nothing moved"));
             }
         }
@@ -198,14 +195,8 @@ pub fn run(a: Args) -> Result<(), Failure> {
         let (mut nobody, mut fixture) = (Nobody, None);
         let operator = operator_for(&session.bench, &mut nobody, &mut fixture);
         let clock = WallClock;
-        let mut bench = Bench {
-            actuators: devices.actuators.as_mut(),
-            sensor: devices.sensor.as_mut(),
-            clock: &clock,
-            operator,
-        };
         align(
-            &mut bench,
+            &mut devices.bench(&clock, operator),
             &the_plan,
             a.tube,
             a.half_range_deg,

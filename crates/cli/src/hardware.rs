@@ -39,7 +39,8 @@ impl Operator for TerminalOperator {
     }
 }
 
-fn confirm(question: &str) -> bool {
+/// Asks a yes/no question on the terminal; anything but yes is no.
+pub(crate) fn confirm(question: &str) -> bool {
     eprint!("{question} [y/N] ");
     let _ = std::io::stderr().flush();
     let mut line = String::new();

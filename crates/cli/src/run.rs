@@ -108,6 +108,13 @@ pub(crate) fn bench_file(
     Ok((bench, text))
 }
 
+/// The bench's planning settings that are unusable as given (exit 2,
+/// with what to change) rather than a plan that fails.
+fn check_settings(bench: &BenchFile) -> Result<(), Failure> {
+    let settings = ctcr_bench::session::plan_settings(bench).map_err(Failure::input)?;
+    ctcr_workflow::plan::check_gap(settings.sensor, settings.gap_mm).map_err(Failure::input)
+}
+
 /// Entries a session folder may hold; `--overwrite` removes only these.
 fn is_session_entry(name: &str) -> bool {
     let tube = name
@@ -251,6 +258,7 @@ fn describe(step: &Step) -> Option<String> {
 pub fn run(a: RunArgs) -> Result<(), Failure> {
     let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
     let (bench, bench_text) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, a.seed)?;
+    check_settings(&bench)?;
     let (dir, resume) = session_dir(&a)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -316,6 +324,8 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
             );
             Ok(())
         }
+        // A session that cannot be resumed as asked: nothing moved.
+        Err(e @ ctcr_workflow::WorkflowError::Resume { .. }) => Err(Failure::input(e)),
         Err(e) => {
             let kept = ctcr_workflow::session::read_result(&dir)
                 .map(|r| crate::calibrate::kept(&r))
@@ -355,6 +365,7 @@ fn print_table(r: &SessionResult) {
 pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
     let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
     let (bench, _) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, None)?;
+    check_settings(&bench)?;
     let p = Session::new(&robot, &robot_text, bench, Path::new("."))
         .plan()
         .map_err(Failure::failed)?;

@@ -71,6 +71,21 @@ fn ctcr(args: &[&str], limit: Duration) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// `ctcr run --bench` on the emulators' bench file into `out`, unattended.
+fn run_session(em: &Emulation, out: &Path, limit: Duration) -> Output {
+    ctcr(
+        &[
+            "run",
+            "--bench",
+            em.bench.to_str().unwrap(),
+            "--yes",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        limit,
+    )
+}
+
 struct Emulation {
     _child: Guard,
     bench: PathBuf,
@@ -190,26 +205,17 @@ fn assert_within_joint_limits(log: &Path, alpha_limit_deg: f64) {
 /// The whole workflow through the emulators for one sensor, compared with
 /// the simulated bench on the same settings and seed (same physics, same
 /// true homes): within 4 combined standard errors, and near the truth.
-fn end_to_end(sensor: &str, devices: &[&str], seed: u64) {
+fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
     let tmp = tempfile::tempdir().unwrap();
+    let top = format!("alpha_limit_deg = {alpha_limit_deg}\n");
     let em = emulate(
         &tmp.path().join("emu"),
         devices,
-        &template(sensor, seed),
+        &template_with(sensor, seed, &top),
         &[],
     );
     let out = tmp.path().join("session");
-    let o = ctcr(
-        &[
-            "run",
-            "--bench",
-            em.bench.to_str().unwrap(),
-            "--yes",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        Duration::from_secs(240),
-    );
+    let o = run_session(&em, &out, Duration::from_secs(240));
     assert!(
         o.status.success(),
         "{sensor}: {}",
@@ -321,17 +327,7 @@ fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
         faults,
     );
     let out = tmp.path().join("session");
-    let o = ctcr(
-        &[
-            "run",
-            "--bench",
-            em.bench.to_str().unwrap(),
-            "--yes",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        Duration::from_secs(120),
-    );
+    let o = run_session(&em, &out, Duration::from_secs(120));
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{faults:?}: {stderr}");
     let lines: Vec<&str> = stderr.lines().collect();
@@ -429,17 +425,7 @@ fn slow_controller_replies_are_a_timeout_before_anything_moves() {
         &["--reply-delay-s", "2.5"],
     );
     let out = tmp.path().join("session");
-    let o = ctcr(
-        &[
-            "run",
-            "--bench",
-            em.bench.to_str().unwrap(),
-            "--yes",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        Duration::from_secs(120),
-    );
+    let o = run_session(&em, &out, Duration::from_secs(120));
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
     assert!(

@@ -91,6 +91,24 @@ fn gap_range(kind: SensorKind) -> (f64, f64) {
     }
 }
 
+/// Whether a target–sensor gap at home suits the sensor, and if not, what
+/// to set instead (the inductive sensor reads up to 5 mm and the tip must
+/// fall away within it; a Hall sensor closer than 2 mm saturates the
+/// TLE493D's ±160 mT, and beyond 8 mm the peak is weak against its noise).
+pub fn check_gap(kind: SensorKind, gap_mm: f64) -> Result<(), String> {
+    let (lo, hi) = gap_range(kind);
+    if kind == SensorKind::Em || (gap_mm.is_finite() && (lo..=hi).contains(&gap_mm)) {
+        return Ok(());
+    }
+    let why = match kind {
+        SensorKind::Inductive => "the inductive sensor reads up to 5 mm, and the target must stay in range while it passes",
+        _ => "closer, the TLE493D saturates at ±160 mT; farther, the peak is weak against its noise",
+    };
+    Err(format!(
+        "a gap of {gap_mm} mm does not suit the {kind} sensor ({why}): set gap_mm in the bench file between {lo} and {hi} mm"
+    ))
+}
+
 /// Smallest predicted tip-path radius the planner accepts (mm).
 const MIN_TIP_RADIUS_MM: f64 = 3.0;
 
@@ -196,6 +214,7 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
             })?;
         tips.push(tip_mm(&solver, robot, &beta, &zero)?);
     }
+    check_gap(settings.sensor, settings.gap_mm).map_err(WorkflowError::Plan)?;
     let (gmin, gmax) = gap_range(settings.sensor);
     let mut common = settings.sensor == SensorKind::Em;
     let mut poses = vec![
