@@ -57,6 +57,7 @@ mod failure;
 mod figure;
 mod fk;
 mod hardware;
+mod report;
 mod run;
 mod sensitivity;
 mod simulate;
@@ -102,6 +103,8 @@ enum Command {
     Devices(hardware::DevicesArgs),
     /// Serve the simulated world over the Galil / NDI Aurora / serial-line protocols (loopback, ptys).
     Emulate(emulate::Args),
+    /// One self-contained HTML report (DIR/report.html) of a session, repro or sensitivity folder, or a recording.
+    Report(report::Args),
 }
 
 fn main() -> ExitCode {
@@ -119,6 +122,7 @@ fn main() -> ExitCode {
         Command::Align(a) => align::run(a),
         Command::Devices(a) => hardware::devices(a),
         Command::Emulate(a) => emulate::run(a),
+        Command::Report(a) => report::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -5,8 +5,8 @@ use std::path::Path;
 use ctcr_calib::{segment, Calibration, Settings};
 use plotters::prelude::*;
 
-use crate::error::{draw_err, non_empty, same_len};
-use crate::style::{caption_and_legend, Entry, Marker};
+use crate::error::{non_empty, same_len};
+use crate::style::{caption_and_legend, render_svg, write_svg, Entry, Marker};
 use crate::PlotError;
 
 /// Colour of the fitted f_cp.
@@ -24,6 +24,17 @@ pub fn calibration_figure(
     settings: &Settings,
     path: &Path,
 ) -> Result<(), PlotError> {
+    write_svg(path, &render(cal, settings, path)?)
+}
+
+/// [`calibration_figure`] as an SVG document in memory (for inline use, e.g.
+/// in an HTML report), refused for the same inputs.
+pub fn calibration_svg(cal: &Calibration, settings: &Settings) -> Result<String, PlotError> {
+    render(cal, settings, Path::new("the calibration figure"))
+}
+
+/// Checks the input and draws the figure; failures name `path`.
+fn render(cal: &Calibration, settings: &Settings, path: &Path) -> Result<String, PlotError> {
     non_empty(path, cal.synced.time_s.len(), "the synchronised recording")?;
     same_len(
         path,
@@ -40,14 +51,14 @@ pub fn calibration_figure(
             &format!("pass {} angles and values", k + 1),
         )?;
     }
-    let root = SVGBackend::new(path, (1500, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let panels = root.split_evenly((1, 3));
-    segmentation_panel(cal, &panels[0]).map_err(|e| draw_err(path, e))?;
-    for (k, pass) in cal.passes.iter().enumerate() {
-        pass_panel(cal, settings, k, pass, &panels[k + 1]).map_err(|e| draw_err(path, e))?;
-    }
-    root.present().map_err(|e| draw_err(path, e))
+    render_svg(path, (1500, 500), |root| {
+        let panels = root.split_evenly((1, 3));
+        segmentation_panel(cal, &panels[0])?;
+        for (k, pass) in cal.passes.iter().enumerate() {
+            pass_panel(cal, settings, k, pass, &panels[k + 1])?;
+        }
+        Ok(())
+    })
 }
 
 /// S-9: the normalised recording, f_cp and the four section boundaries.
@@ -177,7 +188,7 @@ fn pass_panel(
 /// `lo..hi` widened by `pad` of its span on each side, and to at least a
 /// thousandth of its magnitude (or 0.001 near zero): a pass of a single
 /// sample has no span, and plotters cannot place ticks on an empty range.
-fn padded_range(lo: f64, hi: f64, pad: f64) -> std::ops::Range<f64> {
+pub(crate) fn padded_range(lo: f64, hi: f64, pad: f64) -> std::ops::Range<f64> {
     let min_span = 1e-3 * lo.abs().max(hi.abs()).max(1.0);
     let span = (hi - lo).max(min_span);
     let mid = 0.5 * (lo + hi);

@@ -8,14 +8,18 @@
 //! * [`calibration_figure`]: the paper's Fig. 5 for one recording.
 //! * [`reproducibility_figure`], [`pvalue_figure`]: Figs. 8 and 9.
 //! * [`sensitivity_figure`]: Fig. 3.
+//!
+//! Each figure also renders to a string (`*_svg`), which the self-contained
+//! HTML reports of [`html`] inline.
 
 mod calibration;
 mod error;
+pub mod html;
 mod sensitivity;
 mod stats;
 mod style;
 
-pub use calibration::calibration_figure;
+pub use calibration::{calibration_figure, calibration_svg};
 pub use error::PlotError;
-pub use sensitivity::sensitivity_figure;
-pub use stats::{pvalue_figure, reproducibility_figure};
+pub use sensitivity::{sensitivity_figure, sensitivity_svg};
+pub use stats::{pvalue_figure, pvalue_svg, reproducibility_figure, reproducibility_svg};

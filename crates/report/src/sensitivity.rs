@@ -5,8 +5,10 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::error::{draw_err, non_empty, same_len};
-use crate::style::{caption_and_legend, category_tick, Area, Entry, Marker, CAPTION, PALETTE};
+use crate::error::{non_empty, same_len};
+use crate::style::{
+    caption_and_legend, category_tick, render_svg, write_svg, Area, Entry, Marker, CAPTION, PALETTE,
+};
 use crate::PlotError;
 
 /// Like the paper's Fig. 3: total effects S_T of each parameter per
@@ -23,6 +25,26 @@ pub fn sensitivity_figure(
     tips_mm: &[[f64; 3]],
     path: &Path,
 ) -> Result<(), PlotError> {
+    write_svg(path, &render(names, panels, tips_mm, path)?)
+}
+
+/// [`sensitivity_figure`] as an SVG document in memory (for inline use, e.g.
+/// in an HTML report), refused for the same inputs.
+pub fn sensitivity_svg(
+    names: &[String],
+    panels: &[(&str, Vec<Vec<f64>>)],
+    tips_mm: &[[f64; 3]],
+) -> Result<String, PlotError> {
+    render(names, panels, tips_mm, Path::new("the sensitivity figure"))
+}
+
+/// Checks the input and draws the figure; failures name `path`.
+fn render(
+    names: &[String],
+    panels: &[(&str, Vec<Vec<f64>>)],
+    tips_mm: &[[f64; 3]],
+    path: &Path,
+) -> Result<String, PlotError> {
     non_empty(path, names.len(), "the list of parameter names")?;
     non_empty(path, panels.len(), "the list of output panels")?;
     non_empty(path, tips_mm.len(), "the list of configuration tips")?;
@@ -36,17 +58,18 @@ pub fn sensitivity_figure(
             same_len(path, row.len(), names.len(), &what)?;
         }
     }
-    let root = SVGBackend::new(path, (1400, 420 * (panels.len() as u32 + 1))).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let areas = root.split_evenly((panels.len() + 1, 1));
-    for (area, (title, st)) in areas.iter().zip(panels) {
-        effects_panel(names, title, st, area).map_err(|e| draw_err(path, e))?;
-    }
-    let halves = areas[panels.len()].split_evenly((1, 2));
-    for (h, (label, axis)) in halves.iter().zip([("y (mm)", 1usize), ("z (mm)", 2usize)]) {
-        tips_panel(tips_mm, label, axis, h).map_err(|e| draw_err(path, e))?;
-    }
-    root.present().map_err(|e| draw_err(path, e))
+    let size = (1400, 420 * (panels.len() as u32 + 1));
+    render_svg(path, size, |root| {
+        let areas = root.split_evenly((panels.len() + 1, 1));
+        for (area, (title, st)) in areas.iter().zip(panels) {
+            effects_panel(names, title, st, area)?;
+        }
+        let halves = areas[panels.len()].split_evenly((1, 2));
+        for (h, (label, axis)) in halves.iter().zip([("y (mm)", 1usize), ("z (mm)", 2usize)]) {
+            tips_panel(tips_mm, label, axis, h)?;
+        }
+        Ok(())
+    })
 }
 
 /// Bars of S_T per parameter for each configuration of one output.

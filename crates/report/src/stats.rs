@@ -7,8 +7,11 @@ use plotters::coord::combinators::LogCoord;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
-use crate::error::{draw_err, non_empty};
-use crate::style::{caption_and_legend, category_tick, log_tick, Area, Entry, Marker, PALETTE};
+use crate::error::non_empty;
+use crate::style::{
+    caption_and_legend, category_tick, log_tick, render_svg, write_svg, Area, Entry, Marker,
+    PALETTE,
+};
 use crate::PlotError;
 
 /// The 5 % significance level drawn on the p-value figure.
@@ -18,6 +21,17 @@ const SIGNIFICANCE: f64 = 0.05;
 /// its confidence interval as whiskers. Refused with [`PlotError::Empty`]
 /// without statistics.
 pub fn reproducibility_figure(stats: &[SeriesStats], path: &Path) -> Result<(), PlotError> {
+    write_svg(path, &reproducibility(stats, path)?)
+}
+
+/// [`reproducibility_figure`] as an SVG document in memory (for inline use,
+/// e.g. in an HTML report), refused for the same inputs.
+pub fn reproducibility_svg(stats: &[SeriesStats]) -> Result<String, PlotError> {
+    reproducibility(stats, Path::new("the reproducibility figure"))
+}
+
+/// Checks the input and draws Fig. 8; failures name `path`.
+fn reproducibility(stats: &[SeriesStats], path: &Path) -> Result<String, PlotError> {
     non_empty(path, stats.len(), "the list of series statistics")?;
     let mut series: Vec<&str> = Vec::new();
     let mut tubes: Vec<usize> = Vec::new();
@@ -88,6 +102,17 @@ pub fn reproducibility_figure(stats: &[SeriesStats], path: &Path) -> Result<(), 
 /// on a log scale, with the 5 % significance line (dashed). Refused with
 /// [`PlotError::Empty`] when no tube has two series to compare.
 pub fn pvalue_figure(ps: &[PValues], path: &Path) -> Result<(), PlotError> {
+    write_svg(path, &pvalues(ps, path)?)
+}
+
+/// [`pvalue_figure`] as an SVG document in memory (for inline use, e.g. in
+/// an HTML report), refused for the same inputs.
+pub fn pvalue_svg(ps: &[PValues]) -> Result<String, PlotError> {
+    pvalues(ps, Path::new("the p-value figure"))
+}
+
+/// Checks the input and draws Fig. 9; failures name `path`.
+fn pvalues(ps: &[PValues], path: &Path) -> Result<String, PlotError> {
     let mut pairs: Vec<String> = Vec::new();
     let mut pts: Vec<(usize, usize, f64)> = Vec::new(); // (tube index, pair index, p)
     for (ti, m) in ps.iter().enumerate() {
@@ -170,7 +195,7 @@ fn dot_entries<S: AsRef<str>>(names: &[S]) -> Vec<Entry> {
 type LogChart<'a, 'b> =
     ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, LogCoord<f64>>>;
 
-/// A 900 × 500 figure at `path`: caption, legend band, and a log chart of
+/// A 900 × 500 figure for `path`: caption, legend band, and a log chart of
 /// the tubes against `y` that `body` draws on.
 fn log_figure(
     path: &Path,
@@ -180,16 +205,12 @@ fn log_figure(
     y: std::ops::Range<f64>,
     y_desc: &str,
     body: impl FnOnce(&mut LogChart) -> Result<(), String>,
-) -> Result<(), PlotError> {
-    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let draw = || -> Result<(), String> {
-        let plot = caption_and_legend(&root, caption, entries)?;
+) -> Result<String, PlotError> {
+    render_svg(path, (900, 500), |root| {
+        let plot = caption_and_legend(root, caption, entries)?;
         let mut chart = log_chart(&plot, y, y_desc, tube_names)?;
         body(&mut chart)
-    };
-    draw().map_err(|e| draw_err(path, e))?;
-    root.present().map_err(|e| draw_err(path, e))
+    })
 }
 
 /// Tubes 1..=n (labelled by `tube_names`) against a log-scaled `y`.

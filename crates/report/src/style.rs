@@ -2,11 +2,39 @@
 //! legend band between the caption and the plot, so a legend never covers
 //! data and long labels wrap instead of running off the figure.
 
+use std::path::Path;
+
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::error::draw_err;
+use crate::PlotError;
+
 /// The drawing area every figure draws on.
 pub(crate) type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+
+/// Draws a `size` figure with `draw` into an SVG document in memory (a
+/// white background first); failures are named after `label`, the file the
+/// figure is for or a description of it.
+pub(crate) fn render_svg(
+    label: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Area) -> Result<(), String>,
+) -> Result<String, PlotError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(label, e))?;
+        draw(&root).map_err(|e| draw_err(label, e))?;
+        root.present().map_err(|e| draw_err(label, e))?;
+    }
+    Ok(svg)
+}
+
+/// Writes a rendered SVG document to `path`.
+pub(crate) fn write_svg(path: &Path, svg: &str) -> Result<(), PlotError> {
+    std::fs::write(path, svg).map_err(|e| draw_err(path, e))
+}
 
 /// Series colours, in order.
 pub(crate) const PALETTE: [RGBColor; 6] = [

@@ -1,0 +1,49 @@
+//! `ctcr report DIR`: one self-contained HTML page for a session, a
+//! reproducibility or sensitivity study, or a single recording's folder.
+
+use std::path::PathBuf;
+
+use ctcr_calib::{SensorKind, Settings};
+use ctcr_report::html::{self, FolderKind, ReportError};
+
+use crate::Failure;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Folder written by `ctcr run` (session.toml), `ctcr repro`
+    /// (repro.json), `ctcr sensitivity` (sensitivity.json), or a recording
+    /// folder (joint.csv + signal.csv). The report goes to DIR/report.html.
+    dir: PathBuf,
+    /// Sensor of a recording folder that lies in no session (inductive,
+    /// hall or em); a session's recordings take theirs from session.toml.
+    #[arg(long)]
+    sensor: Option<SensorKind>,
+    /// Sensor clock delay (s) for such a recording: a sample stamped t was
+    /// taken at t − delay.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    signal_delay_s: f64,
+}
+
+pub fn run(a: Args) -> Result<(), Failure> {
+    if !a.signal_delay_s.is_finite() {
+        return Err(Failure::input("--signal-delay-s must be a finite number"));
+    }
+    let settings = a.sensor.map(|s| Settings {
+        signal_delay_s: a.signal_delay_s,
+        ..Settings::new(s)
+    });
+    let (kind, path) = html::write_report(&a.dir, settings).map_err(|e| match e {
+        ReportError::NoSensor { .. } => Failure::input(format!("{e} with --sensor")),
+        ReportError::UnknownFolder { .. } | ReportError::Read { .. } => Failure::input(e),
+        ReportError::Invalid { .. } => Failure::input(e),
+        other => Failure::failed(other),
+    })?;
+    let what = match kind {
+        FolderKind::Session => "session",
+        FolderKind::Repro => "reproducibility study",
+        FolderKind::Sensitivity => "sensitivity study",
+        FolderKind::Recording => "recording",
+    };
+    crate::outln!("wrote the {what} report {}", path.display());
+    Ok(())
+}
