@@ -10,6 +10,14 @@ use std::time::{Duration, Instant};
 
 const CTCR: &str = env!("CARGO_BIN_EXE_ctcr");
 
+/// One emulated bench at a time: each runs in real time, and a machine
+/// busy with two would add its own scheduling delays to the streams.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// The emulated bench of one sensor: fast enough for CI (one round, the
 /// paper's procedure; quick moves), ports chosen by the emulator.
 fn template(sensor: &str, seed: u64) -> String {
@@ -300,6 +308,7 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
 
 #[test]
 fn inductive_through_galil_and_serial_lines() {
+    let _serial = one_at_a_time();
     // A tighter rotation limit than the planner's ±60° sweep: the sweeps
     // shrink, and no command beyond ±45° ever reaches the controller.
     end_to_end("inductive", &["galil", "serial-lines"], 3, 45.0);
@@ -307,11 +316,13 @@ fn inductive_through_galil_and_serial_lines() {
 
 #[test]
 fn hall_through_galil_and_serial_lines() {
+    let _serial = one_at_a_time();
     end_to_end("hall", &["galil", "serial-lines"], 4, 180.0);
 }
 
 #[test]
 fn em_through_galil_and_the_aurora() {
+    let _serial = one_at_a_time();
     end_to_end("em", &["galil", "aurora"], 5, 180.0);
 }
 
@@ -370,6 +381,7 @@ fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
 
 #[test]
 fn a_dropped_controller_connection_mid_sweep_ends_the_run_cleanly() {
+    let _serial = one_at_a_time();
     // BG 1 retracts, 2-3 bring tube 1 to its pose, 4 starts the first sweep.
     fault(
         "inductive",
@@ -381,6 +393,7 @@ fn a_dropped_controller_connection_mid_sweep_ends_the_run_cleanly() {
 
 #[test]
 fn a_rejected_controller_command_ends_the_run_cleanly() {
+    let _serial = one_at_a_time();
     fault(
         "inductive",
         &["galil", "serial-lines"],
@@ -391,6 +404,7 @@ fn a_rejected_controller_command_ends_the_run_cleanly() {
 
 #[test]
 fn a_serial_sensor_that_stops_ends_the_run_cleanly() {
+    let _serial = one_at_a_time();
     fault(
         "inductive",
         &["galil", "serial-lines"],
@@ -401,6 +415,7 @@ fn a_serial_sensor_that_stops_ends_the_run_cleanly() {
 
 #[test]
 fn corrupt_tracker_replies_or_a_tool_out_of_volume_end_the_run_cleanly() {
+    let _serial = one_at_a_time();
     fault(
         "em",
         &["galil", "aurora"],
@@ -417,6 +432,7 @@ fn corrupt_tracker_replies_or_a_tool_out_of_volume_end_the_run_cleanly() {
 
 #[test]
 fn slow_controller_replies_are_a_timeout_before_anything_moves() {
+    let _serial = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let em = emulate(
         &tmp.path().join("emu"),
@@ -438,6 +454,7 @@ fn slow_controller_replies_are_a_timeout_before_anything_moves() {
 
 #[test]
 fn devices_check_identifies_the_emulated_controller_and_tracker() {
+    let _serial = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let em = emulate(
         &tmp.path().join("emu"),
@@ -465,6 +482,7 @@ fn devices_check_identifies_the_emulated_controller_and_tracker() {
 
 #[test]
 fn a_real_bench_moves_only_after_confirmation() {
+    let _serial = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let em = emulate(
         &tmp.path().join("emu"),
@@ -495,6 +513,7 @@ fn a_real_bench_moves_only_after_confirmation() {
 
 #[test]
 fn sigterm_stops_the_motion_and_keeps_the_data() {
+    let _serial = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let em = emulate(
         &tmp.path().join("emu"),
@@ -557,6 +576,7 @@ fn sigterm_stops_the_motion_and_keeps_the_data() {
 
 #[test]
 fn align_sweeps_through_the_drivers_and_finds_the_extremum_near_the_home() {
+    let _serial = one_at_a_time();
     let tmp = tempfile::tempdir().unwrap();
     let em = emulate(
         &tmp.path().join("emu"),

@@ -5,11 +5,14 @@
 //! replies reach the host after a variable transport delay. Stamping a sample
 //! with its arrival time puts that jitter into the S-8 synchronisation;
 //! stamping it with a running linear fit of host arrival time against device
-//! time keeps the device's regular spacing and only inherits the mean delay.
+//! time keeps the device's regular spacing and only inherits the smallest
+//! transport delay.
 //!
 //! [`ClockSync`] is that fit: host_s ≈ offset + rate · device_s over a window
-//! of recent (device, arrival) pairs. The rate absorbs the drift of the
-//! device's crystal. [`CounterUnwrap`] turns a wrapping counter (the Galil
+//! of recent (device, arrival) pairs, fitted to their lower envelope: the
+//! rate absorbs the drift of the device's crystal, and both rate and offset
+//! come from the soonest arrivals, because delays are one-sided: a loaded
+//! host or a burst of buffered replies makes arrivals late, never early. [`CounterUnwrap`] turns a wrapping counter (the Galil
 //! sample number is a `u16`) into a monotonic one first.
 
 use std::collections::VecDeque;
@@ -19,15 +22,15 @@ use std::collections::VecDeque;
 /// ```
 /// use ctcr_devices::ClockSync;
 /// let mut sync = ClockSync::new(256);
-/// // A device ticking every 1 ms whose replies arrive 2 ms ± 0.5 ms later.
+/// // A device ticking every 1 ms whose replies arrive 1.5 or 2.5 ms later.
 /// let mut last = 0.0;
 /// for k in 0..200 {
 ///     let device_s = k as f64 * 1e-3;
 ///     let jitter = if k % 2 == 0 { 0.0005 } else { -0.0005 };
 ///     last = sync.map(device_s, 1000.0 + device_s + 0.002 + jitter);
 /// }
-/// // The jitter is gone: the last stamp is the mean delay after the tick.
-/// assert!((last - (1000.0 + 0.199 + 0.002)).abs() < 1e-4);
+/// // The jitter is gone: the last stamp is the smallest delay after the tick.
+/// assert!((last - (1000.0 + 0.199 + 0.0015)).abs() < 1e-6);
 /// ```
 #[derive(Debug, Clone)]
 pub struct ClockSync {
@@ -36,26 +39,8 @@ pub struct ClockSync {
     /// sums keep their precision with Unix-epoch host times.
     pairs: VecDeque<(f64, f64)>,
     origin: Option<(f64, f64)>,
-    sums: Sums,
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-struct Sums {
-    n: f64,
-    x: f64,
-    y: f64,
-    xx: f64,
-    xy: f64,
-}
-
-impl Sums {
-    fn add(&mut self, x: f64, y: f64, sign: f64) {
-        self.n += sign;
-        self.x += sign * x;
-        self.y += sign * y;
-        self.xx += sign * x * x;
-        self.xy += sign * x * y;
-    }
+    /// The last stamp handed out (device time, host time, both relative).
+    last: Option<(f64, f64)>,
 }
 
 impl ClockSync {
@@ -65,7 +50,7 @@ impl ClockSync {
             window: window.max(2),
             pairs: VecDeque::new(),
             origin: None,
-            sums: Sums::default(),
+            last: None,
         }
     }
 
@@ -73,7 +58,7 @@ impl ClockSync {
     pub fn reset(&mut self) {
         self.pairs.clear();
         self.origin = None;
-        self.sums = Sums::default();
+        self.last = None;
     }
 
     /// Number of pairs in the window.
@@ -92,13 +77,22 @@ impl ClockSync {
         let (d0, a0) = *self.origin.get_or_insert((device_s, arrival_s));
         let (x, y) = (device_s - d0, arrival_s - a0);
         self.pairs.push_back((x, y));
-        self.sums.add(x, y, 1.0);
         if self.pairs.len() > self.window {
-            if let Some((ox, oy)) = self.pairs.pop_front() {
-                self.sums.add(ox, oy, -1.0);
+            self.pairs.pop_front();
+        }
+        let mut stamp = self.predict_relative(x);
+        // A soonest arrival lowers the envelope and with it every later
+        // stamp; stamps handed out stay in device order, closing up to the
+        // lowered line at half their device spacing.
+        if let Some((lx, ls)) = self.last {
+            if x > lx {
+                stamp = stamp.max(ls + 0.5 * self.envelope_rate() * (x - lx));
             }
         }
-        a0 + self.predict_relative(x)
+        if self.last.is_none_or(|(lx, _)| x > lx) {
+            self.last = Some((x, stamp));
+        }
+        a0 + stamp
     }
 
     /// Host time of `device_s` on the current fit, without adding a pair;
@@ -108,38 +102,55 @@ impl ClockSync {
         Some(a0 + self.predict_relative(device_s - d0))
     }
 
-    /// The fitted rate (host seconds per device second); 1 until two
-    /// distinct device times have been seen.
+    /// The fitted rate (host seconds per device second); 1 until the
+    /// window spans time.
     pub fn rate(&self) -> f64 {
-        self.line().1
+        self.envelope_rate()
     }
 
-    fn line(&self) -> (f64, f64) {
-        let s = self.sums;
-        if s.n < 1.0 {
-            return (0.0, 1.0);
+    /// The rate: the slope between the soonest-arriving pair of the oldest
+    /// quarter of the window and that of the newest quarter (the lower envelope,
+    /// which late arrivals do not move); 1 until the window spans time,
+    /// and 1 when the slope says the device clock is off by more than 1 %,
+    /// which is no crystal drift but a burst of delays.
+    fn envelope_rate(&self) -> f64 {
+        let n = self.pairs.len();
+        if n < 4 {
+            return 1.0;
         }
-        let (mx, my) = (s.x / s.n, s.y / s.n);
-        let sxx = s.xx - s.n * mx * mx;
-        let sxy = s.xy - s.n * mx * my;
-        // Before the device time has spread, hold the rate at 1 and fit the
-        // offset alone.
-        let span = self.pairs.back().map(|p| p.0).unwrap_or(0.0)
-            - self.pairs.front().map(|p| p.0).unwrap_or(0.0);
-        if s.n < 2.0 || span.abs() < 1e-9 || sxx <= 0.0 {
-            return (my - mx, 1.0);
+        let soonest = |range: std::ops::Range<usize>| {
+            range
+                .map(|k| self.pairs[k])
+                .min_by(|a, b| (a.1 - a.0).total_cmp(&(b.1 - b.0)))
+        };
+        // The oldest and the newest quarter: at least half the window apart.
+        let (Some(p), Some(q)) = (soonest(0..n / 4), soonest(n - n / 4..n)) else {
+            return 1.0;
+        };
+        let dx = q.0 - p.0;
+        if dx.abs() < 1e-6 {
+            return 1.0;
         }
-        let rate = sxy / sxx;
-        // A device clock off by more than 1 % is no clock drift: a fit that
-        // says so is fooled by a burst of delays; keep the offset model.
-        if !(0.99..=1.01).contains(&rate) {
-            return (my - mx, 1.0);
+        let rate = (q.1 - p.1) / dx;
+        if (0.99..=1.01).contains(&rate) {
+            rate
+        } else {
+            1.0
         }
-        (my - rate * mx, rate)
     }
 
+    /// The rate with the offset at the lower envelope of the window:
+    /// transport delays are one-sided (a reply is never early, it is late
+    /// by a scheduling hiccup or a burst), so the pairs that arrived soonest
+    /// locate the clock, and late arrivals move no stamp.
     fn predict_relative(&self, x: f64) -> f64 {
-        let (offset, rate) = self.line();
+        let rate = self.envelope_rate();
+        let offset = self
+            .pairs
+            .iter()
+            .map(|&(px, py)| py - rate * px)
+            .fold(f64::INFINITY, f64::min);
+        let offset = if offset.is_finite() { offset } else { 0.0 };
         offset + rate * x
     }
 }
@@ -200,7 +211,8 @@ mod tests {
 
     #[test]
     fn fit_follows_a_drifting_device_clock_and_removes_transport_jitter() {
-        // Device crystal 100 ppm fast, delays uniform in 1..5 ms.
+        // Device crystal 100 ppm fast, delays uniform in 1..5 ms, and every
+        // 50th reply 40 ms late (a loaded host).
         let mut sync = ClockSync::new(500);
         let mut worst: f64 = 0.0;
         let mut state = 12345u64;
@@ -209,18 +221,44 @@ mod tests {
             let u = (state >> 11) as f64 / (1u64 << 53) as f64;
             let device_s = k as f64 * 0.004;
             let true_host = 1.7e9 + device_s * (1.0 - 1e-4);
-            let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u);
+            let spike = if k % 50 == 0 { 0.040 } else { 0.0 };
+            let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u + spike);
             if k > 500 {
-                worst = worst.max((stamp - (true_host + 0.003)).abs());
+                worst = worst.max((stamp - (true_host + 0.001)).abs());
             }
         }
-        // Delays of σ = 4 ms/√12 = 1.15 ms; a line fitted to 500 of them and
-        // read at the window's newest end is off by σ·2/√500 = 0.10 ms (1σ):
-        // over 2500 stamps every one stays within 6σ of the mean delay,
-        // where raw arrival stamps scatter ±2 ms.
-        assert!(worst < 6e-4, "worst stamp error {worst}");
-        // The slope of 500 pairs over 2 s: σ = 1.15 ms / √(500·(2 s)²/12) = 9e-5.
-        assert!((sync.rate() - (1.0 - 1e-4)).abs() < 5e-4);
+        // The lower envelope of 125 uniform delays per quarter-window lies
+        // within a few of the 32 µs gaps between them of the 1 ms minimum;
+        // over the ≥ 1 s between the quarters the rate errs by ~1e-4 at
+        // worst, a few tens of µs across the window. Raw arrivals scatter
+        // over 4 ms, spikes 40 ms.
+        assert!(worst < 1e-4, "worst stamp error {worst}");
+        // The envelope's slope over quarters ≥ 1 s apart is off by the
+        // envelope's scatter (tens of µs): at most ~1e-4.
+        assert!(
+            (sync.rate() - (1.0 - 1e-4)).abs() < 1.5e-4,
+            "{}",
+            sync.rate()
+        );
+    }
+
+    #[test]
+    fn a_burst_of_buffered_replies_keeps_its_stamps_in_device_order() {
+        let mut sync = ClockSync::new(100);
+        // Three samples 1 ms apart that arrive in one read, then live ones.
+        let stamps: Vec<f64> = [
+            (0.000, 10.0),
+            (0.001, 10.0),
+            (0.002, 10.0),
+            (0.003, 10.0005),
+        ]
+        .iter()
+        .chain(&[(0.004, 10.0015), (0.005, 10.0025)])
+        .map(|&(d, a)| sync.map(d, a))
+        .collect();
+        assert!(stamps.windows(2).all(|w| w[1] > w[0]), "{stamps:?}");
+        // Once live, the stamps follow the soonest arrivals again.
+        assert!((stamps[5] - 10.0025).abs() < 1e-3, "{stamps:?}");
     }
 
     #[test]
