@@ -75,6 +75,9 @@ pub struct Args {
     /// Draw the segmentation and both pass fits (.svg or .png).
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Write a self-contained HTML report of this recording here.
+    #[arg(long)]
+    report: Option<PathBuf>,
     /// Sensor clock delay (s): a sample stamped t was taken at t − delay.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     signal_delay_s: f64,
@@ -111,12 +114,30 @@ pub fn run(a: Args) -> Result<(), Failure> {
     }
     let mut gathered = Gathered::default();
     match calibrate_files(&a, &mut gathered) {
-        Ok((cal, settings, n_signal, n_joint)) => {
+        Ok((cal, settings, joint, signal)) => {
             for w in &cal.warnings {
                 crate::warn(w);
             }
             let to_stderr = a.json.as_deref().is_some_and(is_stdout);
-            print_summary(&cal, n_signal, n_joint, to_stderr);
+            print_summary(&cal, signal.series.len(), joint.series.len(), to_stderr);
+            if let Some(path) = &a.report {
+                let files: Vec<PathBuf> = [&a.signal, &a.joint]
+                    .into_iter()
+                    .flatten()
+                    .cloned()
+                    .collect();
+                let html =
+                    ctcr_report::html::recording_report(&ctcr_report::html::RecordingSource {
+                        title: format!("{} recording", cal.sensor),
+                        joint: &joint,
+                        signal: &signal,
+                        settings: settings.clone(),
+                        files,
+                    })
+                    .map_err(Failure::failed)?;
+                ctcr_report::html::write_file(path, &html).map_err(Failure::input)?;
+                crate::outln!("report written to {}", path.display());
+            }
             if let Some(path) = &a.json {
                 write_json(path, &cal)?;
             }
@@ -163,7 +184,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
 fn calibrate_files(
     a: &Args,
     gathered: &mut Gathered,
-) -> Result<(Calibration, Settings, usize, usize), Failure> {
+) -> Result<(Calibration, Settings, io::Loaded, io::Loaded), Failure> {
     let (Some(sensor), Some(signal_path), Some(joint_path)) =
         (a.sensor, a.signal.as_deref(), a.joint.as_deref())
     else {
@@ -224,13 +245,12 @@ fn calibrate_files(
         &layout(&a.columns, a.value_columns.clone()),
     )?;
     gathered.warnings.extend(signal.warnings.iter().cloned());
-    let counts = (signal.series.len(), joint.series.len());
     let cal = calibrate_loaded(&joint, &signal, &settings).map_err(|f| {
         let failure = Failure::from(f.error);
         gathered.diagnostics = Some(*f.diagnostics);
         failure
     })?;
-    Ok((cal, settings, counts.0, counts.1))
+    Ok((cal, settings, joint, signal))
 }
 
 fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize, to_stderr: bool) {

@@ -48,6 +48,9 @@ pub struct RunArgs {
     /// Do not ask before moving real hardware (unattended runs).
     #[arg(long)]
     yes: bool,
+    /// Do not write DIR/report.html at the end.
+    #[arg(long)]
+    no_report: bool,
 }
 
 #[derive(clap::Args)]
@@ -299,6 +302,13 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
     } else {
         crate::hardware::run(&session, a.yes, &stop, &mut progress)?
     };
+    // The report covers an incomplete session too: what was kept and why.
+    if !a.no_report && dir.join("session.toml").is_file() {
+        match ctcr_report::html::write_session_report(&dir) {
+            Ok(p) => crate::outln!("report written to {}", p.display()),
+            Err(e) => crate::warn(format!("no report: {e}")),
+        }
+    }
     match result {
         Ok(r) => {
             print_table(&r);

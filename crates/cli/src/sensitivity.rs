@@ -59,6 +59,9 @@ pub struct Args {
     /// Output folder (sensitivity.json, sensitivity.csv, fig3-sensitivity.svg).
     #[arg(long, default_value = "sensitivity")]
     out: PathBuf,
+    /// Do not write OUT/report.html.
+    #[arg(long)]
+    no_report: bool,
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
@@ -110,6 +113,10 @@ pub fn run(a: Args) -> Result<(), Failure> {
     let secs = started.elapsed().as_secs_f64();
     let names = study::parameter_names(robot.len());
     write_outputs(&a, &names, &results)?;
+    if !a.no_report {
+        let p = ctcr_report::html::write_sensitivity_report(&a.out).map_err(Failure::failed)?;
+        crate::outln!("report written to {}", p.display());
+    }
     crate::outln!(
         "{} configurations × {} samples: {} model solves in {:.1} s ({:.1} µs per solve, {} threads)",
         a.configs,

@@ -258,6 +258,9 @@ pub struct ReproArgs {
     /// Robot file; default: the paper's robot.
     #[arg(long)]
     robot: Option<PathBuf>,
+    /// Do not write OUT/report.html.
+    #[arg(long)]
+    no_report: bool,
 }
 
 /// One repro run: its series, run index and (α_c, true home) per tube.
@@ -424,5 +427,9 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
         "wrote {}/repro.json, repro.csv, fig8-sigma.svg, fig9-pvalues.svg and sessions/",
         a.out.display()
     );
+    if !a.no_report {
+        let p = ctcr_report::html::write_repro_report(&a.out).map_err(Failure::failed)?;
+        crate::outln!("report written to {}", p.display());
+    }
     Ok(())
 }
