@@ -27,7 +27,9 @@ use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::World;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 
-use crate::realtime::{AxisMap, GalilPlant, LineWorld, RealTimeWorld, TrackerGeometry, TrackerWorld};
+use crate::realtime::{
+    AxisMap, GalilPlant, LineWorld, RealTimeWorld, TrackerGeometry, TrackerWorld,
+};
 use crate::{ActuatorsChoice, BenchError, BenchFile, Session};
 
 /// A device `ctcr emulate` can serve.
@@ -89,7 +91,10 @@ fn loopback(addr: &str) -> Option<SocketAddr> {
     } else {
         format!("{addr}:23")
     };
-    with_port.parse::<SocketAddr>().ok().filter(|a| a.ip().is_loopback())
+    with_port
+        .parse::<SocketAddr>()
+        .ok()
+        .filter(|a| a.ip().is_loopback())
 }
 
 fn any_port() -> SocketAddr {
@@ -117,7 +122,11 @@ fn isometry(r: &ctcr_drivers::aurora::ReferenceToBase) -> Isometry3<f64> {
     let m = Matrix3::from_fn(|i, j| r.rotation[i][j]);
     let rot = Rotation3::from_matrix(&m);
     Isometry3::from_parts(
-        Translation3::new(r.translation_mm[0], r.translation_mm[1], r.translation_mm[2]),
+        Translation3::new(
+            r.translation_mm[0],
+            r.translation_mm[1],
+            r.translation_mm[2],
+        ),
         UnitQuaternion::from_rotation_matrix(&rot),
     )
 }
@@ -142,16 +151,17 @@ impl Emulators {
                 "emulate one sensor at a time: aurora or serial-lines".into(),
             ));
         }
-        let mut table: toml::Table = bench_text
-            .parse()
-            .map_err(|e: toml::de::Error| BenchError::Config(crate::config::toml_error(bench_text, &e)))?;
+        let mut table: toml::Table = bench_text.parse().map_err(|e: toml::de::Error| {
+            BenchError::Config(crate::config::toml_error(bench_text, &e))
+        })?;
         let kind = if wants(Emulated::Aurora) {
             SensorKind::Em
         } else if wants(Emulated::SerialLines) {
             match bench.sensor_kind()? {
                 SensorKind::Em => {
                     return Err(BenchError::Config(
-                        "serial-lines emulates an inductive or Hall sensor; set [sensor] kind".into(),
+                        "serial-lines emulates an inductive or Hall sensor; set [sensor] kind"
+                            .into(),
                     ))
                 }
                 k => k,
@@ -167,11 +177,23 @@ impl Emulators {
         if kind == SensorKind::Em {
             cfg.sensor_period_s = Some(TrackerWorld::frame_period_s(cfg.sensor_period()));
         }
-        let session = Session::new(robot, "", BenchFile { sim: cfg.clone(), ..BenchFile::default() }, Path::new("."));
+        let session = Session::new(
+            robot,
+            "",
+            BenchFile {
+                sim: cfg.clone(),
+                ..BenchFile::default()
+            },
+            Path::new("."),
+        );
         let plan = session.plan()?;
-        let first_pose = plan.tubes.first().map(|t| t.sensor_pose).unwrap_or(SensorPose {
-            position_mm: [0.0; 3],
-        });
+        let first_pose = plan
+            .tubes
+            .first()
+            .map(|t| t.sensor_pose)
+            .unwrap_or(SensorPose {
+                position_mm: [0.0; 3],
+            });
         let world = RealTimeWorld::new(World::build(
             robot.clone(),
             cfg,
@@ -194,9 +216,13 @@ impl Emulators {
                 ActuatorsChoice::Sim => None,
             };
             let gcfg: GalilConfig = match &given {
-                Some(t) => toml::Value::Table(t.clone())
-                    .try_into()
-                    .map_err(|e: toml::de::Error| BenchError::Config(format!("[actuators]: {}", e.message())))?,
+                Some(t) => {
+                    toml::Value::Table(t.clone())
+                        .try_into()
+                        .map_err(|e: toml::de::Error| {
+                            BenchError::Config(format!("[actuators]: {}", e.message()))
+                        })?
+                }
                 None => GalilConfig::new("127.0.0.1"),
             };
             let map = AxisMap {
@@ -206,7 +232,8 @@ impl Emulators {
                 counts_per_mm: gcfg.counts_per_mm,
                 translation_zero_mm: gcfg.translation_zero_mm,
             };
-            let plant = GalilPlant::new(world.clone(), map).map_err(|e| BenchError::Config(format!("[actuators]: {e}")))?;
+            let plant = GalilPlant::new(world.clone(), map)
+                .map_err(|e| BenchError::Config(format!("[actuators]: {e}")))?;
             let listen = opts
                 .galil_listen
                 .or_else(|| given.as_ref().and(loopback(&gcfg.address)))
@@ -232,18 +259,26 @@ impl Emulators {
             .and_then(|v| v.as_str())
             .map(PathBuf::from);
         if wants(Emulated::Aurora) {
-            let given = sensor_table.clone().filter(|t| t.get("driver").and_then(|d| d.as_str()) == Some("ndi-aurora"));
+            let given = sensor_table
+                .clone()
+                .filter(|t| t.get("driver").and_then(|d| d.as_str()) == Some("ndi-aurora"));
             let reference = match &given {
                 Some(t) => {
-                    let c: AuroraConfig = toml::Value::Table(t.clone())
-                        .try_into()
-                        .map_err(|e: toml::de::Error| BenchError::Config(format!("[sensor]: {}", e.message())))?;
+                    let c: AuroraConfig = toml::Value::Table(t.clone()).try_into().map_err(
+                        |e: toml::de::Error| {
+                            BenchError::Config(format!("[sensor]: {}", e.message()))
+                        },
+                    )?;
                     isometry(&c.reference_to_base)
                 }
                 None => Isometry3::identity(),
             };
-            let tracker = TrackerWorld::new(world.clone(), TrackerGeometry::beside_the_robot(reference)).map_err(|e| err(&e))?;
-            let mut server = AuroraServer::open_pty(Arc::new(Mutex::new(tracker)), opts.faults.clone()).map_err(|e| err(&e))?;
+            let tracker =
+                TrackerWorld::new(world.clone(), TrackerGeometry::beside_the_robot(reference))
+                    .map_err(|e| err(&e))?;
+            let mut server =
+                AuroraServer::open_pty(Arc::new(Mutex::new(tracker)), opts.faults.clone())
+                    .map_err(|e| err(&e))?;
             server.spawn().map_err(|e| err(&e))?;
             let port = me.serve_pty_at(wanted_port.as_deref(), server.device_path())?;
             let mut t = given.unwrap_or_else(|| {
@@ -259,7 +294,9 @@ impl Emulators {
         }
         if wants(Emulated::SerialLines) {
             let lines = LineWorld::new(world.clone()).map_err(|e| err(&e))?;
-            let mut server = LinesServer::open_pty(Arc::new(Mutex::new(lines)), opts.faults.clone()).map_err(|e| err(&e))?;
+            let mut server =
+                LinesServer::open_pty(Arc::new(Mutex::new(lines)), opts.faults.clone())
+                    .map_err(|e| err(&e))?;
             server.spawn().map_err(|e| err(&e))?;
             let port = me.serve_pty_at(wanted_port.as_deref(), server.device_path())?;
             let mut t = sensor_table.clone().unwrap_or_default();
@@ -318,7 +355,10 @@ impl Emulators {
 
     /// Every command the Galil emulator received.
     pub fn galil_commands(&self) -> Vec<String> {
-        self.galil.as_ref().map(|g| g.commands()).unwrap_or_default()
+        self.galil
+            .as_ref()
+            .map(|g| g.commands())
+            .unwrap_or_default()
     }
 
     /// Where each server listens, for the operator: (device, address).
@@ -428,7 +468,11 @@ fn serve_fixture(stream: std::net::TcpStream, world: &RealTimeWorld) {
     let reply = match words.as_slice() {
         ["PLACE", x, y, z] => match (x.parse::<f64>(), y.parse::<f64>(), z.parse::<f64>()) {
             (Ok(x), Ok(y), Ok(z)) if x.is_finite() && y.is_finite() && z.is_finite() => {
-                world.with(|w| w.place_sensor(SensorPose { position_mm: [x, y, z] }));
+                world.with(|w| {
+                    w.place_sensor(SensorPose {
+                        position_mm: [x, y, z],
+                    })
+                });
                 "OK".to_string()
             }
             _ => "ERR PLACE takes three finite numbers (mm)".to_string(),

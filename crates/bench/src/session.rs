@@ -129,7 +129,9 @@ pub fn motion(bench: &BenchFile) -> MotionSettings {
         translation_speed_mm_s: cfg.translation_speed_mm_s,
         encoder_period_s: w.encoder_period_s.unwrap_or(cfg.encoder_period_s),
         rest_s: w.rest_s.unwrap_or(d.rest_s),
-        positioning_speed_deg_s: w.positioning_speed_deg_s.unwrap_or(d.positioning_speed_deg_s),
+        positioning_speed_deg_s: w
+            .positioning_speed_deg_s
+            .unwrap_or(d.positioning_speed_deg_s),
         ..d
     }
 }

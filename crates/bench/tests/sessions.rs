@@ -58,6 +58,9 @@ fn check_listed_tubes_are_complete(dir: &Path) -> SessionResult {
     r
 }
 
+/// Where a test sets the stop flag.
+type StopAt = Box<dyn Fn(&Step) -> bool>;
+
 #[test]
 fn interrupted_runs_keep_every_complete_tube_and_resume_to_the_same_homes() {
     let tmp = tempfile::tempdir().unwrap();
@@ -65,7 +68,7 @@ fn interrupted_runs_keep_every_complete_tube_and_resume_to_the_same_homes() {
     assert!(full.complete && full.tubes.len() == 3);
     // Stop points in each phase: during S-5, mid-sweep in round 1, between
     // tubes, mid-sweep of a later round's second recording, at a round end.
-    let stops: Vec<(&str, Box<dyn Fn(&Step) -> bool>, usize)> = vec![
+    let stops: Vec<(&str, StopAt, usize)> = vec![
         ("retract", Box::new(|s| matches!(s, Step::Retract)), 0),
         (
             "round 1 tube 2 sweep",

@@ -131,7 +131,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
                         title: format!("{} recording", cal.sensor),
                         joint: &joint,
                         signal: &signal,
-                        settings: settings.clone(),
+                        settings,
                         files,
                     })
                     .map_err(Failure::failed)?;
