@@ -17,7 +17,15 @@
 
 use std::collections::VecDeque;
 
-/// Running least-squares fit of host arrival time against device time.
+/// Fewest pairs per quarter of the window before a rate is fitted.
+const MIN_PAIRS_PER_QUARTER: usize = 16;
+
+/// Shortest span of device time over which a rate is fitted (s): below it
+/// the device clock is taken to run at the host's rate, and the window's
+/// sliding envelope follows any drift.
+const MIN_RATE_SPAN_S: f64 = 30.0;
+
+/// Running fit of host arrival time against device time.
 ///
 /// ```
 /// use ctcr_devices::ClockSync;
@@ -115,23 +123,31 @@ impl ClockSync {
     /// which is no crystal drift but a burst of delays.
     fn envelope_rate(&self) -> f64 {
         let n = self.pairs.len();
-        if n < 4 {
+        let span = match (self.pairs.front(), self.pairs.back()) {
+            (Some(a), Some(b)) => b.0 - a.0,
+            _ => 0.0,
+        };
+        // The soonest arrival of a quarter still sits up to a fraction of
+        // the delay jitter above the true minimum: over a short span that
+        // scatter makes a worse rate than a crystal's drift (≤ 1e-4) does.
+        if n < 4 * MIN_PAIRS_PER_QUARTER || span < MIN_RATE_SPAN_S {
             return 1.0;
         }
-        let soonest = |range: std::ops::Range<usize>| {
-            range
-                .map(|k| self.pairs[k])
-                .min_by(|a, b| (a.1 - a.0).total_cmp(&(b.1 - b.0)))
+        // The soonest arrival of each quarter relative to a trial rate;
+        // the quarters' soonest pairs give the next rate (twice: the first
+        // pick, at rate 1, leans toward one end of a drifting quarter).
+        let slope = |rate: f64| {
+            let soonest = |range: std::ops::Range<usize>| {
+                range
+                    .map(|k| self.pairs[k])
+                    .min_by(|a, b| (a.1 - rate * a.0).total_cmp(&(b.1 - rate * b.0)))
+            };
+            // The oldest and the newest quarter: at least half the window apart.
+            let (p, q) = (soonest(0..n / 4)?, soonest(n - n / 4..n)?);
+            let dx = q.0 - p.0;
+            (dx.abs() > 1e-6).then(|| (q.1 - p.1) / dx)
         };
-        // The oldest and the newest quarter: at least half the window apart.
-        let (Some(p), Some(q)) = (soonest(0..n / 4), soonest(n - n / 4..n)) else {
-            return 1.0;
-        };
-        let dx = q.0 - p.0;
-        if dx.abs() < 1e-6 {
-            return 1.0;
-        }
-        let rate = (q.1 - p.1) / dx;
+        let rate = slope(1.0).and_then(slope).unwrap_or(1.0);
         if (0.99..=1.01).contains(&rate) {
             rate
         } else {
@@ -211,35 +227,57 @@ mod tests {
 
     #[test]
     fn fit_follows_a_drifting_device_clock_and_removes_transport_jitter() {
-        // Device crystal 100 ppm fast, delays uniform in 1..5 ms, and every
-        // 50th reply 40 ms late (a loaded host).
+        // Device crystal 100 ppm off (either way), delays uniform in 1..5 ms,
+        // and every 50th reply 40 ms late (a loaded host); 25 Hz for 160 s.
+        for drift in [1e-4, -1e-4] {
+            let mut sync = ClockSync::new(1000);
+            let mut worst: f64 = 0.0;
+            let mut state = 12345u64;
+            for k in 0..4000 {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                let device_s = k as f64 * 0.04;
+                let true_host = 1.7e9 + device_s * (1.0 + drift);
+                let spike = if k % 50 == 0 { 0.040 } else { 0.0 };
+                let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u + spike);
+                if k > 1000 {
+                    worst = worst.max((stamp - (true_host + 0.001)).abs());
+                }
+            }
+            // The lower envelope of 250 uniform delays per quarter-window
+            // lies within a few of the 16 µs gaps between them of the 1 ms
+            // minimum; the rate fitted between the quarters (≥ 20 s apart)
+            // is within ~2e-6, tens of µs over the 40 s window. Without the
+            // rate the drift alone would be 4 ms; raw arrivals scatter over
+            // 4 ms, spikes 40 ms.
+            assert!(worst < 1e-4, "drift {drift}: worst stamp error {worst}");
+            assert!(
+                (sync.rate() - (1.0 + drift)).abs() < 3e-6,
+                "{}",
+                sync.rate()
+            );
+        }
+    }
+
+    #[test]
+    fn a_short_window_takes_the_host_rate_and_follows_the_envelope() {
+        // 2 s of 4 ms samples: too short to fit a rate against 4 ms jitter.
         let mut sync = ClockSync::new(500);
         let mut worst: f64 = 0.0;
-        let mut state = 12345u64;
+        let mut state = 7u64;
         for k in 0..3000 {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
             let u = (state >> 11) as f64 / (1u64 << 53) as f64;
             let device_s = k as f64 * 0.004;
-            let true_host = 1.7e9 + device_s * (1.0 - 1e-4);
-            let spike = if k % 50 == 0 { 0.040 } else { 0.0 };
-            let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u + spike);
+            let true_host = 1.7e9 + device_s * (1.0 - 2e-5);
+            let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u);
             if k > 500 {
                 worst = worst.max((stamp - (true_host + 0.001)).abs());
             }
         }
-        // The lower envelope of 125 uniform delays per quarter-window lies
-        // within a few of the 32 µs gaps between them of the 1 ms minimum;
-        // over the ≥ 1 s between the quarters the rate errs by ~1e-4 at
-        // worst, a few tens of µs across the window. Raw arrivals scatter
-        // over 4 ms, spikes 40 ms.
+        assert_eq!(sync.rate(), 1.0);
+        // 20 ppm over the 2 s window is 40 µs; the envelope a few 8 µs gaps.
         assert!(worst < 1e-4, "worst stamp error {worst}");
-        // The envelope's slope over quarters ≥ 1 s apart is off by the
-        // envelope's scatter (tens of µs): at most ~1e-4.
-        assert!(
-            (sync.rate() - (1.0 - 1e-4)).abs() < 1.5e-4,
-            "{}",
-            sync.rate()
-        );
     }
 
     #[test]
