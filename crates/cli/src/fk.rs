@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use ctcr_model::{FkSolution, FkSolver, Joints, ModelError, Robot};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -223,13 +223,11 @@ fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
             configs.display()
         )));
     }
-    let bar = if rows.len() >= 2000 && !crate::quiet() {
-        let b = ProgressBar::new(rows.len() as u64);
-        b.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} configurations ({eta} left)")
-                .expect("template"),
-        );
-        b
+    let bar = if rows.len() >= 2000 {
+        crate::progress_bar(
+            rows.len() as u64,
+            "{bar:40} {pos}/{len} configurations ({eta} left)",
+        )
     } else {
         ProgressBar::hidden()
     };

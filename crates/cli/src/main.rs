@@ -19,6 +19,19 @@ pub fn quiet() -> bool {
     QUIET.load(Ordering::Relaxed)
 }
 
+/// A progress bar of `len` steps on stderr with `template`; hidden under
+/// `--quiet` (and, by indicatif, when stderr is not a terminal).
+pub fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
+    if quiet() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(template) {
+        bar.set_style(style);
+    }
+    bar
+}
+
 /// Prints `warning: …` on stderr unless `--quiet`.
 pub fn warn(message: impl std::fmt::Display) {
     if !quiet() {

@@ -292,9 +292,15 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
     }
     session.plan = Some(the_plan);
     let started = std::time::Instant::now();
+    // The step lines are the record (stdout); on a terminal a spinner on
+    // stderr shows the step under way and how long it has taken.
+    let spinner = crate::progress_bar(0, "{spinner} {msg} ({elapsed})");
+    spinner.enable_steady_tick(std::time::Duration::from_millis(200));
     let mut progress = |s: &Step| {
         if let Some(line) = describe(s) {
-            crate::outln!("{line}");
+            spinner.suspend(|| crate::outln!("{line}"));
+            spinner.set_message(line.trim().to_string());
+            spinner.reset_elapsed();
         }
     };
     let result = if session.bench.is_simulated() {
@@ -302,6 +308,7 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
     } else {
         crate::hardware::run(&session, a.yes, &stop, &mut progress)?
     };
+    spinner.finish_and_clear();
     // The report covers an incomplete session too: what was kept and why.
     if !a.no_report && dir.join("session.toml").is_file() {
         match ctcr_report::html::write_session_report(&dir) {

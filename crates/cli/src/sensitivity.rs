@@ -5,7 +5,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use ctcr_sensitivity::study::{self, ConfigResult, StudySettings};
 use ctcr_sensitivity::Sampling;
-use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::Failure;
@@ -94,10 +93,9 @@ pub fn run(a: Args) -> Result<(), Failure> {
     };
     let d = 2 * robot.len();
     let total = (a.configs * a.samples * (d + 2)) as u64;
-    let bar = ProgressBar::new(total);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} model solves ({per_sec}, {eta} left)")
-            .expect("template"),
+    let bar = crate::progress_bar(
+        total,
+        "{bar:40} {pos}/{len} model solves ({per_sec}, {eta} left)",
     );
     let seen = AtomicU64::new(0);
     let started = std::time::Instant::now();

@@ -7,7 +7,6 @@ use std::sync::atomic::AtomicBool;
 use ctcr_calib::stats::{summarize, Alternative, PValues, SeriesStats, Summary};
 use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::BenchConfig;
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde_json::json;
@@ -303,14 +302,9 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
         .enumerate()
         .flat_map(|(si, &s)| (0..a.runs).map(move |r| (si, s, r)))
         .collect();
-    let bar = if crate::quiet() {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(jobs.len() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} calibrations ({elapsed}, {eta} left)")
-            .expect("template"),
+    let bar = crate::progress_bar(
+        jobs.len() as u64,
+        "{bar:40} {pos}/{len} calibrations ({elapsed}, {eta} left)",
     );
     let results: Vec<Result<RunHomes, String>> = jobs
         .par_iter()
