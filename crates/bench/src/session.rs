@@ -28,6 +28,8 @@ pub struct Session {
     pub dir: PathBuf,
     /// Continue the interrupted session in `dir`.
     pub resume: bool,
+    /// The command that started it (recorded in `session.toml`).
+    pub command_line: Option<String>,
 }
 
 impl Session {
@@ -41,6 +43,7 @@ impl Session {
             plan: None,
             dir: dir.to_path_buf(),
             resume: false,
+            command_line: None,
         }
     }
 
@@ -71,6 +74,7 @@ impl Session {
             robot_toml: self.robot_toml.clone(),
             bench_toml: self.bench_toml.clone(),
             plan: plan.clone(),
+            command_line: self.command_line.clone(),
             simulation: None,
         }
     }

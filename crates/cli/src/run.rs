@@ -279,6 +279,7 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
     let mut session = Session::new(&robot, &robot_text, bench, &dir);
     session.bench_toml = bench_text;
     session.resume = resume;
+    session.command_line = Some(std::env::args().collect::<Vec<_>>().join(" "));
     let the_plan = session.plan().map_err(Failure::failed)?;
     crate::outln!(
         "ctcr run: robot '{}' ({} tubes), {kind} sensor, {what}, session {}{}",

@@ -39,6 +39,9 @@ pub struct SessionInfo {
     pub bench_toml: Option<String>,
     /// The plan that was executed.
     pub plan: Plan,
+    /// The command that started the session, if recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_line: Option<String>,
     /// Ground truth (simulation only).
     pub simulation: Option<SimulationInfo>,
 }

@@ -426,6 +426,9 @@ fn summary(m: &Model) -> Html {
     k.kv("sensor", sensor);
     let (kind, detail) = bench_kind(&m.info);
     k.kv("bench", format!("{kind}: {detail}"));
+    if let Some(c) = &m.info.command_line {
+        k.kv("command line", c.clone());
+    }
     k.kv(
         "ctcr version",
         format!(
@@ -757,6 +760,7 @@ mod tests {
             magnet_mm: [5.0, 1.5, 4.0],
             robot_toml: "name = \"<b>r</b>\"\n".into(),
             bench_toml: bench.map(str::to_string),
+            command_line: None,
             plan: ctcr_workflow::Plan {
                 sensor: ctcr_calib::SensorKind::Inductive,
                 common_sensor_pose: true,
