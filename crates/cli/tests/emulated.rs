@@ -94,6 +94,18 @@ fn run_session(em: &Emulation, out: &Path, limit: Duration) -> Output {
     )
 }
 
+/// [`ctcr`] that must succeed.
+fn ctcr_ok(args: &[&str], limit: Duration) -> Output {
+    let o = ctcr(args, limit);
+    assert!(
+        o.status.success(),
+        "ctcr {args:?}: {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
 struct Emulation {
     _child: Guard,
     bench: PathBuf,
@@ -253,7 +265,7 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
     )
     .unwrap();
     let sim_out = tmp.path().join("sim");
-    let s = ctcr(
+    ctcr_ok(
         &[
             "run",
             "--bench",
@@ -263,7 +275,6 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
         ],
         Duration::from_secs(60),
     );
-    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
     let sim = result(&sim_out);
     for (k, ((a, sa), (b, sb))) in homes(&r).into_iter().zip(homes(&sim)).enumerate() {
         let sd = (sa * sa + sb * sb).sqrt();
@@ -285,7 +296,7 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
     }
     // Reprocessing the session reproduces its homes.
     let json = tmp.path().join("again.json");
-    let c = ctcr(
+    ctcr_ok(
         &[
             "calibrate",
             "--session",
@@ -295,7 +306,6 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
         ],
         Duration::from_secs(60),
     );
-    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
     let again: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(
