@@ -12,4 +12,5 @@ pub mod galil;
 pub mod mcp3008;
 pub mod polled;
 pub mod serial_lines;
+mod stream;
 pub mod tle493d;

@@ -19,10 +19,10 @@
 //!
 //! The thread stops and is joined on [`Sensor::stop`] and on drop.
 
+use crate::stream::Worker;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
@@ -168,11 +168,6 @@ fn lock(state: &Mutex<State>) -> MutexGuard<'_, State> {
     state.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-struct Worker<D> {
-    stop: Arc<AtomicBool>,
-    handle: JoinHandle<D>,
-}
-
 /// A [`Sensor`] that polls a [`PolledDevice`] from a background thread.
 pub struct PolledSensor<D: PolledDevice> {
     device: Option<D>,
@@ -265,22 +260,27 @@ impl<D: PolledDevice> Sensor for PolledSensor<D> {
             return Err(e);
         }
         *lock(&self.state) = State::default();
-        let stop = Arc::new(AtomicBool::new(false));
-        let ctx = PollContext {
-            name: self.name.clone(),
-            timing: self.timing,
-            clock: self.clock.clone(),
-            state: self.state.clone(),
-            stop: stop.clone(),
-        };
-        let handle = std::thread::Builder::new()
-            .name("ctcr-poll".to_string())
-            .spawn(move || poll_loop(device, ctx))
-            .map_err(|e| DeviceError::Other {
-                device: self.name.clone(),
-                detail: format!("cannot start the poll thread: {e}"),
-            })?;
-        self.worker = Some(Worker { stop, handle });
+        let (name, timing, clock, state) = (
+            self.name.clone(),
+            self.timing,
+            self.clock.clone(),
+            self.state.clone(),
+        );
+        let worker = Worker::spawn("ctcr-poll", move |stop| {
+            let ctx = PollContext {
+                name,
+                timing,
+                clock,
+                state,
+                stop,
+            };
+            poll_loop(device, ctx)
+        })
+        .map_err(|e| DeviceError::Other {
+            device: self.name.clone(),
+            detail: format!("cannot start the poll thread: {e}"),
+        })?;
+        self.worker = Some(worker);
         Ok(())
     }
 
@@ -288,13 +288,8 @@ impl<D: PolledDevice> Sensor for PolledSensor<D> {
     /// the samples taken before the failure come first; after them every
     /// call returns the error until the stream is restarted.
     fn drain(&mut self) -> Result<Vec<SensorSample>, DeviceError> {
-        let mut state = lock(&self.state);
-        if state.samples.is_empty() {
-            if let Some(e) = &state.error {
-                return Err(e.clone());
-            }
-        }
-        Ok(std::mem::take(&mut state.samples))
+        let state = &mut *lock(&self.state);
+        crate::stream::drain(&mut state.samples, &state.error)
     }
 
     /// Stops polling and joins the thread; samples not yet drained stay
@@ -303,13 +298,12 @@ impl<D: PolledDevice> Sensor for PolledSensor<D> {
         let Some(worker) = self.worker.take() else {
             return Ok(());
         };
-        worker.stop.store(true, Ordering::SeqCst);
-        match worker.handle.join() {
-            Ok(device) => {
+        match worker.stop() {
+            Some(device) => {
                 self.device = Some(device);
                 Ok(())
             }
-            Err(_) => Err(self.lost()),
+            None => Err(self.lost()),
         }
     }
 }

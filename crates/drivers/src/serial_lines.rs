@@ -38,11 +38,11 @@
 //!   [`DeviceError::Protocol`] (wrong baud rate? wrong device?).
 //! * End of file, hang-up or a read error: [`DeviceError::Disconnected`].
 
+use crate::stream::Worker;
 use std::collections::HashSet;
 use std::io::Read;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use ctcr_devices::{ClockSync, CounterUnwrap, DeviceError, Sensor, SensorSample};
@@ -386,11 +386,6 @@ fn intern(name: &str) -> &'static str {
     leaked
 }
 
-struct Reader {
-    stop: Arc<AtomicBool>,
-    handle: JoinHandle<TTYPort>,
-}
-
 /// A serial-line sensor (see the module docs for the protocol).
 pub struct SerialLines {
     name: String,
@@ -401,7 +396,7 @@ pub struct SerialLines {
     clock: HostClock,
     port: Option<TTYPort>,
     state: Arc<Mutex<State>>,
-    reader: Option<Reader>,
+    reader: Option<Worker<TTYPort>>,
 }
 
 impl SerialLines {
@@ -709,25 +704,25 @@ impl Sensor for SerialLines {
             }
         };
         *lock(&self.state) = State::default();
-        let stop = Arc::new(AtomicBool::new(false));
-        let ctx = ReaderContext {
+        let mut ctx = ReaderContext {
             name: self.name.clone(),
             columns: self.columns.len(),
             scale: self.scale.clone(),
             timeout: Duration::from_secs_f64(self.timeout_s),
             clock: self.clock.clone(),
             state: self.state.clone(),
-            stop: stop.clone(),
+            stop: Arc::default(),
             at_boundary,
         };
-        let handle = std::thread::Builder::new()
-            .name("ctcr-serial-lines".to_string())
-            .spawn(move || read_loop(port, ctx))
-            .map_err(|e| DeviceError::Other {
-                device: self.name.clone(),
-                detail: format!("cannot start the reader thread: {e}"),
-            })?;
-        self.reader = Some(Reader { stop, handle });
+        let reader = Worker::spawn("ctcr-serial-lines", move |stop| {
+            ctx.stop = stop;
+            read_loop(port, ctx)
+        })
+        .map_err(|e| DeviceError::Other {
+            device: self.name.clone(),
+            detail: format!("cannot start the reader thread: {e}"),
+        })?;
+        self.reader = Some(reader);
         Ok(())
     }
 
@@ -735,13 +730,8 @@ impl Sensor for SerialLines {
     /// samples read before the failure come first; after them every call
     /// returns the error until the stream is restarted.
     fn drain(&mut self) -> Result<Vec<SensorSample>, DeviceError> {
-        let mut state = lock(&self.state);
-        if state.samples.is_empty() {
-            if let Some(e) = &state.error {
-                return Err(e.clone());
-            }
-        }
-        Ok(std::mem::take(&mut state.samples))
+        let state = &mut *lock(&self.state);
+        crate::stream::drain(&mut state.samples, &state.error)
     }
 
     /// Stops and joins the reader thread; samples not yet drained stay
@@ -750,13 +740,12 @@ impl Sensor for SerialLines {
         let Some(reader) = self.reader.take() else {
             return Ok(());
         };
-        reader.stop.store(true, Ordering::SeqCst);
-        match reader.handle.join() {
-            Ok(port) => {
+        match reader.stop() {
+            Some(port) => {
                 self.port = Some(port);
                 Ok(())
             }
-            Err(_) => Err(self.port_gone()),
+            None => Err(self.port_gone()),
         }
     }
 }
