@@ -321,7 +321,8 @@ impl Emulators {
             table.insert("operator".into(), t.into());
             me.fixture = Some(fixture);
         }
-        // The sim-only `sensor = "kind"` key would clash with [sensor].
+        // A top-level `sensor = "kind"` (the simulated sensor) was replaced
+        // by the [sensor] table above when a sensor is emulated.
         me.bench_toml = toml::to_string(&table).map_err(|e| err(&e))?;
         Ok(me)
     }
