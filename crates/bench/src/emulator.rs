@@ -27,6 +27,7 @@ use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::World;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 
+use crate::hardware::table_into;
 use crate::realtime::{
     AxisMap, GalilPlant, LineWorld, RealTimeWorld, TrackerGeometry, TrackerWorld,
 };
@@ -216,13 +217,7 @@ impl Emulators {
                 ActuatorsChoice::Sim => None,
             };
             let gcfg: GalilConfig = match &given {
-                Some(t) => {
-                    toml::Value::Table(t.clone())
-                        .try_into()
-                        .map_err(|e: toml::de::Error| {
-                            BenchError::Config(format!("[actuators]: {}", e.message()))
-                        })?
-                }
+                Some(t) => table_into(t, "actuators")?,
                 None => GalilConfig::new("127.0.0.1"),
             };
             let map = AxisMap {
@@ -263,14 +258,7 @@ impl Emulators {
                 .clone()
                 .filter(|t| t.get("driver").and_then(|d| d.as_str()) == Some("ndi-aurora"));
             let reference = match &given {
-                Some(t) => {
-                    let c: AuroraConfig = toml::Value::Table(t.clone()).try_into().map_err(
-                        |e: toml::de::Error| {
-                            BenchError::Config(format!("[sensor]: {}", e.message()))
-                        },
-                    )?;
-                    isometry(&c.reference_to_base)
-                }
+                Some(t) => isometry(&table_into::<AuroraConfig>(t, "sensor")?.reference_to_base),
                 None => Isometry3::identity(),
             };
             let tracker =

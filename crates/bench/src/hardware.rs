@@ -61,7 +61,11 @@ pub enum Identity {
     },
 }
 
-fn table_into<T: DeserializeOwned>(t: &toml::Table, name: &str) -> Result<T, BenchError> {
+/// A device table as its driver's settings; errors name the table.
+pub(crate) fn table_into<T: DeserializeOwned>(
+    t: &toml::Table,
+    name: &str,
+) -> Result<T, BenchError> {
     toml::Value::Table(t.clone())
         .try_into()
         .map_err(|e: toml::de::Error| BenchError::Config(format!("[{name}]: {}", e.message())))

@@ -119,11 +119,8 @@ pub fn run(a: Args) -> Result<(), Failure> {
         crate::outln!("{device} on {at}");
     }
     if let Some(p) = &a.write_bench {
-        // Written whole, then renamed: a watcher never reads half a file.
-        let tmp = p.with_extension("toml.tmp");
-        std::fs::write(&tmp, em.bench_toml())
-            .and_then(|()| std::fs::rename(&tmp, p))
-            .map_err(|e| Failure::input(format!("cannot write {}: {e}", p.display())))?;
+        // Atomically: a watcher never reads half a file.
+        ctcr_workflow::session::write_atomic(p, em.bench_toml()).map_err(Failure::input)?;
         crate::outln!("bench file for ctcr run written to {}", p.display());
     }
     crate::outln!("serving (seed {}); Ctrl-C to stop", em.seed());

@@ -144,12 +144,9 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
             None => {
                 for tp in &self.spec.plan.tubes {
                     let i = tp.tube - 1;
-                    let Some((last, earlier)) = self.history[i].split_last() else {
+                    let Some(t) = session::latest_round(&self.history[i], self.cut[i]) else {
                         continue;
                     };
-                    let mut t = last.clone();
-                    t.earlier_rounds = earlier.iter().flat_map(|e| e.recordings.clone()).collect();
-                    t.cut_round = self.cut[i];
                     if let Some(k) = self.cut[i] {
                         r.notes.push(format!(
                             "tube {}: round {} kept; round {k} was cut",
@@ -253,12 +250,9 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
     fn settle(&mut self) -> Result<(), WorkflowError> {
         let mut finals = Vec::new();
         for tp in &self.spec.plan.tubes {
-            let h = &self.history[tp.tube - 1];
-            let Some((last, earlier)) = h.split_last() else {
+            let Some(mut t) = session::latest_round(&self.history[tp.tube - 1], None) else {
                 continue;
             };
-            let mut t = last.clone();
-            t.earlier_rounds = earlier.iter().flat_map(|e| e.recordings.clone()).collect();
             session::promote(&self.layout, &mut t)?;
             finals.push(t);
         }

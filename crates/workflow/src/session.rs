@@ -336,15 +336,21 @@ pub struct TubeHistory {
     pub unusable: Option<(usize, String)>,
 }
 
+/// `result.json`'s entry for a tube whose completed rounds are `rounds`:
+/// the latest, with the earlier rounds' recordings for inspection and the
+/// round that was cut after it, if any.
+pub fn latest_round(rounds: &[TubeResult], cut_round: Option<usize>) -> Option<TubeResult> {
+    let (last, earlier) = rounds.split_last()?;
+    let mut t = last.clone();
+    t.earlier_rounds = earlier.iter().flat_map(|r| r.recordings.clone()).collect();
+    t.cut_round = cut_round;
+    Some(t)
+}
+
 impl TubeHistory {
-    /// `result.json`'s entry: the latest round, with the earlier rounds'
-    /// recordings for inspection and the cut round if any.
+    /// `result.json`'s entry (see [`latest_round`]).
     pub fn latest(&self) -> Option<TubeResult> {
-        let (last, earlier) = self.rounds.split_last()?;
-        let mut t = last.clone();
-        t.earlier_rounds = earlier.iter().flat_map(|r| r.recordings.clone()).collect();
-        t.cut_round = self.unusable.as_ref().map(|(k, _)| *k);
-        Some(t)
+        latest_round(&self.rounds, self.unusable.as_ref().map(|(k, _)| *k))
     }
 }
 
