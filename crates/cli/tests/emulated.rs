@@ -79,6 +79,19 @@ fn ctcr(args: &[&str], limit: Duration) -> Output {
     child.wait_with_output().unwrap()
 }
 
+/// The CLI's failure contract: exit `code` and one `error: …` line on
+/// stderr that mentions `needle` (any case).
+fn one_error_line(o: &Output, code: i32, needle: &str) {
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(code), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "one line: {stderr}");
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    assert!(
+        stderr.to_lowercase().contains(&needle.to_lowercase()),
+        "'{needle}' in {stderr}"
+    );
+}
+
 /// `ctcr run --bench` on the emulators' bench file into `out`, unattended.
 fn run_session(em: &Emulation, out: &Path, limit: Duration) -> Output {
     ctcr(
@@ -349,15 +362,7 @@ fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
     );
     let out = tmp.path().join("session");
     let o = run_session(&em, &out, Duration::from_secs(120));
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{faults:?}: {stderr}");
-    let lines: Vec<&str> = stderr.lines().collect();
-    assert_eq!(lines.len(), 1, "{faults:?}: one line: {stderr}");
-    assert!(lines[0].starts_with("error: "), "{stderr}");
-    assert!(
-        lines[0].to_lowercase().contains(expect),
-        "{faults:?}: '{expect}' in {stderr}"
-    );
+    one_error_line(&o, 1, expect);
     let log = std::fs::read_to_string(&em.log).unwrap_or_default();
     let commands: Vec<&str> = log
         .lines()
@@ -452,13 +457,7 @@ fn slow_controller_replies_are_a_timeout_before_anything_moves() {
     );
     let out = tmp.path().join("session");
     let o = run_session(&em, &out, Duration::from_secs(120));
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.starts_with("error: ") && stderr.lines().count() == 1,
-        "{stderr}"
-    );
-    assert!(stderr.contains("timed out"), "{stderr}");
+    one_error_line(&o, 1, "timed out");
     assert!(pa_targets(&em.log).is_empty(), "nothing moved");
 }
 
@@ -512,9 +511,7 @@ fn a_real_bench_moves_only_after_confirmation() {
         ],
         Duration::from_secs(30),
     );
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("--yes"), "{stderr}");
+    one_error_line(&o, 2, "--yes");
     assert!(
         !em.log.exists() || pa_targets(&em.log).is_empty(),
         "nothing moved"
@@ -574,9 +571,7 @@ fn sigterm_stops_the_motion_and_keeps_the_data() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let o = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("stopped by the user"), "{stderr}");
+    one_error_line(&o, 1, "stopped by the user");
     let log = std::fs::read_to_string(&em.log).unwrap();
     assert!(log.matches("ST").count() > st_before, "ST after the signal");
     let r = result(&out);
