@@ -249,6 +249,10 @@ pub struct TrackerWorld {
     /// The simulated EM readout is relative to this origin (mm, base).
     readout_origin_mm: [f64; 3],
     latest: Option<TrackerFrame>,
+    /// Bench time of frame 0 of the tracker's frame clock: the frames of a
+    /// stream lie on one grid with its samples, as a real tracker's frame
+    /// numbers count the instants it measures at.
+    frame_origin_s: f64,
 }
 
 impl TrackerWorld {
@@ -275,6 +279,7 @@ impl TrackerWorld {
             geometry,
             readout_origin_mm: [0.0, y, 0.0],
             latest: None,
+            frame_origin_s: 0.0,
         })
     }
 
@@ -289,7 +294,14 @@ impl TrackerPlant for TrackerWorld {
         // A new stream starts with new frames, never the last one of the
         // stream before.
         self.latest = None;
-        self.world.with(|w| w.set_sensor_on(true));
+        let first_sample_s = self.world.with(|w| {
+            w.set_sensor_on(true);
+            w.next_sensor_time_s()
+        });
+        // Frame numbers count from power-up (bench time 0), on the grid of
+        // this stream's sample instants.
+        self.frame_origin_s =
+            first_sample_s - (first_sample_s / AURORA_FRAME_S).floor() * AURORA_FRAME_S;
     }
 
     fn stop_tracking(&mut self) {
@@ -298,14 +310,24 @@ impl TrackerPlant for TrackerWorld {
     }
 
     fn latest_frame(&mut self) -> Option<TrackerFrame> {
-        let (samples, now) = self.world.with(|w| (w.take_sensor_samples(), w.time_s()));
+        let (samples, now, latency_s) = self.world.with(|w| {
+            (
+                w.take_sensor_samples(),
+                w.time_s(),
+                w.config().sensor_latency_s,
+            )
+        });
         let generator_from_base = self.geometry.base_from_generator.inverse();
         let reference = generator_from_base * self.geometry.base_from_reference;
-        let frame = |t: f64| (t / AURORA_FRAME_S).round() as u32;
+        let origin = self.frame_origin_s;
+        let frame_at = |t: f64| ((t - origin) / AURORA_FRAME_S).round().max(0.0) as u32;
         let mut f = self.latest.unwrap_or(TrackerFrame {
-            // Before the first sample the tracker still counts frames; the
-            // tool has no position yet.
-            frame: frame(now),
+            // Before the first sample the tracker still counts frames (the
+            // newest one whose latency has passed); the tool has no
+            // position yet.
+            frame: ((now - latency_s - origin) / AURORA_FRAME_S)
+                .floor()
+                .max(0.0) as u32,
             tool_mm: None,
             tool_quat: quat(&generator_from_base.rotation),
             reference_mm: [
@@ -318,9 +340,7 @@ impl TrackerPlant for TrackerWorld {
         if let Some((t, v)) = samples.last() {
             let o = self.readout_origin_mm;
             let tool = generator_from_base * Point3::new(v[0] + o[0], v[1] + o[1], v[2] + o[2]);
-            // The sample phase is not on the frame grid: a constant
-            // offset, which the driver's clock fit absorbs.
-            f.frame = frame(*t);
+            f.frame = frame_at(*t);
             f.tool_mm = Some([tool.x, tool.y, tool.z]);
             self.latest = Some(f);
         }

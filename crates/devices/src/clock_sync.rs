@@ -4,32 +4,35 @@
 //! Aurora frame number, a microcontroller's `t_us`) tick regularly, but their
 //! replies reach the host after a variable transport delay. Stamping a sample
 //! with its arrival time puts that jitter into the S-8 synchronisation;
-//! stamping it with a running linear fit of host arrival time against device
-//! time keeps the device's regular spacing and only inherits the smallest
+//! stamping it with a linear fit of host arrival time against device time
+//! keeps the device's regular spacing and only inherits the smallest
 //! transport delay.
 //!
-//! [`ClockSync`] is that fit: host_s ≈ offset + rate · device_s over a window
-//! of recent (device, arrival) pairs, fitted to their lower envelope: the
-//! rate absorbs the drift of the device's crystal, and both rate and offset
-//! come from the soonest arrivals, because delays are one-sided: a loaded
-//! host or a burst of buffered replies makes arrivals late, never early. [`CounterUnwrap`] turns a wrapping counter (the Galil
+//! [`ClockSync`] is that fit: host_s ≈ offset + rate · device_s, fitted to
+//! the lower envelope of every (device, arrival) pair since the stream
+//! started. Delays are one-sided (a loaded host or a burst of buffered
+//! replies makes arrivals late, never early), so the line lies below every
+//! pair: it is the edge of their lower convex hull that supports them at
+//! their mean device time, the linear-programming estimator of Moon,
+//! Skelly and Towsley (1999). The rate absorbs the drift of the device's
+//! crystal. Because every pair since the start counts, a stretch of
+//! sustained delay (the host busy for seconds) moves no stamp; a fit over a
+//! sliding window would follow it up and shift one stream against the
+//! other between a sweep's forward and backward pass, which is a shift of
+//! the home. A stream lasts one recording (minutes), over which a crystal's
+//! drift is linear. [`CounterUnwrap`] turns a wrapping counter (the Galil
 //! sample number is a `u16`) into a monotonic one first.
 
-use std::collections::VecDeque;
+/// Largest plausible rate error of a device clock: a slope further from 1
+/// than this is no crystal drift but a burst of delays over a short span,
+/// and the host's rate is taken instead.
+const MAX_RATE_ERROR: f64 = 0.01;
 
-/// Fewest pairs per quarter of the window before a rate is fitted.
-const MIN_PAIRS_PER_QUARTER: usize = 16;
-
-/// Shortest span of device time over which a rate is fitted (s): below it
-/// the device clock is taken to run at the host's rate, and the window's
-/// sliding envelope follows any drift.
-const MIN_RATE_SPAN_S: f64 = 30.0;
-
-/// Running fit of host arrival time against device time.
+/// Fit of host arrival time against device time over a whole stream.
 ///
 /// ```
 /// use ctcr_devices::ClockSync;
-/// let mut sync = ClockSync::new(256);
+/// let mut sync = ClockSync::new();
 /// // A device ticking every 1 ms whose replies arrive 1.5 or 2.5 ms later.
 /// let mut last = 0.0;
 /// for k in 0..200 {
@@ -40,43 +43,40 @@ const MIN_RATE_SPAN_S: f64 = 30.0;
 /// // The jitter is gone: the last stamp is the smallest delay after the tick.
 /// assert!((last - (1000.0 + 0.199 + 0.0015)).abs() < 1e-6);
 /// ```
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct ClockSync {
-    window: usize,
-    /// (device time, arrival time), both relative to the first pair, so the
-    /// sums keep their precision with Unix-epoch host times.
-    pairs: VecDeque<(f64, f64)>,
+    /// Lower convex hull of the pairs (device time, arrival time), both
+    /// relative to the first pair so the arithmetic keeps its precision
+    /// with Unix-epoch host times; device time strictly increasing.
+    hull: Vec<(f64, f64)>,
+    /// Pairs seen and the sum of their relative device times (the
+    /// estimator supports the line at their mean).
+    count: usize,
+    sum_x: f64,
     origin: Option<(f64, f64)>,
     /// The last stamp handed out (device time, host time, both relative).
     last: Option<(f64, f64)>,
 }
 
 impl ClockSync {
-    /// A fit over the last `window` pairs (at least 2).
-    pub fn new(window: usize) -> Self {
-        Self {
-            window: window.max(2),
-            pairs: VecDeque::new(),
-            origin: None,
-            last: None,
-        }
+    /// An empty fit.
+    pub fn new() -> Self {
+        Self::default()
     }
 
     /// Forgets every pair (a new stream, or the device restarted its counter).
     pub fn reset(&mut self) {
-        self.pairs.clear();
-        self.origin = None;
-        self.last = None;
+        *self = Self::default();
     }
 
-    /// Number of pairs in the window.
+    /// Number of pairs fitted.
     pub fn len(&self) -> usize {
-        self.pairs.len()
+        self.count
     }
 
     /// Whether no pair has been seen.
     pub fn is_empty(&self) -> bool {
-        self.pairs.is_empty()
+        self.count == 0
     }
 
     /// Adds a sample taken at `device_s` on the device's clock that arrived
@@ -84,17 +84,17 @@ impl ClockSync {
     pub fn map(&mut self, device_s: f64, arrival_s: f64) -> f64 {
         let (d0, a0) = *self.origin.get_or_insert((device_s, arrival_s));
         let (x, y) = (device_s - d0, arrival_s - a0);
-        self.pairs.push_back((x, y));
-        if self.pairs.len() > self.window {
-            self.pairs.pop_front();
-        }
-        let mut stamp = self.predict_relative(x);
+        self.add_to_hull(x, y);
+        self.count += 1;
+        self.sum_x += x;
+        let (rate, offset) = self.line();
+        let mut stamp = offset + rate * x;
         // A soonest arrival lowers the envelope and with it every later
         // stamp; stamps handed out stay in device order, closing up to the
         // lowered line at half their device spacing.
         if let Some((lx, ls)) = self.last {
             if x > lx {
-                stamp = stamp.max(ls + 0.5 * self.envelope_rate() * (x - lx));
+                stamp = stamp.max(ls + 0.5 * rate * (x - lx));
             }
         }
         if self.last.is_none_or(|(lx, _)| x > lx) {
@@ -107,67 +107,72 @@ impl ClockSync {
     /// `None` before the first pair.
     pub fn host_time(&self, device_s: f64) -> Option<f64> {
         let (d0, a0) = self.origin?;
-        Some(a0 + self.predict_relative(device_s - d0))
+        let (rate, offset) = self.line();
+        Some(a0 + offset + rate * (device_s - d0))
     }
 
-    /// The fitted rate (host seconds per device second); 1 until the
-    /// window spans time.
+    /// The fitted rate (host seconds per device second); 1 until the pairs
+    /// span enough time to tell a rate from a burst of delays.
     pub fn rate(&self) -> f64 {
-        self.envelope_rate()
+        self.line().0
     }
 
-    /// The rate: the slope between the soonest-arriving pair of the oldest
-    /// quarter of the window and that of the newest quarter (the lower envelope,
-    /// which late arrivals do not move); 1 until the window spans time,
-    /// and 1 when the slope says the device clock is off by more than 1 %,
-    /// which is no crystal drift but a burst of delays.
-    fn envelope_rate(&self) -> f64 {
-        let n = self.pairs.len();
-        let span = match (self.pairs.front(), self.pairs.back()) {
-            (Some(a), Some(b)) => b.0 - a.0,
-            _ => 0.0,
-        };
-        // The soonest arrival of a quarter still sits up to a fraction of
-        // the delay jitter above the true minimum: over a short span that
-        // scatter makes a worse rate than a crystal's drift (≤ 1e-4) does.
-        if n < 4 * MIN_PAIRS_PER_QUARTER || span < MIN_RATE_SPAN_S {
-            return 1.0;
+    /// Adds a pair to the lower hull (Andrew's monotone chain: device times
+    /// arrive in order). A pair at or before the newest device time is a
+    /// repeated or stale sample: it only counts if it arrived sooner than
+    /// the hull's pair at the same device time.
+    fn add_to_hull(&mut self, x: f64, y: f64) {
+        if let Some(&(lx, ly)) = self.hull.last() {
+            if x < lx {
+                return;
+            }
+            if x == lx {
+                if y >= ly {
+                    return;
+                }
+                self.hull.pop();
+            }
         }
-        // The soonest arrival of each quarter relative to a trial rate;
-        // the quarters' soonest pairs give the next rate (twice: the first
-        // pick, at rate 1, leans toward one end of a drifting quarter).
-        let slope = |rate: f64| {
-            let soonest = |range: std::ops::Range<usize>| {
-                range
-                    .map(|k| self.pairs[k])
-                    .min_by(|a, b| (a.1 - rate * a.0).total_cmp(&(b.1 - rate * b.0)))
-            };
-            // The oldest and the newest quarter: at least half the window apart.
-            let (p, q) = (soonest(0..n / 4)?, soonest(n - n / 4..n)?);
-            let dx = q.0 - p.0;
-            (dx.abs() > 1e-6).then(|| (q.1 - p.1) / dx)
-        };
-        let rate = slope(1.0).and_then(slope).unwrap_or(1.0);
-        if (0.99..=1.01).contains(&rate) {
-            rate
-        } else {
-            1.0
+        while let [.., a, b] = self.hull[..] {
+            // Drop b unless it lies strictly below the chord from a to p.
+            let cross = (b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0);
+            if cross <= 0.0 {
+                self.hull.pop();
+            } else {
+                break;
+            }
         }
+        self.hull.push((x, y));
     }
 
-    /// The rate with the offset at the lower envelope of the window:
-    /// transport delays are one-sided (a reply is never early, it is late
-    /// by a scheduling hiccup or a burst), so the pairs that arrived soonest
-    /// locate the clock, and late arrivals move no stamp.
-    fn predict_relative(&self, x: f64) -> f64 {
-        let rate = self.envelope_rate();
+    /// (rate, offset) of the fit, relative to the origin: the hull edge
+    /// under the pairs' mean device time, which minimises the summed gap
+    /// between the line and the pairs among the lines below every pair.
+    /// With one hull point, or a slope no crystal has, the host's rate
+    /// through the soonest pair.
+    fn line(&self) -> (f64, f64) {
+        if self.hull.is_empty() {
+            return (1.0, 0.0);
+        }
+        let mean_x = self.sum_x / self.count as f64;
+        // First vertex right of the mean (at least the second vertex).
+        let right = self
+            .hull
+            .partition_point(|&(x, _)| x <= mean_x)
+            .clamp(1, self.hull.len().max(1));
+        if right < self.hull.len() {
+            let (a, b) = (self.hull[right - 1], self.hull[right]);
+            let rate = (b.1 - a.1) / (b.0 - a.0);
+            if (rate - 1.0).abs() <= MAX_RATE_ERROR {
+                return (rate, a.1 - rate * a.0);
+            }
+        }
         let offset = self
-            .pairs
+            .hull
             .iter()
-            .map(|&(px, py)| py - rate * px)
+            .map(|&(x, y)| y - x)
             .fold(f64::INFINITY, f64::min);
-        let offset = if offset.is_finite() { offset } else { 0.0 };
-        offset + rate * x
+        (1.0, offset)
     }
 }
 
@@ -230,7 +235,7 @@ mod tests {
         // Device crystal 100 ppm off (either way), delays uniform in 1..5 ms,
         // and every 50th reply 40 ms late (a loaded host); 25 Hz for 160 s.
         for drift in [1e-4, -1e-4] {
-            let mut sync = ClockSync::new(1000);
+            let mut sync = ClockSync::new();
             let mut worst: f64 = 0.0;
             let mut state = 12345u64;
             for k in 0..4000 {
@@ -260,9 +265,10 @@ mod tests {
     }
 
     #[test]
-    fn a_short_window_takes_the_host_rate_and_follows_the_envelope() {
-        // 2 s of 4 ms samples: too short to fit a rate against 4 ms jitter.
-        let mut sync = ClockSync::new(500);
+    fn a_short_stream_fits_its_rate_without_the_jitter() {
+        // 12 s of 4 ms samples from a crystal 20 ppm slow, delays uniform in
+        // 1..5 ms.
+        let mut sync = ClockSync::new();
         let mut worst: f64 = 0.0;
         let mut state = 7u64;
         for k in 0..3000 {
@@ -275,14 +281,39 @@ mod tests {
                 worst = worst.max((stamp - (true_host + 0.001)).abs());
             }
         }
-        assert_eq!(sync.rate(), 1.0);
-        // 20 ppm over the 2 s window is 40 µs; the envelope a few 8 µs gaps.
-        assert!(worst < 1e-4, "worst stamp error {worst}");
+        // Raw arrivals scatter over 4 ms; the hull's pairs sit within a few
+        // of the ~1.3 µs gaps between 3000 uniform delays of the minimum.
+        assert!(worst < 5e-5, "worst stamp error {worst}");
+        assert!((sync.rate() - (1.0 - 2e-5)).abs() < 5e-6, "{}", sync.rate());
+    }
+
+    #[test]
+    fn seconds_of_sustained_delay_move_no_stamp() {
+        // A loaded host: for 3 s in the middle of a 10 s stream every reply
+        // is 2 ms later than before. The stamps of both a stream that sees
+        // the load and one that does not stay on the device's clock, so the
+        // two streams keep their relative timing (a shift between them
+        // between a sweep's two passes would shift the home).
+        let mut sync = ClockSync::new();
+        let mut worst: f64 = 0.0;
+        let mut state = 99u64;
+        for k in 0..2500 {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+            let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+            let device_s = k as f64 * 0.004;
+            let loaded = (4.0..7.0).contains(&device_s);
+            let delay = 0.0005 + 0.0003 * u + if loaded { 0.002 } else { 0.0 };
+            let stamp = sync.map(device_s, 1.7e9 + device_s + delay);
+            if k > 250 {
+                worst = worst.max((stamp - (1.7e9 + device_s + 0.0005)).abs());
+            }
+        }
+        assert!(worst < 2e-5, "worst stamp error {worst}");
     }
 
     #[test]
     fn a_burst_of_buffered_replies_keeps_its_stamps_in_device_order() {
-        let mut sync = ClockSync::new(100);
+        let mut sync = ClockSync::new();
         // Three samples 1 ms apart that arrive in one read, then live ones.
         let stamps: Vec<f64> = [
             (0.000, 10.0),
@@ -301,7 +332,7 @@ mod tests {
 
     #[test]
     fn a_single_pair_maps_to_its_arrival() {
-        let mut sync = ClockSync::new(10);
+        let mut sync = ClockSync::new();
         assert_eq!(sync.host_time(3.0), None);
         assert_eq!(sync.map(3.0, 100.0), 100.0);
         assert_eq!(sync.host_time(4.0), Some(101.0));

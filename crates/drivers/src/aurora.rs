@@ -54,8 +54,6 @@ const COMM_SWITCH_DELAY: Duration = Duration::from_millis(200);
 /// Rounds of `PHSR:02` / `PINIT` before giving up on handles that keep
 /// appearing.
 const MAX_PINIT_ROUNDS: usize = 8;
-/// Window of the clock fit (frames): 5 s at 40 Hz.
-const CLOCK_FIT_WINDOW: usize = 200;
 /// How long `identify` tracks to measure the frame rate.
 const RATE_MEASUREMENT: Duration = Duration::from_millis(600);
 
@@ -876,7 +874,7 @@ enum Gap {
 }
 
 fn poll_loop(mut link: Link, ctx: PollContext) -> Link {
-    let mut sync = ClockSync::new(CLOCK_FIT_WINDOW);
+    let mut sync = ClockSync::new();
     let mut frames = CounterUnwrap::new(1 << 32);
     let mut last_frame: Option<u64> = None;
     while !ctx.stop.load(Ordering::Relaxed) {

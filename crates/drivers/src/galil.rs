@@ -75,9 +75,6 @@ const MAX_TEXT_REPLY_BYTES: usize = 4096;
 /// 370 bytes).
 const MAX_RECORD_BYTES: usize = 1024;
 
-/// Pairs kept by the clock fit of the poll thread.
-const SYNC_WINDOW: usize = 500;
-
 /// Quiet time that ends a drain of late replies.
 const DRAIN_QUIET: Duration = Duration::from_millis(30);
 
@@ -1451,7 +1448,7 @@ impl Actuators for Galil {
             use_qr: true,
             first: true,
             unwrap: CounterUnwrap::new(1 << 16),
-            sync: ClockSync::new(SYNC_WINDOW),
+            sync: ClockSync::new(),
             last_count: None,
             reconnects_at_start: lock(&self.link).reconnects,
         };

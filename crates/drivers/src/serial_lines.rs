@@ -61,9 +61,6 @@ pub const MAX_LINE_BYTES: usize = 512;
 /// How long [`SerialLines::identify`] listens (s).
 pub const IDENTIFY_LISTEN_S: f64 = 1.0;
 
-/// Pairs in the clock fit: 2 s at 250 lines/s.
-const SYNC_WINDOW: usize = 512;
-
 /// How far `t_us` may run ahead of the host time that passed (s): beyond
 /// that a line is a corrupted counter, not transport buffering.
 const JUMP_TOLERANCE_S: f64 = 1.0;
@@ -264,7 +261,7 @@ impl Timebase {
             unwrap: CounterUnwrap::new(WRAP),
             last: None,
             pending: None,
-            sync: ClockSync::new(SYNC_WINDOW),
+            sync: ClockSync::new(),
             restarts: 0,
         }
     }

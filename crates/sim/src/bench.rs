@@ -418,6 +418,13 @@ impl World {
         self.sensor_on = on;
     }
 
+    /// Bench time of the sensor's next sample instant (its own clock, set
+    /// when sampling starts): a device that numbers its frames, like an
+    /// EM tracker, counts them on this grid.
+    pub fn next_sensor_time_s(&self) -> f64 {
+        self.next_sensor_t
+    }
+
     /// Samples whose latency has passed by now, as (bench time of the
     /// sample instant, values in the sensor's unit), oldest first.
     pub fn take_sensor_samples(&mut self) -> Vec<(f64, Vec<f64>)> {
