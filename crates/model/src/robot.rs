@@ -24,6 +24,10 @@ pub struct Tube {
     pub youngs_pa: f64,
     /// Poisson's ratio.
     pub poisson: f64,
+    /// Translational offset of the joint (m): the translation joint's
+    /// reading minus the tube's true translation β (0 when uncalibrated).
+    /// The model subtracts it from every reading before solving.
+    pub beta_offset_m: f64,
 }
 
 impl Tube {
@@ -64,6 +68,9 @@ struct TubeFile {
     kappa_per_m: f64,
     youngs_gpa: f64,
     poisson: f64,
+    /// Absent in files written before Level-2 calibration: no offset.
+    #[serde(default)]
+    beta_offset_mm: f64,
 }
 
 /// A concentric tube robot: tubes innermost first.
@@ -109,6 +116,7 @@ impl Robot {
                 kappa_per_m: t.kappa_per_m,
                 youngs_pa: t.youngs_gpa * 1e9,
                 poisson: t.poisson,
+                beta_offset_m: t.beta_offset_mm * 1e-3,
             })
             .collect();
         let robot = Robot {
@@ -117,6 +125,28 @@ impl Robot {
         };
         robot.validate()?;
         Ok(robot)
+    }
+
+    /// `robot.toml` text for this robot (mm, 1/m, GPa; shortest round-trip
+    /// decimals), `beta_offset_mm` written only where it is non-zero, so that
+    /// [`Robot::from_toml_str`] gives the same robot back.
+    pub fn to_toml_string(&self) -> String {
+        let mut out = format!("name = {}\n", toml::Value::String(self.name.clone()));
+        for t in &self.tubes {
+            out.push_str("\n[[tube]]\n");
+            let mut key = |k: &str, v: f64| out.push_str(&format!("{k} = {v:?}\n"));
+            key("od_mm", t.od_m * 1e3);
+            key("id_mm", t.id_m * 1e3);
+            key("straight_mm", t.straight_m * 1e3);
+            key("curved_mm", t.curved_m * 1e3);
+            key("kappa_per_m", t.kappa_per_m);
+            key("youngs_gpa", t.youngs_pa * 1e-9);
+            key("poisson", t.poisson);
+            if t.beta_offset_m != 0.0 {
+                key("beta_offset_mm", t.beta_offset_m * 1e3);
+            }
+        }
+        out
     }
 
     /// Reads and validates a robot file.
@@ -147,6 +177,7 @@ impl Robot {
                 t.kappa_per_m,
                 t.youngs_pa,
                 t.poisson,
+                t.beta_offset_m,
             ]
             .iter()
             .all(|v| v.is_finite());
@@ -213,7 +244,29 @@ impl Robot {
         self.tubes.is_empty()
     }
 
-    /// Checks the translation constraints of a configuration:
+    /// The true translations β_i (m) of joint readings `beta_reading_m`:
+    /// reading minus the tube's `beta_offset_m`. This is the one place joint
+    /// readings become the model's β.
+    pub fn true_beta_m(&self, beta_reading_m: &[f64]) -> Vec<f64> {
+        beta_reading_m
+            .iter()
+            .zip(&self.tubes)
+            .map(|(b, t)| b - t.beta_offset_m)
+            .collect()
+    }
+
+    /// Joint readings (m) that put the tubes at the true translations
+    /// `beta_true_m`: the inverse of [`Robot::true_beta_m`].
+    pub fn reading_beta_m(&self, beta_true_m: &[f64]) -> Vec<f64> {
+        beta_true_m
+            .iter()
+            .zip(&self.tubes)
+            .map(|(b, t)| b + t.beta_offset_m)
+            .collect()
+    }
+
+    /// Checks the translation constraints of a configuration of joint
+    /// readings, on the true translations (readings minus `beta_offset_m`):
     /// β_1 ≤ β_2 ≤ … ≤ β_n ≤ 0 and β_n + L_n ≤ … ≤ β_1 + L_1, every tube
     /// reaching out of the base plate (β_i + L_i > 0).
     pub fn check_joints(&self, q: &Joints) -> Result<(), ModelError> {
@@ -230,7 +283,21 @@ impl Robot {
                 "joint values must be finite numbers".into(),
             ));
         }
-        let b = &q.beta_m;
+        if self.tubes.iter().all(|t| t.beta_offset_m == 0.0) {
+            return self.check_true_beta(&q.beta_m);
+        }
+        self.check_true_beta(&self.true_beta_m(&q.beta_m))
+            .map_err(|e| match e {
+                ModelError::Joints(m) => ModelError::Joints(format!(
+                    "{m} (β here is the joint reading minus the robot's beta_offset_mm)"
+                )),
+                other => other,
+            })
+    }
+
+    /// The translation constraints on true translations `b` (m).
+    fn check_true_beta(&self, b: &[f64]) -> Result<(), ModelError> {
+        let n = self.len();
         // Flush tubes are legal; allow 1 nm of rounding in the orderings.
         const TOL: f64 = 1e-9;
         if let Some(i) = (0..n).find(|&i| b[i] > TOL) {
@@ -297,7 +364,8 @@ impl Joints {
     /// between min(20 mm, L_n/2) and min(150 mm, L_n); each inner tube
     /// extending beyond the next by 5 mm up to min(100 mm, L_i − L_{i+1})
     /// (less when the tubes' lengths leave less room). Every translation
-    /// constraint holds by construction.
+    /// constraint holds by construction; the translations returned are joint
+    /// readings (the tubes' `beta_offset_m` added).
     pub fn feasible_from_unit(robot: &Robot, u: &[f64]) -> Self {
         let n = robot.len();
         let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m()).collect();
@@ -313,7 +381,8 @@ impl Joints {
             let min_gap = (0.005f64).min(room);
             exposed[i] = exposed[i + 1] + min_gap + at(n + i) * (room - min_gap);
         }
-        let beta_m = (0..n).map(|i| (exposed[i] - l[i]).min(0.0)).collect();
+        let beta_true: Vec<f64> = (0..n).map(|i| (exposed[i] - l[i]).min(0.0)).collect();
+        let beta_m = robot.reading_beta_m(&beta_true);
         Self { alpha_rad, beta_m }
     }
 

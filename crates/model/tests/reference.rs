@@ -139,6 +139,7 @@ fn two_fully_overlapping_curved_tubes_obey_the_pendulum_equation() {
         kappa_per_m: kappa,
         youngs_pa: 50e9,
         poisson: 0.3,
+        beta_offset_m: 0.0,
     };
     let robot = Robot {
         name: "two".into(),

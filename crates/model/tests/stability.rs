@@ -15,6 +15,7 @@ fn two_tube(outer_curved_m: f64) -> Robot {
         kappa_per_m: 15.0,
         youngs_pa: 50e9,
         poisson: 0.3,
+        beta_offset_m: 0.0,
     };
     Robot {
         name: "snapper".into(),

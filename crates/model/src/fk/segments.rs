@@ -52,15 +52,18 @@ impl Setup {
         let mut curve_start = [0.0; MAX_TUBES];
         let mut cuts = [0.0; 2 * MAX_TUBES + 1];
         let mut nc = 1; // cuts[0] = 0
+        let true_beta = robot.true_beta_m(&q.beta_m);
         for (i, t) in robot.tubes.iter().enumerate() {
             let kb = t.bending_stiffness();
             s.bend[i] = kb;
             s.w[i] = kb * t.kappa_per_m;
             s.gain[i] = kb / t.torsional_stiffness() * t.kappa_per_m;
             s.alpha[i] = q.alpha_rad[i];
-            s.beta[i] = q.beta_m[i];
-            ends[i] = q.beta_m[i] + t.length_m();
-            curve_start[i] = q.beta_m[i] + t.straight_m;
+            // The joint reading minus the tube's offset is its true β.
+            let beta = true_beta[i];
+            s.beta[i] = beta;
+            ends[i] = beta + t.length_m();
+            curve_start[i] = beta + t.straight_m;
             for c in [curve_start[i], ends[i]] {
                 if c > 0.0 {
                     cuts[nc] = c;
