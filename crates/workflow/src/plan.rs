@@ -127,7 +127,13 @@ fn s6_pose(robot: &Robot, i: usize, retract_end_mm: f64, back_mm: f64, lever_mm:
     for j in 0..i {
         beta[j] = end - l[j];
     }
-    beta
+    // Joint readings: the true translations plus the tubes' offsets.
+    let beta_m: Vec<f64> = beta.iter().map(|b| b * 1e-3).collect();
+    robot
+        .reading_beta_m(&beta_m)
+        .iter()
+        .map(|b| b * 1e3)
+        .collect()
 }
 
 /// Radius of the tip's path when tube `i` turns ±`reach_deg` (mm), from the
@@ -166,7 +172,15 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
     let n = robot.len();
     let zero = vec![0.0; n];
     let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m() * 1e3).collect();
-    let retract: Vec<f64> = l.iter().map(|li| settings.retract_end_mm - li).collect();
+    let retract_m: Vec<f64> = l
+        .iter()
+        .map(|li| (settings.retract_end_mm - li) * 1e-3)
+        .collect();
+    let retract: Vec<f64> = robot
+        .reading_beta_m(&retract_m)
+        .iter()
+        .map(|b| b * 1e3)
+        .collect();
     robot
         .check_joints(&Joints::from_deg_mm(&zero, &retract))
         .map_err(|e| WorkflowError::Plan(format!("the retracted pose (S-5) is infeasible: {e}")))?;
