@@ -43,6 +43,22 @@ impl TimeSeries {
         (Self { time_s, value }, kept, warnings)
     }
 
+    /// [`TimeSeries::repaired_indexed`] of samples read from any source,
+    /// after the check every reader applies: a NaN or infinite time or value
+    /// is refused, `Err` holding the index of the first such row.
+    pub fn checked(
+        name: &str,
+        rows: Vec<(f64, f64)>,
+    ) -> Result<(Self, Vec<usize>, Vec<String>), usize> {
+        match rows
+            .iter()
+            .position(|(t, v)| !t.is_finite() || !v.is_finite())
+        {
+            Some(i) => Err(i),
+            None => Ok(Self::repaired_indexed(name, rows)),
+        }
+    }
+
     /// Number of samples.
     pub fn len(&self) -> usize {
         self.time_s.len()
