@@ -21,9 +21,11 @@ def _binary() -> pathlib.Path:
 
 @pytest.fixture(scope="session")
 def ctcr_bin() -> pathlib.Path:
-    """The CLI built from this tree (`cargo build -p ctcr-cli` when missing)."""
+    """The CLI to compare with: CTCR_BIN when set (CI, right after building
+    it), else the tree's own, brought up to date first (a binary older than
+    the libraries the module was built from would differ from it)."""
     path = _binary()
-    if not path.exists():
+    if not os.environ.get("CTCR_BIN"):
         subprocess.run(["cargo", "build", "-q", "-p", "ctcr-cli"], cwd=REPO, check=True)
     return path
 
