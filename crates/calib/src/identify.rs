@@ -128,7 +128,9 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
     })
 }
 
-/// Fits one pass, `alpha` in radians, α0 bounded to the pass's angle range.
+/// Fits one pass, `alpha` in radians, α0 bounded to the pass's angle range;
+/// start values from `start` (a fit of nearly the same samples) or found
+/// from the data.
 ///
 /// A first fit on all samples gives α0; the pass is then refitted on the
 /// samples within a window symmetric about it. A real tip path is never
@@ -141,8 +143,12 @@ pub fn fit_pass(
     model: &dyn PassModel,
     alpha: &[f64],
     v: &[f64],
+    start: Option<&[f64]>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
-    let first = fit_window(model, alpha, v, None)?;
+    // The first fit only places the symmetric window (to well within its
+    // width): a loose tolerance spares the crawl along the Hall model's
+    // flat (gain, gap, radius) valley. The fit that is reported is tight.
+    let first = fit_window(model, alpha, v, start, WINDOW_TOL)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
     let (amin, amax) = min_max(alpha);
@@ -152,11 +158,16 @@ pub fn fit_pass(
         .collect();
     let need = 3 * model.num_params();
     if keep.len() == alpha.len() || keep.len() < need || !first.termination.converged() {
-        return Ok((first, all));
+        // No refit: the first fit is the result, so finish it tightly.
+        let fit = fit_window(model, alpha, v, Some(first.x.as_slice()), FINAL_TOL)?;
+        return Ok((fit, all));
     }
     let a: Vec<f64> = keep.iter().map(|&k| alpha[k]).collect();
     let w: Vec<f64> = keep.iter().map(|&k| v[k]).collect();
-    Ok((fit_window(model, &a, &w, Some(first.x.as_slice()))?, keep))
+    Ok((
+        fit_window(model, &a, &w, Some(first.x.as_slice()), FINAL_TOL)?,
+        keep,
+    ))
 }
 
 fn min_max(x: &[f64]) -> (f64, f64) {
@@ -164,12 +175,24 @@ fn min_max(x: &[f64]) -> (f64, f64) {
         .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)))
 }
 
-/// One bounded fit; start values from `start` or found from the data.
+/// Tolerance (cost, step, gradient) of the fit that places the symmetric
+/// window.
+const WINDOW_TOL: f64 = 1e-6;
+
+/// Tolerance of the reported fit. Relative cost change 1e-10 moves α0 by far
+/// less than its standard error, and stops the crawl along the nearly flat
+/// valley of the Hall model's (gain, gap, radius) when the tip's path is
+/// small compared with the gap (an outer tube).
+const FINAL_TOL: f64 = 1e-10;
+
+/// One bounded fit to `tol`; start values from `start` or found from the
+/// data.
 fn fit_window(
     model: &dyn PassModel,
     alpha: &[f64],
     v: &[f64],
     start: Option<&[f64]>,
+    tol: f64,
 ) -> Result<Report, ctcr_lsq::LsqError> {
     let (amin, amax) = min_max(alpha);
     let mut p0 = match start {
@@ -198,17 +221,13 @@ fn fit_window(
         lb,
         ub,
     };
-    // Relative cost change 1e-10 moves α0 by far less than its standard
-    // error, and stops the crawl along the nearly flat valley of the Hall
-    // model's (gain, gap, radius) when the tip's path is small.
-    // The Hall model's gain, gap and radius trade off along a nearly flat
-    // valley when the tip's path is small compared with the gap (an outer
-    // tube): TRF crawls along it for a few thousand evaluations while α0 is
-    // long settled. The budget allows that (≈50 ms for a 200-sample pass).
+    // Along the Hall model's flat valley TRF can crawl for a few thousand
+    // evaluations while α0 is long settled; the budget allows that (≈50 ms
+    // for a 200-sample pass).
     let solver = TrustRegionReflective {
-        ftol: 1e-10,
-        xtol: 1e-10,
-        gtol: 1e-10,
+        ftol: tol,
+        xtol: tol,
+        gtol: tol,
         max_nfev: Some(5000),
         ..TrustRegionReflective::default()
     };

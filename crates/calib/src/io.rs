@@ -390,12 +390,31 @@ struct Table<'a> {
     header: Vec<String>,
     /// Where the column names come from, for messages.
     names_given: bool,
-    /// (line number, values) per data row.
-    rows: Vec<(u64, Vec<f64>)>,
+    /// Line number of each data row.
+    lines: Vec<u64>,
+    /// The rows' values, `header.len()` per row (one buffer: a recording
+    /// has thousands of rows, and a vector each would cost more than
+    /// parsing them).
+    values: Vec<f64>,
     warnings: Vec<String>,
 }
 
+/// A field as text, trimmed of surrounding whitespace (the file was
+/// checked to be UTF-8 as a whole, and fields split at ASCII bytes).
+fn field(bytes: &[u8]) -> &str {
+    std::str::from_utf8(bytes.trim_ascii()).unwrap_or("")
+}
+
+fn fields(rec: &csv::ByteRecord) -> impl Iterator<Item = &str> {
+    rec.iter().map(field)
+}
+
 impl<'a> Table<'a> {
+    fn row(&self, k: usize) -> &[f64] {
+        let width = self.header.len();
+        &self.values[k * width..(k + 1) * width]
+    }
+
     fn parse(path: &'a Path, bytes: &[u8], names: Option<&[String]>) -> Result<Self, CalibError> {
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Err(CalibError::Empty {
@@ -419,43 +438,43 @@ impl<'a> Table<'a> {
             .delimiter(delim)
             .has_headers(false)
             .flexible(true)
-            .trim(csv::Trim::All)
             .from_reader(text.as_bytes());
         let not_text = |e: csv::Error| CalibError::NotText {
             path: path.to_path_buf(),
             detail: e.to_string(),
         };
-        let mut records = Vec::new();
-        for rec in reader.records() {
-            let rec = rec.map_err(not_text)?;
-            let line = rec.position().map(|p| p.line()).unwrap_or(0);
-            records.push((line, rec));
-        }
+        let mut rec = csv::ByteRecord::new();
         let mut warnings = Vec::new();
-        let first_is_header = records
-            .first()
-            .is_some_and(|(_, r)| r.iter().all(|f| f.parse::<f64>().is_err()));
+        // The first record: a header, or (with names given) data or a
+        // header to replace.
+        let mut pending = None;
+        if reader.read_byte_record(&mut rec).map_err(not_text)? {
+            pending = Some(rec.clone());
+        }
+        let first_is_header = pending
+            .as_ref()
+            .is_some_and(|r| fields(r).all(|f| f.parse::<f64>().is_err()));
         let header: Vec<String> = match names {
             Some(names) => {
                 if first_is_header {
-                    let (_, rec) = records.remove(0);
-                    warnings.push(format!(
-                        "{}: replaced its header row ({}) by the given column names ({})",
-                        path.display(),
-                        rec.iter().collect::<Vec<_>>().join(","),
-                        names.join(",")
-                    ));
+                    if let Some(r) = pending.take() {
+                        warnings.push(format!(
+                            "{}: replaced its header row ({}) by the given column names ({})",
+                            path.display(),
+                            fields(&r).collect::<Vec<_>>().join(","),
+                            names.join(",")
+                        ));
+                    }
                 }
                 names.to_vec()
             }
             None => {
-                if records.is_empty() {
+                let Some(r) = pending.take() else {
                     return Err(CalibError::Empty {
                         path: path.to_path_buf(),
                     });
-                }
-                let (_, rec) = records.remove(0);
-                let header: Vec<String> = rec.iter().map(str::to_string).collect();
+                };
+                let header: Vec<String> = fields(&r).map(str::to_string).collect();
                 // A first row that is all numbers is data: the header is missing.
                 if header.iter().all(|f| f.parse::<f64>().is_ok()) {
                     return Err(CalibError::NoHeader {
@@ -467,47 +486,76 @@ impl<'a> Table<'a> {
             }
         };
         let width = header.len();
-        let mut rows = Vec::with_capacity(records.len());
-        let last = records.len().saturating_sub(1);
         let whose = if names.is_some() {
             "column names were given"
         } else {
             "the header has"
         };
-        for (i, (line, rec)) in records.iter().enumerate() {
-            let parsed: Result<Vec<f64>, String> = if rec.len() < width {
+        let mut lines = Vec::with_capacity(text.len() / 16);
+        let mut values = Vec::with_capacity(text.len() / 8);
+        // A row that does not parse is an error unless it is the last one
+        // of a file without a final newline (a recorder killed mid-write):
+        // decided once the next record is known.
+        let mut bad: Option<(u64, String)> = None;
+        loop {
+            let r = match pending.take() {
+                Some(r) => r,
+                None => {
+                    if !reader.read_byte_record(&mut rec).map_err(not_text)? {
+                        break;
+                    }
+                    std::mem::take(&mut rec)
+                }
+            };
+            if let Some((line, detail)) = bad.take() {
+                return Err(CalibError::BadRow {
+                    path: path.to_path_buf(),
+                    line,
+                    detail,
+                });
+            }
+            let line = r.position().map(|p| p.line()).unwrap_or(0);
+            let start = values.len();
+            let parsed: Result<(), String> = if r.len() < width {
                 Err(if names.is_some() {
-                    format!("{} fields, {width} {whose}", rec.len())
+                    format!("{} fields, {width} {whose}", r.len())
                 } else {
-                    format!("{} fields, {whose} {width}", rec.len())
+                    format!("{} fields, {whose} {width}", r.len())
                 })
             } else {
-                rec.iter()
-                    .take(width)
-                    .map(|f| f.parse::<f64>().map_err(|_| not_a_number(f)))
-                    .collect()
+                fields(&r).take(width).try_for_each(|f| {
+                    values.push(f.parse::<f64>().map_err(|_| not_a_number(f))?);
+                    Ok(())
+                })
             };
             match parsed {
-                Ok(v) => rows.push((*line, v)),
-                // A recorder killed mid-write leaves a partial last line: drop it.
-                Err(detail) if i == last && !ends_with_newline => warnings.push(format!(
-                    "{}: dropped the truncated last line {line} ({detail})",
-                    path.display()
-                )),
+                Ok(()) => lines.push(line),
                 Err(detail) => {
-                    return Err(CalibError::BadRow {
-                        path: path.to_path_buf(),
-                        line: *line,
-                        detail,
-                    })
+                    values.truncate(start);
+                    bad = Some((line, detail));
                 }
             }
+            rec = r;
+        }
+        if let Some((line, detail)) = bad {
+            if ends_with_newline {
+                return Err(CalibError::BadRow {
+                    path: path.to_path_buf(),
+                    line,
+                    detail,
+                });
+            }
+            warnings.push(format!(
+                "{}: dropped the truncated last line {line} ({detail})",
+                path.display()
+            ));
         }
         Ok(Self {
             path,
             header,
             names_given: names.is_some(),
-            rows,
+            lines,
+            values,
             warnings,
         })
     }
@@ -543,9 +591,9 @@ impl<'a> Table<'a> {
         pick: impl Fn(&[f64]) -> Result<(f64, f64), CalibError>,
     ) -> Result<Loaded, CalibError> {
         let scale = unit.seconds();
-        let mut out = Vec::with_capacity(self.rows.len());
-        for (line, row) in &self.rows {
-            let (t, v) = pick(row)?;
+        let mut out = Vec::with_capacity(self.lines.len());
+        for (k, line) in self.lines.iter().enumerate() {
+            let (t, v) = pick(self.row(k))?;
             let t = t * scale;
             if !t.is_finite() || !v.is_finite() {
                 return Err(CalibError::BadRow {
@@ -565,7 +613,7 @@ impl<'a> Table<'a> {
             TimeSeries::repaired_indexed(&format!("{} ({name})", self.path.display()), out);
         let columns = raw
             .iter()
-            .map(|&c| kept.iter().map(|&k| self.rows[k].1[c]).collect())
+            .map(|&c| kept.iter().map(|&k| self.row(k)[c]).collect())
             .collect();
         let mut warnings = self.warnings;
         warnings.append(&mut w);

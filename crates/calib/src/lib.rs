@@ -392,11 +392,23 @@ fn run(
     let dt = median(&tn.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>()).unwrap_or(0.0);
     let t_r = (2.0 * dt).max(0.004);
     let (starts, sigma_n) = segmentation_start(&tn, &vn, m, speed)?;
-    let p0 = starts
-        .into_iter()
-        .min_by(|a, b| segment::cost(&tn, &vn, t_r, a).total_cmp(&segment::cost(&tn, &vn, t_r, b)))
-        .expect("two start candidates");
-    let (seg, _report) = segment::fit(&tn, &vn, t_r, &p0)?;
+    // S-9 fits bins of the blending width when that at least halves the
+    // points (a densely sampled recording); sparser ones as they are. The
+    // homes do not move: 200 runs per sensor give the same RMS error to
+    // 0.00001° with and without (`examples/accuracy.rs`).
+    let binned = segment::Binned::new(&tn, &vn, t_r);
+    let (bt, bv, bw) = if 2 * binned.len() <= n {
+        (&binned.t[..], &binned.v[..], Some(&binned.weight[..]))
+    } else {
+        (&tn[..], &vn[..], None)
+    };
+    let [sine, bump] = starts;
+    let p0 = if segment::cost(bt, bv, bw, t_r, &bump) < segment::cost(bt, bv, bw, t_r, &sine) {
+        bump
+    } else {
+        sine
+    };
+    let (seg, _report) = segment::fit(bt, bv, bw, t_r, &p0)?;
     d.segmentation = Some(seg.fit.clone());
     let tc = [seg.params[0], seg.params[1], seg.params[2], seg.params[3]];
     if !(tc[0] < tc[1] && tc[1] <= tc[2] && tc[2] < tc[3]) {
@@ -455,6 +467,17 @@ fn run(
         let idx = trim_constant(&window, &vn, levels[pass], levels[pass + 1], sigma_n);
         let idx: Vec<usize> = idx.into_iter().filter(|i| !on_flank.contains(i)).collect();
         let need = model.num_params() + 3;
+        // The pass's fit, kept until the clipping check below has had its
+        // say (a clipped pass is refused as such, whatever its fit did); the
+        // check starts from it.
+        let fitted = (idx.len() >= need).then(|| {
+            let alpha: Vec<f64> = idx
+                .iter()
+                .map(|&i| synced.alpha_deg[i].to_radians())
+                .collect();
+            let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
+            identify::fit_pass(model.as_ref(), &alpha, &vals, None)
+        });
         if at_ext.len() >= 2 {
             let ctx = ClipCheck {
                 model: model.as_ref(),
@@ -466,6 +489,10 @@ fn run(
                 noise: rests.noise,
                 quantum: rests.quantum,
                 need,
+                start: match &fitted {
+                    Some(Ok((r, _))) => Some(r.x.as_slice()),
+                    _ => None,
+                },
             };
             if let Some(e) = ctx.refuse(pass + 1)? {
                 d.saturation.push(Saturation {
@@ -477,7 +504,7 @@ fn run(
                 return Err(e);
             }
         }
-        if idx.len() < need {
+        let Some(fitted) = fitted else {
             return Err(CalibError::NoExtremum {
                 pass: pass + 1,
                 detail: format!(
@@ -485,13 +512,8 @@ fn run(
                     idx.len()
                 ),
             });
-        }
-        let alpha: Vec<f64> = idx
-            .iter()
-            .map(|&i| synced.alpha_deg[i].to_radians())
-            .collect();
-        let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
-        let (r, used) = identify::fit_pass(model.as_ref(), &alpha, &vals)?;
+        };
+        let (r, used) = fitted?;
         let idx: Vec<usize> = used.iter().map(|&k| idx[k]).collect();
         let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
         if !r.termination.converged() {
@@ -734,6 +756,8 @@ struct ClipCheck<'a> {
     noise: Option<f64>,
     quantum: f64,
     need: usize,
+    /// The pass's fit with the saturated samples, as start values.
+    start: Option<&'a [f64]>,
 }
 
 impl ClipCheck<'_> {
@@ -771,7 +795,7 @@ impl ClipCheck<'_> {
             .map(|&i| self.synced.alpha_deg[i].to_radians())
             .collect();
         let vals: Vec<f64> = rest.iter().map(|&i| v[i]).collect();
-        let Ok((r, _)) = identify::fit_pass(self.model, &alpha, &vals) else {
+        let Ok((r, _)) = identify::fit_pass(self.model, &alpha, &vals, self.start) else {
             return Ok(Some(clipped(None, generic())));
         };
         if !r.termination.converged() {

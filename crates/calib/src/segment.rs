@@ -15,12 +15,22 @@ pub const PARAM_NAMES: [&str; 15] = [
     "Y5",
 ];
 
+/// Beyond this argument `tanh` rounds to exactly ±1 in f64.
+const TANH_SATURATES: f64 = 19.5;
+
 /// f_cp and its gradient with respect to the 15 coefficients at normalised time t.
 pub fn f_cp(t: f64, p: &[f64], t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
     let mut a = [0.0; 4]; // 0.5 + blf (rising 0 → 1)
     let mut w = [0.0; 4]; // d a / d t_c  (negated)
     for k in 0..4 {
-        let th = (5.0 * (t - p[k]) / t_r).tanh();
+        let x = 5.0 * (t - p[k]) / t_r;
+        // tanh is exactly ±1 in f64 beyond |x| ≈ 19.06: skip the call
+        // (most samples are far from all but one boundary).
+        let th = if x.abs() > TANH_SATURATES {
+            x.signum()
+        } else {
+            x.tanh()
+        };
         a[k] = 0.5 + 0.5 * th;
         w[k] = 0.5 * (1.0 - th * th) * 5.0 / t_r;
     }
@@ -65,8 +75,77 @@ pub struct SegmentationProblem<'a> {
     pub t: &'a [f64],
     /// Normalised values.
     pub v: &'a [f64],
+    /// Weight of each residual (√ of the samples a bin averages); `None`:
+    /// all 1.
+    pub weight: Option<&'a [f64]>,
     /// Blending half-width t_R (normalised time).
     pub t_r: f64,
+}
+
+impl SegmentationProblem<'_> {
+    fn weight(&self, i: usize) -> f64 {
+        self.weight.map_or(1.0, |w| w[i])
+    }
+}
+
+/// A series averaged over bins of equal width in normalised time: the
+/// time and value means of the samples in each bin, and √(count) as the
+/// weight of its residual, so the weighted cost of eq. 5 on the bins is the
+/// full cost up to the spread within bins (a constant) and the curvature of
+/// f_cp across a bin. S-9 only has to place the four t_C; with bins of the
+/// blending width t_R the blend (which rises over ~0.4 t_R) is still placed
+/// to a fraction of a bin, and a recording of thousands of samples fits on
+/// a few hundred points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Binned {
+    /// Mean normalised time per bin.
+    pub t: Vec<f64>,
+    /// Mean normalised value per bin.
+    pub v: Vec<f64>,
+    /// √(samples in the bin).
+    pub weight: Vec<f64>,
+}
+
+impl Binned {
+    /// Bins `(t, v)` (sorted in `t`) at `width`; empty bins are left out.
+    pub fn new(t: &[f64], v: &[f64], width: f64) -> Self {
+        let mut out = Binned {
+            t: Vec::new(),
+            v: Vec::new(),
+            weight: Vec::new(),
+        };
+        let (mut sum_t, mut sum_v, mut count, mut bin) = (0.0, 0.0, 0usize, i64::MIN);
+        let close = |sum_t: f64, sum_v: f64, count: usize, out: &mut Binned| {
+            if count > 0 {
+                let n = count as f64;
+                out.t.push(sum_t / n);
+                out.v.push(sum_v / n);
+                out.weight.push(n.sqrt());
+            }
+        };
+        for (&ti, &vi) in t.iter().zip(v) {
+            let b = (ti / width).floor() as i64;
+            if b != bin {
+                close(sum_t, sum_v, count, &mut out);
+                (sum_t, sum_v, count, bin) = (0.0, 0.0, 0, b);
+            }
+            sum_t += ti;
+            sum_v += vi;
+            count += 1;
+        }
+        close(sum_t, sum_v, count, &mut out);
+        out
+    }
+
+    /// Number of bins.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// Whether there is no bin.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
 }
 
 impl Problem for SegmentationProblem<'_> {
@@ -79,7 +158,7 @@ impl Problem for SegmentationProblem<'_> {
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
         let p = x.as_slice();
         for i in 0..self.t.len() {
-            r[i] = f_cp(self.t[i], p, self.t_r, None) - self.v[i];
+            r[i] = self.weight(i) * (f_cp(self.t[i], p, self.t_r, None) - self.v[i]);
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
@@ -87,8 +166,9 @@ impl Problem for SegmentationProblem<'_> {
         let mut g = [0.0; 15];
         for i in 0..self.t.len() {
             f_cp(self.t[i], p, self.t_r, Some(&mut g));
+            let w = self.weight(i);
             for k in 0..15 {
-                j[(i, k)] = g[k];
+                j[(i, k)] = w * g[k];
             }
         }
     }
@@ -147,17 +227,24 @@ impl FitDiagnostics {
     }
 }
 
-/// Fits eq. 5 from start values `p0`.
+/// Relative tolerance of the S-9 fit on cost and step. The boundaries only
+/// select each pass's samples (trimmed again afterwards), so they are needed
+/// to a fraction of the blending width, not to the last digit.
+const SEGMENT_TOL: f64 = 1e-4;
+
+/// Fits eq. 5 from start values `p0`; `weight` as in
+/// [`SegmentationProblem`].
 pub fn fit(
     t: &[f64],
     v: &[f64],
+    weight: Option<&[f64]>,
     t_r: f64,
     p0: &[f64; 15],
 ) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
-    let problem = SegmentationProblem { t, v, t_r };
+    let problem = SegmentationProblem { t, v, weight, t_r };
     let solver = TrustRegionReflective {
-        ftol: 1e-6,
-        xtol: 1e-6,
+        ftol: SEGMENT_TOL,
+        xtol: SEGMENT_TOL,
         max_nfev: Some(1500),
         ..TrustRegionReflective::default()
     };
@@ -182,11 +269,15 @@ pub fn bump_start(t_a: f64, t_b: f64, base: f64, extreme: f64) -> [f64; 4] {
     [amp, base + amp, 2.0 * t_a + 0.5 * per, per]
 }
 
-/// Sum of squared residuals of eq. 5 at `p`.
-pub fn cost(t: &[f64], v: &[f64], t_r: f64, p: &[f64; 15]) -> f64 {
+/// Sum of squared (weighted) residuals of eq. 5 at `p`.
+pub fn cost(t: &[f64], v: &[f64], weight: Option<&[f64]>, t_r: f64, p: &[f64; 15]) -> f64 {
     t.iter()
         .zip(v)
-        .map(|(&ti, &vi)| (f_cp(ti, p, t_r, None) - vi).powi(2))
+        .enumerate()
+        .map(|(i, (&ti, &vi))| {
+            let w = weight.map_or(1.0, |w| w[i]);
+            (w * (f_cp(ti, p, t_r, None) - vi)).powi(2)
+        })
         .sum()
 }
 
@@ -235,6 +326,28 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn bins_average_time_and_value_and_weigh_by_their_counts() {
+        let t = [0.01, 0.02, 0.03, 0.26, 0.27, 0.9];
+        let v = [1.0, 2.0, 3.0, 5.0, 7.0, 4.0];
+        let b = Binned::new(&t, &v, 0.25);
+        // Bins [0, 0.25), [0.25, 0.5) and [0.75, 1): the empty one is left out.
+        assert_eq!(b.len(), 3);
+        assert!((b.t[0] - 0.02).abs() < 1e-15 && b.v[0] == 2.0);
+        assert!((b.t[1] - 0.265).abs() < 1e-15 && b.v[1] == 6.0);
+        assert_eq!((b.t[2], b.v[2]), (0.9, 4.0));
+        assert_eq!(b.weight, vec![3f64.sqrt(), 2f64.sqrt(), 1.0]);
+        // The weighted cost of a constant model on the bins is the full
+        // cost less the (constant) spread within the bins.
+        let p = [
+            2.0, 2.0, 2.0, 2.0, 0.0, 4.0, 0.0, 1.0, 0.0, 4.0, 0.0, 1.0, 4.0, 4.0, 4.0,
+        ];
+        let full = cost(&t, &v, None, 0.01, &p);
+        let spread = 2.0 + 2.0; // (1-2)²+(3-2)² and (5-6)²+(7-6)²
+        let binned = cost(&b.t, &b.v, Some(&b.weight), 0.01, &p);
+        assert!((full - spread - binned).abs() < 1e-9, "{full} {binned}");
     }
 
     #[test]
