@@ -15,7 +15,7 @@
 //!   determine are named and held at nominal), covariance and correlation;
 //! * [`perturbed_robot`] / [`simulate_poses`]: a seeded "true" robot and its
 //!   tracked tips, so accuracy is measured against truth;
-//! * [`design()`]: greedy D-optimal choice of feasible, snapping-free
+//! * [`design()`]: greedy A- or D-optimal choice of feasible, snapping-free
 //!   configurations;
 //! * [`read_poses`] / [`write_poses`]: `poses.csv`.
 //!
@@ -43,7 +43,7 @@ mod params;
 mod poses;
 mod truth;
 
-pub use design::{design, Design, DesignOptions};
+pub use design::{design, Design, DesignCriterion, DesignOptions};
 pub use error::Level2Error;
 pub use identify::{
     identify, predicted_tips_mm, rms, tip_errors_mm, DroppedPose, Identification, IdentifyOptions,

@@ -95,8 +95,23 @@ impl ParamKind {
         }
     }
 
+    /// The accuracy a calibration aims at, the unit in which experiment
+    /// design measures each parameter's predicted error: 0.1 mm for offsets
+    /// and lengths, 1 % of κ and of a stiffness ratio, 0.1 mm and 0.05° for
+    /// the registration.
+    pub fn target_accuracy(self, nominal_value: f64) -> f64 {
+        match self {
+            ParamKind::BetaOffset(_) | ParamKind::CurvedLength(_) => 0.1,
+            ParamKind::Kappa(_) | ParamKind::YoungsRatio(_) => {
+                (0.01 * nominal_value.abs()).max(1e-3)
+            }
+            ParamKind::RegistrationTranslation(_) => 0.1,
+            ParamKind::RegistrationRotation(_) => 0.05,
+        }
+    }
+
     /// Typical size of the parameter's uncertainty before calibration, the
-    /// scale experiment design weighs the parameters by: 2 mm for offsets,
+    /// prior experiment design starts from: 2 mm for offsets,
     /// 5 % of κ, 10 % of a stiffness ratio, 1 mm for lengths and the
     /// registration's translation, 1° for its rotation.
     pub fn prior_scale(self, nominal_value: f64) -> f64 {
