@@ -13,7 +13,7 @@ use crate::arrays::{
     check_finite, check_increasing, check_not_empty, f64_array, shape_str, slice, vector,
 };
 use crate::convert::{array1, json_to_py, to_py};
-use crate::CalibrationError;
+use crate::{guarded, CalibrationError};
 
 /// One line, as the CLI prints it after `error: `.
 pub fn one_line(m: impl std::fmt::Display) -> String {
@@ -269,7 +269,11 @@ pub fn calibrate(
     check_increasing(&signal.time_s, "signal_time_s")?;
 
     let start = std::time::Instant::now();
-    let result = py.allow_threads(|| calibrate_columns(&joint, &signal, &columns, &settings));
+    let result = py.allow_threads(|| {
+        guarded("calibrate", || {
+            calibrate_columns(&joint, &signal, &columns, &settings)
+        })
+    })?;
     let compute_time_s = start.elapsed().as_secs_f64();
     match result {
         Ok(inner) => Ok(Calibration {

@@ -26,6 +26,22 @@ pyo3::create_exception!(
      `diagnostics` and `warnings` say what was found before the stop."
 );
 
+/// Runs library code so that a panic (a bug) becomes a `RuntimeError`
+/// naming it, rather than pyo3's `PanicException`, which derives from
+/// `BaseException` and escapes `except Exception`.
+pub fn guarded<T>(what: &str, f: impl FnOnce() -> T) -> PyResult<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|payload| {
+        let detail = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        pyo3::exceptions::PyRuntimeError::new_err(format!(
+            "internal error in {what} ({detail}); please report it with the input that caused it"
+        ))
+    })
+}
+
 /// Where the ctcr functions read `a`'s numbers: `a.ctypes.data` itself for
 /// a C-contiguous float64 array (read in place, no copy), the address of a
 /// converted copy otherwise.

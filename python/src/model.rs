@@ -10,6 +10,7 @@ use rayon::prelude::*;
 use crate::arrays::{check_finite, f64_array, shape_str, slice};
 use crate::calibrate::one_line;
 use crate::convert::{array1, array2};
+use crate::guarded;
 
 /// Unusable robots and joints are input errors (`ValueError`).
 fn input_err(e: ModelError) -> PyErr {
@@ -149,9 +150,11 @@ impl Robot {
         let solver = FkSolver::default();
         let robot = &self.robot;
         let points = py.allow_threads(|| {
-            let sol = solver.solve(robot, &q)?;
-            solver.backbone(robot, &q, &sol, step_mm * 1e-3)
-        });
+            guarded("backbone", || {
+                let sol = solver.solve(robot, &q)?;
+                solver.backbone(robot, &q, &sol, step_mm * 1e-3)
+            })
+        })?;
         let points = points.map_err(|e| match e {
             ModelError::NotConverged { .. } | ModelError::Singular => {
                 PyRuntimeError::new_err(one_line(e))
@@ -210,7 +213,7 @@ impl Robot {
         let solver = FkSolver::default();
         let robot = &self.robot;
         let d = PyDict::new(py);
-        match py.allow_threads(|| solver.solve(robot, &q)) {
+        match py.allow_threads(|| guarded("fk", || solver.solve(robot, &q)))? {
             Ok(sol) => {
                 let (p, t) = tip_and_tangent(&sol);
                 let f = sol.frame;
@@ -250,25 +253,27 @@ impl Robot {
         // A row that cannot be solved is reported in its row, as the CLI's
         // batch does; the others are solved.
         let results: Vec<RowResult> = py.allow_threads(|| {
-            (0..rows)
-                .into_par_iter()
-                .map(|r| {
-                    let (ar, br) = (&a[r * n..(r + 1) * n], &b[r * n..(r + 1) * n]);
-                    if let Some(c) = ar.iter().chain(br).position(|v| !v.is_finite()) {
-                        let (name, col) = if c < n {
-                            ("alpha_deg", c)
-                        } else {
-                            ("beta_mm", c - n)
-                        };
-                        return Err(format!("{name}[{r}, {col}] is not a finite number"));
-                    }
-                    solver
-                        .solve(robot, &Joints::from_deg_mm(ar, br))
-                        .map(|s| tip_and_tangent(&s))
-                        .map_err(one_line)
-                })
-                .collect()
-        });
+            guarded("fk", || {
+                (0..rows)
+                    .into_par_iter()
+                    .map(|r| {
+                        let (ar, br) = (&a[r * n..(r + 1) * n], &b[r * n..(r + 1) * n]);
+                        if let Some(c) = ar.iter().chain(br).position(|v| !v.is_finite()) {
+                            let (name, col) = if c < n {
+                                ("alpha_deg", c)
+                            } else {
+                                ("beta_mm", c - n)
+                            };
+                            return Err(format!("{name}[{r}, {col}] is not a finite number"));
+                        }
+                        solver
+                            .solve(robot, &Joints::from_deg_mm(ar, br))
+                            .map(|s| tip_and_tangent(&s))
+                            .map_err(one_line)
+                    })
+                    .collect()
+            })
+        })?;
         let mut tip = Vec::with_capacity(3 * rows);
         let mut tangent = Vec::with_capacity(3 * rows);
         let mut converged = Vec::with_capacity(rows);

@@ -9,6 +9,7 @@ use pyo3::types::PyDict;
 use crate::arrays::{f64_array, slice};
 use crate::calibrate::{one_line, sensor_kind};
 use crate::convert::{array1, array2, to_py};
+use crate::guarded;
 
 /// Two or three numbers of a setting, as a fixed array.
 fn numbers<const N: usize>(obj: &Bound<'_, PyAny>, name: &str, what: &str) -> PyResult<[f64; N]> {
@@ -95,7 +96,7 @@ pub fn simulate_recording<'py>(
         center_m: [0.0; 3],
     };
     let rec = py
-        .allow_threads(|| simulate(&cfg, &mut tip))
+        .allow_threads(|| guarded("simulate_recording", || simulate(&cfg, &mut tip)))?
         .map_err(|e| PyValueError::new_err(one_line(e)))?;
     let d = PyDict::new(py);
     let (jt, ja): (Vec<f64>, Vec<f64>) = rec.joint.iter().copied().unzip();

@@ -9,6 +9,7 @@ use pyo3::types::{PyDict, PyList};
 
 use crate::arrays::{f64_array, slice};
 use crate::calibrate::one_line;
+use crate::guarded;
 
 /// (series, tube, α_c) rows from three columns of equal length.
 fn rows<'py>(
@@ -86,7 +87,8 @@ fn alternative(name: &str) -> PyResult<Alternative> {
 }
 
 fn summary(rows: &[(String, usize, f64)], level: f64, alt: Alternative) -> PyResult<Summary> {
-    summarize(rows, level, alt).map_err(|e| PyValueError::new_err(one_line(e)))
+    guarded("stats", || summarize(rows, level, alt))?
+        .map_err(|e| PyValueError::new_err(one_line(e)))
 }
 
 /// σ (eq. 9) with its χ² interval (eq. 10) per series and tube: columns
