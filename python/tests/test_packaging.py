@@ -32,8 +32,8 @@ def lock_versions(path):
 
 def test_python_lock_uses_the_workspace_versions():
     # python/ is its own Cargo workspace: its lock must resolve every crate
-    # it shares with the root workspace to the same version (re-seed it
-    # from ../Cargo.lock after a dependency update there).
+    # it shares with the root workspace to the same version (after a
+    # dependency update there, `python3 python/sync_lock.py` re-seeds it).
     root = lock_versions(PYTHON.parent / "Cargo.lock")
     ours = lock_versions(PYTHON / "Cargo.lock")
     differ = {n: (v, root[n]) for n, v in ours.items() if n in root and not v <= root[n]}
