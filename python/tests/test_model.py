@@ -89,9 +89,11 @@ def test_backbone_equals_ctcr_fk_backbone(cli, tmp_path):
     np.testing.assert_allclose(got["s_mm"], expected["s_mm"], rtol=0, atol=5.1e-7)
     for c in ("x_mm", "y_mm", "z_mm"):
         np.testing.assert_allclose(got[c], expected[c], rtol=0, atol=5.1e-10)
-    # It ends at the tip fk gives.
+    # It ends at the tip fk gives: two integrations of one solution with
+    # their own steps, each within the model's tip tolerance (0.1 µm).
     tip = robot.fk([0, 90, -45], [-350, -220, -90])["tip_mm"]
-    np.testing.assert_allclose([got[c][-1] for c in ("x_mm", "y_mm", "z_mm")], tip, atol=1e-9)
+    end = [got[c][-1] for c in ("x_mm", "y_mm", "z_mm")]
+    np.testing.assert_allclose(end, tip, rtol=0, atol=2e-4)
 
 
 def test_robot_from_toml_takes_a_path_a_pathlike_or_the_text():
@@ -144,7 +146,7 @@ def test_fk_batch_releases_the_gil():
     # While a worker thread solves a batch, this thread keeps running: with
     # the GIL held for the whole call it would stall for all of it.
     robot = ctcr.paper_robot()
-    alpha, beta = feasible_configs(robot, 4000, seed=3)
+    alpha, beta = feasible_configs(robot, 20000, seed=3)
     start = time.perf_counter()
     robot.fk(alpha, beta)
     duration = time.perf_counter() - start
