@@ -70,6 +70,7 @@ mod failure;
 mod figure;
 mod fk;
 mod hardware;
+mod identify;
 mod report;
 mod run;
 mod sensitivity;
@@ -100,6 +101,8 @@ enum Command {
     SimulateRecording(simulate::Args),
     /// Forward kinematics (Cosserat model with torsion): one configuration or a batch.
     Fk(fk::Args),
+    /// Level-2 calibration: identify offsets, curvatures (and more) from tracked tip positions.
+    Identify(identify::Args),
     /// The whole calibration workflow S-1..S-12; default: the paper's robot on the simulated bench.
     Run(run::RunArgs),
     /// Print the sensor placement, S-6 poses and S-7 sweeps planned for a robot and sensor.
@@ -127,6 +130,7 @@ fn main() -> ExitCode {
         Command::Calibrate(a) => calibrate::run(a),
         Command::SimulateRecording(a) => simulate::run(a),
         Command::Fk(a) => fk::run(a),
+        Command::Identify(a) => identify::run(a),
         Command::Run(a) => run::run(a),
         Command::Plan(a) => run::plan_cmd(a),
         Command::Stats(a) => stats::stats(a),

@@ -257,11 +257,9 @@ pub fn design(
         ));
     }
     let limit_ok = options.alpha_limit_deg > 0.0 && options.alpha_limit_deg.is_finite();
-    if !limit_ok
-        || !options.margin_mm.is_finite()
-        || options.margin_mm < 0.0
-        || !(options.noise_mm.is_finite() && options.noise_mm > 0.0)
-    {
+    let margin_ok = options.margin_mm.is_finite() && options.margin_mm >= 0.0;
+    let noise_ok = options.noise_mm.is_finite() && options.noise_mm > 0.0;
+    if !(limit_ok && margin_ok && noise_ok) {
         return Err(Level2Error::Settings(
             "the rotation limit must be > 0°, the margin ≥ 0 mm and the noise > 0 mm".into(),
         ));

@@ -1,0 +1,211 @@
+//! `ctcr identify`: Level-2 calibration end to end on tracked poses of a
+//! seeded true robot (60 designed configurations fitted, 20 held out,
+//! 0.04 mm tracker noise), the output files' contract, `fk` honouring the
+//! identified offsets, and one `error:` line with exit 2 for unusable input.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use ctcr_level2::{
+    design, effective_offsets_mm, perturbed_robot, simulate_poses, write_poses, DesignOptions,
+    ParamSet, Perturbation,
+};
+use ctcr_model::{FkSolver, Joints, Robot};
+
+fn ctcr(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ctcr"))
+        .args(args)
+        .output()
+        .expect("run ctcr")
+}
+
+const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
+const NOISE_MM: f64 = 0.04;
+
+/// Writes poses.csv of 80 designed configurations tracked on the true
+/// robot of `seed`; returns the truth.
+fn write_tracked_poses(path: &Path, seed: u64) -> Robot {
+    let nominal = Robot::paper();
+    let truth = perturbed_robot(&nominal, &Perturbation::default(), seed);
+    let set = ParamSet::parse("offsets,curvatures,stiffness", &nominal).unwrap();
+    let d = design(&nominal, &set, 80, &DesignOptions::default()).unwrap();
+    let poses = simulate_poses(&truth, &d.configs, NOISE_MM, seed + 1).unwrap();
+    write_poses(std::fs::File::create(path).unwrap(), &poses).unwrap();
+    truth
+}
+
+fn one_error_line(out: &Output) -> String {
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("error: "), "{err}");
+    err
+}
+
+#[test]
+fn identify_recovers_the_true_robot_and_writes_the_contract_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let poses = dir.path().join("poses.csv");
+    let truth = write_tracked_poses(&poses, 21);
+    let out_dir = dir.path().join("out");
+    let out = ctcr(&[
+        "identify",
+        "--robot",
+        ROBOT,
+        "--poses",
+        poses.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--params",
+        "offsets,curvatures,stiffness",
+        "--holdout",
+        "0.25",
+        "--seed",
+        "4",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("identify.json")).unwrap())
+            .unwrap();
+    let params = v["params"].as_array().unwrap();
+    assert_eq!(params.len(), 8);
+    let nominal = Robot::paper();
+    let eff = effective_offsets_mm(&nominal, &truth);
+    for p in params {
+        for key in ["name", "value", "std_err", "nominal", "held"] {
+            assert!(!p[key].is_null(), "{key} missing in {p}");
+        }
+        let name = p["name"].as_str().unwrap();
+        let value = p["value"].as_f64().unwrap();
+        let tube: usize = name[4..5].parse().unwrap();
+        if name.ends_with("kappa_per_m") {
+            let t = truth.tubes[tube - 1].kappa_per_m;
+            assert!((value / t - 1.0).abs() < 0.01, "{name}: {value} vs {t}");
+        }
+        if name.ends_with("beta_offset_mm") {
+            let t = eff[tube - 1];
+            assert!((value - t).abs() < 0.1, "{name}: {value} vs {t}");
+        }
+    }
+    let corr = v["correlation"].as_array().unwrap();
+    assert_eq!(corr.len(), 8);
+    for (i, row) in corr.iter().enumerate() {
+        let row = row.as_array().unwrap();
+        assert_eq!(row.len(), 8);
+        assert!((row[i].as_f64().unwrap() - 1.0).abs() < 1e-12);
+        assert!(row.iter().all(|c| c.as_f64().unwrap().abs() <= 1.0 + 1e-9));
+    }
+    assert_eq!(v["singular_values"].as_array().unwrap().len(), 8);
+    // 20 held-out poses: millimetres before, within 3× the tracker noise after.
+    assert_eq!(v["holdout_poses"].as_array().unwrap().len(), 20);
+    let before = v["holdout_tip_rms_before_mm"].as_f64().unwrap();
+    let after = v["holdout_tip_rms_after_mm"].as_f64().unwrap();
+    assert!(before > 0.5, "{before}");
+    assert!(after <= 3.0 * NOISE_MM, "{after}");
+    assert!(v["tip_rms_after_mm"].as_f64().unwrap() < v["tip_rms_before_mm"].as_f64().unwrap());
+
+    // identified.toml is a robot file with the offsets; fk honours them:
+    // its tip at a held-out configuration matches the true robot's.
+    let identified = out_dir.join("identified.toml");
+    let robot = Robot::from_file(&identified).unwrap();
+    assert!(robot.tubes.iter().all(|t| t.beta_offset_m != 0.0));
+    let (alpha, beta) = ([20.0, -35.0, 60.0], [-330.0, -210.0, -90.0]);
+    let fk = ctcr(&[
+        "fk",
+        "--robot",
+        identified.to_str().unwrap(),
+        "--alpha-deg",
+        "20,-35,60",
+        "--beta-mm",
+        "-330,-210,-90",
+        "--json",
+    ]);
+    assert!(
+        fk.status.success(),
+        "{}",
+        String::from_utf8_lossy(&fk.stderr)
+    );
+    let tip: Vec<f64> = serde_json::from_slice::<serde_json::Value>(&fk.stdout).unwrap()["tip_mm"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let t = FkSolver::default()
+        .solve(&truth, &Joints::from_deg_mm(&alpha, &beta))
+        .unwrap()
+        .tip_m
+        * 1e3;
+    let d = ((tip[0] - t.x).powi(2) + (tip[1] - t.y).powi(2) + (tip[2] - t.z).powi(2)).sqrt();
+    assert!(
+        d < 3.0 * NOISE_MM,
+        "fk of the identified robot is {d} mm off the truth"
+    );
+
+    let svg = std::fs::read_to_string(out_dir.join("tip_errors.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("before"));
+}
+
+#[test]
+fn unusable_input_is_one_error_line_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    let head = "alpha1_deg,alpha2_deg,alpha3_deg,beta1_mm,beta2_mm,beta3_mm,x_mm,y_mm,z_mm\n";
+    let good = "10,20,30,-330,-210,-90,1,-20,150\n";
+    let run = |name: &str, body: &str, extra: &[&str]| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, format!("{head}{body}")).unwrap();
+        let mut args = vec![
+            "identify",
+            "--robot",
+            ROBOT,
+            "--poses",
+            p.to_str().unwrap(),
+            "--out",
+            out_dir.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        one_error_line(&ctcr(&args))
+    };
+    // Fewer poses than the 6 default parameters.
+    let e = run("few.csv", &good.repeat(3), &[]);
+    assert!(
+        e.contains("3 usable poses cannot determine 6 parameters"),
+        "{e}"
+    );
+    // NaN, named by pose and column.
+    let e = run(
+        "nan.csv",
+        &format!("{}10,20,30,-330,NaN,-90,1,2,3\n", good.repeat(8)),
+        &[],
+    );
+    assert!(e.contains("pose 9") && e.contains("beta2_mm"), "{e}");
+    // A pose outside the joint limits (tube 3 past the base plate).
+    let e = run(
+        "limit.csv",
+        &format!("{}10,20,30,-330,-210,4,1,2,3\n", good.repeat(8)),
+        &[],
+    );
+    assert!(e.contains("pose 9") && e.contains("joint limits"), "{e}");
+    // No poses at all; missing columns; unknown parameter; bad hold-out.
+    let e = run("empty.csv", "", &[]);
+    assert!(e.contains("0 usable poses"), "{e}");
+    std::fs::write(dir.path().join("short.csv"), "alpha1_deg,beta1_mm\n1,2\n").unwrap();
+    let e = one_error_line(&ctcr(&[
+        "identify",
+        "--poses",
+        dir.path().join("short.csv").to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]));
+    assert!(e.contains("alpha2_deg"), "{e}");
+    let e = run("p.csv", &good.repeat(10), &["--params", "offsets,torsion"]);
+    assert!(e.contains("torsion"), "{e}");
+    let e = run("h.csv", &good.repeat(10), &["--holdout", "0.95"]);
+    assert!(e.contains("--holdout"), "{e}");
+}
