@@ -317,7 +317,7 @@ fn signal_values(
         }
         (SensorKind::Em, 3) => Ok((rows().map(|r| r[1]).collect(), Vec::new())),
         (kind, k) => Err(PyValueError::new_err(format!(
-            "a {kind} signal has {}, not {k} columns",
+            "{kind} signals have {}, not {k} columns",
             match kind {
                 SensorKind::Inductive => "one value per sample (1-D)",
                 SensorKind::Hall => "bx,by,bz (N×3) or the magnitude (1-D)",

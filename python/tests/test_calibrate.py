@@ -186,3 +186,41 @@ def test_converted_inputs_give_the_same_result(good):
     wide = np.column_stack([s, np.zeros_like(s)])
     assert ctcr.calibrate(list(jt), list(ja), st, wide[:, 0]).to_dict() == ref
     assert ctcr.calibrate(jt, ja, st, np.asfortranarray(s[:, None])).to_dict() == ref
+
+
+@pytest.mark.parametrize(
+    "k, value",
+    [
+        (3, np.zeros((0, 3))),
+        (3, "zeros(n, 0)"),
+        (3, "zeros(n, 2, 2)"),
+        (0, None),
+        (1, np.array([b"1.0", b"x"])),
+        (3, "object"),
+        (2, "same"),
+        (3, "huge"),
+    ],
+)
+def test_malformed_input_raises_an_exception_never_a_panic(good, k, value):
+    # pyo3 turns a Rust panic into PanicException, a BaseException that
+    # `except Exception` misses: every input must end in ValueError or
+    # CalibrationError instead.
+    n = len(good[2])
+    value = {
+        "zeros(n, 0)": np.zeros((n, 0)),
+        "zeros(n, 2, 2)": np.zeros((n, 2, 2)),
+        "object": np.array([object()] * n),
+        "same": np.full(n, 5.0),
+        "huge": np.full(n, 1e308) * np.linspace(0.9, 1.0, n),
+    }.get(value, value) if isinstance(value, str) else value
+    with pytest.raises((ValueError, ctcr.CalibrationError)):
+        ctcr.calibrate(*_with(good, k, value))
+
+
+def test_an_empty_batch_and_odd_shapes_do_not_break_fk():
+    robot = ctcr.paper_robot()
+    empty = robot.fk(np.zeros((0, 3)), np.zeros((0, 3)))
+    assert empty["tip_mm"].shape == (0, 3) and empty["converged"].shape == (0,)
+    for a in (np.zeros((2, 3, 1)), np.zeros(0), [[1, 2], [4, 5]]):
+        with pytest.raises(ValueError):
+            robot.fk(a, np.zeros((2, 3)))
