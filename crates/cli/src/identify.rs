@@ -356,3 +356,66 @@ fn tip_error_figure(
     root.present()?;
     Ok(())
 }
+
+/// `ctcr plan --level2 N`: N feasible, snapping-free configurations designed
+/// for identifying `params`, as the joint columns of poses.csv on standard
+/// output (the predicted standard errors as `#` comment lines), or JSON.
+pub fn plan_level2(
+    robot: &Robot,
+    count: usize,
+    params: &str,
+    alpha_limit_deg: f64,
+    json: bool,
+) -> Result<(), Failure> {
+    let set = ParamSet::parse(params, robot)
+        .map_err(|e| Failure::input(format!("--level2-params: {e}")))?;
+    let options = ctcr_level2::DesignOptions {
+        alpha_limit_deg,
+        ..ctcr_level2::DesignOptions::default()
+    };
+    let d = ctcr_level2::design(robot, &set, count, &options).map_err(|e| match e {
+        Level2Error::TooFewCandidates { .. } => Failure::failed(e),
+        other => Failure::input(other),
+    })?;
+    let names = set.names();
+    let configs: Vec<(Vec<f64>, Vec<f64>)> = d
+        .configs
+        .iter()
+        .map(|q| {
+            (
+                q.alpha_rad.iter().map(|a| a.to_degrees()).collect(),
+                q.beta_m.iter().map(|b| b * 1e3).collect(),
+            )
+        })
+        .collect();
+    let text = if json {
+        let doc = json!({
+            "configs": configs.iter().map(|(a, b)| json!({"alpha_deg": a, "beta_mm": b})).collect::<Vec<_>>(),
+            "params": names.iter().zip(&d.predicted_std_err).map(|(n, s)| json!({"name": n, "predicted_std_err": s})).collect::<Vec<_>>(),
+            "usable_candidates": d.usable_candidates,
+        });
+        serde_json::to_string_pretty(&doc).map_err(Failure::failed)? + "\n"
+    } else {
+        let mut t = format!(
+            "# Level-2 design: {count} configurations of {} usable candidates for {}; record the tip (x_mm,y_mm,z_mm) at each and run ctcr identify.\n",
+            d.usable_candidates,
+            names.join(", ")
+        );
+        for (n, s) in names.iter().zip(&d.predicted_std_err) {
+            t.push_str(&format!(
+                "# predicted std err at 0.04 mm tracker noise: {n} {s:.3e}\n"
+            ));
+        }
+        let n = robot.len();
+        let head = ctcr_level2::header(n, false);
+        t.push_str(&head[..2 * n].join(","));
+        t.push('\n');
+        for (a, b) in &configs {
+            let row: Vec<String> = a.iter().chain(b).map(|v| format!("{v:.6}")).collect();
+            t.push_str(&row.join(","));
+            t.push('\n');
+        }
+        t
+    };
+    crate::write_output(Path::new("-"), text.as_bytes())
+}

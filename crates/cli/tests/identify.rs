@@ -209,3 +209,41 @@ fn unusable_input_is_one_error_line_with_exit_2() {
     let e = run("h.csv", &good.repeat(10), &["--holdout", "0.95"]);
     assert!(e.contains("--holdout"), "{e}");
 }
+
+/// `ctcr plan --level2 N`: N designed configurations as the joint columns
+/// of poses.csv, each within the robot's joint constraints (with the
+/// margin the design keeps for unknown offsets) and distinct.
+#[test]
+fn plan_level2_prints_feasible_designed_configurations() {
+    let out = ctcr(&["plan", "--robot", ROBOT, "--level2", "9"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    assert_eq!(
+        lines.next().unwrap(),
+        "alpha1_deg,alpha2_deg,alpha3_deg,beta1_mm,beta2_mm,beta3_mm"
+    );
+    let robot = Robot::paper();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 9);
+    for r in &rows {
+        let mut q = Joints::from_deg_mm(&r[..3], &r[3..]);
+        assert!(robot.check_joints(&q).is_ok(), "{r:?}");
+        for b in &mut q.beta_m {
+            *b += 3e-3;
+        }
+        assert!(robot.check_joints(&q).is_ok(), "no margin: {r:?}");
+    }
+    for (i, a) in rows.iter().enumerate() {
+        assert!(rows[i + 1..].iter().all(|b| a != b));
+    }
+    assert!(text.contains("predicted std err"));
+    let bad = ctcr(&["plan", "--level2", "4", "--level2-params", "offsets,spin"]);
+    assert!(one_error_line(&bad).contains("spin"));
+}
