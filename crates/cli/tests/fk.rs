@@ -268,3 +268,51 @@ fn quiet_prints_nothing_but_json_asked_for_still_comes() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["converged"], true);
 }
+
+#[test]
+fn the_tip_tolerance_chooses_the_steps_and_must_be_a_positive_length() {
+    let tip = |tol: &str| {
+        let out = ctcr(&[
+            "fk",
+            "--alpha-deg",
+            "10,20,30",
+            "--beta-mm",
+            "-250,-150,-50",
+            "--tolerance-mm",
+            tol,
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        (0..3)
+            .map(|k| v["tip_mm"][k].as_f64().unwrap())
+            .collect::<Vec<_>>()
+    };
+    // A looser tolerance moves the tip, but within that tolerance.
+    let (fine, coarse) = (tip("1e-7"), tip("1e-2"));
+    let moved: f64 = (0..3)
+        .map(|k| (fine[k] - coarse[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(moved < 1e-2, "{moved} mm");
+    for bad in ["0", "-1", "nan"] {
+        let out = ctcr(&[
+            "fk",
+            "--alpha-deg",
+            "0,0,0",
+            "--beta-mm",
+            "-250,-150,-50",
+            &format!("--tolerance-mm={bad}"),
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.lines().count() == 1 && err.contains("--tolerance-mm"),
+            "{err}"
+        );
+    }
+}

@@ -1,36 +1,55 @@
-//! Step-halving study: max tip change when halving the RK4 step (dev aid).
+//! Step study: the worst tip integration error against a 0.25 mm-step
+//! solution, per tip tolerance, over 200 random configurations of the paper
+//! robot and of one with three times its precurvatures (dev aid; the
+//! figures calibrate the step rule's error constant). Both start from the
+//! reference's u_z(0), so they compare the same solution branch.
+//!
+//! `cargo run --release -p ctcr-model --example stepstudy`
 use ctcr_model::{FkSolver, Joints, Robot};
 use rand::{Rng, SeedableRng};
 fn main() {
-    let robot = Robot::paper();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-    let qs: Vec<Joints> = (0..200)
-        .map(|_| {
-            Joints::feasible_from_unit(&robot, &(0..6).map(|_| rng.gen()).collect::<Vec<f64>>())
-        })
-        .collect();
-    for h in [1e-3, 2e-3, 3e-3, 4e-3, 5e-3] {
-        let a = FkSolver {
-            max_step_m: h,
-            ..FkSolver::default()
-        };
-        let b = FkSolver {
-            max_step_m: h / 2.0,
-            ..FkSolver::default()
-        };
-        let worst = qs
-            .iter()
-            .map(|q| (a.solve(&robot, q).unwrap().tip_m - b.solve(&robot, q).unwrap().tip_m).norm())
-            .fold(0.0, f64::max);
-        let it: f64 = qs
-            .iter()
-            .map(|q| a.solve(&robot, q).unwrap().iterations as f64)
-            .sum::<f64>()
-            / qs.len() as f64;
-        println!(
-            "h = {} mm: worst halving change {:.3e} m, mean Newton iterations {it:.2}",
-            h * 1e3,
-            worst
-        );
+    let paper = Robot::paper();
+    let mut curly = paper.clone();
+    for t in &mut curly.tubes {
+        t.kappa_per_m *= 3.0;
+    }
+    let reference = FkSolver {
+        tolerance_mm: 1e-12,
+        max_step_m: 0.25e-3,
+        ..FkSolver::default()
+    };
+    for (name, robot) in [("paper", &paper), ("3x curvature", &curly)] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let qs: Vec<Joints> = (0..200)
+            .map(|_| {
+                let u: Vec<f64> = (0..2 * robot.len()).map(|_| rng.gen()).collect();
+                Joints::feasible_from_unit(robot, &u)
+            })
+            .collect();
+        let truth: Vec<_> = qs.iter().map(|q| reference.solve(robot, q).ok()).collect();
+        for tol_mm in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {
+            let solver = FkSolver {
+                tolerance_mm: tol_mm,
+                ..FkSolver::default()
+            };
+            let (mut worst, mut compared, mut iterations) = (0.0f64, 0, 0.0);
+            for (q, t) in qs.iter().zip(&truth) {
+                // From the reference's u_z(0): a multistable robot may
+                // otherwise settle on another branch, which is no
+                // integration error.
+                let Some(t) = t else { continue };
+                let Ok(s) = solver.solve_from(robot, q, Some(&t.uz0_per_m)) else {
+                    continue;
+                };
+                worst = worst.max((s.tip_m - t.tip_m).norm() * 1e3);
+                iterations += s.iterations as f64;
+                compared += 1;
+            }
+            println!(
+                "{name}: tolerance {tol_mm:e} mm: worst tip error {worst:.3e} mm ({:.3} of the tolerance) over {compared}, mean Newton iterations {:.2}",
+                worst / tol_mm,
+                iterations / compared.max(1) as f64
+            );
+        }
     }
 }

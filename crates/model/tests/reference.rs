@@ -16,7 +16,12 @@ fn random_config(robot: &Robot, rng: &mut ChaCha8Rng) -> Joints {
 #[test]
 fn torque_balance_holds_along_the_whole_backbone() {
     let robot = Robot::paper();
-    let solver = FkSolver::default();
+    // The balance is checked to 1e-9 of the torques: integrate far finer
+    // than that (the default tolerance is tested on its own below).
+    let solver = FkSolver {
+        tolerance_mm: 1e-9,
+        ..FkSolver::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     for _ in 0..20 {
         let q = random_config(&robot, &mut rng);
@@ -104,7 +109,11 @@ fn aligned_tip(robot: &Robot, q: &Joints) -> Vector3<f64> {
 #[test]
 fn aligned_tubes_follow_the_closed_form_circular_arcs() {
     let robot = Robot::paper();
-    let solver = FkSolver::default();
+    // Checked to 1 nm: integrate to 0.01 nm.
+    let solver = FkSolver {
+        tolerance_mm: 1e-8,
+        ..FkSolver::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     for _ in 0..20 {
         let mut q = random_config(&robot, &mut rng);
@@ -149,7 +158,11 @@ fn two_fully_overlapping_curved_tubes_obey_the_pendulum_equation() {
         alpha_rad: vec![0.0, 2.0],
         beta_m: vec![0.0, 0.0],
     };
-    let solver = FkSolver::default();
+    // The first integral is checked to 1e-9 c: integrate far finer.
+    let solver = FkSolver {
+        tolerance_mm: 1e-9,
+        ..FkSolver::default()
+    };
     let sol = solver.solve(&robot, &q).unwrap();
     let (t1, t2) = (robot.tubes[0], robot.tubes[1]);
     let (k1, k2) = (t1.bending_stiffness(), t2.bending_stiffness());
@@ -195,25 +208,41 @@ fn negating_all_rotations_mirrors_the_tip_about_the_yz_plane() {
 }
 
 #[test]
-fn halving_the_default_step_moves_the_tip_by_less_than_a_nanometre() {
-    let robot = Robot::paper();
-    let coarse = FkSolver::default();
+fn the_tip_stays_within_the_tolerance_the_steps_are_chosen_for() {
+    // The step rule's error law (C·L·(λh)⁴) against a 0.25 mm-step
+    // solution, for the paper robot and for one three times as curved
+    // (larger bending, torsional and twist rates), over four decades of
+    // tolerance; both start from the fine solution's u_z(0), so a
+    // multistable robot is compared on one branch.
+    let paper = Robot::paper();
+    let mut curly = paper.clone();
+    for t in &mut curly.tubes {
+        t.kappa_per_m *= 3.0;
+    }
     let fine = FkSolver {
-        max_step_m: 0.5 * coarse.max_step_m,
-        ..coarse
+        tolerance_mm: 1e-12,
+        max_step_m: 0.25e-3,
+        ..FkSolver::default()
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(4);
-    for _ in 0..30 {
-        let q = random_config(&robot, &mut rng);
-        let (a, b) = (
-            coarse.solve(&robot, &q).unwrap(),
-            fine.solve(&robot, &q).unwrap(),
-        );
-        assert!(
-            (a.tip_m - b.tip_m).norm() < 1e-9,
-            "{:e} m",
-            (a.tip_m - b.tip_m).norm()
-        );
+    for robot in [&paper, &curly] {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let qs: Vec<Joints> = (0..25).map(|_| random_config(robot, &mut rng)).collect();
+        let truth: Vec<_> = qs.iter().map(|q| fine.solve(robot, q).unwrap()).collect();
+        for tolerance_mm in [1e-2, 1e-3, 1e-4, 1e-5] {
+            let solver = FkSolver {
+                tolerance_mm,
+                ..FkSolver::default()
+            };
+            for (q, t) in qs.iter().zip(&truth) {
+                let s = solver.solve_from(robot, q, Some(&t.uz0_per_m)).unwrap();
+                let err_mm = (s.tip_m - t.tip_m).norm() * 1e3;
+                assert!(
+                    err_mm <= tolerance_mm,
+                    "{}: tolerance {tolerance_mm:e} mm, tip error {err_mm:e} mm",
+                    robot.name
+                );
+            }
+        }
     }
 }
 

@@ -309,10 +309,11 @@ impl World {
         let readout = readout_for(&cfg, pose);
         let world = World {
             robot,
-            // 5 mm steps: tips within ~3 nm (see ctcr-model's step study),
-            // far below any sensor's resolution, at 2.5× the speed.
+            // Tips within 1 nm: the simulated truth must be far finer
+            // than the 0.0005° a calibration resolves (0.1 µm on a 20 mm
+            // tip path is 0.0003°).
             solver: FkSolver {
-                max_step_m: 5e-3,
+                tolerance_mm: 1e-6,
                 ..FkSolver::default()
             },
             last_q: None,

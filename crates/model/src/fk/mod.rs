@@ -34,9 +34,26 @@ type State = [f64; MAXD];
 type Sens = [[f64; MAX_TUBES]; MAXD];
 
 /// Solver settings.
+///
+/// ```
+/// use ctcr_model::{FkSolver, Joints, Robot};
+/// let robot = Robot::paper();
+/// let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+/// // A looser tip tolerance takes longer steps; the tips agree within it.
+/// let fine = FkSolver::default().solve(&robot, &q).unwrap();
+/// let coarse = FkSolver { tolerance_mm: 1e-2, ..FkSolver::default() }
+///     .solve(&robot, &q)
+///     .unwrap();
+/// assert!((fine.tip_m - coarse.tip_m).norm() * 1e3 < 1e-2);
+/// ```
 #[derive(Debug, Clone, Copy)]
 pub struct FkSolver {
-    /// Largest RK4 step along s in curved segments (m).
+    /// Integration error allowed at the tip (mm): the RK4 step in each
+    /// curved segment is chosen from it and the rate at which the states
+    /// turn there (bending curvature, torsional wavenumber).
+    pub tolerance_mm: f64,
+    /// Longest RK4 step along s in curved segments (m), whatever the
+    /// tolerance allows.
     pub max_step_m: f64,
     /// Convergence: max |u_iz(end_i)| (1/m).
     pub tolerance_per_m: f64,
@@ -45,13 +62,13 @@ pub struct FkSolver {
 }
 
 impl Default for FkSolver {
-    /// 2 mm steps: halving them moves the paper robot's tip by at most
-    /// 0.07 nm over 200 random configurations (RK4's error scales as h⁴:
-    /// 1 mm 0.004 nm, 3 mm 0.35 nm, 5 mm 2.6 nm); residual below 1e-10 /m;
-    /// 40 Newton iterations.
+    /// Tip integration error within 0.1 µm (ten times below the
+    /// micrometre that matters next to any sensor or tracker), steps of at
+    /// most 50 mm; residual below 1e-10 /m; 40 Newton iterations.
     fn default() -> Self {
         Self {
-            max_step_m: 2e-3,
+            tolerance_mm: 1e-4,
+            max_step_m: 50e-3,
             tolerance_per_m: 1e-10,
             max_iterations: 40,
         }

@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::segments::Setup;
+use super::segments::{Setup, StepRule};
 use super::{BackbonePoint, FkSolution, FkSolver, State};
 use crate::robot::{Joints, Robot, MAX_TUBES};
 use crate::ModelError;
@@ -46,6 +46,19 @@ fn max_abs(r: &[f64; MAX_TUBES], n: usize) -> f64 {
 }
 
 impl FkSolver {
+    fn step_rule(&self) -> Result<StepRule, ModelError> {
+        let ok = |x: f64| x > 0.0 && !x.is_nan();
+        if !(ok(self.max_step_m) && ok(self.tolerance_mm) && ok(self.tolerance_per_m)) {
+            return Err(ModelError::Joints(
+                "solver step, tip tolerance and residual tolerance must be positive".into(),
+            ));
+        }
+        Ok(StepRule {
+            max_step_m: self.max_step_m,
+            tolerance_m: self.tolerance_mm * 1e-3,
+        })
+    }
+
     /// Forward kinematics from a cold start: Newton from u_z(0) = 0, and if
     /// that fails (near a bifurcation, Newton can stall), continuation from
     /// the aligned configuration (where u_z ≡ 0 is exact) by rotating the
@@ -120,12 +133,7 @@ impl FkSolver {
         q: &Joints,
         uz0_guess: Option<&[f64]>,
     ) -> Result<FkSolution, ModelError> {
-        if !(self.max_step_m > 0.0 && self.tolerance_per_m > 0.0) {
-            return Err(ModelError::Joints(
-                "solver step and tolerance must be positive".into(),
-            ));
-        }
-        let setup = Setup::new(robot, q, self.max_step_m)?;
+        let setup = Setup::new(robot, q, self.step_rule()?)?;
         let n = setup.n;
         let mut u = [0.0; MAX_TUBES];
         if let Some(g) = uz0_guess {
@@ -152,7 +160,7 @@ impl FkSolver {
         let mut norm = max_abs(&r, n);
         let (mut tip, mut frame) = (Vector3::zeros(), Matrix3::identity());
         if norm <= self.tolerance_per_m {
-            (tip, frame, _) = setup.integrate_full(&u, self.max_step_m, None, &mut none);
+            (tip, frame, _) = setup.integrate_full(&u, None, &mut none);
         }
         let mut it = 0;
         while norm > self.tolerance_per_m {
@@ -175,7 +183,7 @@ impl FkSolver {
                 for i in 0..n {
                     trial[i] += t * delta[i];
                 }
-                let (tp, tf, tx) = setup.integrate_full(&trial, self.max_step_m, None, &mut none);
+                let (tp, tf, tx) = setup.integrate_full(&trial, None, &mut none);
                 let rt = residual(&tx);
                 let nt = max_abs(&rt, n);
                 if nt.is_finite() && (nt < norm || t < 1e-3) {
@@ -224,11 +232,11 @@ impl FkSolver {
                 length / 1e7 * 1e3
             )));
         }
-        let setup = Setup::new(robot, q, self.max_step_m)?;
+        let setup = Setup::new(robot, q, self.step_rule()?)?;
         let mut u = [0.0; MAX_TUBES];
         u[..setup.n].copy_from_slice(&solution.uz0_per_m);
         let mut out = Vec::new();
-        setup.integrate_full(&u, self.max_step_m, Some(spacing_m), &mut out);
+        setup.integrate_full(&u, Some(spacing_m), &mut out);
         Ok(out)
     }
 }

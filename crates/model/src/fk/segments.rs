@@ -13,7 +13,38 @@ pub(super) struct Segment {
     pub(super) present: [bool; MAX_TUBES],
     pub(super) curved: [bool; MAX_TUBES],
     pub(super) any_curved: bool,
+    /// RK4 steps across the segment, equal ones (the shooting and the full
+    /// integration take the same).
     pub(super) steps: usize,
+}
+
+/// How long the RK4 steps may be: at most `max_step_m`, and short enough
+/// that the integration error of the tip stays within `tolerance_m`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct StepRule {
+    pub(super) max_step_m: f64,
+    pub(super) tolerance_m: f64,
+}
+
+/// RK4's global error on a backbone of length L whose states turn at a
+/// rate λ (1/m) is ≈ C·L·(λh)⁴. C is measured, not assumed: over 200 random
+/// configurations of the paper robot and of one with three times its
+/// precurvatures, the worst tip error against a 0.25 mm-step solution stays
+/// below a fifth of the tolerance for tolerances from 1e-2 to 1e-6 mm with
+/// this value (`examples/stepstudy.rs`; `tests/reference.rs` checks it).
+const RK4_ERROR_CONSTANT: f64 = 2e-2;
+
+impl StepRule {
+    /// The step (m) for a segment whose states turn at `rate_per_m` on a
+    /// backbone of `length_m`.
+    fn step_m(&self, rate_per_m: f64, length_m: f64) -> f64 {
+        if rate_per_m.is_nan() || rate_per_m <= 0.0 {
+            return self.max_step_m;
+        }
+        let h =
+            (self.tolerance_m / (RK4_ERROR_CONSTANT * length_m.max(1e-3))).powf(0.25) / rate_per_m;
+        h.min(self.max_step_m)
+    }
 }
 
 /// Per-configuration constants: stiffnesses, segments, boundary values.
@@ -34,7 +65,7 @@ pub(super) struct Setup {
 }
 
 impl Setup {
-    pub(super) fn new(robot: &Robot, q: &Joints, max_step: f64) -> Result<Self, ModelError> {
+    pub(super) fn new(robot: &Robot, q: &Joints, rule: StepRule) -> Result<Self, ModelError> {
         robot.check_joints(q)?;
         let n = robot.len();
         let mut s = Setup {
@@ -73,6 +104,7 @@ impl Setup {
         }
         let cuts = &mut cuts[..nc];
         cuts.sort_by(|a, b| a.total_cmp(b));
+        let backbone_m = cuts[nc - 1];
         let mut k = 0;
         for w in 1..nc {
             let (a, b) = (cuts[w - 1], cuts[w]);
@@ -95,8 +127,33 @@ impl Setup {
                 }
                 seg.any_curved |= seg.curved[i];
             }
+            // The rates at which the states turn here: the bending curvature
+            // (at most the curved tubes' Σ K_j κ_j / ΣK; position and frame
+            // turn with it) and the torsional wavenumber √(gain_i · that).
+            let mut bend_max = 0.0;
+            let mut gain_max: f64 = 0.0;
+            for i in 0..n {
+                if seg.curved[i] {
+                    bend_max += s.w[i].abs();
+                    gain_max = gain_max.max(s.gain[i].abs());
+                }
+            }
+            bend_max /= ksum;
+            // The twists θ_i turn at u_iz − u_1z: u_iz vanishes at the
+            // tube's end and changes at most at gain_i · (bending) per metre,
+            // so over the curved length left it is at most their product.
+            let mut twist_max: f64 = 0.0;
+            for i in 0..n {
+                if seg.present[i] {
+                    let curved_left = (ends[i] - a.max(curve_start[i])).max(0.0);
+                    twist_max = twist_max.max(s.gain[i].abs() * bend_max * curved_left);
+                }
+            }
+            let rate = bend_max
+                .max((gain_max * bend_max).sqrt())
+                .max(2.0 * twist_max);
             seg.steps = if seg.any_curved {
-                ((seg.len / max_step).ceil() as usize).max(1)
+                ((seg.len / rule.step_m(rate, backbone_m)).ceil() as usize).max(1)
             } else {
                 1
             };

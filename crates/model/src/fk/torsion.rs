@@ -146,7 +146,6 @@ impl Setup {
     pub(super) fn integrate_full(
         &self,
         u0: &[f64; MAX_TUBES],
-        max_step: f64,
         spacing: Option<f64>,
         out: &mut Vec<BackbonePoint>,
     ) -> (Vector3<f64>, Matrix3<f64>, State) {
@@ -175,24 +174,42 @@ impl Setup {
             out.push(sample(0.0, &x, p, r));
         }
         let mut next_sample = spacing.unwrap_or(f64::INFINITY);
+        let n = self.n;
         for k in 0..self.nseg {
             let seg = self.segs[k];
             let iks = self.inv_ksum[k];
             let seg_end = seg.start + seg.len;
-            // Pieces end at each sample point inside the segment and at its end.
-            while s_now < seg_end - 1e-15 {
-                let at_sample = next_sample < seg_end - 1e-12;
-                let piece_end = if at_sample { next_sample } else { seg_end };
-                let len = piece_end - s_now;
-                if seg.any_curved {
-                    let steps = ((len / max_step).ceil() as usize).max(1);
-                    let h = len / steps as f64;
-                    for _ in 0..steps {
-                        full_rk4_step(self, &seg, iks, &mut x, &mut r, &mut p, h, d);
+            if seg.any_curved {
+                // The steps of the shooting integration, so that the tip
+                // (and its error) is the same with and without backbone
+                // samples; a sample between two steps is a side step from
+                // the last one.
+                let h = seg.len / seg.steps as f64;
+                for step in 0..seg.steps {
+                    let step_end = if step + 1 == seg.steps {
+                        seg_end
+                    } else {
+                        seg.start + (step + 1) as f64 * h
+                    };
+                    while next_sample < step_end - 1e-12 {
+                        let (mut xs, mut rs, mut ps) = (x, r, p);
+                        let hs = next_sample - s_now;
+                        if hs > 0.0 {
+                            full_rk4_step(self, &seg, iks, &mut xs, &mut rs, &mut ps, hs, d);
+                        }
+                        out.push(sample(next_sample, &xs, ps, rs));
+                        next_sample += spacing.unwrap_or(f64::INFINITY);
                     }
-                } else {
-                    // Straight: rotate about the tangent, advance along it.
-                    let n = self.n;
+                    full_rk4_step(self, &seg, iks, &mut x, &mut r, &mut p, step_end - s_now, d);
+                    s_now = step_end;
+                }
+            } else {
+                // Straight: rotate about the tangent, advance along it
+                // (closed form, so pieces may end at the samples).
+                while s_now < seg_end - 1e-15 {
+                    let at_sample = next_sample < seg_end - 1e-12;
+                    let piece_end = if at_sample { next_sample } else { seg_end };
+                    let len = piece_end - s_now;
                     p += r.column(2) * len;
                     r *= rot_z(x[0] * len);
                     for i in 1..n {
@@ -200,12 +217,17 @@ impl Setup {
                             x[n + i - 1] += len * (x[i] - x[0]);
                         }
                     }
+                    s_now = piece_end;
+                    if at_sample {
+                        out.push(sample(s_now, &x, p, r));
+                        next_sample += spacing.unwrap_or(f64::INFINITY);
+                    }
                 }
-                s_now = piece_end;
-                if at_sample {
-                    out.push(sample(s_now, &x, p, r));
-                    next_sample += spacing.unwrap_or(f64::INFINITY);
-                }
+            }
+            // A sample at the segment's end.
+            if (next_sample - s_now).abs() <= 1e-12 {
+                out.push(sample(s_now, &x, p, r));
+                next_sample += spacing.unwrap_or(f64::INFINITY);
             }
         }
         if spacing.is_some() && out.last().is_some_and(|b| b.s_m < s_now - 1e-12) {
