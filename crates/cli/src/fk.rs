@@ -36,6 +36,10 @@ pub struct Args {
     /// Batch output CSV (`-`: standard output).
     #[arg(long, requires = "configs")]
     out: Option<PathBuf>,
+    /// Integration error allowed at the tip (mm); the solver picks its
+    /// steps from it.
+    #[arg(long, default_value_t = FkSolver::default().tolerance_mm)]
+    tolerance_mm: f64,
 }
 
 pub fn load_robot(path: Option<&Path>) -> Result<Robot, Failure> {
@@ -55,8 +59,18 @@ fn model_failure(e: ModelError) -> Failure {
 
 pub fn run(a: Args) -> Result<(), Failure> {
     let robot = load_robot(a.robot.as_deref())?;
+    if !(a.tolerance_mm.is_finite() && a.tolerance_mm > 0.0) {
+        return Err(Failure::input(format!(
+            "--tolerance-mm {} is not a positive length; give e.g. 0.0001",
+            a.tolerance_mm
+        )));
+    }
+    let solver = FkSolver {
+        tolerance_mm: a.tolerance_mm,
+        ..FkSolver::default()
+    };
     if let (Some(configs), Some(out)) = (&a.configs, &a.out) {
-        return batch(&robot, configs, out);
+        return batch(&robot, &solver, configs, out);
     }
     let n = robot.len();
     if a.alpha_deg.len() != n || a.beta_mm.len() != n {
@@ -72,7 +86,6 @@ pub fn run(a: Args) -> Result<(), Failure> {
         ));
     }
     let q = Joints::from_deg_mm(&a.alpha_deg, &a.beta_mm);
-    let solver = FkSolver::default();
     let sol = match solver.solve(&robot, &q) {
         Ok(s) => s,
         Err(e) => {
@@ -155,7 +168,7 @@ fn solution_json(sol: &FkSolution) -> serde_json::Value {
 /// One parsed batch row: its 1-based data-row number and joints, or why not.
 type Row = (usize, Vec<String>, Result<Joints, String>);
 
-fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
+fn batch(robot: &Robot, solver: &FkSolver, configs: &Path, out: &Path) -> Result<(), Failure> {
     let n = robot.len();
     let mut reader = csv::ReaderBuilder::new()
         .comment(Some(b'#'))
@@ -231,7 +244,6 @@ fn batch(robot: &Robot, configs: &Path, out: &Path) -> Result<(), Failure> {
     } else {
         ProgressBar::hidden()
     };
-    let solver = FkSolver::default();
     let results: Vec<Result<FkSolution, String>> = rows
         .par_iter()
         .map(|(_, _, q)| {
