@@ -109,7 +109,8 @@ pub fn limits(cfg: &BenchConfig) -> JointLimits {
 
 /// The range every joint may be commanded to: ±`alpha_limit_deg` in
 /// rotation; in translation from fully retracted (the tube's end at the
-/// base plate, β = −L) to fully out (β = 0).
+/// base plate, β = −L) to fully out (β = 0), as joint readings (the
+/// tube's `beta_offset_m` added).
 pub fn joint_ranges(robot: &Robot, cfg: &BenchConfig) -> JointRanges {
     let a = cfg.alpha_limit_deg;
     JointRanges {
@@ -117,7 +118,10 @@ pub fn joint_ranges(robot: &Robot, cfg: &BenchConfig) -> JointRanges {
         beta_mm: robot
             .tubes
             .iter()
-            .map(|t| [-t.length_m() * 1e3, 0.0])
+            .map(|t| {
+                let off = t.beta_offset_m * 1e3;
+                [-t.length_m() * 1e3 + off, off]
+            })
             .collect(),
     }
 }
