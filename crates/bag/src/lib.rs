@@ -25,7 +25,7 @@ mod write;
 use std::path::PathBuf;
 
 pub use read::{Bag, SignalRequest, Stamp, Stream, TopicInfo};
-pub use write::{BagWriter, Compression, WriteOptions, SCHEMAS};
+pub use write::{schema_text, BagWriter, Compression, WriteOptions, SCHEMAS};
 
 /// Everything that can be wrong with a bag or a topic in it. Every variant
 /// is unusable input (the CLI's exit 2).

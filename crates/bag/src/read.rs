@@ -85,6 +85,10 @@ pub struct Stream {
     pub stamp: Stamp,
     /// The topic's message type.
     pub message_type: String,
+    /// Whether every sample's time equals its message's log time (always
+    /// with [`Stamp::Log`]; with [`Stamp::Header`] when the recorder logged
+    /// each message at its stamp): the stream is then on the log clock too.
+    pub on_log_clock: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -303,10 +307,10 @@ impl Bag {
             return Err(BagError::NoTopic {
                 path: self.path.clone(),
                 topic: topic.to_string(),
-                found: if found.is_empty() {
-                    "no topics".into()
-                } else {
-                    found.join(", ")
+                found: match found.len() {
+                    0 => "no topics".into(),
+                    n if n > 12 => format!("{}, … ({} more)", found[..12].join(", "), n - 12),
+                    _ => found.join(", "),
                 },
             });
         };
@@ -439,6 +443,7 @@ impl Bag {
         let mut names: Vec<String> = Vec::new();
         let mut skipped = 0usize;
         let mut no_position = 0usize;
+        let mut on_log_clock = true;
         self.each(&t, topic, |index, log_ns, v| {
             let list = v.get("name").and_then(Value::as_array).unwrap_or(&[]);
             let Some(k) = list.iter().position(|n| n.as_str() == Some(joint)) else {
@@ -455,7 +460,9 @@ impl Bag {
                 no_position += 1;
                 return Ok(());
             };
-            rows.push((time_of(v, log_ns, stamp), rad.to_degrees()));
+            let t = time_of(v, log_ns, stamp);
+            on_log_clock &= t == log_time_seconds(log_ns);
+            rows.push((t, rad.to_degrees()));
             at.push(index);
             Ok(())
         })?;
@@ -490,6 +497,7 @@ impl Bag {
             loaded,
             stamp,
             message_type: t.message_type,
+            on_log_clock,
         })
     }
 
@@ -533,6 +541,7 @@ impl Bag {
         let mut at = Vec::new();
         let mut raw: [Vec<f64>; 3] = Default::default();
         let mut vector = None;
+        let mut on_log_clock = true;
         self.each(&t, topic, |index, log_ns, v| {
             let value = v.get(field);
             let xyz = value.and_then(|f| {
@@ -567,6 +576,7 @@ impl Bag {
                 });
             }
             let time = time_of(v, log_ns, stamp);
+            on_log_clock &= time == log_time_seconds(log_ns);
             let y = match (scalar, xyz) {
                 (Some(s), _) => s * scale,
                 (None, Some(p)) => {
@@ -593,6 +603,7 @@ impl Bag {
             loaded,
             stamp,
             message_type: t.message_type,
+            on_log_clock,
         })
     }
 

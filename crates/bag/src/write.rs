@@ -44,9 +44,9 @@ pub const SCHEMAS: &[(&str, &str)] = &[
     ),
 ];
 
-/// The full schema text of a known type: its own fields and the
-/// definitions of every type it uses.
-fn schema_text(message_type: &str) -> Option<String> {
+/// The full ros2msg schema of a type in [`SCHEMAS`], as a bag stores it:
+/// its own fields, then the definitions of every type it uses.
+pub fn schema_text(message_type: &str) -> Option<String> {
     let own = SCHEMAS.iter().find(|(n, _)| *n == message_type)?.1;
     let deps: &[&str] = match message_type {
         "sensor_msgs/msg/MagneticField" => &["MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"],

@@ -35,19 +35,60 @@ impl From<TimeUnitArg> for TimeUnit {
     }
 }
 
+/// Where `--mcap` takes its timestamps from.
+#[derive(Clone, Copy, clap::ValueEnum)]
+pub enum StampArg {
+    /// Each message's header.stamp (when it was measured).
+    Header,
+    /// The bag's log time (when the recorder received it).
+    Log,
+}
+
+impl From<StampArg> for ctcr_bag::Stamp {
+    fn from(s: StampArg) -> Self {
+        match s {
+            StampArg::Header => ctcr_bag::Stamp::Header,
+            StampArg::Log => ctcr_bag::Stamp::Log,
+        }
+    }
+}
+
 #[derive(clap::Args)]
 pub struct Args {
     /// Reprocess a session folder written by `ctcr run` (instead of --signal/--joint).
-    #[arg(long, conflicts_with_all = ["signal", "joint", "sensor", "plot", "time_column", "value_columns", "alpha_column", "columns", "joint_columns", "time_unit"])]
+    #[arg(long, conflicts_with_all = ["signal", "joint", "sensor", "plot", "time_column", "value_columns", "alpha_column", "columns", "joint_columns", "time_unit", "mcap"])]
     session: Option<PathBuf>,
+    /// A ROS 2 bag (MCAP) holding both streams (instead of --signal/--joint):
+    /// give --joint-topic, --joint-name and --signal-topic.
+    #[arg(long, conflicts_with_all = ["signal", "joint", "time_column", "value_columns", "alpha_column", "columns", "joint_columns", "time_unit"], requires_all = ["joint_topic", "joint_name", "signal_topic"])]
+    mcap: Option<PathBuf>,
+    /// --mcap: the sensor_msgs/msg/JointState topic.
+    #[arg(long, requires = "mcap")]
+    joint_topic: Option<String>,
+    /// --mcap: the joint's name in the JointState messages.
+    #[arg(long, requires = "mcap")]
+    joint_name: Option<String>,
+    /// --mcap: the signal topic (inductive std_msgs/msg/Float64 or Float32;
+    /// hall sensor_msgs/msg/MagneticField; em geometry_msgs/msg/PointStamped,
+    /// PoseStamped or TransformStamped).
+    #[arg(long, requires = "mcap")]
+    signal_topic: Option<String>,
+    /// --mcap: the signal field to read instead of the type's (a number, or
+    /// x, y, z), e.g. `data`, `magnetic_field`, `pose.position`.
+    #[arg(long, requires = "mcap")]
+    signal_field: Option<String>,
+    /// --mcap: timestamps from each message's header.stamp (default; the log
+    /// time for types without a header) or the bag's log time.
+    #[arg(long, value_enum, requires = "mcap")]
+    stamp: Option<StampArg>,
     /// Sensor kind: inductive, hall or em.
     #[arg(long, required_unless_present = "session")]
     sensor: Option<SensorKind>,
     /// Sensor recording (CSV, comma- or tab-separated; columns per sensor kind).
-    #[arg(long, required_unless_present = "session")]
+    #[arg(long, required_unless_present_any = ["session", "mcap"])]
     signal: Option<PathBuf>,
     /// Joint recording (CSV, comma- or tab-separated: time_s,alpha_deg).
-    #[arg(long, required_unless_present = "session")]
+    #[arg(long, required_unless_present_any = ["session", "mcap"])]
     joint: Option<PathBuf>,
     /// Name of the time column in both files (default time_s).
     #[arg(long)]
@@ -121,7 +162,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
             let to_stderr = a.json.as_deref().is_some_and(is_stdout);
             print_summary(&cal, signal.series.len(), joint.series.len(), to_stderr);
             if let Some(path) = &a.report {
-                let files: Vec<PathBuf> = [&a.signal, &a.joint]
+                let files: Vec<PathBuf> = [&a.signal, &a.joint, &a.mcap]
                     .into_iter()
                     .flatten()
                     .cloned()
@@ -185,11 +226,9 @@ fn calibrate_files(
     a: &Args,
     gathered: &mut Gathered,
 ) -> Result<(Calibration, Settings, io::Loaded, io::Loaded), Failure> {
-    let (Some(sensor), Some(signal_path), Some(joint_path)) =
-        (a.sensor, a.signal.as_deref(), a.joint.as_deref())
-    else {
+    let Some(sensor) = a.sensor else {
         return Err(Failure::input(
-            "give --sensor, --signal and --joint, or --session DIR",
+            "give --sensor with --signal and --joint (or --mcap), or --session DIR",
         ));
     };
     if !(a.magnet_od_mm > a.magnet_id_mm && a.magnet_id_mm >= 0.0 && a.magnet_height_mm > 0.0) {
@@ -212,6 +251,78 @@ fn calibrate_files(
         sensor,
         signal_delay_s: a.signal_delay_s,
         magnet,
+    };
+    let (joint, signal) = match &a.mcap {
+        Some(bag) => read_bag(a, bag, sensor, background, gathered)?,
+        None => read_csv(a, sensor, background, gathered)?,
+    };
+    let cal = calibrate_loaded(&joint, &signal, &settings).map_err(|f| {
+        let failure = Failure::from(f.error);
+        gathered.diagnostics = Some(*f.diagnostics);
+        failure
+    })?;
+    Ok((cal, settings, joint, signal))
+}
+
+/// Both streams from a ROS 2 bag (`--mcap`); the same `Loaded` as from CSV.
+fn read_bag(
+    a: &Args,
+    path: &Path,
+    sensor: SensorKind,
+    background: [f64; 3],
+    gathered: &mut Gathered,
+) -> Result<(io::Loaded, io::Loaded), Failure> {
+    let (Some(joint_topic), Some(joint_name), Some(signal_topic)) = (
+        a.joint_topic.as_deref(),
+        a.joint_name.as_deref(),
+        a.signal_topic.as_deref(),
+    ) else {
+        return Err(Failure::input(
+            "--mcap needs --joint-topic, --joint-name and --signal-topic (see ctcr inspect FILE.mcap)",
+        ));
+    };
+    let bag = ctcr_bag::Bag::open(path).map_err(Failure::input)?;
+    let stamp = a.stamp.map(ctcr_bag::Stamp::from);
+    let joint = bag
+        .joint(joint_topic, joint_name, stamp)
+        .map_err(Failure::input)?;
+    gathered
+        .warnings
+        .extend(joint.loaded.warnings.iter().cloned());
+    let mut signal = bag
+        .signal(&ctcr_bag::SignalRequest {
+            topic: signal_topic,
+            sensor,
+            field: a.signal_field.as_deref(),
+            stamp,
+            hall_background_mt: background,
+        })
+        .map_err(Failure::input)?;
+    // Header stamps and log times are different clocks, unless the
+    // header-stamped stream was logged at its stamps.
+    if joint.stamp != signal.stamp && !(joint.on_log_clock && signal.on_log_clock) {
+        signal.loaded.warnings.push(format!(
+            "{joint_topic} is stamped by {}, {signal_topic} ({}) by {}: both must be on one clock (--stamp log uses the log time for both)",
+            joint.stamp, signal.message_type, signal.stamp
+        ));
+    }
+    gathered
+        .warnings
+        .extend(signal.loaded.warnings.iter().cloned());
+    Ok((joint.loaded, signal.loaded))
+}
+
+/// Both streams from CSV files (`--signal`, `--joint`).
+fn read_csv(
+    a: &Args,
+    sensor: SensorKind,
+    background: [f64; 3],
+    gathered: &mut Gathered,
+) -> Result<(io::Loaded, io::Loaded), Failure> {
+    let (Some(signal_path), Some(joint_path)) = (a.signal.as_deref(), a.joint.as_deref()) else {
+        return Err(Failure::input(
+            "give --sensor, --signal and --joint, or --session DIR",
+        ));
     };
     for (flag, names) in [
         ("--columns", &a.columns),
@@ -245,12 +356,7 @@ fn calibrate_files(
         &layout(&a.columns, a.value_columns.clone()),
     )?;
     gathered.warnings.extend(signal.warnings.iter().cloned());
-    let cal = calibrate_loaded(&joint, &signal, &settings).map_err(|f| {
-        let failure = Failure::from(f.error);
-        gathered.diagnostics = Some(*f.diagnostics);
-        failure
-    })?;
-    Ok((cal, settings, joint, signal))
+    Ok((joint, signal))
 }
 
 fn print_summary(cal: &Calibration, n_signal: usize, n_joint: usize, to_stderr: bool) {

@@ -71,6 +71,7 @@ mod figure;
 mod fk;
 mod hardware;
 mod identify;
+mod inspect;
 mod report;
 mod run;
 mod sensitivity;
@@ -119,6 +120,8 @@ enum Command {
     Devices(hardware::DevicesArgs),
     /// Serve the simulated world over the Galil / NDI Aurora / serial-line protocols (loopback, ptys).
     Emulate(emulate::Args),
+    /// What a ROS 2 bag (MCAP) holds: topics, types, counts, time span, rates, JointState joint names.
+    Inspect(inspect::Args),
     /// One self-contained HTML report (DIR/report.html) of a session, repro or sensitivity folder, or a recording.
     Report(report::Args),
 }
@@ -140,6 +143,7 @@ fn main() -> ExitCode {
         Command::Devices(a) => hardware::devices(a),
         Command::Emulate(a) => emulate::run(a),
         Command::Report(a) => report::run(a),
+        Command::Inspect(a) => inspect::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

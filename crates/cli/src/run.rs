@@ -51,6 +51,10 @@ pub struct RunArgs {
     /// Do not write DIR/report.html at the end.
     #[arg(long)]
     no_report: bool,
+    /// Also write every recording's streams as one ROS 2 bag, DIR/session.mcap
+    /// (topics /tubeN/roundK/joint_states and /tubeN/roundK/signal; opens in Foxglove).
+    #[arg(long)]
+    mcap: bool,
 }
 
 #[derive(clap::Args)]
@@ -60,12 +64,6 @@ pub struct PlanArgs {
     /// Print the plan as JSON.
     #[arg(long)]
     json: bool,
-    /// Level-2 calibration: print N designed configurations (the joint columns of poses.csv) instead.
-    #[arg(long, value_name = "N")]
-    level2: Option<usize>,
-    /// Parameters the Level-2 design is for (as `ctcr identify --params`).
-    #[arg(long, default_value = ctcr_level2::DEFAULT_PARAMS, requires = "level2")]
-    level2_params: String,
 }
 
 /// Robot and its file text (recorded in session.toml).
@@ -131,7 +129,13 @@ fn is_session_entry(name: &str) -> bool {
         .is_some_and(|n| !n.is_empty() && n.chars().all(|c| c.is_ascii_digit()));
     tube || matches!(
         name,
-        "session.toml" | "result.json" | "report.html" | ".result.json.tmp" | ".session.toml.tmp"
+        "session.toml"
+            | "result.json"
+            | "report.html"
+            | ".result.json.tmp"
+            | ".session.toml.tmp"
+            | SESSION_MCAP
+            | ".session.mcap.tmp"
     )
 }
 
@@ -316,6 +320,13 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         crate::hardware::run(&session, a.yes, &stop, &mut progress)?
     };
     spinner.finish_and_clear();
+    // Whatever was recorded, also as a bag (an incomplete session too).
+    if a.mcap && dir.join("session.toml").is_file() {
+        match write_session_mcap(&dir, robot.len(), kind) {
+            Ok((p, n)) => crate::outln!("{n} recordings written to {} (ROS 2 bag)", p.display()),
+            Err(e) => crate::warn(format!("no {SESSION_MCAP}: {e}")),
+        }
+    }
     // The report covers an incomplete session too: what was kept and why.
     if !a.no_report && dir.join("session.toml").is_file() {
         match ctcr_report::html::write_session_report(&dir) {
@@ -363,6 +374,74 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
     }
 }
 
+/// The bag `ctcr run --mcap` writes beside the session's CSV files.
+pub(crate) const SESSION_MCAP: &str = "session.mcap";
+
+/// The ROS topic prefix of a recording folder: `/tube2/round3/from_above`
+/// for `tube2/round3/from-above` (ROS names take no `-`).
+pub(crate) fn recording_prefix(tube: usize, name: &str) -> String {
+    let mut prefix = format!("/tube{tube}");
+    for part in name.split('/').filter(|p| !p.is_empty()) {
+        prefix.push('/');
+        prefix.push_str(&part.replace('-', "_"));
+    }
+    prefix
+}
+
+/// Writes every recording of the session in `dir` (complete or cut) into
+/// `DIR/session.mcap`, atomically: per recording `PREFIX/joint_states`
+/// (JointState, joint `tubeN`) and `PREFIX/signal` (Float64, MagneticField
+/// or PointStamped), channel metadata `folder` and `complete`. Returns the
+/// path and the number of recordings.
+fn write_session_mcap(
+    dir: &Path,
+    tubes: usize,
+    kind: SensorKind,
+) -> Result<(PathBuf, usize), ctcr_bag::BagError> {
+    let layout = ctcr_workflow::layout::SessionLayout::new(dir, tubes);
+    let tmp = dir.join(".session.mcap.tmp");
+    let mut w = ctcr_bag::BagWriter::create(&tmp, ctcr_bag::WriteOptions::default())?;
+    let mut n = 0;
+    for tube in 1..=tubes {
+        for round in layout.rounds_on_disk(tube) {
+            for rec in layout.round(tube, round) {
+                if !rec.has_streams() {
+                    continue;
+                }
+                let folder = if rec.name.is_empty() {
+                    format!("tube{tube}")
+                } else {
+                    format!("tube{tube}/{}", rec.name)
+                };
+                let metadata = [
+                    ("folder".to_string(), folder),
+                    ("complete".to_string(), rec.is_complete().to_string()),
+                ]
+                .into_iter()
+                .collect();
+                w.recording(
+                    &recording_prefix(tube, &rec.name),
+                    &format!("tube{tube}"),
+                    &rec.path,
+                    kind,
+                    &metadata,
+                )?;
+                n += 1;
+            }
+        }
+    }
+    let failed = |path: &Path, e: std::io::Error| ctcr_bag::BagError::Write {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    w.finish()?
+        .into_inner()
+        .map_err(|e| failed(&tmp, e.into_error()))?;
+    let path = dir.join(SESSION_MCAP);
+    std::fs::rename(&tmp, &path).map_err(|e| failed(&path, e))?;
+    Ok((path, n))
+}
+
 fn print_table(r: &SessionResult) {
     crate::outln!();
     crate::outln!("tube  alpha_c (deg)   std err (deg)   true home (deg)   error (deg)");
@@ -390,10 +469,6 @@ pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
     let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
     let (bench, _) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, None)?;
     check_settings(&bench)?;
-    if let Some(n) = a.level2 {
-        let limit = bench.sim.alpha_limit_deg;
-        return crate::identify::plan_level2(&robot, n, &a.level2_params, limit, a.json);
-    }
     let p = Session::new(&robot, &robot_text, bench, Path::new("."))
         .plan()
         .map_err(Failure::failed)?;
