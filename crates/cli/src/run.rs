@@ -64,6 +64,12 @@ pub struct PlanArgs {
     /// Print the plan as JSON.
     #[arg(long)]
     json: bool,
+    /// Level-2 calibration: print N designed configurations (the joint columns of poses.csv) instead.
+    #[arg(long, value_name = "N")]
+    level2: Option<usize>,
+    /// Parameters the Level-2 design is for (as `ctcr identify --params`).
+    #[arg(long, default_value = ctcr_level2::DEFAULT_PARAMS, requires = "level2")]
+    level2_params: String,
 }
 
 /// Robot and its file text (recorded in session.toml).
@@ -469,6 +475,10 @@ pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
     let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
     let (bench, _) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, None)?;
     check_settings(&bench)?;
+    if let Some(n) = a.level2 {
+        let limit = bench.sim.alpha_limit_deg;
+        return crate::identify::plan_level2(&robot, n, &a.level2_params, limit, a.json);
+    }
     let p = Session::new(&robot, &robot_text, bench, Path::new("."))
         .plan()
         .map_err(Failure::failed)?;
