@@ -419,3 +419,48 @@ pub fn plan_level2(
     };
     crate::write_output(Path::new("-"), text.as_bytes())
 }
+
+/// `ctcr simulate-poses` flags.
+#[derive(ClapArgs)]
+pub struct SimulateArgs {
+    /// Nominal robot file (robot.toml); default: the paper's three-tube robot.
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Configurations to visit: the joint columns of poses.csv (e.g. the output of `ctcr plan --level2 N`).
+    #[arg(long)]
+    configs: PathBuf,
+    /// poses.csv to write (`-`: standard output).
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the true robot (the noise uses seed + 1).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Tracker noise per axis (mm).
+    #[arg(long, default_value_t = 0.04)]
+    noise_mm: f64,
+    /// Also write the true robot here (robot.toml; offsets as beta_offset_mm).
+    #[arg(long)]
+    truth: Option<PathBuf>,
+}
+
+/// `ctcr simulate-poses`: the tip tracked at each configuration on a true
+/// robot drawn from the nominal one (κ ±5 %, E ±10 %, β offsets ±2 mm,
+/// straight lengths ±1 mm, seeded), with Gaussian tracker noise.
+pub fn simulate_poses(a: SimulateArgs) -> Result<(), Failure> {
+    let nominal = crate::fk::load_robot(a.robot.as_deref())?;
+    let file = std::fs::File::open(&a.configs)
+        .map_err(|e| Failure::input(format!("cannot read {}: {e}", a.configs.display())))?;
+    let configs = ctcr_level2::read_configs(std::io::BufReader::new(file), nominal.len())
+        .map_err(|e| Failure::input(format!("{}: {e}", a.configs.display())))?;
+    let truth =
+        ctcr_level2::perturbed_robot(&nominal, &ctcr_level2::Perturbation::default(), a.seed);
+    let poses = ctcr_level2::simulate_poses(&truth, &configs, a.noise_mm, a.seed + 1)
+        .map_err(|e| Failure::input(format!("{}: {e}", a.configs.display())))?;
+    let mut csv = Vec::new();
+    ctcr_level2::write_poses(&mut csv, &poses).map_err(Failure::failed)?;
+    crate::write_output(&a.out, &csv)?;
+    if let Some(t) = &a.truth {
+        crate::write_output(t, truth.to_toml_string().as_bytes())?;
+    }
+    Ok(())
+}

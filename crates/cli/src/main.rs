@@ -104,6 +104,8 @@ enum Command {
     Fk(fk::Args),
     /// Level-2 calibration: identify offsets, curvatures (and more) from tracked tip positions.
     Identify(identify::Args),
+    /// Tracked tip positions (poses.csv) of a seeded true robot at given configurations.
+    SimulatePoses(identify::SimulateArgs),
     /// The whole calibration workflow S-1..S-12; default: the paper's robot on the simulated bench.
     Run(run::RunArgs),
     /// Print the sensor placement, S-6 poses and S-7 sweeps planned for a robot and sensor.
@@ -134,6 +136,7 @@ fn main() -> ExitCode {
         Command::SimulateRecording(a) => simulate::run(a),
         Command::Fk(a) => fk::run(a),
         Command::Identify(a) => identify::run(a),
+        Command::SimulatePoses(a) => identify::simulate_poses(a),
         Command::Run(a) => run::run(a),
         Command::Plan(a) => run::plan_cmd(a),
         Command::Stats(a) => stats::stats(a),

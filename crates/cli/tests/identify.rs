@@ -247,3 +247,62 @@ fn plan_level2_prints_feasible_designed_configurations() {
     let bad = ctcr(&["plan", "--level2", "4", "--level2-params", "offsets,spin"]);
     assert!(one_error_line(&bad).contains("spin"));
 }
+
+/// Without hardware: `plan --level2` → `simulate-poses` (a seeded true
+/// robot, written with `--truth`) → `identify` closes the loop; the
+/// identified offsets approach the truth's and the tip error falls to the
+/// tracker noise.
+#[test]
+fn plan_simulate_identify_closes_the_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let plan = ctcr(&[
+        "plan",
+        "--level2",
+        "40",
+        "--level2-params",
+        "offsets,curvatures,stiffness",
+    ]);
+    assert!(plan.status.success());
+    std::fs::write(p("design.csv"), plan.stdout).unwrap();
+    let sim = ctcr(&[
+        "simulate-poses",
+        "--configs",
+        &p("design.csv"),
+        "--out",
+        &p("poses.csv"),
+        "--seed",
+        "8",
+        "--truth",
+        &p("truth.toml"),
+    ]);
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    let truth = Robot::from_file(Path::new(&p("truth.toml"))).unwrap();
+    let id = ctcr(&[
+        "identify",
+        "--poses",
+        &p("poses.csv"),
+        "--out",
+        &p("id"),
+        "--params",
+        "offsets,curvatures,stiffness",
+    ]);
+    assert!(
+        id.status.success(),
+        "{}",
+        String::from_utf8_lossy(&id.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("id/identify.json")).unwrap()).unwrap();
+    assert!(v["tip_rms_before_mm"].as_f64().unwrap() > 0.3);
+    assert!(v["tip_rms_after_mm"].as_f64().unwrap() < 3.0 * NOISE_MM);
+    let eff = effective_offsets_mm(&Robot::paper(), &truth);
+    for (k, e) in eff.iter().enumerate() {
+        let got = v["params"][k]["value"].as_f64().unwrap();
+        assert!((got - e).abs() < 0.2, "tube {}: {got} vs {e}", k + 1);
+    }
+}

@@ -50,5 +50,5 @@ pub use identify::{
     ParamEstimate,
 };
 pub use params::{ParamKind, ParamSet, Registration, DEFAULT_PARAMS};
-pub use poses::{header, read_poses, write_poses, Pose};
+pub use poses::{header, read_configs, read_poses, write_poses, Pose};
 pub use truth::{effective_offsets_mm, perturbed_robot, simulate_poses, Perturbation};

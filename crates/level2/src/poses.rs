@@ -47,6 +47,21 @@ pub fn header(n: usize, with_quat: bool) -> Vec<String> {
 /// Reads a poses file for an n-tube robot. Every value must be a finite
 /// number; the error names the pose (data row) and column.
 pub fn read_poses<R: Read>(reader: R, n: usize) -> Result<Vec<Pose>, Level2Error> {
+    read_rows(reader, n, true)
+}
+
+/// Reads configurations (joint readings) for an n-tube robot: the joint
+/// columns of a poses file, e.g. `ctcr plan --level2` output; tip columns,
+/// if any, are ignored.
+pub fn read_configs<R: Read>(reader: R, n: usize) -> Result<Vec<Joints>, Level2Error> {
+    Ok(read_rows(reader, n, false)?
+        .iter()
+        .map(Pose::joints)
+        .collect())
+}
+
+/// Poses with (or, `with_tip` false, without: tip 0) the tip columns.
+fn read_rows<R: Read>(reader: R, n: usize, with_tip: bool) -> Result<Vec<Pose>, Level2Error> {
     let mut rdr = csv::ReaderBuilder::new()
         .comment(Some(b'#'))
         .trim(csv::Trim::All)
@@ -58,7 +73,10 @@ pub fn read_poses<R: Read>(reader: R, n: usize) -> Result<Vec<Pose>, Level2Error
         .iter()
         .map(str::to_string)
         .collect();
-    let want = header(n, false);
+    let mut want = header(n, false);
+    if !with_tip {
+        want.truncate(2 * n);
+    }
     let mut cols = Vec::with_capacity(want.len());
     for w in &want {
         match head.iter().position(|h| h == w) {
@@ -74,7 +92,8 @@ pub fn read_poses<R: Read>(reader: R, n: usize) -> Result<Vec<Pose>, Level2Error
     let quat_cols: Option<Vec<usize>> = ["qw", "qx", "qy", "qz"]
         .iter()
         .map(|q| head.iter().position(|h| h == q))
-        .collect();
+        .collect::<Option<_>>()
+        .filter(|_| with_tip);
     let mut poses = Vec::new();
     for (k, rec) in rdr.records().enumerate() {
         let pose = k + 1;
@@ -112,7 +131,11 @@ pub fn read_poses<R: Read>(reader: R, n: usize) -> Result<Vec<Pose>, Level2Error
         poses.push(Pose {
             alpha_deg: vals[..n].to_vec(),
             beta_mm: vals[n..2 * n].to_vec(),
-            tip_mm: Vector3::new(vals[2 * n], vals[2 * n + 1], vals[2 * n + 2]),
+            tip_mm: if with_tip {
+                Vector3::new(vals[2 * n], vals[2 * n + 1], vals[2 * n + 2])
+            } else {
+                Vector3::zeros()
+            },
             quat,
         });
     }
@@ -166,5 +189,14 @@ mod tests {
         assert!(e.contains("pose 2") && e.contains("alpha2_deg"), "{e}");
         let e = read_poses(text.as_bytes(), 3).unwrap_err().to_string();
         assert!(e.contains("alpha3_deg"), "{e}");
+        // Configurations need only the joint columns.
+        let c = read_configs(
+            "alpha1_deg,alpha2_deg,beta1_mm,beta2_mm\n90,0,-1,-2\n".as_bytes(),
+            2,
+        )
+        .unwrap();
+        assert_eq!(c.len(), 1);
+        assert!((c[0].alpha_rad[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        assert_eq!(c[0].beta_m, vec![-1e-3, -2e-3]);
     }
 }
