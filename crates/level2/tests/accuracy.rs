@@ -146,3 +146,55 @@ fn a_tracker_glitch_does_not_pull_the_fit() {
     assert_eq!(c.fit.outliers, vec![8]);
     check_accuracy(&c);
 }
+
+/// A tracker whose frame is off the base frame (1-2 mm, up to 1°): with
+/// `registration` among the parameters the six registration components are
+/// recovered with the robot's, each within 4 of its standard errors, and
+/// the offsets still to 0.1 mm.
+#[test]
+fn the_tracker_registration_is_identified_with_the_robot() {
+    let nominal = Robot::paper();
+    let pert = Perturbation {
+        youngs_rel: 0.0,
+        ..Perturbation::default()
+    };
+    let truth = perturbed_robot(&nominal, &pert, 21);
+    let set = ParamSet::parse("offsets,curvatures,registration", &nominal).unwrap();
+    let d = design(&nominal, &set, 60, &DesignOptions::default()).unwrap();
+    let reg_true = [1.0, -2.0, 0.5, 0.3, -0.2, 1.0];
+    let (_, reg) = ParamSet::parse("registration", &nominal)
+        .unwrap()
+        .apply(&nominal, &reg_true);
+    let mut poses = simulate_poses(&truth, &d.configs, NOISE_MM, 77).unwrap();
+    // simulate_poses records in the base frame; move the tips to the tracker's.
+    for p in &mut poses {
+        p.tip_mm = reg.apply(&p.tip_mm);
+    }
+    let fit = identify(&nominal, &set, &poses, &IdentifyOptions::default()).unwrap();
+    let eff = effective_offsets_mm(&nominal, &truth);
+    for p in &fit.params {
+        eprintln!(
+            "{:24} {:>10.5} ± {:.5} held {}",
+            p.name, p.value, p.std_err, p.held
+        );
+        assert!(!p.held, "{}: {:?}", p.name, p.held_reason);
+        let want = match p.kind {
+            ParamKind::RegistrationTranslation(k) => reg_true[k],
+            ParamKind::RegistrationRotation(k) => reg_true[3 + k],
+            ParamKind::BetaOffset(i) => {
+                assert!((p.value - eff[i]).abs() < 0.1, "{}", p.name);
+                eff[i]
+            }
+            ParamKind::Kappa(i) => truth.tubes[i].kappa_per_m,
+            _ => unreachable!(),
+        };
+        assert!(
+            (p.value - want).abs() < 4.0 * p.std_err,
+            "{}: {} vs {want} (σ {})",
+            p.name,
+            p.value,
+            p.std_err
+        );
+    }
+    assert!(fit.tip_rms_after_mm() < 3.0 * NOISE_MM);
+}
