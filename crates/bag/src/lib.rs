@@ -157,6 +157,16 @@ pub enum BagError {
         /// Its type.
         message_type: String,
     },
+    /// Header stamps left at zero.
+    #[error("topic {topic}: header.stamp is zero in {zero} of {total} messages (the publisher does not stamp them); use the bag's log time (--stamp log)")]
+    ZeroStamps {
+        /// The topic.
+        topic: String,
+        /// Messages stamped zero.
+        zero: usize,
+        /// Messages read.
+        total: usize,
+    },
     /// A NaN or infinite value (the calibration's own check).
     #[error(
         "topic {topic} message {index}: NaN or infinite value; remove or re-record the sample"

@@ -276,8 +276,11 @@ impl Bag {
             if normalize(&t.message_type) != "sensor_msgs/JointState" || t.count == 0 {
                 continue;
             }
-            let topic = self.topic(&t.topic)?;
-            self.each(&topic, &t.topic, |_, _, v| {
+            // Best effort: a JointState that does not decode is still listed.
+            let Ok(topic) = self.topic(&t.topic) else {
+                continue;
+            };
+            let _ = self.each(&topic, &t.topic, |_, _, v| {
                 for n in v.get("name").and_then(Value::as_array).unwrap_or(&[]) {
                     if let Some(n) = n.as_str() {
                         if !t.joint_names.iter().any(|k| k == n) {
@@ -286,7 +289,7 @@ impl Bag {
                     }
                 }
                 Ok(())
-            })?;
+            });
         }
         Ok(by_topic.into_values().collect())
     }
@@ -492,7 +495,7 @@ impl Bag {
                 skipped + no_position
             ));
         }
-        let loaded = self.checked(topic, rows, Vec::new(), &at, warnings)?;
+        let loaded = self.checked(topic, stamp, rows, Vec::new(), &at, warnings)?;
         Ok(Stream {
             loaded,
             stamp,
@@ -598,7 +601,7 @@ impl Bag {
             Ok(())
         })?;
         let raw: Vec<Vec<f64>> = raw.into_iter().filter(|c| !c.is_empty()).collect();
-        let loaded = self.checked(topic, rows, raw, &at, Vec::new())?;
+        let loaded = self.checked(topic, stamp, rows, raw, &at, Vec::new())?;
         Ok(Stream {
             loaded,
             stamp,
@@ -607,15 +610,27 @@ impl Bag {
         })
     }
 
-    /// The calibration's checks (NaN, order, duplicates) on a topic's rows.
+    /// The calibration's checks (NaN, order, duplicates) on a topic's rows,
+    /// after refusing unset header stamps (zero: a publisher that never
+    /// filled them in).
     fn checked(
         &self,
         topic: &str,
+        stamp: Stamp,
         rows: Vec<(f64, f64)>,
         raw: Vec<Vec<f64>>,
         at: &[usize],
         mut warnings: Vec<String>,
     ) -> Result<Loaded, BagError> {
+        let zero = rows.iter().filter(|r| r.0 == 0.0).count();
+        // Two samples at exactly 0 s cannot both be real (a simulation may start at 0).
+        if stamp == Stamp::Header && zero > 1 {
+            return Err(BagError::ZeroStamps {
+                topic: topic.into(),
+                zero,
+                total: rows.len(),
+            });
+        }
         let name = format!("{} topic {topic}", self.path.display());
         let (series, kept, mut repaired) =
             TimeSeries::checked(&name, rows).map_err(|i| BagError::NotFinite {

@@ -463,3 +463,38 @@ fn truncated_and_foreign_files_are_refused() {
         .unwrap();
     assert!(matches!(e, BagError::NotMcap { .. }), "{e}");
 }
+
+/// Header stamps a publisher never filled in (all zero) are refused with
+/// the way out, `--stamp log`, which then reads the log times.
+#[test]
+fn unset_header_stamps_are_refused_and_log_time_reads_them() {
+    let mut w = writer(WriteOptions::default());
+    for k in 0..4 {
+        let state = Value::Struct(vec![
+            ("header".into(), stamped(0.0)),
+            ("name".into(), Value::Array(vec![Value::String("j".into())])),
+            ("position".into(), Value::Array(vec![Value::Float(0.5)])),
+            ("velocity".into(), Value::Array(vec![])),
+            ("effort".into(), Value::Array(vec![])),
+        ]);
+        w.write("/js", "sensor_msgs/msg/JointState", 3.0 + k as f64, &state)
+            .unwrap();
+    }
+    let bag = Bag::from_bytes(p(), finish(w)).unwrap();
+    let e = bag.joint("/js", "j", None).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            BagError::ZeroStamps {
+                zero: 4,
+                total: 4,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("--stamp log"), "{e}");
+    let log = bag.joint("/js", "j", Some(Stamp::Log)).unwrap();
+    assert_eq!(log.loaded.series.time_s, vec![3.0, 4.0, 5.0, 6.0]);
+    assert!((log.loaded.series.value[0] - 0.5f64.to_degrees()).abs() < 1e-12);
+}

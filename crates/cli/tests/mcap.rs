@@ -425,3 +425,67 @@ fn run_writes_a_session_mcap_that_reads_back() {
         "--overwrite without --mcap leaves no stale bag"
     );
 }
+
+/// A joint stamped by its header beside a Float64 (log time only), where
+/// the header stamps are not the log times: the two clocks may differ, and
+/// the result's warnings say so.
+#[test]
+fn streams_on_different_clocks_are_warned_about() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("clocks.mcap");
+    let mut w = BagWriter::create(&path, WriteOptions::default()).unwrap();
+    let schema_text = ctcr_bag::schema_text("sensor_msgs/msg/JointState").unwrap();
+    assert!(schema_text.contains("MSG: builtin_interfaces/Time"));
+    for k in 0..20 {
+        let t = 10.0 + k as f64 * 0.1;
+        let stamp = Value::Struct(vec![
+            ("sec".into(), Value::Int(t.floor() as i64)),
+            (
+                "nanosec".into(),
+                Value::UInt(((t - t.floor()) * 1e9).round() as u64),
+            ),
+        ]);
+        let state = Value::Struct(vec![
+            (
+                "header".into(),
+                Value::Struct(vec![
+                    ("stamp".into(), stamp),
+                    ("frame_id".into(), Value::String(String::new())),
+                ]),
+            ),
+            ("name".into(), Value::Array(vec![Value::String("j".into())])),
+            (
+                "position".into(),
+                Value::Array(vec![Value::Float(0.01 * k as f64)]),
+            ),
+            ("velocity".into(), Value::Array(vec![])),
+            ("effort".into(), Value::Array(vec![])),
+        ]);
+        // Received 0.25 s after it was stamped.
+        w.write("/js", "sensor_msgs/msg/JointState", t + 0.25, &state)
+            .unwrap();
+        w.float64("/v", t, (k as f64 * 0.3).sin()).unwrap();
+    }
+    w.finish().unwrap().into_inner().unwrap();
+    let out = ctcr(&[
+        "calibrate",
+        "--sensor",
+        "inductive",
+        "--mcap",
+        s(&path),
+        "--joint-topic",
+        "/js",
+        "--joint-name",
+        "j",
+        "--signal-topic",
+        "/v",
+        "--json",
+        "-",
+    ]);
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let warnings = j["warnings"].to_string();
+    assert!(
+        warnings.contains("/js is stamped by header.stamp") && warnings.contains("log time"),
+        "{warnings}"
+    );
+}
