@@ -66,6 +66,9 @@ fn split(poses: &[Pose], fraction: f64, seed: u64) -> (Vec<Pose>, Vec<Pose>, Vec
     (fit, out, held.iter().map(|i| i + 1).collect())
 }
 
+/// `ctcr identify`: reads the robot and poses, holds out `--holdout` of
+/// them, identifies `--params`, writes the three output files and prints
+/// the estimates and tip errors.
 pub fn run(a: Args) -> Result<(), Failure> {
     if !(0.0..0.9).contains(&a.holdout) {
         return Err(Failure::input(format!(
