@@ -9,7 +9,7 @@ use ctcr_level2::{
     identify, read_poses, rms, tip_errors_mm, Identification, IdentifyOptions, Level2Error,
     ParamSet, Pose, Registration, DEFAULT_PARAMS,
 };
-use ctcr_model::{FkSolver, Robot};
+use ctcr_model::Robot;
 use plotters::prelude::*;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -118,7 +118,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     }
     let used: Vec<usize> = id.used_poses.iter().map(|&p| fit_numbers[p - 1]).collect();
     let outliers: Vec<usize> = id.outliers.iter().map(|&p| fit_numbers[p - 1]).collect();
-    let solver = FkSolver::default();
+    let solver = ctcr_level2::model_solver();
     let holdout = if held_poses.is_empty() {
         None
     } else {

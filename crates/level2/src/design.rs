@@ -264,7 +264,7 @@ pub fn design(
             "the rotation limit must be > 0°, the margin ≥ 0 mm and the noise > 0 mm".into(),
         ));
     }
-    let solver = FkSolver::default();
+    let solver = crate::model_solver();
     let n = nominal.len();
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
     // The true robot differs: a candidate must also be snapping free on a

@@ -29,7 +29,7 @@ pub struct IdentifyOptions {
 impl Default for IdentifyOptions {
     fn default() -> Self {
         Self {
-            solver: FkSolver::default(),
+            solver: crate::model_solver(),
             min_singular_ratio: 1e-3,
             robust: true,
             max_nfev: 200,

@@ -36,6 +36,16 @@
 //! }
 //! ```
 
+/// The model solver every Level-2 computation uses: the default with a
+/// 1e-5 mm tip tolerance (as the simulated bench's truth), ten times finer
+/// than the default, so that finite differences of 0.01 mm stay accurate.
+pub fn model_solver() -> ctcr_model::FkSolver {
+    ctcr_model::FkSolver {
+        tolerance_mm: 1e-5,
+        ..ctcr_model::FkSolver::default()
+    }
+}
+
 mod design;
 mod error;
 mod identify;

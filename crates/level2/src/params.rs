@@ -78,13 +78,15 @@ impl ParamKind {
         }
     }
 
-    /// Central-difference step. The model's tip is accurate to ~1e-7 mm
-    /// (RK4 at 2 mm steps; Newton to 1e-10 /m) and varies on length scales
-    /// of the tubes' radii of curvature (≥ 100 mm), so the truncation error
-    /// h² f‴/6 and the rounding error ε/h balance far from both: 0.01 mm for
-    /// lengths and offsets (a tip change ~0.01 mm, rounding ~1e-5 relative),
-    /// 0.1 % of κ (≥ 1e-3 /m), 1e-3 for stiffness ratios, 1e-3 mm and
-    /// 1e-3° for the registration.
+    /// Central-difference step. The tip from [`crate::model_solver`] is
+    /// accurate to ε = 1e-5 mm (its integration tolerance; the RK4 step
+    /// counts change with the parameters, so ε is also the size of the
+    /// jumps a difference sees) and varies on length scales of the tubes'
+    /// radii of curvature (≥ 100 mm), so the truncation error h² f‴/6 and
+    /// the error ε/h are both small at 0.01 mm for lengths and offsets (a
+    /// tip change ~0.01 mm, error ~1e-3 relative), 0.1 % of κ (≥ 1e-3 /m)
+    /// and 1e-3 for stiffness ratios; the registration (no model solve)
+    /// takes 1e-3 mm and 1e-3°.
     pub fn fd_step(self, value: f64) -> f64 {
         match self {
             ParamKind::BetaOffset(_) | ParamKind::CurvedLength(_) => 1e-2,

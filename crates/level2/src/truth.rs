@@ -1,7 +1,7 @@
 //! A "true" robot for simulation: the nominal one with seeded manufacturing
 //! and assembly errors, and tracked tip positions recorded from it.
 
-use ctcr_model::{FkSolver, Joints, Robot};
+use ctcr_model::{Joints, Robot};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -84,7 +84,7 @@ pub fn simulate_poses(
             "tracker noise must be a finite number ≥ 0 mm, not {noise_mm}"
         )));
     }
-    let solver = FkSolver::default();
+    let solver = crate::model_solver();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(0.0, noise_mm.max(f64::MIN_POSITIVE)).expect("σ > 0");
     let mut out = Vec::with_capacity(configs.len());
