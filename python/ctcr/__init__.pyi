@@ -100,14 +100,22 @@ class Robot:
     @property
     def tubes(self) -> List[Dict[str, float]]:
         """od_mm, id_mm, straight_mm, curved_mm, kappa_per_m, youngs_gpa, poisson."""
-    def fk(self, alpha_deg: ArrayLike, beta_mm: ArrayLike) -> Dict[str, Any]:
+    def fk(
+        self, alpha_deg: ArrayLike, beta_mm: ArrayLike, *, tolerance_mm: Optional[float] = None
+    ) -> Dict[str, Any]:
         """Forward kinematics of one configuration (n values each: tip_mm,
         tangent, frame, converged, uz0_per_m, iterations, residual_per_m,
         min_singular_value; error when unconverged) or of N (N x n arrays:
         tip_mm and tangent N x 3, converged N, error N strings), solved in
-        parallel without the GIL."""
+        parallel without the GIL. tolerance_mm: the tip integration tolerance
+        (`ctcr fk --tolerance-mm`; default the model's, 1e-4 mm)."""
     def backbone(
-        self, alpha_deg: ArrayLike, beta_mm: ArrayLike, step_mm: float = 1.0
+        self,
+        alpha_deg: ArrayLike,
+        beta_mm: ArrayLike,
+        step_mm: float = 1.0,
+        *,
+        tolerance_mm: Optional[float] = None,
     ) -> Dict[str, FloatArray]:
         """s_mm, x_mm, y_mm, z_mm every step_mm from the base plate to the tip;
         RuntimeError when the configuration does not solve."""

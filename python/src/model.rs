@@ -31,6 +31,21 @@ pub fn paper_robot() -> Robot {
     }
 }
 
+/// The solver with `ctcr fk --tolerance-mm`'s setting (default: the model's).
+fn solver(tolerance_mm: Option<f64>) -> PyResult<FkSolver> {
+    let default = FkSolver::default();
+    let tolerance_mm = tolerance_mm.unwrap_or(default.tolerance_mm);
+    if !(tolerance_mm.is_finite() && tolerance_mm > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "tolerance_mm {tolerance_mm} is not a positive length; give e.g. 0.0001"
+        )));
+    }
+    Ok(FkSolver {
+        tolerance_mm,
+        ..default
+    })
+}
+
 /// A batch row: tip (mm) and tangent, or why it was not solved.
 type RowResult = Result<([f64; 3], [f64; 3]), String>;
 
@@ -102,13 +117,17 @@ impl Robot {
     /// (as `ctcr fk --json`; unconverged: NaN and `error`). N×n arrays give
     /// `tip_mm` and `tangent` (N×3), `converged` (N) and `error` (N
     /// strings, empty where solved), as `ctcr fk --configs`; the rows are
-    /// solved in parallel without the GIL.
+    /// solved in parallel without the GIL. `tolerance_mm`: the tip
+    /// integration tolerance (`--tolerance-mm`; default the model's).
+    #[pyo3(signature = (alpha_deg, beta_mm, *, tolerance_mm = None))]
     fn fk<'py>(
         &self,
         py: Python<'py>,
         alpha_deg: &Bound<'py, PyAny>,
         beta_mm: &Bound<'py, PyAny>,
+        tolerance_mm: Option<f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let solver = solver(tolerance_mm)?;
         let n = self.robot.len();
         let a_arr = f64_array(alpha_deg, "alpha_deg")?;
         let b_arr = f64_array(beta_mm, "beta_mm")?;
@@ -125,8 +144,8 @@ impl Robot {
             return Err(shape_err());
         }
         match *a_arr.shape() {
-            [k] if k == n => self.fk_one(py, a, b),
-            [rows, k] if k == n => self.fk_batch(py, a, b, rows),
+            [k] if k == n => self.fk_one(py, &solver, a, b),
+            [rows, k] if k == n => self.fk_batch(py, &solver, a, b, rows),
             _ => Err(shape_err()),
         }
     }
@@ -135,19 +154,20 @@ impl Robot {
     /// plate to the tip: `s_mm`, `x_mm`, `y_mm`, `z_mm` (as `ctcr fk
     /// --backbone`). A configuration that does not solve raises
     /// `RuntimeError`.
-    #[pyo3(signature = (alpha_deg, beta_mm, step_mm = 1.0))]
+    #[pyo3(signature = (alpha_deg, beta_mm, step_mm = 1.0, *, tolerance_mm = None))]
     fn backbone<'py>(
         &self,
         py: Python<'py>,
         alpha_deg: &Bound<'py, PyAny>,
         beta_mm: &Bound<'py, PyAny>,
         step_mm: f64,
+        tolerance_mm: Option<f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let solver = solver(tolerance_mm)?;
         let q = self.one_config(alpha_deg, beta_mm)?;
         if step_mm.is_nan() || step_mm <= 0.0 {
             return Err(PyValueError::new_err("step_mm must be a positive length"));
         }
-        let solver = FkSolver::default();
         let robot = &self.robot;
         let points = py.allow_threads(|| {
             guarded("backbone", || {
@@ -206,11 +226,16 @@ impl Robot {
         Ok(Joints::from_deg_mm(a, b))
     }
 
-    fn fk_one<'py>(&self, py: Python<'py>, a: &[f64], b: &[f64]) -> PyResult<Bound<'py, PyDict>> {
+    fn fk_one<'py>(
+        &self,
+        py: Python<'py>,
+        solver: &FkSolver,
+        a: &[f64],
+        b: &[f64],
+    ) -> PyResult<Bound<'py, PyDict>> {
         check_finite(a, "alpha_deg")?;
         check_finite(b, "beta_mm")?;
         let q = Joints::from_deg_mm(a, b);
-        let solver = FkSolver::default();
         let robot = &self.robot;
         let d = PyDict::new(py);
         match py.allow_threads(|| guarded("fk", || solver.solve(robot, &q)))? {
@@ -243,12 +268,12 @@ impl Robot {
     fn fk_batch<'py>(
         &self,
         py: Python<'py>,
+        solver: &FkSolver,
         a: &[f64],
         b: &[f64],
         rows: usize,
     ) -> PyResult<Bound<'py, PyDict>> {
         let n = self.robot.len();
-        let solver = FkSolver::default();
         let robot = &self.robot;
         // A row that cannot be solved is reported in its row, as the CLI's
         // batch does; the others are solved.

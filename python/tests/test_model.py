@@ -63,6 +63,30 @@ def test_fk_batch_equals_ctcr_fk_configs(cli, tmp_path):
     assert np.isnan(got["tip_mm"][7]).all()
 
 
+def test_tolerance_mm_is_the_clis_tolerance_flag(cli, tmp_path):
+    # A looser tip tolerance: the same numbers as `--tolerance-mm`, and tips
+    # within that tolerance of the default's.
+    robot = ctcr.paper_robot()
+    alpha, beta = feasible_configs(robot, 50, seed=4)
+    write_configs(tmp_path / "configs.csv", alpha, beta)
+    cli("fk", "--configs", tmp_path / "configs.csv", "--out", tmp_path / "out.csv",
+        "--tolerance-mm", "0.01", "--quiet")
+    out = read_csv_rows(tmp_path / "out.csv")
+    coarse = robot.fk(alpha, beta, tolerance_mm=0.01)
+    tip = np.array([[float(r[f"tip_{c}_mm"]) for c in "xyz"] for r in out])
+    np.testing.assert_allclose(coarse["tip_mm"], tip, rtol=0, atol=5.1e-10)
+    fine = robot.fk(alpha, beta)["tip_mm"]
+    assert np.max(np.linalg.norm(coarse["tip_mm"] - fine, axis=1)) < 0.01
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="not a positive length"):
+            robot.fk(alpha, beta, tolerance_mm=bad)
+
+
+def read_csv_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def test_fk_single_equals_ctcr_fk_json(cli):
     robot = ctcr.paper_robot()
     expected = cli.json("fk", "--alpha-deg", "30,-40,10", "--beta-mm", "-300,-200,-100", "--json")
