@@ -24,7 +24,7 @@ pub struct Args {
     /// Nominal robot file (robot.toml); default: the paper's three-tube robot.
     #[arg(long)]
     robot: Option<PathBuf>,
-    /// Tracked poses: alpha1_deg..alphan_deg,beta1_mm..betan_mm,x_mm,y_mm,z_mm[,qw,qx,qy,qz].
+    /// Tracked poses: alpha1_deg..alphan_deg (relative to the calibrated homes),beta1_mm..betan_mm,x_mm,y_mm,z_mm[,qw,qx,qy,qz].
     #[arg(long)]
     poses: PathBuf,
     /// Output folder: identified.toml, identify.json, tip_errors.svg.
@@ -75,6 +75,11 @@ pub fn run(a: Args) -> Result<(), Failure> {
             "--holdout {} must be a fraction in [0, 0.9): the share of poses kept out of the fit",
             a.holdout
         )));
+    }
+    if crate::failure::is_stdout(&a.out) {
+        return Err(Failure::input(
+            "--out must be a folder (it receives identified.toml, identify.json and tip_errors.svg), not -",
+        ));
     }
     let nominal = crate::fk::load_robot(a.robot.as_deref())?;
     let set = ParamSet::parse(&a.params, &nominal)

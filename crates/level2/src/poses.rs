@@ -3,7 +3,10 @@
 //! Columns `alpha1_deg..alphan_deg,beta1_mm..betan_mm,x_mm,y_mm,z_mm`, and
 //! optionally `qw,qx,qy,qz` (a 6-DOF coil's orientation; read and kept, not
 //! used by the position fit). Header required, `#` comment lines allowed,
-//! extra columns ignored.
+//! extra columns ignored. The rotations are taken after Level 1: relative
+//! to the calibrated rotational homes (joint reading minus `alpha_c_deg`);
+//! the translations are raw joint readings (their offsets are what Level 2
+//! identifies).
 
 use std::io::{Read, Write};
 
@@ -15,7 +18,7 @@ use crate::Level2Error;
 /// One recorded configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pose {
-    /// Rotation joint readings (deg), innermost first.
+    /// Rotations (deg) relative to the calibrated homes, innermost first.
     pub alpha_deg: Vec<f64>,
     /// Translation joint readings (mm), innermost first.
     pub beta_mm: Vec<f64>,
