@@ -233,6 +233,8 @@ pub struct World {
     /// Motor positions one physics step ago, to read encoders between steps.
     prev_alpha_deg: Vec<f64>,
     prev_beta_mm: Vec<f64>,
+    /// Tube rotations (after backlash) at the previous physics step.
+    prev_tube_alpha_deg: Vec<f64>,
     origin: f64,
     true_home_deg: Vec<f64>,
     motor_alpha_deg: Vec<f64>,
@@ -252,8 +254,6 @@ pub struct World {
     /// Samples taken: (bench time of the sample instant, values).
     sensor_buf: Vec<(f64, Vec<f64>)>,
     last_sensor_stamp: f64,
-    /// Tip history (t, p) for latency interpolation, newest last.
-    tips: Vec<(f64, [f64; 3])>,
     uz0: Option<Vec<f64>>,
     /// Configuration of the last solve (a static robot needs no new one).
     last_q: Option<(Joints, [f64; 3])>,
@@ -309,11 +309,11 @@ impl World {
         let readout = readout_for(&cfg, pose);
         let world = World {
             robot,
-            // Tips within 1 nm: the simulated truth must be far finer
-            // than the 0.0005° a calibration resolves (0.1 µm on a 20 mm
-            // tip path is 0.0003°).
+            // Tips within 10 nm: the simulated truth must be far finer
+            // than the 0.0005° a calibration resolves (10 nm on a 20 mm
+            // tip path is 0.00003°, and smooth in α).
             solver: FkSolver {
-                tolerance_mm: 1e-6,
+                tolerance_mm: 1e-5,
                 ..FkSolver::default()
             },
             last_q: None,
@@ -329,6 +329,7 @@ impl World {
                 .map(|_| Backlash::new(cfg.backlash_deg, 0.0))
                 .collect(),
             tube_alpha_deg: vec![0.0; n],
+            prev_tube_alpha_deg: vec![0.0; n],
             true_home_deg,
             motions: vec![None; 2 * n],
             stream_period: None,
@@ -339,7 +340,6 @@ impl World {
             next_sensor_t: 0.0,
             sensor_buf: Vec::new(),
             last_sensor_stamp: 0.0,
-            tips: Vec::new(),
             uz0: None,
             error: None,
             cfg,
@@ -413,9 +413,6 @@ impl World {
             self.last_sensor_stamp = self.t;
             self.sensor_buf.clear();
         }
-        if !on {
-            self.tips.clear();
-        }
         self.sensor_on = on;
     }
 
@@ -450,18 +447,6 @@ impl World {
         self.readout = readout_for(&self.cfg, pose);
     }
 
-    fn joints_now(&self) -> Joints {
-        Joints {
-            alpha_rad: self
-                .tube_alpha_deg
-                .iter()
-                .zip(&self.true_home_deg)
-                .map(|(a, h)| (a - h).to_radians())
-                .collect(),
-            beta_m: self.motor_beta_mm.iter().map(|b| b * 1e-3).collect(),
-        }
-    }
-
     fn step_axes(&mut self, t: f64) {
         let n = self.robot.len();
         for slot in 0..2 * n {
@@ -482,22 +467,50 @@ impl World {
         }
     }
 
-    fn tip_at(&self, t: f64) -> Option<[f64; 3]> {
-        let k = self.tips.partition_point(|(ti, _)| *ti <= t);
-        if k == 0 || k >= self.tips.len() {
-            return self
-                .tips
-                .last()
-                .filter(|_| k >= self.tips.len())
-                .map(|x| x.1);
+    /// The joints a fraction `w` of the way from the previous physics step
+    /// to this one.
+    fn joints_between(&self, w: f64) -> Joints {
+        let lerp = |a: f64, b: f64| a + w * (b - a);
+        Joints {
+            alpha_rad: self
+                .prev_tube_alpha_deg
+                .iter()
+                .zip(&self.tube_alpha_deg)
+                .zip(&self.true_home_deg)
+                .map(|((a, b), h)| (lerp(*a, *b) - h).to_radians())
+                .collect(),
+            beta_m: self
+                .prev_beta_mm
+                .iter()
+                .zip(&self.motor_beta_mm)
+                .map(|(a, b)| lerp(*a, *b) * 1e-3)
+                .collect(),
         }
-        let ((t0, p0), (t1, p1)) = (self.tips[k - 1], self.tips[k]);
-        let w = (t - t0) / (t1 - t0);
-        Some([
-            p0[0] + w * (p1[0] - p0[0]),
-            p0[1] + w * (p1[1] - p0[1]),
-            p0[2] + w * (p1[2] - p0[2]),
-        ])
+    }
+
+    /// Tip position (m) at joints `q`, reusing the last solve when the
+    /// joints have not moved; `None` (and the error kept) when the model
+    /// has no equilibrium there.
+    fn tip_of(&mut self, q: Joints, t: f64) -> Option<[f64; 3]> {
+        if let Some((q0, p0)) = &self.last_q {
+            if *q0 == q {
+                return Some(*p0);
+            }
+        }
+        match self.solver.solve_from(&self.robot, &q, self.uz0.as_deref()) {
+            Ok(s) => {
+                self.uz0 = Some(s.uz0_per_m.clone());
+                let p = [s.tip_m.x, s.tip_m.y, s.tip_m.z];
+                self.last_q = Some((q, p));
+                Some(p)
+            }
+            Err(e) => {
+                self.error = Some(format!(
+                    "the simulated robot has no equilibrium at t = {t:.3} s: {e}"
+                ));
+                None
+            }
+        }
     }
 
     /// Advances the world to bench time `t_end` (s since start).
@@ -507,35 +520,10 @@ impl World {
             let t = (self.step + 1) as f64 * dt;
             self.prev_alpha_deg.copy_from_slice(&self.motor_alpha_deg);
             self.prev_beta_mm.copy_from_slice(&self.motor_beta_mm);
+            self.prev_tube_alpha_deg
+                .copy_from_slice(&self.tube_alpha_deg);
             self.step_axes(t);
             if self.sensor_on && self.error.is_none() {
-                let q = self.joints_now();
-                if let Some((q0, p0)) = &self.last_q {
-                    if *q0 == q {
-                        let p = *p0;
-                        self.tips.push((t, p));
-                    }
-                }
-                if self.tips.last().is_none_or(|(tl, _)| *tl != t) {
-                    match self.solver.solve_from(&self.robot, &q, self.uz0.as_deref()) {
-                        Ok(s) => {
-                            self.uz0 = Some(s.uz0_per_m.clone());
-                            let p = [s.tip_m.x, s.tip_m.y, s.tip_m.z];
-                            self.tips.push((t, p));
-                            self.last_q = Some((q, p));
-                        }
-                        Err(e) => {
-                            self.error = Some(format!(
-                                "the simulated robot has no equilibrium at t = {t:.3} s: {e}"
-                            ))
-                        }
-                    }
-                }
-                // Keep one second of tip history for the sensor's latency.
-                if self.tips.len() > 4096 {
-                    let cut = self.tips.len() - 2048;
-                    self.tips.drain(..cut);
-                }
                 let period = self.cfg.sensor_period();
                 while self.next_sensor_t <= t {
                     let t_take = self.next_sensor_t;
@@ -549,11 +537,18 @@ impl World {
                     if dropped {
                         continue;
                     }
-                    if let Some(p) = self.tip_at(t_take) {
+                    // The robot where its joints are at the sample instant
+                    // (linear between the physics steps): one solve per
+                    // sample, warm from the last.
+                    let w = ((t_take - (t - dt)) / dt).clamp(0.0, 1.0);
+                    let q = self.joints_between(w);
+                    if let Some(p) = self.tip_of(q, t_take) {
                         let p = distort(&self.cfg, p);
                         let values = self.readout.read(p, &mut self.rng);
                         self.last_sensor_stamp = t_take + self.cfg.sensor_latency_s;
                         self.sensor_buf.push((t_take, values));
+                    } else {
+                        break;
                     }
                 }
             }
@@ -775,7 +770,6 @@ impl Sensor for SimSensor {
         let mut w = self.0.borrow_mut();
         w.sensor_on = false;
         w.set_sensor_on(true);
-        w.tips.clear();
         Ok(())
     }
 
