@@ -1,14 +1,10 @@
 //! `ctcr calibrate` and `ctcr simulate-recording` as a user runs them.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .expect("run ctcr")
-}
+mod common;
+use common::ctcr;
 
 fn simulate(dir: &Path, sensor: &str, seed: &str) -> f64 {
     let out = ctcr(&[

@@ -1,13 +1,7 @@
 //! `ctcr fk`: the JSON contract, backbone output, batch mode and bad input.
 
-use std::process::{Command, Output};
-
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .expect("run ctcr")
-}
+mod common;
+use common::ctcr;
 
 const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
 

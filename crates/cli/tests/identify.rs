@@ -4,7 +4,7 @@
 //! identified offsets, and one `error:` line with exit 2 for unusable input.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use ctcr_level2::{
     design, effective_offsets_mm, perturbed_robot, simulate_poses, write_poses, DesignOptions,
@@ -12,12 +12,8 @@ use ctcr_level2::{
 };
 use ctcr_model::{FkSolver, Joints, Robot};
 
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .expect("run ctcr")
-}
+mod common;
+use common::ctcr;
 
 const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
 const NOISE_MM: f64 = 0.04;

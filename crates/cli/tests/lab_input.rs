@@ -3,14 +3,10 @@
 //! write their JSON, PNG figures and `--quiet`.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .expect("run ctcr")
-}
+mod common;
+use common::ctcr;
 
 /// A simulated inductive recording in `dir` (signal.csv, joint.csv).
 fn simulate(dir: &Path, sensor: &str) {

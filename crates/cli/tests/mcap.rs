@@ -5,19 +5,15 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use ctcr_bag::cdr::{encode, Endian, Value};
 use ctcr_bag::msg::Schema;
 use ctcr_bag::{BagWriter, WriteOptions};
 use ctcr_calib::SensorKind;
 
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .expect("run ctcr")
-}
+mod common;
+use common::ctcr;
 
 fn ok(out: &Output) -> String {
     assert!(

@@ -1,14 +1,10 @@
 //! S-9's saturation and the plausibility warnings through `ctcr calibrate`.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .expect("run ctcr")
-}
+mod common;
+use common::ctcr;
 
 fn simulate(dir: &Path, sensor: &str, extra: &[&str]) -> f64 {
     let mut args = vec![

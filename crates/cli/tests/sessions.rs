@@ -2,14 +2,10 @@
 //! resumed only when the settings match, and bench settings checked before
 //! planning.
 
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+mod common;
+use common::ctcr;
 
 fn one_error_line(o: &Output, code: i32, needle: &str) {
     let stderr = String::from_utf8_lossy(&o.stderr);

@@ -1,13 +1,9 @@
 //! `ctcr stats` on a hand-made series and `ctcr repro` on a small experiment.
 
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn ctcr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args(args)
-        .output()
-        .expect("run ctcr")
-}
+mod common;
+use common::ctcr;
 
 #[test]
 fn stats_reproduces_sigma_interval_and_p_values_computed_by_hand() {
