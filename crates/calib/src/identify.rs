@@ -233,3 +233,98 @@ fn fit_window(
     };
     solver.minimize(&problem, DVector::from_vec(p0))
 }
+
+/// Both EM passes in one fit: y = c_k + A cos φ + A₂ cos 2φ with φ = α − α0_k
+/// for pass k. The tip path (A, A₂) is the same circle-like curve in both
+/// passes, so it is shared; what differs between the passes is where the
+/// extremum lies in joint angle (lag, backlash) and the tracker's offset,
+/// so α0_k and c_k are per pass. Parameters: `[α0_1, α0_2, c_1, c_2, A, A₂]`,
+/// or without A₂ when `second_harmonic` is off.
+pub struct EmBothPasses<'a> {
+    /// Joint angles (rad) of each pass's samples.
+    pub alpha: [&'a [f64]; 2],
+    /// y (mm) of each pass's samples.
+    pub y: [&'a [f64]; 2],
+    /// Whether the cos 2φ term is fitted.
+    pub second_harmonic: bool,
+    /// Bounds of α0_1 and α0_2 (rad): each pass's swept range.
+    pub alpha0_bounds: [(f64, f64); 2],
+}
+
+impl EmBothPasses<'_> {
+    fn rows(&self) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
+        (0..2).flat_map(move |k| {
+            self.alpha[k]
+                .iter()
+                .zip(self.y[k])
+                .map(move |(&a, &y)| (k, a, y))
+        })
+    }
+}
+
+impl Problem for EmBothPasses<'_> {
+    fn num_params(&self) -> usize {
+        if self.second_harmonic {
+            6
+        } else {
+            5
+        }
+    }
+    fn num_residuals(&self) -> usize {
+        self.alpha[0].len() + self.alpha[1].len()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        let a2 = if self.second_harmonic { x[5] } else { 0.0 };
+        for (i, (k, a, y)) in self.rows().enumerate() {
+            let phi = a - x[k];
+            r[i] = x[2 + k] + x[4] * phi.cos() + a2 * (2.0 * phi).cos() - y;
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        let a2 = if self.second_harmonic { x[5] } else { 0.0 };
+        j.fill(0.0);
+        for (i, (k, a, _)) in self.rows().enumerate() {
+            let phi = a - x[k];
+            let (s, c) = phi.sin_cos();
+            let (s2, c2) = (2.0 * s * c, c * c - s * s);
+            j[(i, k)] = x[4] * s + 2.0 * a2 * s2;
+            j[(i, 2 + k)] = 1.0;
+            j[(i, 4)] = c;
+            if self.second_harmonic {
+                j[(i, 5)] = c2;
+            }
+        }
+    }
+    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        let n = self.num_params();
+        let mut lb = DVector::from_element(n, f64::NEG_INFINITY);
+        let mut ub = DVector::from_element(n, f64::INFINITY);
+        for k in 0..2 {
+            lb[k] = self.alpha0_bounds[k].0;
+            ub[k] = self.alpha0_bounds[k].1;
+        }
+        (lb, ub)
+    }
+}
+
+/// Fits [`EmBothPasses`] from `start` (`[α0_1, α0_2, c_1, c_2, A, A₂]`; A₂
+/// ignored without the second harmonic) to the reported fit's tolerance.
+pub fn fit_em_both_passes(
+    problem: &EmBothPasses,
+    start: [f64; 6],
+) -> Result<Report, ctcr_lsq::LsqError> {
+    let n = problem.num_params();
+    let mut p0 = DVector::from_column_slice(&start[..n]);
+    for k in 0..2 {
+        let (lo, hi) = problem.alpha0_bounds[k];
+        p0[k] = p0[k].clamp(lo, hi);
+    }
+    let solver = TrustRegionReflective {
+        ftol: FINAL_TOL,
+        xtol: FINAL_TOL,
+        gtol: FINAL_TOL,
+        max_nfev: Some(2000),
+        ..TrustRegionReflective::default()
+    };
+    solver.minimize(problem, p0)
+}

@@ -170,10 +170,16 @@ const MIN_VARIATION_F: f64 = 25.0;
 /// fitted with the ring-magnet model); second differences cancel a locally
 /// linear misfit and see the sample-to-sample noise.
 fn noise_scaled_std_err(r: &ctcr_lsq::Report, k: usize, n_params: usize) -> f64 {
+    r.std_err(k) * noise_scale(r, n_params)
+}
+
+/// The factor [`noise_scaled_std_err`] applies to the fit's standard errors
+/// (1 when the residuals are too few to tell).
+fn noise_scale(r: &ctcr_lsq::Report, n_params: usize) -> f64 {
     let res = r.residuals.as_slice();
     let m = res.len();
     if m < n_params + 2 {
-        return r.std_err(k);
+        return 1.0;
     }
     let fit_var = 2.0 * r.cost / (m - n_params) as f64;
     let diff_var = res
@@ -182,9 +188,9 @@ fn noise_scaled_std_err(r: &ctcr_lsq::Report, k: usize, n_params: usize) -> f64 
         .sum::<f64>()
         / (6.0 * (m - 2) as f64);
     if fit_var.is_nan() || fit_var <= 0.0 || !diff_var.is_finite() {
-        return r.std_err(k);
+        return 1.0;
     }
-    r.std_err(k) * (diff_var / fit_var).sqrt()
+    (diff_var / fit_var).sqrt()
 }
 
 /// Robust noise level of a sequence: MAD of first differences / √2.
@@ -429,6 +435,8 @@ fn run(
     d.saturation_min_run = (rests.min_run != usize::MAX).then_some(rests.min_run);
     let model = settings.model();
     let levels = [seg.params[12], seg.params[13], seg.params[14]];
+    // Each pass's samples after trimming (before the symmetric window).
+    let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
     for pass in 0..2 {
         // Window: the fitted section, widened by the blending half-width and
         // kept inside the pass's motion.
@@ -514,6 +522,7 @@ fn run(
             });
         };
         let (r, used) = fitted?;
+        pass_samples.push(idx.clone());
         let idx: Vec<usize> = used.iter().map(|&k| idx[k]).collect();
         let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
         if !r.termination.converged() {
@@ -575,6 +584,11 @@ fn run(
             p: r.x.as_slice().to_vec(),
         });
     }
+    let home_std_err_deg = if settings.sensor == SensorKind::Em {
+        em_both_passes(&synced, &pass_samples, &mut d.passes)?
+    } else {
+        None
+    };
     let second = d.passes.pop().expect("two passes");
     let first = d.passes.pop().expect("two passes");
     let (al, ar) = (first.alpha_extremum_deg, second.alpha_extremum_deg);
@@ -590,7 +604,9 @@ fn run(
         alpha_c_deg: 0.5 * (al + ar),
         alpha_cl_deg: al,
         alpha_cr_deg: ar,
-        alpha_c_std_err_deg: 0.5 * (first.std_err_deg.powi(2) + second.std_err_deg.powi(2)).sqrt(),
+        alpha_c_std_err_deg: home_std_err_deg.unwrap_or_else(|| {
+            0.5 * (first.std_err_deg.powi(2) + second.std_err_deg.powi(2)).sqrt()
+        }),
         half_hysteresis_deg,
         segments_s: tc.map(|x| norm.t_inv(x)),
         signal_delay_s: settings.signal_delay_s,
@@ -603,6 +619,117 @@ fn run(
         normalisation: norm,
         synced,
     })
+}
+
+/// |A₂| / std err below which the EM fit drops its cos 2φ term: a term the
+/// data cannot tell from zero only spends the few samples' information.
+const EM_SECOND_HARMONIC_Z: f64 = 2.0;
+
+/// EM: both passes refitted in one model with the tip path shared
+/// ([`identify::EmBothPasses`]) on all their samples, the cos 2φ term kept
+/// only when it is significant. The per-pass fits of 40-odd samples each
+/// spend their information on a path estimated twice and on a symmetric
+/// window; sharing it brings the home to the Cramér–Rao bound of the
+/// per-pass circle model while a non-circular path keeps its second
+/// harmonic and stays unbiased. Updates the passes and returns the home's
+/// standard error (deg, from the joint covariance); `None` leaves the
+/// per-pass fits as they are (a joint fit that does not converge or puts an
+/// extremum on its pass's edge).
+fn em_both_passes(
+    synced: &Synced,
+    pass_samples: &[Vec<usize>],
+    passes: &mut [PassFit],
+) -> Result<Option<f64>, CalibError> {
+    if pass_samples.len() != 2 || passes.len() != 2 {
+        return Ok(None);
+    }
+    let alpha: Vec<Vec<f64>> = pass_samples
+        .iter()
+        .map(|idx| {
+            idx.iter()
+                .map(|&i| synced.alpha_deg[i].to_radians())
+                .collect()
+        })
+        .collect();
+    let y: Vec<Vec<f64>> = pass_samples
+        .iter()
+        .map(|idx| idx.iter().map(|&i| synced.value[i]).collect())
+        .collect();
+    let range = |a: &[f64]| {
+        a.iter()
+            .fold((f64::MAX, f64::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)))
+    };
+    let mut problem = identify::EmBothPasses {
+        alpha: [&alpha[0], &alpha[1]],
+        y: [&y[0], &y[1]],
+        second_harmonic: true,
+        alpha0_bounds: [range(&alpha[0]), range(&alpha[1])],
+    };
+    let (p1, p2) = (&passes[0].p, &passes[1].p);
+    let start = [
+        p1[0],
+        p2[0],
+        p1[1],
+        p2[1],
+        0.5 * (p1[2] + p2[2]),
+        0.5 * (p1[3] + p2[3]),
+    ];
+    let usable = |r: &ctcr_lsq::Report| {
+        r.termination.converged() && r.active_mask[0] == 0 && r.active_mask[1] == 0
+    };
+    let Ok(mut r) = identify::fit_em_both_passes(&problem, start) else {
+        return Ok(None);
+    };
+    if !usable(&r) {
+        return Ok(None);
+    }
+    let mut n = 6;
+    let z = r.x[5] / (r.std_err(5) * noise_scale(&r, n));
+    if z.is_nan() || z.abs() < EM_SECOND_HARMONIC_Z {
+        problem.second_harmonic = false;
+        let mut s = start;
+        s[..5].copy_from_slice(&r.x.as_slice()[..5]);
+        match identify::fit_em_both_passes(&problem, s) {
+            Ok(r5) if usable(&r5) => {
+                r = r5;
+                n = 5;
+            }
+            _ => return Ok(None),
+        }
+    }
+    let scale = noise_scale(&r, n);
+    let cov = |i: usize, j: usize| r.covariance[(i, j)] * scale * scale;
+    let home_var = 0.25 * (cov(0, 0) + cov(1, 1) + 2.0 * cov(0, 1));
+    let a2 = if n == 6 { r.x[5] } else { 0.0 };
+    let mut offset = 0;
+    for (k, pass) in passes.iter_mut().enumerate() {
+        let m = pass_samples[k].len();
+        let res = &r.residuals.as_slice()[offset..offset + m];
+        offset += m;
+        let p = vec![r.x[k], r.x[2 + k], r.x[4], a2];
+        pass.alpha_extremum_deg = p[0].to_degrees();
+        pass.std_err_deg = cov(k, k).max(0.0).sqrt().to_degrees();
+        pass.window_s = [
+            synced.time_s[pass_samples[k][0]],
+            synced.time_s[pass_samples[k][m - 1]],
+        ];
+        pass.params = ["alpha0_rad", "offset", "amplitude", "amplitude2"]
+            .iter()
+            .zip(&p)
+            .map(|(name, v)| (name.to_string(), *v))
+            .collect();
+        pass.fit = FitDiagnostics {
+            samples: m,
+            residual_rms: (res.iter().map(|x| x * x).sum::<f64>() / m.max(1) as f64).sqrt(),
+            iterations: r.iterations,
+            evaluations: r.nfev,
+            termination: r.termination.as_str(),
+        };
+        pass.alpha_deg = alpha[k].iter().map(|a| a.to_degrees()).collect();
+        pass.value = y[k].clone();
+        pass.p = p;
+    }
+    Ok(Some(home_var.max(0.0).sqrt().to_degrees()))
 }
 
 /// The TLE493D-W2B6's full scale per axis (mT, ×1 range).

@@ -232,3 +232,27 @@ fn a_dipole_field_unlike_the_fit_model_still_gives_the_home_and_an_uncertainty_t
         "the reported uncertainty must not be optimistic: RMS z = {z:.2}"
     );
 }
+
+#[test]
+fn em_homes_reach_the_cramer_rao_bound_on_paper_like_recordings() {
+    // 128 ms tracker, ±30° sweeps (≈ 27 samples per pass), latency and
+    // backlash varying with the seed: both passes fitted as one, with the
+    // tip path shared and its cos 2φ term only where significant, come
+    // within 10 % of the per-pass circle model's bound, and say so
+    // honestly in their standard errors.
+    let kind = SensorKind::Em;
+    let (mut r2, mut z2, mut n) = (0.0, 0.0, 0.0);
+    for seed in 0..150 {
+        let mut cfg = acceptance_config(kind, 7000 + seed);
+        cfg.half_range_deg = Some(30.0);
+        let rec = record(&cfg, &mut circle(&cfg));
+        let cal = run(&rec, kind).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let e = cal.alpha_c_deg - rec.truth.alpha_true_deg;
+        r2 += (e / em_home_bound_deg(&cal, &rec, cfg.radius_mm)).powi(2);
+        z2 += (e / cal.alpha_c_std_err_deg).powi(2);
+        n += 1.0;
+    }
+    let (ratio, z) = ((r2 / n).sqrt(), (z2 / n).sqrt());
+    assert!(ratio <= 1.1, "RMS(error / bound) {ratio:.3}");
+    assert!((0.8..=1.25).contains(&z), "RMS(error / std err) {z:.3}");
+}

@@ -40,3 +40,35 @@ pub fn run(rec: &Recording, kind: SensorKind) -> Result<Calibration, CalibError>
     let (j, s) = streams(rec, kind);
     calibrate(&j, &s, &Settings::new(kind))
 }
+
+/// The Cramér–Rao bound (deg) on an EM home ½(α0_1 + α0_2): ½√(b₁² + b₂²),
+/// b_k the bound on α0 of pass k for every sample of its motion under the
+/// per-pass circle model y = c − r cos(α − α0) (offset, radius, home), at
+/// the true radius, with the tracker's noise and 0.01 mm quantisation.
+pub fn em_home_bound_deg(c: &Calibration, rec: &Recording, radius_mm: f64) -> f64 {
+    let sigma = (rec.truth.noise_sigma.powi(2) + 0.01f64.powi(2) / 12.0).sqrt();
+    let m = c.motion;
+    let windows = [
+        (m.pass1_start_s, m.pass1_end_s),
+        (m.pass2_start_s, m.pass2_end_s),
+    ];
+    let b: f64 = c
+        .passes
+        .iter()
+        .zip(windows)
+        .map(|(p, (t0, t1))| {
+            let a: Vec<f64> = c
+                .synced
+                .time_s
+                .iter()
+                .zip(&c.synced.alpha_deg)
+                .filter(|(t, _)| **t >= t0 && **t <= t1)
+                .map(|(_, x)| x.to_radians())
+                .collect();
+            let circle = [p.p[0], p.p[1], -radius_mm, 0.0];
+            ctcr_calib::crb::alpha0_bound(&ctcr_sensors::EmModel, &circle, &a, sigma, &[1, 2])
+                .powi(2)
+        })
+        .sum();
+    0.5 * b.sqrt().to_degrees()
+}
