@@ -147,6 +147,42 @@ impl AxisPlant for GalilPlant {
             .with(|w| (w.time_s() / SERVO_TICK_S).round() as u64)
     }
 
+    fn snapshot(&mut self, axes: &[usize]) -> (u64, Vec<i64>) {
+        // One world state for the tick and every axis: read one by one, the
+        // world would advance between them and a record's positions would
+        // belong to later instants than its sample number.
+        let joints: Vec<Option<(Axis, f64, f64, i64)>> = axes
+            .iter()
+            .map(|&a| {
+                self.joints.get(a).copied().flatten().map(|j| {
+                    (
+                        j,
+                        self.counts_per_unit(j),
+                        self.zero(j),
+                        self.offset_counts[a],
+                    )
+                })
+            })
+            .collect();
+        let (ticks, motor) = self.world.with(|w| {
+            let ticks = (w.time_s() / SERVO_TICK_S).round() as u64;
+            let motor: Vec<Option<f64>> = joints
+                .iter()
+                .map(|j| j.map(|(axis, ..)| w.motor_position(axis)))
+                .collect();
+            (ticks, motor)
+        });
+        let positions = axes
+            .iter()
+            .zip(joints.iter().zip(motor))
+            .map(|(&a, (j, x))| match (j, x) {
+                (Some((_, k, z, offset)), Some(x)) => ((x - z) * k).round() as i64 + offset,
+                _ => self.idle_counts.get(a).copied().unwrap_or(0),
+            })
+            .collect();
+        (ticks, positions)
+    }
+
     fn position_counts(&mut self, axis: usize) -> i64 {
         match self.joints.get(axis).copied().flatten() {
             Some(j) => {

@@ -529,13 +529,13 @@ impl Controller {
         let length = AXES_OFFSET + AXIS_BLOCK * sorted.len();
         let mut r = vec![0u8; length];
         let mut plant = lock(&self.plant);
-        let ticks = plant.servo_ticks();
+        let (ticks, positions) = plant.snapshot(&sorted);
         r[0] = 0x80;
         r[1] = sorted.iter().fold(0u8, |m, &a| m | (1 << a));
         r[2..4].copy_from_slice(&(length as u16).to_le_bytes());
         r[4..6].copy_from_slice(&((ticks % 65_536) as u16).to_le_bytes());
         for (k, &a) in sorted.iter().enumerate() {
-            let position = plant.position_counts(a);
+            let position = positions[k];
             let moving = plant.is_moving(a);
             let ax = &mut self.axes[a];
             let velocity = match ax.last_record {

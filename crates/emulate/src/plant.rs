@@ -59,6 +59,17 @@ pub trait AxisPlant: Send {
     fn stop(&mut self, axis: usize);
     /// Redefines the position of `axis` (`DP`): the reading becomes `counts`.
     fn define_position(&mut self, axis: usize, counts: i64);
+    /// The servo tick and the positions of `axes` at one instant, as a data
+    /// record holds them (a controller latches its record in one servo
+    /// sample). The default reads them one after the other; a plant whose
+    /// time runs on while it is read overrides it.
+    fn snapshot(&mut self, axes: &[usize]) -> (u64, Vec<i64>) {
+        let ticks = self.servo_ticks();
+        (
+            ticks,
+            axes.iter().map(|&a| self.position_counts(a)).collect(),
+        )
+    }
 }
 
 /// One tracker frame: what the Aurora measures at one instant.
