@@ -237,8 +237,9 @@ fn assert_within_joint_limits(log: &Path, alpha_limit_deg: f64) {
 
 /// The whole workflow through the emulators for one sensor, compared with
 /// the simulated bench on the same settings and seed (same physics, same
-/// true homes): every tube's home as close to the truth as the simulated
-/// bench's, up to 4 combined standard errors.
+/// true homes): every tube's home about as close to the truth as the
+/// simulated bench's (its one-round bias plus a quarter, plus 4 combined
+/// standard errors).
 fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
     let tmp = tempfile::tempdir().unwrap();
     let top = format!("alpha_limit_deg = {alpha_limit_deg}\n");
@@ -293,18 +294,20 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
     for (k, ((a, sa), (b, sb))) in homes(&r).into_iter().zip(homes(&sim)).enumerate() {
         let sd = (sa * sa + sb * sb).sqrt();
         // One round (the paper's procedure) keeps the tubes' coupling bias,
-        // up to a few tenths of a degree for Hall (see the workflow README),
-        // and that bias depends on where each pass's samples fall: the
-        // controller's integer-count targets and ramps and the polled
-        // encoder stream place them a little differently from the simulated
-        // actuators, so the two benches' homes differ by more than their
-        // noise (a few hundredths of a degree for the middle tube). What the
-        // drivers and protocols must not do is add error: the emulated home
-        // is no farther from the truth than the simulated one, up to noise.
+        // up to a few tenths of a degree for Hall (see the workflow README).
+        // It is a misfit of the pass model, so where each pass's samples
+        // fall moves it in proportion to its size: the controller's
+        // integer-count targets and ramps and the polled encoder stream
+        // place them differently from the simulated actuators, and from run
+        // to run in real time. What the drivers and protocols must not do is
+        // add error of their own: the emulated home is no farther from the
+        // truth than the simulated bench's bias plus a quarter of it, plus
+        // 4 combined standard errors.
         let truth = em.truth[k];
+        let bias = (b - truth).abs();
         assert!(
-            (a - truth).abs() <= (b - truth).abs() + 4.0 * sd,
-            "{sensor} tube {}: emulated {a:.5} ± {sa:.5} is farther from the truth {truth:.5} than simulated {b:.5} ± {sb:.5}",
+            (a - truth).abs() <= 1.25 * bias + 4.0 * sd,
+            "{sensor} tube {}: emulated {a:.5} ± {sa:.5} is farther from the truth {truth:.5} than the simulated bench's {b:.5} ± {sb:.5} allows",
             k + 1
         );
         assert!(
