@@ -235,6 +235,10 @@ fn assert_within_joint_limits(log: &Path, alpha_limit_deg: f64) {
     }
 }
 
+/// How far the real-time emulators' sample instants may wander on a busy
+/// 2-core host (s).
+const EMULATOR_SCHEDULING_S: f64 = 1e-3;
+
 /// The whole workflow through the emulators for one sensor, compared with
 /// the simulated bench on the same settings and seed (same physics, same
 /// true homes): every tube's home about as close to the truth as the
@@ -302,11 +306,16 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
         // to run in real time. What the drivers and protocols must not do is
         // add error of their own: the emulated home is no farther from the
         // truth than the simulated bench's bias plus a quarter of it, plus
-        // 4 combined standard errors.
+        // 4 combined standard errors, plus what a millisecond of the
+        // emulators' own scheduling on this shared host (they, the drivers
+        // and ctcr share two cores; real devices latch on their own clocks)
+        // does to one pass at the sweep speed: the inductive tube 1 home
+        // varies by ±0.008° from run to run against 0.001° of noise.
         let truth = em.truth[k];
         let bias = (b - truth).abs();
+        let scheduling_deg = 0.5 * f64::from(speed) * EMULATOR_SCHEDULING_S;
         assert!(
-            (a - truth).abs() <= 1.25 * bias + 4.0 * sd,
+            (a - truth).abs() <= 1.25 * bias + 4.0 * sd + scheduling_deg,
             "{sensor} tube {}: emulated {a:.5} ± {sa:.5} is farther from the truth {truth:.5} than the simulated bench's {b:.5} ± {sb:.5} allows",
             k + 1
         );
