@@ -108,6 +108,28 @@ pub struct RecordingResult {
     pub warnings: Vec<String>,
 }
 
+impl RecordingResult {
+    /// The result of recording `folder` from its calibration and the number
+    /// of signal and joint samples it was made from.
+    pub fn from_calibration(
+        folder: &str,
+        c: &ctcr_calib::Calibration,
+        samples: [usize; 2],
+    ) -> Self {
+        Self {
+            folder: folder.to_string(),
+            alpha_c_deg: c.alpha_c_deg,
+            alpha_c_std_err_deg: c.alpha_c_std_err_deg,
+            alpha_cl_deg: c.alpha_cl_deg,
+            alpha_cr_deg: c.alpha_cr_deg,
+            half_hysteresis_deg: c.half_hysteresis_deg,
+            segments_s: c.segments_s,
+            samples,
+            warnings: c.warnings.clone(),
+        }
+    }
+}
+
 /// One tube's calibration in `result.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TubeResult {
@@ -299,17 +321,11 @@ pub fn process_recording(
     let signal = io::read_signal(&dir.join(SIGNAL_FILE), settings.sensor).map_err(wrap)?;
     // With what the reader saw (raw Hall axes at their limit, repairs).
     let c = calibrate_loaded(&joint, &signal, settings).map_err(|f| wrap(f.error))?;
-    Ok(RecordingResult {
-        folder: folder.to_string(),
-        alpha_c_deg: c.alpha_c_deg,
-        alpha_c_std_err_deg: c.alpha_c_std_err_deg,
-        alpha_cl_deg: c.alpha_cl_deg,
-        alpha_cr_deg: c.alpha_cr_deg,
-        half_hysteresis_deg: c.half_hysteresis_deg,
-        segments_s: c.segments_s,
-        samples: [signal.series.len(), joint.series.len()],
-        warnings: c.warnings,
-    })
+    Ok(RecordingResult::from_calibration(
+        folder,
+        &c,
+        [signal.series.len(), joint.series.len()],
+    ))
 }
 
 /// Processes the recordings of one round of a tube.

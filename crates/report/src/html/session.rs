@@ -203,17 +203,11 @@ fn round_home(tube: usize, round: usize, recs: &[RecView]) -> Option<TubeResult>
         }
         let p = r.processed.as_ref().ok()?;
         let c = p.calibration()?;
-        results.push(RecordingResult {
-            folder: r.name.clone(),
-            alpha_c_deg: c.alpha_c_deg,
-            alpha_c_std_err_deg: c.alpha_c_std_err_deg,
-            alpha_cl_deg: c.alpha_cl_deg,
-            alpha_cr_deg: c.alpha_cr_deg,
-            half_hysteresis_deg: c.half_hysteresis_deg,
-            segments_s: c.segments_s,
-            samples: [p.signal.series.len(), p.joint.series.len()],
-            warnings: c.warnings.clone(),
-        });
+        results.push(RecordingResult::from_calibration(
+            &r.name,
+            c,
+            [p.signal.series.len(), p.joint.series.len()],
+        ));
     }
     (!results.is_empty()).then(|| combine(tube, round, &results, Vec::new()))
 }
