@@ -420,15 +420,7 @@ fn reprocess(dir: &Path, json: Option<&Path>) -> Result<(), Failure> {
         }
     };
     let to_stderr = json.is_some_and(is_stdout);
-    let say = |line: String| {
-        if to_stderr {
-            if !crate::quiet() {
-                eprintln!("{line}");
-            }
-        } else {
-            crate::outln!("{line}");
-        }
-    };
+    let say = |line: String| crate::summary_line(to_stderr, &line);
     say(format!(
         "{} session {} ({} rounds)",
         result.sensor,

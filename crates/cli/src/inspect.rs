@@ -21,15 +21,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     let bag = ctcr_bag::Bag::open(&a.file).map_err(Failure::input)?;
     let topics = bag.topics().map_err(Failure::input)?;
     let to_stderr = a.json.as_deref().is_some_and(is_stdout);
-    let say = |line: String| {
-        if to_stderr {
-            if !crate::quiet() {
-                eprintln!("{line}");
-            }
-        } else {
-            crate::outln!("{line}");
-        }
-    };
+    let say = |line: String| crate::summary_line(to_stderr, &line);
     let messages: usize = topics.iter().map(|t| t.count).sum();
     let span = topics
         .iter()

@@ -52,6 +52,19 @@ macro_rules! outln {
     }};
 }
 
+/// A summary line on standard output, or on stderr when standard output
+/// carries a `-` file (JSON) that the line must not mix into; nothing under
+/// `--quiet`.
+pub fn summary_line(to_stderr: bool, line: &str) {
+    if to_stderr {
+        if !quiet() {
+            eprintln!("{line}");
+        }
+    } else {
+        outln!("{line}");
+    }
+}
+
 /// `print!` with the same behaviour as [`outln!`].
 #[macro_export]
 macro_rules! out {
