@@ -170,7 +170,8 @@ pub fn fit_pass(
     ))
 }
 
-fn min_max(x: &[f64]) -> (f64, f64) {
+/// (smallest, largest) of `x`.
+pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
     x.iter()
         .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)))
 }

@@ -655,15 +655,11 @@ fn em_both_passes(
         .iter()
         .map(|idx| idx.iter().map(|&i| synced.value[i]).collect())
         .collect();
-    let range = |a: &[f64]| {
-        a.iter()
-            .fold((f64::MAX, f64::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)))
-    };
     let mut problem = identify::EmBothPasses {
         alpha: [&alpha[0], &alpha[1]],
         y: [&y[0], &y[1]],
         second_harmonic: true,
-        alpha0_bounds: [range(&alpha[0]), range(&alpha[1])],
+        alpha0_bounds: [identify::min_max(&alpha[0]), identify::min_max(&alpha[1])],
     };
     let (p1, p2) = (&passes[0].p, &passes[1].p);
     let start = [
@@ -713,7 +709,8 @@ fn em_both_passes(
             synced.time_s[pass_samples[k][0]],
             synced.time_s[pass_samples[k][m - 1]],
         ];
-        pass.params = ["alpha0_rad", "offset", "amplitude", "amplitude2"]
+        pass.params = EmModel
+            .param_names()
             .iter()
             .zip(&p)
             .map(|(name, v)| (name.to_string(), *v))
