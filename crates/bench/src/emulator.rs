@@ -195,12 +195,20 @@ impl Emulators {
             .unwrap_or(SensorPose {
                 position_mm: [0.0; 3],
             });
-        let world = RealTimeWorld::new(World::build(
-            robot.clone(),
-            cfg,
-            &plan.retract_beta_mm,
-            first_pose,
-        )?);
+        let truth = crate::session::true_robot(robot, &cfg);
+        // The fixture lines the sensor up with the actual tip as the
+        // simulated operator does: a PLACE at a tube's planned pose goes
+        // to that tube's aligned pose.
+        let aligned: Vec<([f64; 3], SensorPose)> = plan
+            .tubes
+            .iter()
+            .map(|tp| {
+                let pose = crate::session::aligned_sensor_pose(robot, &truth, kind, tp);
+                (tp.sensor_pose.position_mm, pose)
+            })
+            .collect();
+        let world =
+            RealTimeWorld::new(World::build(truth, cfg, &plan.retract_beta_mm, first_pose)?);
         let mut me = Self {
             world: world.clone(),
             galil: None,
@@ -302,7 +310,7 @@ impl Emulators {
                     loopback(op.get("address")?.as_str()?)
                 })
                 .unwrap_or_else(any_port);
-            let fixture = FixtureServer::start(listen, world.clone())?;
+            let fixture = FixtureServer::start(listen, world.clone(), aligned)?;
             let mut t = toml::Table::new();
             t.insert("driver".into(), "emulator".into());
             t.insert("address".into(), fixture.addr.to_string().into());
@@ -406,7 +414,11 @@ struct FixtureServer {
 }
 
 impl FixtureServer {
-    fn start(addr: SocketAddr, world: Arc<RealTimeWorld>) -> Result<Self, BenchError> {
+    fn start(
+        addr: SocketAddr,
+        world: Arc<RealTimeWorld>,
+        aligned: Vec<([f64; 3], SensorPose)>,
+    ) -> Result<Self, BenchError> {
         if !addr.ip().is_loopback() {
             return Err(BenchError::Config(format!(
                 "the fixture channel listens on loopback only, not {addr}"
@@ -424,7 +436,7 @@ impl FixtureServer {
                     Ok((s, _)) => {
                         let _ = s.set_nonblocking(false);
                         let _ = s.set_read_timeout(Some(Duration::from_secs(2)));
-                        serve_fixture(s, &world);
+                        serve_fixture(s, &world, &aligned);
                     }
                     Err(_) => std::thread::sleep(Duration::from_millis(10)),
                 }
@@ -445,7 +457,11 @@ impl FixtureServer {
     }
 }
 
-fn serve_fixture(stream: std::net::TcpStream, world: &RealTimeWorld) {
+fn serve_fixture(
+    stream: std::net::TcpStream,
+    world: &RealTimeWorld,
+    aligned: &[([f64; 3], SensorPose)],
+) {
     let Ok(mut out) = stream.try_clone() else {
         return;
     };
@@ -457,11 +473,17 @@ fn serve_fixture(stream: std::net::TcpStream, world: &RealTimeWorld) {
     let reply = match words.as_slice() {
         ["PLACE", x, y, z] => match (x.parse::<f64>(), y.parse::<f64>(), z.parse::<f64>()) {
             (Ok(x), Ok(y), Ok(z)) if x.is_finite() && y.is_finite() && z.is_finite() => {
-                world.with(|w| {
-                    w.place_sensor(SensorPose {
-                        position_mm: [x, y, z],
+                let asked = [x, y, z];
+                let pose = aligned
+                    .iter()
+                    .find(|(planned, _)| {
+                        planned
+                            .iter()
+                            .zip(&asked)
+                            .all(|(a, b)| (a - b).abs() < 1e-6)
                     })
-                });
+                    .map_or(SensorPose { position_mm: asked }, |(_, p)| *p);
+                world.with(|w| w.place_sensor(pose));
                 "OK".to_string()
             }
             _ => "ERR PLACE takes three finite numbers (mm)".to_string(),

@@ -291,5 +291,9 @@ pub fn run_on_devices(
         info: &info,
         resume: session.resume,
     };
-    run(&spec, &mut bench, stop, progress)
+    let result = run(&spec, &mut bench, stop, progress)?;
+    crate::session::level2_phase(
+        session, &result, &the_plan, &mut bench, stop, progress, None,
+    )?;
+    Ok(result)
 }

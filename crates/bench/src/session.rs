@@ -3,11 +3,17 @@
 
 use std::path::{Path, PathBuf};
 
-use ctcr_devices::JointRanges;
-use ctcr_model::Robot;
+use ctcr_devices::{JointRanges, SensorPose};
+use ctcr_model::{FkSolver, Joints, Robot};
+use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::BenchConfig;
-use ctcr_workflow::session::SessionInfo;
-use ctcr_workflow::{plan, JointLimits, MotionSettings, Plan, PlanSettings, MAX_ROUNDS};
+use std::sync::atomic::AtomicBool;
+
+use ctcr_workflow::layout::SessionLayout;
+use ctcr_workflow::level2::{record_poses, PoseRun};
+use ctcr_workflow::session::{SessionInfo, SessionResult};
+use ctcr_workflow::{plan, JointLimits, MotionSettings, Plan, PlanSettings, TubePlan, MAX_ROUNDS};
+use ctcr_workflow::{Bench, Step, WorkflowError};
 
 use crate::{BenchError, BenchFile};
 
@@ -30,6 +36,33 @@ pub struct Session {
     pub resume: bool,
     /// The command that started it (recorded in `session.toml`).
     pub command_line: Option<String>,
+    /// Level 2 after the rotational homes: the configurations to record
+    /// the tracked tip at (`ctcr run --level2 N`).
+    pub level2: Option<Level2Request>,
+}
+
+/// Level-2 poses to record once the rotational homes are found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Level2Request {
+    /// Designed configurations: rotations relative to the homes (rad),
+    /// translations as joint readings (m).
+    pub configs: Vec<Joints>,
+    /// Rest after reaching each configuration before sampling (s).
+    pub settle_s: f64,
+    /// Tracker samples averaged per configuration.
+    pub samples_per_pose: usize,
+}
+
+impl Level2Request {
+    /// Half a second of rest and 8 averaged samples per configuration (one
+    /// second of an Aurora at its 128 ms period on the reference bench).
+    pub fn new(configs: Vec<Joints>) -> Self {
+        Self {
+            configs,
+            settle_s: 0.5,
+            samples_per_pose: 8,
+        }
+    }
 }
 
 impl Session {
@@ -44,6 +77,7 @@ impl Session {
             dir: dir.to_path_buf(),
             resume: false,
             command_line: None,
+            level2: None,
         }
     }
 
@@ -96,6 +130,7 @@ pub fn plan_settings(bench: &BenchFile) -> Result<PlanSettings, BenchError> {
         limits: limits(cfg),
         em_reference_mm: [0.0, cfg.em_reference_y_mm, 0.0],
         retract_end_mm: 5.0,
+        tube_margin_mm: cfg.tube_margin(),
         fixed_sensor_pose_mm: cfg.sensor_pose_mm,
     })
 }
@@ -148,3 +183,130 @@ pub fn motion(bench: &BenchFile) -> MotionSettings {
 pub fn max_rounds(bench: &BenchFile) -> usize {
     bench.workflow.max_rounds.unwrap_or(MAX_ROUNDS)
 }
+
+/// The robot the simulated world simulates: the robot file itself, or,
+/// with `true_robot_seed`, that robot with seeded manufacturing and
+/// assembly errors (the κ ± 5 %, E ± 10 %, β offsets ± 2 mm,
+/// straight lengths ± 1 mm), unknown to the workflow.
+pub fn true_robot(robot: &Robot, cfg: &BenchConfig) -> Robot {
+    match cfg.true_robot_seed {
+        Some(seed) => {
+            ctcr_level2::perturbed_robot(robot, &ctcr_level2::Perturbation::default(), seed)
+        }
+        None => robot.clone(),
+    }
+}
+
+/// Where an operator who lines the sensor up with the actual tip (S-1..S-3
+/// by eye) puts it for tube `tp`: the planned pose moved by the true tip
+/// minus the planned one, both with every tube at its home and the S-6
+/// translations. An EM reference stays where it is (the tracker sees the
+/// tip anywhere in its volume); a true robot equal to the planned one
+/// leaves the pose exactly as planned.
+pub fn aligned_sensor_pose(
+    planned: &Robot,
+    truth: &Robot,
+    kind: SensorKind,
+    tp: &TubePlan,
+) -> SensorPose {
+    if kind == SensorKind::Em || planned == truth {
+        return tp.sensor_pose;
+    }
+    let q = Joints::from_deg_mm(&vec![0.0; truth.len()], &tp.beta_mm);
+    let solver = FkSolver {
+        tolerance_mm: 1e-5,
+        ..FkSolver::default()
+    };
+    match solver.solve(truth, &q) {
+        Ok(s) => {
+            let tip = [s.tip_m.x * 1e3, s.tip_m.y * 1e3, s.tip_m.z * 1e3];
+            let mut p = tp.sensor_pose.position_mm;
+            for k in 0..3 {
+                p[k] += tip[k] - tp.tip_home_mm[k];
+            }
+            SensorPose { position_mm: p }
+        }
+        // No equilibrium of the true robot there: the world reports it as
+        // soon as the tube is extended; place as planned.
+        Err(_) => tp.sensor_pose,
+    }
+}
+
+/// Level 2 after a complete rotational session on `bench`: records the
+/// poses of `session.level2` (if any) into `DIR/level2/`, with the homes
+/// of `result`; the simulated bench also writes the true robot there
+/// (`true_robot.toml`, what the simulation knows and a real bench does not).
+fn record_level2(
+    session: &Session,
+    result: &SessionResult,
+    plan: &Plan,
+    bench: &mut Bench<'_>,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Step),
+    truth: Option<&Robot>,
+) -> Result<(), WorkflowError> {
+    let Some(req) = &session.level2 else {
+        return Ok(());
+    };
+    let n = session.robot.len();
+    let homes: Vec<f64> = (1..=n)
+        .map(|tube| {
+            result
+                .tubes
+                .iter()
+                .find(|t| t.tube == tube)
+                .map(|t| t.alpha_c_deg)
+                .ok_or_else(|| {
+                    WorkflowError::Plan(format!(
+                        "Level 2 needs every rotational home; tube {tube} has none"
+                    ))
+                })
+        })
+        .collect::<Result<_, _>>()?;
+    let layout = SessionLayout::new(&session.dir, n);
+    if let Some(t) = truth {
+        let dir = layout.level2_dir();
+        std::fs::create_dir_all(&dir).map_err(|e| WorkflowError::Io {
+            path: dir.clone(),
+            detail: e.to_string(),
+        })?;
+        let path = dir.join(TRUE_ROBOT_FILE);
+        std::fs::write(&path, t.to_toml_string()).map_err(|e| WorkflowError::Io {
+            path,
+            detail: e.to_string(),
+        })?;
+    }
+    let reference_mm = plan
+        .tubes
+        .first()
+        .map_or([0.0; 3], |t| t.sensor_pose.position_mm);
+    let run = PoseRun {
+        robot: &session.robot,
+        configs: &req.configs,
+        homes_deg: &homes,
+        limits: &limits(&session.bench.sim),
+        motion: &motion(&session.bench),
+        reference_mm,
+        settle_s: req.settle_s,
+        samples_per_pose: req.samples_per_pose,
+        dir: &session.dir,
+    };
+    record_poses(&run, bench, stop, progress).map(|_| ())
+}
+
+/// [`record_level2`] with its failure marked as Level 2's.
+pub(crate) fn level2_phase(
+    session: &Session,
+    result: &SessionResult,
+    plan: &Plan,
+    bench: &mut Bench<'_>,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Step),
+    truth: Option<&Robot>,
+) -> Result<(), WorkflowError> {
+    record_level2(session, result, plan, bench, stop, progress, truth)
+        .map_err(|e| WorkflowError::Level2(Box::new(e)))
+}
+
+/// `DIR/level2/true_robot.toml` on the simulated bench.
+pub const TRUE_ROBOT_FILE: &str = "true_robot.toml";

@@ -4,21 +4,29 @@
 use std::sync::atomic::AtomicBool;
 
 use ctcr_devices::SensorPose;
+use ctcr_model::Robot;
 use ctcr_sim::bench::{SimActuators, SimClock, SimSensor, World, WorldRef};
 use ctcr_workflow::session::{SessionResult, SimulationInfo};
 use ctcr_workflow::{run, Bench, Operator, RunSpec, Step, TubePlan, WorkflowError};
 
-use crate::session::{limits, max_rounds, motion};
+use crate::session::{aligned_sensor_pose, level2_phase, limits, max_rounds, motion, true_robot};
 use crate::Session;
 
 pub use crate::session::plan_settings;
 
-/// The simulated operator: places the simulated sensor where the plan says.
-struct SimOperator(WorldRef);
+/// The simulated operator: places the simulated sensor where the plan
+/// says, lined up with the actual tip when the world's robot differs from
+/// the planned one.
+struct SimOperator {
+    world: WorldRef,
+    planned: Robot,
+}
 
 impl Operator for SimOperator {
     fn place_sensor(&mut self, _tube: usize, tp: &TubePlan) -> Result<(), WorkflowError> {
-        self.0.borrow_mut().place_sensor(tp.sensor_pose);
+        let mut w = self.world.borrow_mut();
+        let pose = aligned_sensor_pose(&self.planned, w.robot(), w.config().sensor, tp);
+        w.place_sensor(pose);
         Ok(())
     }
 }
@@ -44,7 +52,7 @@ impl SimulatedDevices {
                 position_mm: [0.0; 3],
             });
         let world = World::new(
-            session.robot.clone(),
+            true_robot(&session.robot, &session.bench.sim),
             session.bench.sim.clone(),
             &the_plan.retract_beta_mm,
             first_pose,
@@ -54,7 +62,10 @@ impl SimulatedDevices {
             actuators: SimActuators(world.clone()),
             sensor: SimSensor(world.clone()),
             clock: SimClock(world.clone()),
-            operator: SimOperator(world.clone()),
+            operator: SimOperator {
+                world: world.clone(),
+                planned: session.robot.clone(),
+            },
             world,
         })
     }
@@ -97,6 +108,7 @@ pub fn run_simulated(
     info.simulation = Some(SimulationInfo {
         seed: cfg.seed,
         true_home_deg: devices.true_home_deg(),
+        true_robot_seed: cfg.true_robot_seed,
     });
     let spec = RunSpec {
         robot: &session.robot,
@@ -108,5 +120,17 @@ pub fn run_simulated(
         info: &info,
         resume: session.resume,
     };
-    run(&spec, &mut devices.bench(), stop, progress)
+    let result = run(&spec, &mut devices.bench(), stop, progress)?;
+    let truth = devices.world.borrow().robot().clone();
+    let truth = (truth != session.robot).then_some(truth);
+    level2_phase(
+        session,
+        &result,
+        &the_plan,
+        &mut devices.bench(),
+        stop,
+        progress,
+        truth.as_ref(),
+    )?;
+    Ok(result)
 }

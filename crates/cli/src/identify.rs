@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use clap::Args as ClapArgs;
 use ctcr_level2::{
-    identify, read_poses, rms, tip_errors_mm, Identification, IdentifyOptions, Level2Error,
-    ParamSet, Pose, Registration, DEFAULT_PARAMS,
+    identify, read_poses, rms, tip_errors_mm, HoldoutScores, IdentifyOptions, IdentifyReport,
+    Level2Error, ParamSet, Pose, Registration, DEFAULT_PARAMS,
 };
 use ctcr_model::Robot;
 use plotters::prelude::*;
@@ -66,9 +66,7 @@ fn split(poses: &[Pose], fraction: f64, seed: u64) -> (Vec<Pose>, Vec<Pose>, Vec
     (fit, out, held.iter().map(|i| i + 1).collect())
 }
 
-/// `ctcr identify`: reads the robot and poses, holds out `--holdout` of
-/// them, identifies `--params`, writes the three output files and prints
-/// the estimates and tip errors.
+/// `ctcr identify`: reads the robot and poses, then [`identify_and_write`].
 pub fn run(a: Args) -> Result<(), Failure> {
     if !(0.0..0.9).contains(&a.holdout) {
         return Err(Failure::input(format!(
@@ -88,9 +86,47 @@ pub fn run(a: Args) -> Result<(), Failure> {
         .map_err(|e| Failure::input(format!("cannot read {}: {e}", a.poses.display())))?;
     let poses = read_poses(std::io::BufReader::new(file), nominal.len())
         .map_err(|e| Failure::input(format!("{}: {e}", a.poses.display())))?;
-    let (fit_poses, held_poses, held_numbers) = split(&poses, a.holdout, a.seed);
+    identify_and_write(&Level2Job {
+        label: "ctcr identify",
+        nominal: &nominal,
+        set: &set,
+        poses: &poses,
+        source: &a.poses,
+        holdout: a.holdout,
+        seed: a.seed,
+        out: &a.out,
+    })
+    .map(|_| ())
+}
+
+/// What [`identify_and_write`] identifies, from what, and where it writes.
+pub(crate) struct Level2Job<'a> {
+    /// What the summary line starts with (the command).
+    pub label: &'a str,
+    /// The nominal robot.
+    pub nominal: &'a Robot,
+    /// The parameters to identify.
+    pub set: &'a ParamSet,
+    /// Every recorded pose.
+    pub poses: &'a [Pose],
+    /// The poses file (named in messages and in identified.toml).
+    pub source: &'a Path,
+    /// Fraction of the poses held out of the fit and only scored.
+    pub holdout: f64,
+    /// Seed of the hold-out draw.
+    pub seed: u64,
+    /// Output folder.
+    pub out: &'a Path,
+}
+
+/// Holds out a fraction of the poses, identifies the parameters on the
+/// rest, writes `identified.toml`, `identify.json` and `tip_errors.svg`
+/// into the output folder and prints the estimates and tip errors.
+pub(crate) fn identify_and_write(job: &Level2Job<'_>) -> Result<IdentifyReport, Failure> {
+    let (nominal, set) = (job.nominal, job.set);
+    let (fit_poses, held_poses, held_numbers) = split(job.poses, job.holdout, job.seed);
     // Pose numbers in messages are those of the file, not of the fit set.
-    let fit_numbers: Vec<usize> = (1..=poses.len())
+    let fit_numbers: Vec<usize> = (1..=job.poses.len())
         .filter(|p| held_numbers.binary_search(p).is_err())
         .collect();
     let renumber = |e: Level2Error| match e {
@@ -100,10 +136,10 @@ pub fn run(a: Args) -> Result<(), Failure> {
         },
         other => other,
     };
-    let id = identify(&nominal, &set, &fit_poses, &IdentifyOptions::default())
+    let id = identify(nominal, set, &fit_poses, &IdentifyOptions::default())
         .map_err(|e| failure(renumber(e)))
         .map_err(|f| Failure {
-            message: format!("{}: {}", a.poses.display(), f.message),
+            message: format!("{}: {}", job.source.display(), f.message),
             ..f
         })?;
     for d in &id.dropped {
@@ -140,20 +176,22 @@ pub fn run(a: Args) -> Result<(), Failure> {
                 })
                 .collect()
         };
-        Some((
-            score(&nominal, &Registration::default())?,
-            score(&id.robot, &id.registration)?,
-        ))
+        Some(HoldoutScores {
+            poses: held_numbers.clone(),
+            before_mm: score(nominal, &Registration::default())?,
+            after_mm: score(&id.robot, &id.registration)?,
+        })
     };
 
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| Failure::input(format!("cannot create {}: {e}", a.out.display())))?;
-    let toml_path = a.out.join("identified.toml");
+    std::fs::create_dir_all(job.out)
+        .map_err(|e| Failure::input(format!("cannot create {}: {e}", job.out.display())))?;
+    let toml_path = job.out.join("identified.toml");
     let mut robot = id.robot.clone();
     robot.name = format!("{}-identified", nominal.name);
     let header = format!(
-        "# Identified by ctcr identify from {} ({} poses, parameters {}).\n",
-        a.poses.display(),
+        "# Identified by {} from {} ({} poses, parameters {}).\n",
+        job.label,
+        job.source.display(),
         used.len(),
         set.names().join(", ")
     );
@@ -161,16 +199,17 @@ pub fn run(a: Args) -> Result<(), Failure> {
         &toml_path,
         format!("{header}{}", robot.to_toml_string()).as_bytes(),
     )?;
-    let doc = report_json(&id, &used, &outliers, &held_numbers, holdout.as_ref());
-    let json_path = a.out.join("identify.json");
-    let text = serde_json::to_string_pretty(&doc).map_err(Failure::failed)?;
+    let report = IdentifyReport::new(&id, &used, &outliers, holdout.as_ref());
+    let json_path = job.out.join("identify.json");
+    let text = serde_json::to_string_pretty(&report).map_err(Failure::failed)?;
     crate::write_output(&json_path, text.as_bytes())?;
-    let svg_path = a.out.join("tip_errors.svg");
-    tip_error_figure(&svg_path, &id, &used, &held_numbers, holdout.as_ref())
+    let svg_path = job.out.join("tip_errors.svg");
+    tip_error_figure(&svg_path, &report)
         .map_err(|e| Failure::failed(format!("cannot draw {}: {e}", svg_path.display())))?;
 
     outln!(
-        "ctcr identify: {} poses fitted, {} held out, {} dropped; robot '{}'",
+        "{}: {} poses fitted, {} held out, {} dropped; robot '{}'",
+        job.label,
         used.len(),
         held_numbers.len(),
         id.dropped.len(),
@@ -198,12 +237,12 @@ pub fn run(a: Args) -> Result<(), Failure> {
         id.tip_rms_before_mm(),
         id.tip_rms_after_mm()
     );
-    if let Some((before, after)) = &holdout {
+    if let Some(h) = &holdout {
         outln!(
             "tip RMS error on {} held-out poses: {:.4} mm before, {:.4} mm after",
-            before.len(),
-            rms(before),
-            rms(after)
+            h.poses.len(),
+            rms(&h.before_mm),
+            rms(&h.after_mm)
         );
     }
     if !outliers.is_empty() {
@@ -215,87 +254,28 @@ pub fn run(a: Args) -> Result<(), Failure> {
         json_path.display(),
         svg_path.display()
     );
-    Ok(())
-}
-
-/// `identify.json`.
-fn report_json(
-    id: &Identification,
-    used: &[usize],
-    outliers: &[usize],
-    held_numbers: &[usize],
-    holdout: Option<&(Vec<f64>, Vec<f64>)>,
-) -> serde_json::Value {
-    let params: Vec<serde_json::Value> = id
-        .params
-        .iter()
-        .map(|p| {
-            json!({
-                "name": p.name,
-                "value": p.value,
-                "std_err": p.std_err,
-                "nominal": p.nominal,
-                "held": p.held,
-                "held_reason": p.held_reason,
-            })
-        })
-        .collect();
-    let mut tip_errors: Vec<serde_json::Value> = used
-        .iter()
-        .zip(id.tip_errors_before_mm.iter().zip(&id.tip_errors_after_mm))
-        .map(|(p, (b, a))| json!({"pose": p, "before_mm": b, "after_mm": a, "held_out": false}))
-        .collect();
-    if let Some((before, after)) = holdout {
-        for (p, (b, a)) in held_numbers.iter().zip(before.iter().zip(after)) {
-            tip_errors.push(json!({"pose": p, "before_mm": b, "after_mm": a, "held_out": true}));
-        }
-        tip_errors.sort_by_key(|v| v["pose"].as_u64());
-    }
-    let mut doc = json!({
-        "params": params,
-        "correlation": id.correlation,
-        "singular_values": id.singular_values,
-        "singular_values_fitted": id.singular_values_fitted,
-        "tip_rms_before_mm": id.tip_rms_before_mm(),
-        "tip_rms_after_mm": id.tip_rms_after_mm(),
-        "poses_fitted": used.len(),
-        "dropped": id.dropped.iter().map(|d| json!({"pose": d.pose, "reason": d.reason})).collect::<Vec<_>>(),
-        "outliers": outliers,
-        "noise_sigma_mm": id.noise_sigma_mm,
-        "termination": id.termination.as_str(),
-        "evaluations": id.evaluations,
-        "tip_errors": tip_errors,
-    });
-    if let Some((before, after)) = holdout {
-        doc["holdout_poses"] = json!(held_numbers);
-        doc["holdout_tip_rms_before_mm"] = json!(rms(before));
-        doc["holdout_tip_rms_after_mm"] = json!(rms(after));
-    }
-    doc
+    Ok(report)
 }
 
 /// Tip error per pose before (nominal robot) and after identification, on
 /// a log scale; held-out poses as triangles.
 fn tip_error_figure(
     path: &Path,
-    id: &Identification,
-    used: &[usize],
-    held_numbers: &[usize],
-    holdout: Option<&(Vec<f64>, Vec<f64>)>,
+    report: &IdentifyReport,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let mut fitted: Vec<(f64, f64, f64)> = used
+    let point = |t: &ctcr_level2::TipErrorRecord| (t.pose as f64, t.before_mm, t.after_mm);
+    let mut fitted: Vec<(f64, f64, f64)> = report
+        .tip_errors
         .iter()
-        .zip(id.tip_errors_before_mm.iter().zip(&id.tip_errors_after_mm))
-        .map(|(&p, (&b, &a))| (p as f64, b, a))
+        .filter(|t| !t.held_out)
+        .map(point)
         .collect();
-    let held: Vec<(f64, f64, f64)> = match holdout {
-        Some((before, after)) => held_numbers
-            .iter()
-            .zip(before.iter().zip(after))
-            .map(|(&p, (&b, &a))| (p as f64, b, a))
-            .collect(),
-        None => Vec::new(),
-    };
+    let held: Vec<(f64, f64, f64)> = report
+        .tip_errors
+        .iter()
+        .filter(|t| t.held_out)
+        .map(point)
+        .collect();
     fitted.retain(|v| v.1.is_finite() && v.2.is_finite());
     let all = fitted.iter().chain(&held);
     let floor = 1e-4;
@@ -336,7 +316,7 @@ fn tip_error_figure(
                 .iter()
                 .map(|v| Circle::new((v.0, v.1.max(lo)), 4, before.filled())),
         )?
-        .label(format!("before (RMS {:.3} mm)", id.tip_rms_before_mm()))
+        .label(format!("before (RMS {:.3} mm)", report.tip_rms_before_mm))
         .legend(move |(x, y)| Circle::new((x, y), 4, before.filled()));
     chart
         .draw_series(
@@ -344,7 +324,7 @@ fn tip_error_figure(
                 .iter()
                 .map(|v| Circle::new((v.0, v.2.max(lo)), 4, after.filled())),
         )?
-        .label(format!("after (RMS {:.3} mm)", id.tip_rms_after_mm()))
+        .label(format!("after (RMS {:.3} mm)", report.tip_rms_after_mm))
         .legend(move |(x, y)| Circle::new((x, y), 4, after.filled()));
     if !held.is_empty() {
         chart.draw_series(

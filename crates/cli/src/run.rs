@@ -55,6 +55,17 @@ pub struct RunArgs {
     /// (topics /tubeN/roundK/joint_states and /tubeN/roundK/signal; opens in Foxglove).
     #[arg(long)]
     mcap: bool,
+    /// Level-2 calibration after the rotational homes: record the tracked
+    /// tip (EM sensor) at N designed configurations and identify the
+    /// parameters (DIR/level2/: poses.csv, identified.toml, identify.json).
+    #[arg(long, value_name = "N")]
+    level2: Option<usize>,
+    /// Parameters Level 2 designs for and identifies (as `ctcr identify --params`).
+    #[arg(long, default_value = ctcr_level2::DEFAULT_PARAMS, requires = "level2")]
+    level2_params: String,
+    /// Fraction of the Level-2 poses held out of the fit and only scored.
+    #[arg(long, default_value_t = 0.0, requires = "level2")]
+    level2_holdout: f64,
 }
 
 #[derive(clap::Args)]
@@ -141,6 +152,7 @@ fn is_session_entry(name: &str) -> bool {
             | ".result.json.tmp"
             | ".session.toml.tmp"
             | SESSION_MCAP
+            | ctcr_workflow::layout::LEVEL2_DIR
             | ".session.mcap.tmp"
     )
 }
@@ -257,6 +269,9 @@ fn describe(step: &Step) -> Option<String> {
                 "S-8..11  round {round}: tube {tube} home {alpha_c_deg:+.5}° ± {std_err_deg:.5}°"
             )
         }
+        Step::Level2Pose { pose, poses } => {
+            format!("Level 2  pose {pose} of {poses}: moving there and recording the tip")
+        }
         Step::RoundDone {
             round,
             largest_change_sigma,
@@ -308,6 +323,14 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         crate::outln!("note: {note}");
     }
     session.plan = Some(the_plan);
+    let level2_set = match a.level2 {
+        Some(count) => {
+            let (set, configs) = design_level2(&robot, &session.bench, count, &a)?;
+            session.level2 = Some(ctcr_bench::session::Level2Request::new(configs));
+            Some(set)
+        }
+        None => None,
+    };
     let started = std::time::Instant::now();
     // The step lines are the record (stdout); on a terminal a spinner on
     // stderr shows the step under way and how long it has taken.
@@ -326,6 +349,11 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         crate::hardware::run(&session, a.yes, &stop, &mut progress)?
     };
     spinner.finish_and_clear();
+    // Level 2 is identified before the report, which shows it.
+    let level2_failed = match (&result, &level2_set) {
+        (Ok(_), Some(set)) => identify_level2(&robot, set, &dir, &a).err(),
+        _ => None,
+    };
     // Whatever was recorded, also as a bag (an incomplete session too).
     if a.mcap && dir.join("session.toml").is_file() {
         match write_session_mcap(&dir, robot.len(), kind) {
@@ -359,14 +387,26 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
                 }
             }
             crate::outln!(
-                "session written to {} in {:.1} s (result.json, session.toml, tubeN/joint.csv, tubeN/signal.csv)",
+                "session written to {} in {:.1} s (result.json, session.toml, tubeN/joint.csv, tubeN/signal.csv{})",
                 dir.display(),
-                started.elapsed().as_secs_f64()
+                started.elapsed().as_secs_f64(),
+                if level2_set.is_some() { ", level2/" } else { "" }
             );
-            Ok(())
+            match level2_failed {
+                Some(f) => Err(f),
+                None => Ok(()),
+            }
         }
         // A session that cannot be resumed as asked: nothing moved.
         Err(e @ ctcr_workflow::WorkflowError::Resume { .. }) => Err(Failure::input(e)),
+        // The homes are complete and written; only Level 2 is missing.
+        Err(e @ ctcr_workflow::WorkflowError::Level2(_)) => Err(Failure::failed(format!(
+            "{e} (the rotational homes are complete in {}; the poses recorded so far are in {}; run ctcr identify on them or record Level 2 again)",
+            dir.join("result.json").display(),
+            ctcr_workflow::layout::SessionLayout::new(&dir, robot.len())
+                .level2_poses()
+                .display()
+        ))),
         Err(e) => {
             let kept = ctcr_workflow::session::read_result(&dir)
                 .map(|r| crate::calibrate::kept(&r))
@@ -378,6 +418,88 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
             )))
         }
     }
+}
+
+/// `--level2 N`: checks that the bench tracks the tip in 3D and designs N
+/// configurations for the parameters, within the rotation limit less the
+/// homes' uncertainty (the rotations are commanded relative to the homes).
+fn design_level2(
+    robot: &Robot,
+    bench: &BenchFile,
+    count: usize,
+    a: &RunArgs,
+) -> Result<(ctcr_level2::ParamSet, Vec<ctcr_model::Joints>), Failure> {
+    let kind = bench.sensor_kind().map_err(Failure::input)?;
+    if kind != SensorKind::Em {
+        return Err(Failure::input(format!(
+            "--level2 needs the tip tracked in 3D by an EM tracker, and this bench has a {kind} sensor; add --sensor em or use a bench with an Aurora"
+        )));
+    }
+    if !(0.0..0.9).contains(&a.level2_holdout) {
+        return Err(Failure::input(format!(
+            "--level2-holdout {} must be a fraction in [0, 0.9): the share of poses kept out of the fit",
+            a.level2_holdout
+        )));
+    }
+    let set = ctcr_level2::ParamSet::parse(&a.level2_params, robot)
+        .map_err(|e| Failure::input(format!("--level2-params: {e}")))?;
+    // Each rotation is approached from both sides (see workflow::level2).
+    let alpha_limit_deg = bench.sim.alpha_limit_deg
+        - bench.sim.home_spread_deg
+        - ctcr_workflow::APPROACH_OVERSHOOT_DEG
+        - 1.0;
+    if alpha_limit_deg <= 0.0 {
+        return Err(Failure::input(format!(
+            "--level2: the rotation limit ±{}° leaves no room beyond the homes' uncertainty ±{}°",
+            bench.sim.alpha_limit_deg, bench.sim.home_spread_deg
+        )));
+    }
+    let options = ctcr_level2::DesignOptions {
+        alpha_limit_deg,
+        ..ctcr_level2::DesignOptions::default()
+    };
+    let spinner = crate::progress_bar(0, "{spinner} {msg} ({elapsed})");
+    spinner.enable_steady_tick(std::time::Duration::from_millis(200));
+    spinner.set_message(format!("designing {count} Level-2 configurations"));
+    let d = ctcr_level2::design(robot, &set, count, &options);
+    spinner.finish_and_clear();
+    let d = d.map_err(|e| match e {
+        ctcr_level2::Level2Error::TooFewCandidates { .. } => Failure::failed(e),
+        other => Failure::input(format!("--level2: {other}")),
+    })?;
+    crate::outln!(
+        "Level 2: {count} configurations designed for {} ({} usable candidates)",
+        set.names().join(", "),
+        d.usable_candidates
+    );
+    Ok((set, d.configs))
+}
+
+/// Identifies Level 2 from the session's `level2/poses.csv` into `level2/`.
+fn identify_level2(
+    robot: &Robot,
+    set: &ctcr_level2::ParamSet,
+    dir: &Path,
+    a: &RunArgs,
+) -> Result<(), Failure> {
+    let layout = ctcr_workflow::layout::SessionLayout::new(dir, robot.len());
+    let path = layout.level2_poses();
+    let file = std::fs::File::open(&path)
+        .map_err(|e| Failure::failed(format!("cannot read {}: {e}", path.display())))?;
+    let poses = ctcr_level2::read_poses(std::io::BufReader::new(file), robot.len())
+        .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
+    crate::outln!();
+    crate::identify::identify_and_write(&crate::identify::Level2Job {
+        label: "Level 2",
+        nominal: robot,
+        set,
+        poses: &poses,
+        source: &path,
+        holdout: a.level2_holdout,
+        seed: 1,
+        out: &layout.level2_dir(),
+    })
+    .map(|_| ())
 }
 
 /// The bag `ctcr run --mcap` writes beside the session's CSV files.

@@ -17,7 +17,8 @@
 //!   tracked tips, so accuracy is measured against truth;
 //! * [`design()`]: greedy A- or D-optimal choice of feasible, snapping-free
 //!   configurations;
-//! * [`read_poses`] / [`write_poses`]: `poses.csv`.
+//! * [`read_poses`] / [`write_poses`]: `poses.csv`;
+//! * [`IdentifyReport`]: the record written as `identify.json`.
 //!
 //! ```
 //! use ctcr_level2::{design, identify, perturbed_robot, simulate_poses, DesignOptions,
@@ -51,6 +52,7 @@ mod error;
 mod identify;
 mod params;
 mod poses;
+mod report;
 mod truth;
 
 pub use design::{design, Design, DesignCriterion, DesignOptions};
@@ -61,4 +63,5 @@ pub use identify::{
 };
 pub use params::{ParamKind, ParamSet, Registration, DEFAULT_PARAMS};
 pub use poses::{header, read_configs, read_poses, write_poses, Pose};
+pub use report::{DroppedRecord, HoldoutScores, IdentifyReport, ParamRecord, TipErrorRecord};
 pub use truth::{effective_offsets_mm, perturbed_robot, simulate_poses, Perturbation};

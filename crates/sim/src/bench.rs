@@ -83,6 +83,15 @@ pub struct BenchConfig {
     /// Fault injection: the sensor stops delivering at this bench time (s
     /// after the start); `None` = never.
     pub sensor_dropout_at_s: Option<f64>,
+    /// Seed of a true robot that differs from the robot file (κ ± 5 %,
+    /// E ± 10 %, β offsets ± 2 mm, straight lengths ± 1 mm), so that
+    /// Level-2 calibration is measured against truth; `None`: the robot is
+    /// exactly the robot file. The world simulates whatever robot it is
+    /// given; the bench crate draws this one.
+    pub true_robot_seed: Option<u64>,
+    /// Clearance the planner keeps between tube ends (mm); default 0, or
+    /// 7 mm with `true_robot_seed` (two tubes' offset and length errors).
+    pub tube_margin_mm: Option<f64>,
 }
 
 impl Default for BenchConfig {
@@ -113,6 +122,8 @@ impl Default for BenchConfig {
             em_distortion_mm: 0.0,
             em_metal_mm: [0.0, -60.0, 150.0],
             sensor_dropout_at_s: None,
+            true_robot_seed: None,
+            tube_margin_mm: None,
         }
     }
 }
@@ -155,6 +166,7 @@ impl BenchConfig {
             ("sensor_jitter", self.sensor_jitter),
             ("sensor_noise", self.noise_sigma()),
             ("em_distortion_mm", self.em_distortion_mm),
+            ("tube_margin_mm", self.tube_margin()),
         ];
         for (k, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -189,6 +201,17 @@ impl BenchConfig {
     pub fn noise_sigma(&self) -> f64 {
         self.sensor_noise
             .unwrap_or(crate::readout::default_noise(self.sensor))
+    }
+
+    /// Clearance the planner keeps between tube ends (mm): `tube_margin_mm`,
+    /// or 7 mm when a true robot with unknown offsets is simulated.
+    pub fn tube_margin(&self) -> f64 {
+        self.tube_margin_mm
+            .unwrap_or(if self.true_robot_seed.is_some() {
+                7.0
+            } else {
+                0.0
+            })
     }
 
     /// Gap at home the planner aims for (mm).
@@ -345,6 +368,11 @@ impl World {
             cfg,
         };
         Ok(world)
+    }
+
+    /// The robot the world simulates (the truth).
+    pub fn robot(&self) -> &Robot {
+        &self.robot
     }
 
     /// Bench time since the start (s).

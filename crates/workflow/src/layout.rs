@@ -26,6 +26,8 @@ pub const COMPLETE_MARKER: &str = "complete.json";
 pub const JOINT_FILE: &str = "joint.csv";
 /// The sensor stream of a recording.
 pub const SIGNAL_FILE: &str = "signal.csv";
+/// The Level-2 folder of a session (`ctcr run --level2 N`).
+pub const LEVEL2_DIR: &str = "level2";
 
 /// The folder layout of one session.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -96,6 +98,21 @@ impl SessionLayout {
     /// `result.json`.
     pub fn result_path(&self) -> PathBuf {
         self.root.join("result.json")
+    }
+
+    /// `level2/`: the Level-2 poses and what was identified from them.
+    pub fn level2_dir(&self) -> PathBuf {
+        self.root.join(LEVEL2_DIR)
+    }
+
+    /// `level2/poses.csv`: one row per recorded configuration.
+    pub fn level2_poses(&self) -> PathBuf {
+        self.level2_dir().join("poses.csv")
+    }
+
+    /// `level2/tip_samples.csv`: every tracker sample behind the poses.
+    pub fn level2_samples(&self) -> PathBuf {
+        self.level2_dir().join("tip_samples.csv")
     }
 
     /// `tubeN/` (1-based tube number).

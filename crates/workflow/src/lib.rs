@@ -18,9 +18,11 @@ use ctcr_model::{ModelError, Robot};
 use serde::{Deserialize, Serialize};
 
 pub mod layout;
+pub mod level2;
 pub mod plan;
 mod recorder;
 mod runner;
+pub use runner::APPROACH_OVERSHOOT_DEG;
 pub mod session;
 
 pub use plan::{plan, JointLimits, Plan, PlanSettings, TubePlan};
@@ -45,6 +47,9 @@ pub enum WorkflowError {
     Interrupted,
     #[error("cannot resume {path}: {detail}")]
     Resume { path: PathBuf, detail: String },
+    /// Level 2 failed after the rotational homes were found and written.
+    #[error("Level 2: {0}")]
+    Level2(Box<WorkflowError>),
 }
 
 /// Timing of the S-7 motion.
@@ -142,6 +147,9 @@ pub enum Step {
         largest_change_sigma: f64,
         converged: bool,
     },
+    /// Level 2: moving to configuration `pose` of `poses` and recording
+    /// the tip there.
+    Level2Pose { pose: usize, poses: usize },
 }
 
 /// The devices of a bench.

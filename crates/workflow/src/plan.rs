@@ -29,6 +29,12 @@ pub struct PlanSettings {
     pub em_reference_mm: [f64; 3],
     /// How far outer tubes end beyond the base plate when retracted (mm).
     pub retract_end_mm: f64,
+    /// Clearance kept between tube ends and between proximal ends where
+    /// the joint constraints would otherwise hold with equality (mm): 0 for
+    /// a robot whose translational offsets are known; with unknown offsets
+    /// (before Level 2) flush tubes may in truth be the wrong way round.
+    #[serde(default)]
+    pub tube_margin_mm: f64,
     /// A sensor pose fixed by the user (mm) instead of the planner's.
     pub fixed_sensor_pose_mm: Option<[f64; 3]>,
 }
@@ -115,17 +121,24 @@ const MIN_TIP_RADIUS_MM: f64 = 3.0;
 /// S-6 pose for tube `i` (0-based), tube i pulled back by `back_mm` from as
 /// far out as it goes: outer tubes retracted, inner tubes flush with it, or
 /// protruding `lever_mm` beyond it (see [`plan`]).
-fn s6_pose(robot: &Robot, i: usize, retract_end_mm: f64, back_mm: f64, lever_mm: f64) -> Vec<f64> {
+fn s6_pose(
+    robot: &Robot,
+    i: usize,
+    settings: &PlanSettings,
+    back_mm: f64,
+    lever_mm: f64,
+) -> Vec<f64> {
     let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m() * 1e3).collect();
     let n = l.len();
+    let m = settings.tube_margin_mm;
     let mut beta = vec![0.0; n];
     for k in i + 1..n {
-        beta[k] = retract_end_mm - l[k];
+        beta[k] = retracted_end_mm(settings, k, n) - l[k];
     }
-    beta[i] = if i + 1 < n { beta[i + 1] } else { 0.0 } - back_mm;
+    beta[i] = if i + 1 < n { beta[i + 1] } else { 0.0 } - m - back_mm;
     let end = beta[i] + l[i] + lever_mm;
     for j in 0..i {
-        beta[j] = end - l[j];
+        beta[j] = end + m * (i - j) as f64 - l[j];
     }
     // Joint readings: the true translations plus the tubes' offsets.
     let beta_m: Vec<f64> = beta.iter().map(|b| b * 1e-3).collect();
@@ -134,6 +147,12 @@ fn s6_pose(robot: &Robot, i: usize, retract_end_mm: f64, back_mm: f64, lever_mm:
         .iter()
         .map(|b| b * 1e3)
         .collect()
+}
+
+/// Where tube `k` (0-based, of `n`) ends beyond the base plate when
+/// retracted (mm): `retract_end_mm`, each inner tube a margin further.
+fn retracted_end_mm(settings: &PlanSettings, k: usize, n: usize) -> f64 {
+    settings.retract_end_mm + settings.tube_margin_mm * (n - 1 - k) as f64
 }
 
 /// Radius of the tip's path when tube `i` turns ±`reach_deg` (mm), from the
@@ -174,7 +193,8 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
     let l: Vec<f64> = robot.tubes.iter().map(|t| t.length_m() * 1e3).collect();
     let retract_m: Vec<f64> = l
         .iter()
-        .map(|li| (settings.retract_end_mm - li) * 1e-3)
+        .enumerate()
+        .map(|(k, li)| (retracted_end_mm(settings, k, n) - li) * 1e-3)
         .collect();
     let retract: Vec<f64> = robot
         .reading_beta_m(&retract_m)
@@ -201,7 +221,7 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
         let max_lever = l[i - 1] - l[i];
         let mut lever = 0.0;
         loop {
-            let beta = s6_pose(robot, i, settings.retract_end_mm, 0.0, lever);
+            let beta = s6_pose(robot, i, settings, 0.0, lever);
             if tip_radius(&solver, robot, &beta, i, 30.0)? >= MIN_TIP_RADIUS_MM
                 || lever + 20.0 > max_lever
             {
@@ -220,7 +240,7 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
     let mut backs = vec![0.0; n];
     let mut tips = Vec::with_capacity(n);
     for i in 0..n {
-        let beta = s6_pose(robot, i, settings.retract_end_mm, 0.0, levers[i]);
+        let beta = s6_pose(robot, i, settings, 0.0, levers[i]);
         robot
             .check_joints(&Joints::from_deg_mm(&zero, &beta))
             .map_err(|e| {
@@ -272,7 +292,7 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
                 tip_mm(
                     &solver,
                     robot,
-                    &s6_pose(robot, i, settings.retract_end_mm, b, levers[i]),
+                    &s6_pose(robot, i, settings, b, levers[i]),
                     &zero,
                 )
                 .map(|t| t[2])
@@ -293,7 +313,7 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
             common_tips[i] = tip_mm(
                 &solver,
                 robot,
-                &s6_pose(robot, i, settings.retract_end_mm, backs[i], levers[i]),
+                &s6_pose(robot, i, settings, backs[i], levers[i]),
                 &zero,
             )?;
         }
@@ -330,7 +350,7 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
     }
     let mut tubes = Vec::with_capacity(n);
     for i in 0..n {
-        let beta = s6_pose(robot, i, settings.retract_end_mm, backs[i], levers[i]);
+        let beta = s6_pose(robot, i, settings, backs[i], levers[i]);
         let mut half = default_half_range(settings.sensor)
             .min(settings.limits.alpha_limit_deg - settings.home_uncertainty_deg);
         if half < 20.0 {

@@ -14,7 +14,7 @@ use crate::{Approach, Bench, RunSpec, Step, WorkflowError, CONVERGED_SIGMA};
 
 /// Other tubes overshoot their home by this much before settling on it, so
 /// that their backlash is taken up from a known side.
-const APPROACH_OVERSHOOT_DEG: f64 = 3.0;
+pub const APPROACH_OVERSHOOT_DEG: f64 = 3.0;
 
 /// One run of the workflow: the devices, the plan, and what has been
 /// calibrated so far.

@@ -20,6 +20,10 @@ pub struct SimulationInfo {
     pub seed: u64,
     /// True home of each tube (joint reading, deg).
     pub true_home_deg: Vec<f64>,
+    /// Seed of the true robot when it differs from the robot file (bench
+    /// key `true_robot_seed`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub true_robot_seed: Option<u64>,
 }
 
 /// `session.toml`: everything needed to understand and reprocess a session.
