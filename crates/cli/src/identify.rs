@@ -10,7 +10,6 @@ use ctcr_level2::{
     Level2Error, ParamSet, Pose, Registration, DEFAULT_PARAMS,
 };
 use ctcr_model::Robot;
-use plotters::prelude::*;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -204,8 +203,7 @@ pub(crate) fn identify_and_write(job: &Level2Job<'_>) -> Result<IdentifyReport, 
     let text = serde_json::to_string_pretty(&report).map_err(Failure::failed)?;
     crate::write_output(&json_path, text.as_bytes())?;
     let svg_path = job.out.join("tip_errors.svg");
-    tip_error_figure(&svg_path, &report)
-        .map_err(|e| Failure::failed(format!("cannot draw {}: {e}", svg_path.display())))?;
+    ctcr_report::tip_error_figure(&svg_path, &report).map_err(Failure::failed)?;
 
     outln!(
         "{}: {} poses fitted, {} held out, {} dropped; robot '{}'",
@@ -255,94 +253,6 @@ pub(crate) fn identify_and_write(job: &Level2Job<'_>) -> Result<IdentifyReport, 
         svg_path.display()
     );
     Ok(report)
-}
-
-/// Tip error per pose before (nominal robot) and after identification, on
-/// a log scale; held-out poses as triangles.
-fn tip_error_figure(
-    path: &Path,
-    report: &IdentifyReport,
-) -> Result<(), Box<dyn std::error::Error>> {
-    let point = |t: &ctcr_level2::TipErrorRecord| (t.pose as f64, t.before_mm, t.after_mm);
-    let mut fitted: Vec<(f64, f64, f64)> = report
-        .tip_errors
-        .iter()
-        .filter(|t| !t.held_out)
-        .map(point)
-        .collect();
-    let held: Vec<(f64, f64, f64)> = report
-        .tip_errors
-        .iter()
-        .filter(|t| t.held_out)
-        .map(point)
-        .collect();
-    fitted.retain(|v| v.1.is_finite() && v.2.is_finite());
-    let all = fitted.iter().chain(&held);
-    let floor = 1e-4;
-    let lo = all
-        .clone()
-        .flat_map(|v| [v.1, v.2])
-        .fold(f64::INFINITY, f64::min)
-        .max(floor)
-        / 2.0;
-    let hi = all
-        .clone()
-        .flat_map(|v| [v.1, v.2])
-        .fold(0.0, f64::max)
-        .max(lo * 4.0)
-        * 2.0;
-    let xmax = all.map(|v| v.0).fold(1.0, f64::max) + 1.0;
-    let root = SVGBackend::new(path, (900, 480)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Tip error per pose: nominal robot (red) and identified (blue); triangles held out",
-            ("sans-serif", 18),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(64)
-        .build_cartesian_2d(0f64..xmax, (lo..hi).log_scale())?;
-    chart
-        .configure_mesh()
-        .x_desc("pose")
-        .y_desc("tip error (mm)")
-        .draw()?;
-    let before = RGBColor(200, 40, 40);
-    let after = RGBColor(30, 90, 200);
-    chart
-        .draw_series(
-            fitted
-                .iter()
-                .map(|v| Circle::new((v.0, v.1.max(lo)), 4, before.filled())),
-        )?
-        .label(format!("before (RMS {:.3} mm)", report.tip_rms_before_mm))
-        .legend(move |(x, y)| Circle::new((x, y), 4, before.filled()));
-    chart
-        .draw_series(
-            fitted
-                .iter()
-                .map(|v| Circle::new((v.0, v.2.max(lo)), 4, after.filled())),
-        )?
-        .label(format!("after (RMS {:.3} mm)", report.tip_rms_after_mm))
-        .legend(move |(x, y)| Circle::new((x, y), 4, after.filled()));
-    if !held.is_empty() {
-        chart.draw_series(
-            held.iter()
-                .map(|v| TriangleMarker::new((v.0, v.1.max(lo)), 6, before.filled())),
-        )?;
-        chart.draw_series(
-            held.iter()
-                .map(|v| TriangleMarker::new((v.0, v.2.max(lo)), 6, after.filled())),
-        )?;
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
-    root.present()?;
-    Ok(())
 }
 
 /// `ctcr plan --level2 N`: N feasible, snapping-free configurations designed

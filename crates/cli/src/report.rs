@@ -11,8 +11,9 @@ use crate::Failure;
 #[derive(clap::Args)]
 pub struct Args {
     /// Folder written by `ctcr run` (session.toml), `ctcr repro`
-    /// (repro.json), `ctcr sensitivity` (sensitivity.json), or a recording
-    /// folder (joint.csv + signal.csv). The report goes to DIR/report.html.
+    /// (repro.json), `ctcr sensitivity` (sensitivity.json), `ctcr identify`
+    /// (identify.json), or a recording folder (joint.csv + signal.csv). The
+    /// report goes to DIR/report.html.
     dir: PathBuf,
     /// Sensor of a recording folder that lies in no session (inductive,
     /// hall or em); a session's recordings take theirs from session.toml.
@@ -42,6 +43,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
         FolderKind::Session => "session",
         FolderKind::Repro => "reproducibility study",
         FolderKind::Sensitivity => "sensitivity study",
+        FolderKind::Identify => "Level-2 identification",
         FolderKind::Recording => "recording",
     };
     crate::outln!("wrote the {what} report {}", path.display());

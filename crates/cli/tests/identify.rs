@@ -302,3 +302,127 @@ fn plan_simulate_identify_closes_the_loop() {
         assert!((got - e).abs() < 0.2, "tube {}: {got} vs {e}", k + 1);
     }
 }
+
+/// `ctcr run --level2 N` on a simulated EM bench whose robot differs from
+/// the robot file: after the rotational homes it records N designed poses
+/// and identifies them into DIR/level2/ with the same files as `ctcr
+/// identify`; the tip error on the held-out poses drops from the nominal
+/// model's to near the tracker noise, and the session report shows it.
+#[test]
+fn run_level2_records_designed_poses_and_identifies_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let bench = dir.path().join("bench.toml");
+    std::fs::write(&bench, "sensor = \"em\"\ntrue_robot_seed = 11\n").unwrap();
+    let session = dir.path().join("session");
+    let out = ctcr(&[
+        "run",
+        "--bench",
+        bench.to_str().unwrap(),
+        "--out",
+        session.to_str().unwrap(),
+        "--level2",
+        "24",
+        "--level2-holdout",
+        "0.25",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("Level 2  pose 24 of 24"), "{stdout}");
+    let level2 = session.join("level2");
+    let poses = std::fs::read_to_string(level2.join("poses.csv")).unwrap();
+    let mut lines = poses.lines();
+    assert_eq!(
+        lines.next(),
+        Some("alpha1_deg,alpha2_deg,alpha3_deg,beta1_mm,beta2_mm,beta3_mm,x_mm,y_mm,z_mm")
+    );
+    assert_eq!(lines.count(), 24);
+    for f in [
+        "tip_samples.csv",
+        "identified.toml",
+        "tip_errors.svg",
+        "true_robot.toml",
+    ] {
+        assert!(level2.join(f).is_file(), "{f} missing");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(level2.join("identify.json")).unwrap())
+            .unwrap();
+    let names: Vec<&str> = v["params"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names[0], "tube1.beta_offset_mm");
+    assert!(names.contains(&"tube3.kappa_per_m"), "{names:?}");
+    assert_eq!(v["holdout_poses"].as_array().unwrap().len(), 6);
+    let before = v["holdout_tip_rms_before_mm"].as_f64().unwrap();
+    let after = v["holdout_tip_rms_after_mm"].as_f64().unwrap();
+    assert!(
+        before > 0.3 && after < before / 3.0,
+        "{before} → {after} mm"
+    );
+    let report = std::fs::read_to_string(session.join("report.html")).unwrap();
+    assert!(report.contains("Level 2: geometric calibration"));
+    assert!(report.contains("tube1.beta_offset_mm"));
+}
+
+/// Level 2 measures with the EM tracker; asked of a bench without one it
+/// is refused with one line before anything moves.
+#[test]
+fn run_level2_without_an_em_tracker_is_refused_before_motion() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = dir.path().join("s");
+    let out = ctcr(&[
+        "run",
+        "--sensor",
+        "inductive",
+        "--out",
+        session.to_str().unwrap(),
+        "--level2",
+        "10",
+    ]);
+    let err = one_error_line(&out);
+    assert!(
+        err.contains("EM tracker") && err.contains("--sensor em"),
+        "{err}"
+    );
+    assert!(!session.join("session.toml").exists());
+}
+
+/// `ctcr report` on a `ctcr identify` folder: one page with the estimates
+/// and the tip-error figure inline.
+#[test]
+fn report_of_an_identify_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let poses = dir.path().join("poses.csv");
+    write_tracked_poses(&poses, 5);
+    let out_dir = dir.path().join("out");
+    let out = ctcr(&[
+        "identify",
+        "--poses",
+        poses.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = ctcr(&["report", out_dir.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("Level-2 identification"));
+    let html = std::fs::read_to_string(out_dir.join("report.html")).unwrap();
+    assert!(html.contains("Tip error per pose"));
+    assert!(html.contains("<svg"));
+    assert!(html.contains("tube3.beta_offset_mm"));
+}

@@ -204,3 +204,57 @@ fn nan_for_null_matrix<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Vec<f64>>,
         .map(|row| row.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
         .collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(after_mm: f64) -> IdentifyReport {
+        IdentifyReport {
+            params: vec![ParamRecord {
+                name: "tube1.beta_offset_mm".into(),
+                value: 0.5,
+                std_err: 0.01,
+                nominal: 0.0,
+                held: false,
+                held_reason: None,
+            }],
+            correlation: vec![vec![1.0]],
+            singular_values: vec![1.0],
+            singular_values_fitted: vec![1.0],
+            tip_rms_before_mm: 1.0,
+            tip_rms_after_mm: 0.05,
+            poses_fitted: 1,
+            dropped: vec![],
+            outliers: vec![],
+            noise_sigma_mm: 0.04,
+            termination: "ftol".into(),
+            evaluations: 9,
+            tip_errors: vec![TipErrorRecord {
+                pose: 1,
+                before_mm: 1.0,
+                after_mm,
+                held_out: false,
+            }],
+            holdout_poses: None,
+            holdout_tip_rms_before_mm: None,
+            holdout_tip_rms_after_mm: None,
+        }
+    }
+
+    /// JSON has no NaN: a tip the model could not reach is written as
+    /// `null` and read back as NaN, so the report can still read the file;
+    /// without a hold-out its keys are absent, not null.
+    #[test]
+    fn non_finite_values_round_trip_through_json_null() {
+        let text = serde_json::to_string(&report(f64::NAN)).unwrap();
+        assert!(text.contains(r#""after_mm":null"#), "{text}");
+        assert!(!text.contains("holdout"), "{text}");
+        let back: IdentifyReport = serde_json::from_str(&text).unwrap();
+        assert!(back.tip_errors[0].after_mm.is_nan());
+        let finite = report(0.05);
+        let again: IdentifyReport =
+            serde_json::from_str(&serde_json::to_string(&finite).unwrap()).unwrap();
+        assert_eq!(again, finite);
+    }
+}

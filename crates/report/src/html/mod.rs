@@ -9,6 +9,8 @@
 //!   `ctcr sensitivity` folder.
 //! * [`recording_report`]: one recording already loaded (`ctcr calibrate`);
 //!   [`recording_dir_report`]: a folder holding `joint.csv` and `signal.csv`.
+//! * [`identify_report`] / [`write_identify_report`]: a `ctcr identify`
+//!   folder (`identify.json`); a session with Level 2 shows it as a section.
 //! * [`detect`], [`report`], [`write_report`]: any of these folders.
 //!
 //! Every text that comes from a file (robot names, notes, warnings, bench
@@ -20,6 +22,7 @@ use crate::PlotError;
 
 mod doc;
 mod figures;
+mod level2;
 mod provenance;
 mod recording;
 mod repro;
@@ -28,6 +31,7 @@ mod session;
 mod sha256;
 
 pub use doc::escape;
+pub use level2::{identify_report, write_identify_report};
 pub use recording::{recording_dir_report, recording_report, RecordingSource};
 pub use repro::{repro_report, write_repro_report};
 pub use sensitivity::{sensitivity_report, write_sensitivity_report};
@@ -56,7 +60,7 @@ pub enum ReportError {
         detail: String,
     },
     /// The folder is none of the kinds a report describes.
-    #[error("{path} holds no session.toml, repro.json, sensitivity.json or joint.csv + signal.csv: give a folder written by ctcr run, repro, sensitivity or a recording folder")]
+    #[error("{path} holds no session.toml, repro.json, sensitivity.json, identify.json or joint.csv + signal.csv: give a folder written by ctcr run, repro, sensitivity, identify or a recording folder")]
     UnknownFolder {
         /// The folder.
         path: PathBuf,
@@ -90,13 +94,15 @@ pub enum FolderKind {
     Repro,
     /// A sensitivity study (`sensitivity.json`).
     Sensitivity,
+    /// A Level-2 identification (`identify.json`).
+    Identify,
     /// One recording (`joint.csv` and `signal.csv`).
     Recording,
 }
 
 /// Which kind of folder `dir` is, by the files that define each kind, in
 /// this order: `session.toml`, `repro.json`, `sensitivity.json`,
-/// `joint.csv` with `signal.csv`.
+/// `identify.json`, `joint.csv` with `signal.csv`.
 pub fn detect(dir: &Path) -> Result<FolderKind, ReportError> {
     if !dir.is_dir() {
         return Err(ReportError::Read {
@@ -111,6 +117,8 @@ pub fn detect(dir: &Path) -> Result<FolderKind, ReportError> {
         Ok(FolderKind::Repro)
     } else if has(sensitivity::SENSITIVITY_JSON) {
         Ok(FolderKind::Sensitivity)
+    } else if has(level2::IDENTIFY_JSON) {
+        Ok(FolderKind::Identify)
     } else if has("joint.csv") && has("signal.csv") {
         Ok(FolderKind::Recording)
     } else {
@@ -132,6 +140,7 @@ pub fn report(
         FolderKind::Session => session_report(dir)?,
         FolderKind::Repro => repro_report(dir)?,
         FolderKind::Sensitivity => sensitivity_report(dir)?,
+        FolderKind::Identify => identify_report(dir)?,
         FolderKind::Recording => recording_dir_report(dir, settings)?,
     };
     Ok((kind, html))

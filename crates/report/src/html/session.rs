@@ -93,6 +93,24 @@ pub fn session_report(dir: &Path) -> Result<String, ReportError> {
         "Convergence of the rounds",
         convergence(&m),
     ));
+    let level2 = m.dir.join(ctcr_workflow::layout::LEVEL2_DIR);
+    if level2.join(super::level2::IDENTIFY_JSON).is_file() {
+        sections.push(super::level2::section(&level2));
+    } else if level2.is_dir() {
+        sections.push(Section::new(
+            "level2",
+            "Level 2: geometric calibration",
+            doc::callout(
+                doc::Level::Warning,
+                "Poses recorded, not identified",
+                &[format!(
+                    "{} holds the Level-2 poses but no identify.json: identify them with ctcr identify --poses {}",
+                    level2.display(),
+                    level2.join("poses.csv").display()
+                )],
+            ),
+        ));
+    }
     sections.push(Section::new(
         "provenance",
         "Provenance",
