@@ -49,13 +49,14 @@ pub struct Level2Request {
     pub configs: Vec<Joints>,
     /// Rest after reaching each configuration before sampling (s).
     pub settle_s: f64,
-    /// Tracker samples averaged per configuration.
+    /// Tracker samples averaged per configuration and approach side (each
+    /// configuration is sampled approached from below and from above).
     pub samples_per_pose: usize,
 }
 
 impl Level2Request {
-    /// Half a second of rest and 8 averaged samples per configuration (one
-    /// second of an Aurora at its 128 ms period on the reference bench).
+    /// Half a second of rest and 8 samples per side (one second of an
+    /// Aurora at its 128 ms period on the reference bench).
     pub fn new(configs: Vec<Joints>) -> Self {
         Self {
             configs,

@@ -52,7 +52,7 @@ pub struct PoseRun<'a> {
     pub reference_mm: [f64; 3],
     /// Rest after each configuration is reached, before sampling (s).
     pub settle_s: f64,
-    /// Tracker samples averaged per configuration.
+    /// Tracker samples averaged per configuration and approach side.
     pub samples_per_pose: usize,
     /// The session folder.
     pub dir: &'a Path,
