@@ -277,10 +277,16 @@ fn record_level2(
             detail: e.to_string(),
         })?;
     }
-    let reference_mm = plan
-        .tubes
-        .first()
-        .map_or([0.0; 3], |t| t.sensor_pose.position_mm);
+    // The simulated tracker reports the tip relative to its reference
+    // origin (the plan's EM sensor pose); the Aurora driver maps it into
+    // the base frame itself (`reference_to_base`).
+    let reference_mm = match session.bench.sensor {
+        crate::SensorChoice::Sim => plan
+            .tubes
+            .first()
+            .map_or([0.0; 3], |t| t.sensor_pose.position_mm),
+        _ => [0.0; 3],
+    };
     let run = PoseRun {
         robot: &session.robot,
         configs: &req.configs,

@@ -245,6 +245,18 @@ const EMULATOR_SCHEDULING_S: f64 = 1e-3;
 /// simulated bench's (its one-round bias plus a quarter, plus 4 combined
 /// standard errors).
 fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
+    end_to_end_then(sensor, devices, seed, alpha_limit_deg, &[]);
+}
+
+/// [`end_to_end`] with `extra` flags for `ctcr run`; returns the temporary
+/// folder and the session in it, for further checks.
+fn end_to_end_then(
+    sensor: &str,
+    devices: &[&str],
+    seed: u64,
+    alpha_limit_deg: f64,
+    extra: &[&str],
+) -> (tempfile::TempDir, PathBuf) {
     let tmp = tempfile::tempdir().unwrap();
     let top = format!("alpha_limit_deg = {alpha_limit_deg}\n");
     let em = emulate(
@@ -254,7 +266,16 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
         &[],
     );
     let out = tmp.path().join("session");
-    let o = run_session(&em, &out, Duration::from_secs(240));
+    let mut args = vec![
+        "run",
+        "--bench",
+        em.bench.to_str().unwrap(),
+        "--yes",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = ctcr(&args, Duration::from_secs(240));
     assert!(
         o.status.success(),
         "{sensor}: {}",
@@ -345,6 +366,7 @@ fn end_to_end(sensor: &str, devices: &[&str], seed: u64, alpha_limit_deg: f64) {
         "reprocessed homes equal the run's"
     );
     assert_within_joint_limits(&em.log, alpha_limit_deg);
+    (tmp, out)
 }
 
 #[test]
@@ -361,10 +383,33 @@ fn hall_through_galil_and_serial_lines() {
     end_to_end("hall", &["galil", "serial-lines"], 4, 180.0);
 }
 
+/// The EM session also runs Level 2 through the real drivers: after the
+/// homes, 4 designed poses driven through the Galil and the tip read
+/// through the Aurora driver (mapped into the base frame by its
+/// `reference_to_base`). The world's robot is the robot file, so the
+/// recorded tips must agree with the model at the encoder readings (a
+/// wrong frame, unit or home would put them millimetres off) and the
+/// identified offsets stay near zero; the joint-limit check covers the
+/// Level-2 moves too.
 #[test]
 fn em_through_galil_and_the_aurora() {
     let _serial = one_at_a_time();
-    end_to_end("em", &["galil", "aurora"], 5, 180.0);
+    let level2 = ["--level2", "4", "--level2-params", "offsets"];
+    let (_tmp, out) = end_to_end_then("em", &["galil", "aurora"], 5, 180.0, &level2);
+    let poses = std::fs::read_to_string(out.join("level2/poses.csv")).unwrap();
+    assert_eq!(poses.lines().count(), 1 + 4, "{poses}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("level2/identify.json")).unwrap())
+            .unwrap();
+    let before = v["tip_rms_before_mm"].as_f64().unwrap();
+    assert!(
+        before < 0.25,
+        "recorded tips {before} mm RMS from the model"
+    );
+    for p in v["params"].as_array().unwrap() {
+        let b = p["value"].as_f64().unwrap();
+        assert!(b.abs() < 0.15, "{}: {b} mm", p["name"]);
+    }
 }
 
 /// An injected fault ends the run cleanly: one `error:` line, exit 1,
