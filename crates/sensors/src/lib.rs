@@ -12,8 +12,13 @@
 
 use serde::{Deserialize, Serialize};
 
+mod defaults;
 mod models;
 pub mod physics;
+pub use defaults::{
+    SensorDefaults, AURORA_STEP_MM, MCP3008_CODES, MCP3008_FULL_SCALE_V, TLE493D_FULL_SCALE_MT,
+    TLE493D_LSB_PER_MT,
+};
 pub use models::{EmModel, HallModel, InductiveModel, PassModel};
 
 /// The three sensing principles of the paper.
@@ -91,16 +96,18 @@ pub struct RingMagnet {
 impl Default for RingMagnet {
     /// The paper's target: four stacked N45 rings, OD 5 mm, ID 1.5 mm, 1 mm each.
     fn default() -> Self {
-        Self {
-            outer_radius_m: 2.5e-3,
-            inner_radius_m: 0.75e-3,
-            height_m: 4.0e-3,
-            remanence_t: 1.33,
-        }
+        let [od, id, h] = Self::PAPER_MM;
+        Self::from_mm(od, id, h, Self::PAPER_REMANENCE_T)
     }
 }
 
 impl RingMagnet {
+    /// The paper's target as users give it: outer diameter, inner diameter
+    /// and total height (mm) of four stacked 1 mm rings.
+    pub const PAPER_MM: [f64; 3] = [5.0, 1.5, 4.0];
+    /// Remanence of the paper's N45 rings (T).
+    pub const PAPER_REMANENCE_T: f64 = 1.33;
+
     /// From the dimensions users know: diameters and height in millimetres.
     pub fn from_mm(od_mm: f64, id_mm: f64, height_mm: f64, remanence_t: f64) -> Self {
         Self {
@@ -133,6 +140,22 @@ impl RingMagnet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The default magnet is the paper's target in SI units, to the bit:
+    /// OD 5 mm, ID 1.5 mm, 4 mm high, N45 (1.33 T).
+    #[test]
+    fn default_magnet_is_the_papers_target() {
+        let m = RingMagnet::default();
+        assert_eq!(
+            [
+                m.outer_radius_m,
+                m.inner_radius_m,
+                m.height_m,
+                m.remanence_t
+            ],
+            [2.5e-3, 0.75e-3, 4.0e-3, 1.33]
+        );
+    }
 
     #[test]
     fn ring_magnet_field_matches_a_hand_evaluation_of_eq7() {

@@ -3,10 +3,9 @@
 use std::io::Write;
 use std::path::Path;
 
-use ctcr_sensors::physics::{EmPhysics, HallPhysics, InductivePhysics};
-use ctcr_sensors::{RingMagnet, SensorKind};
+use ctcr_sensors::{SensorDefaults, SensorKind};
 
-use crate::readout::{Physics, Readout};
+use crate::readout::{Jitter, Readout, SampleClock, MIN_PERIOD_S};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -140,36 +139,28 @@ impl RecordingConfig {
 
     /// Sensor sample period (s).
     pub fn sensor_period(&self) -> f64 {
-        self.sensor_period_s
-            .unwrap_or(crate::readout::default_period_s(self.sensor))
+        crate::readout::period_s_or_default(self.sensor, self.sensor_period_s)
     }
 
     /// Sensor noise standard deviation in its unit (V, mT, mm).
     pub fn noise_sigma(&self) -> f64 {
-        self.noise
-            .unwrap_or(crate::readout::default_noise(self.sensor))
+        crate::readout::noise_or_default(self.sensor, self.noise)
     }
 
-    /// Sweep half-range (deg): inductive saturates well inside ±60°; the
-    /// slow EM tracker needs a wide sweep to collect enough samples.
+    /// Sweep half-range (deg), defaulting per sensor
+    /// ([`SensorDefaults::half_range_deg`]).
     pub fn half_range(&self) -> f64 {
-        self.half_range_deg.unwrap_or(match self.sensor {
-            SensorKind::Inductive => 60.0,
-            SensorKind::Hall => 60.0,
-            SensorKind::Em => 90.0,
-        })
+        self.half_range_deg
+            .unwrap_or(SensorDefaults::for_kind(self.sensor).half_range_deg)
     }
 
-    /// Gap at home (mm), defaulting per sensor.
+    /// Gap at home (mm), defaulting per sensor
+    /// ([`SensorDefaults::recording_gap_mm`]).
     pub fn gap(&self) -> f64 {
         if self.gap_mm > 0.0 {
             self.gap_mm
         } else {
-            match self.sensor {
-                SensorKind::Inductive => 0.5,
-                SensorKind::Hall => 3.0,
-                SensorKind::Em => 0.0,
-            }
+            SensorDefaults::for_kind(self.sensor).recording_gap_mm
         }
     }
 }
@@ -216,11 +207,28 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
     if !(cfg.radius_mm > 0.0 && cfg.joint_period_s > 0.0 && cfg.sensor_period() > 0.0) {
         return bad("radius and sample periods must be positive");
     }
+    // A NaN latency would keep every stamp short of the end: no end at all.
+    let finite = [
+        cfg.latency_s,
+        cfg.backlash_deg,
+        cfg.noise_sigma(),
+        cfg.gap(),
+        cfg.home_spread_deg,
+        cfg.em_reference_y_mm,
+        cfg.clock_origin_s,
+        cfg.true_home_deg.unwrap_or(0.0),
+    ];
+    if !finite
+        .iter()
+        .chain(&cfg.hall_background_mt)
+        .all(|v| v.is_finite())
+    {
+        return bad("every setting must be a finite number");
+    }
     if cfg.backlash_deg < 0.0 || cfg.latency_s < 0.0 || cfg.noise_sigma() < 0.0 {
         return bad("backlash, latency and noise must not be negative");
     }
-    // Bounds that keep a recording to a sane size (≤ ~10⁸ samples).
-    if cfg.joint_period_s < 1e-5 || cfg.sensor_period() < 1e-5 {
+    if cfg.joint_period_s < MIN_PERIOD_S || cfg.sensor_period() < MIN_PERIOD_S {
         return bad("sample periods must be at least 10 µs");
     }
     let sweep_ok = cfg.half_range() > 0.0 && cfg.half_range() <= 360.0;
@@ -284,37 +292,17 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
     let below = [0.0, -(r + gap), 0.0];
     let sigma = cfg.noise_sigma();
     let period = cfg.sensor_period();
-    let phase = rng.gen::<f64>() * period;
+    let readout = Readout::new(cfg.sensor, below, cfg.em_reference_y_mm, sigma)
+        .with_hall_field(cfg.hall_background_mt, cfg.hall_dipole);
+    // Samples on the device's timer, stamped latency later with mild jitter.
+    let mut clock = SampleClock::start(0.0, period, Jitter::AboutGrid(0.1), &mut rng);
     let mut signal = Vec::new();
-    let physics = match cfg.sensor {
-        SensorKind::Inductive => Physics::Inductive(InductivePhysics {
-            face_m: below,
-            ..InductivePhysics::default()
-        }),
-        SensorKind::Hall => Physics::Hall(HallPhysics {
-            position_m: below,
-            magnet: RingMagnet::default(),
-            background_t: cfg.hall_background_mt.map(|b| b * 1e-3),
-            dipole_axis: cfg.hall_dipole.then_some([0.0, 0.0, 1.0]),
-        }),
-        SensorKind::Em => Physics::Em(EmPhysics {
-            reference_origin_m: [0.0, cfg.em_reference_y_mm * 1e-3, 0.0],
-        }),
-    };
-    let readout = Readout {
-        physics,
-        noise_sigma: sigma,
-    };
-    let mut k = 0usize;
     loop {
-        // Sample taken at t_take, stamped latency later; mild timing jitter.
-        let jitter = (rng.gen::<f64>() - 0.5) * 0.1 * period;
-        let t_take = phase + k as f64 * period + jitter;
+        let t_take = clock.next_s();
         let stamp = t_take + cfg.latency_s;
         if stamp > t_end {
             break;
         }
-        k += 1;
         let phi = (tube_at(t_take) - home).to_radians();
         let p = tip.tip_m(phi)?;
         let mut row = readout.read(p, &mut rng);
@@ -322,6 +310,7 @@ pub fn simulate(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Result<Record
             row.iter_mut().for_each(|x| *x = x.clamp(lo, hi));
         }
         signal.push((origin + stamp, row));
+        clock.advance(&mut rng);
     }
     Ok(Recording {
         joint,
@@ -371,5 +360,24 @@ impl Recording {
             f.write_all(text.as_bytes()).map_err(|e| io(&path, e))?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A NaN latency would keep every stamp short of the recording's end;
+    /// it is refused instead of recording forever.
+    #[test]
+    fn a_non_finite_setting_is_refused() {
+        let mut cfg = RecordingConfig::for_sensor(SensorKind::Inductive, 1);
+        cfg.latency_s = f64::NAN;
+        let mut tip = CircleTip {
+            radius_m: 0.02,
+            center_m: [0.0; 3],
+        };
+        let err = simulate(&cfg, &mut tip).expect_err("NaN latency");
+        assert!(err.to_string().contains("finite"), "{err}");
     }
 }
