@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use ctcr_calib::sync::synchronize;
 use ctcr_calib::TimeSeries;
 use ctcr_devices::Move;
-use ctcr_sensors::SensorKind;
+use ctcr_sensors::{SensorDefaults, SensorKind};
 use ctcr_workflow::{
     check_stop, execute_move, Bench, JointLimits, MotionSettings, Plan, WorkflowError,
 };
@@ -52,11 +52,9 @@ pub enum AlignNext {
 /// The range limits of each sensor's readout (the reference bench's
 /// devices): MCP3008 over 3.3 V, TLE493D ±160 mT per axis.
 fn range(kind: SensorKind) -> Option<(f64, f64)> {
-    match kind {
-        SensorKind::Inductive => Some((0.0, 3.3)),
-        SensorKind::Hall => Some((-160.0, 160.0)),
-        SensorKind::Em => None,
-    }
+    SensorDefaults::for_kind(kind)
+        .range
+        .map(|[lo, hi]| (lo, hi))
 }
 
 /// Analyses one sweep's streams: `joint` (time, α of the tube) and the

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use ctcr_devices::JointRanges;
 use ctcr_model::Robot;
+use ctcr_sensors::RingMagnet;
 use ctcr_sim::bench::BenchConfig;
 use ctcr_workflow::session::SessionInfo;
 use ctcr_workflow::{plan, JointLimits, MotionSettings, Plan, PlanSettings, MAX_ROUNDS};
@@ -70,7 +71,7 @@ impl Session {
             software_version: env!("CARGO_PKG_VERSION").to_string(),
             sensor: plan.sensor,
             signal_delay_s: 0.0,
-            magnet_mm: [5.0, 1.5, 4.0],
+            magnet_mm: RingMagnet::PAPER_MM,
             robot_toml: self.robot_toml.clone(),
             bench_toml: self.bench_toml.clone(),
             plan: plan.clone(),

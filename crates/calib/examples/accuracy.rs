@@ -24,11 +24,7 @@ fn main() {
                     sz += (e / c.alpha_c_std_err_deg).powi(2);
                     errs.push(e.abs());
                     // Quantisation adds step²/12 to the white noise.
-                    let q: f64 = match kind {
-                        SensorKind::Inductive => 3.3 / 1024.0,
-                        SensorKind::Hall => 1.0 / 7.7,
-                        SensorKind::Em => 0.01,
-                    };
+                    let q = ctcr_sensors::SensorDefaults::for_kind(kind).quantum;
                     let sigma = (rec.truth.noise_sigma.powi(2) + q * q / 12.0).sqrt();
                     let model = settings.model();
                     let b: f64 = c

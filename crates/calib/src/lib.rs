@@ -730,7 +730,7 @@ fn em_both_passes(
 }
 
 /// The TLE493D-W2B6's full scale per axis (mT, ×1 range).
-const HALL_FULL_SCALE_MT: f64 = 160.0;
+const HALL_FULL_SCALE_MT: f64 = ctcr_sensors::TLE493D_FULL_SCALE_MT;
 
 /// A raw axis within this fraction of its full scale sits at its limit.
 const AXIS_AT_FULL_SCALE: f64 = 0.99;

@@ -18,11 +18,7 @@ struct Outcome {
 
 /// Signal quantisation step per sensor in the simulator (ADC LSB, TLE493D LSB, EM 0.01 mm).
 fn quant_step(kind: SensorKind) -> f64 {
-    match kind {
-        SensorKind::Inductive => 3.3 / 1024.0,
-        SensorKind::Hall => 1.0 / 7.7,
-        SensorKind::Em => 0.01,
-    }
+    ctcr_sensors::SensorDefaults::for_kind(kind).quantum
 }
 
 fn sweep(kind: SensorKind, seeds: u64) -> Outcome {

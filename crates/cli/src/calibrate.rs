@@ -123,13 +123,13 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     signal_delay_s: f64,
     /// Hall target: outer diameter of the ring magnet (mm).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = RingMagnet::PAPER_MM[0])]
     magnet_od_mm: f64,
     /// Hall target: inner diameter of the ring magnet (mm).
-    #[arg(long, default_value_t = 1.5)]
+    #[arg(long, default_value_t = RingMagnet::PAPER_MM[1])]
     magnet_id_mm: f64,
     /// Hall target: total height of the stacked rings (mm).
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = RingMagnet::PAPER_MM[2])]
     magnet_height_mm: f64,
     /// Hall: background field measured without the target, subtracted from
     /// bx,by,bz before the magnitude (mT, "bx,by,bz").

@@ -2,7 +2,7 @@
 
 use ctcr_devices::SensorPose;
 use ctcr_model::{follow_path, FkSolver, Joints, Robot};
-use ctcr_sensors::SensorKind;
+use ctcr_sensors::{SensorDefaults, SensorKind};
 use serde::{Deserialize, Serialize};
 
 use crate::WorkflowError;
@@ -70,15 +70,6 @@ pub struct Plan {
     pub tubes: Vec<TubePlan>,
     /// Remarks for the operator (e.g. a re-placement is needed).
     pub notes: Vec<String>,
-}
-
-/// Default sweep half-range per sensor (deg): the slow EM tracker needs a
-/// wide sweep for enough samples.
-fn default_half_range(kind: SensorKind) -> f64 {
-    match kind {
-        SensorKind::Inductive | SensorKind::Hall => 60.0,
-        SensorKind::Em => 90.0,
-    }
 }
 
 /// Acceptable gap at home (mm): inductive within its 5 mm range with room to
@@ -331,7 +322,8 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
     let mut tubes = Vec::with_capacity(n);
     for i in 0..n {
         let beta = s6_pose(robot, i, settings.retract_end_mm, backs[i], levers[i]);
-        let mut half = default_half_range(settings.sensor)
+        let mut half = SensorDefaults::for_kind(settings.sensor)
+            .half_range_deg
             .min(settings.limits.alpha_limit_deg - settings.home_uncertainty_deg);
         if half < 20.0 {
             return Err(WorkflowError::Plan(format!(

@@ -46,7 +46,8 @@ pub fn run(rec: &Recording, kind: SensorKind) -> Result<Calibration, CalibError>
 /// per-pass circle model y = c − r cos(α − α0) (offset, radius, home), at
 /// the true radius, with the tracker's noise and 0.01 mm quantisation.
 pub fn em_home_bound_deg(c: &Calibration, rec: &Recording, radius_mm: f64) -> f64 {
-    let sigma = (rec.truth.noise_sigma.powi(2) + 0.01f64.powi(2) / 12.0).sqrt();
+    let sigma =
+        (rec.truth.noise_sigma.powi(2) + ctcr_sensors::AURORA_STEP_MM.powi(2) / 12.0).sqrt();
     let m = c.motion;
     let windows = [
         (m.pass1_start_s, m.pass1_end_s),
