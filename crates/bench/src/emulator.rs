@@ -188,18 +188,11 @@ impl Emulators {
             Path::new("."),
         );
         let plan = session.plan()?;
-        let first_pose = plan
-            .tubes
-            .first()
-            .map(|t| t.sensor_pose)
-            .unwrap_or(SensorPose {
-                position_mm: [0.0; 3],
-            });
         let world = RealTimeWorld::new(World::build(
             robot.clone(),
             cfg,
             &plan.retract_beta_mm,
-            first_pose,
+            plan.first_sensor_pose(),
         )?);
         let mut me = Self {
             world: world.clone(),

@@ -3,7 +3,6 @@
 
 use std::sync::atomic::AtomicBool;
 
-use ctcr_devices::SensorPose;
 use ctcr_sim::bench::{SimActuators, SimClock, SimSensor, World, WorldRef};
 use ctcr_workflow::session::{SessionResult, SimulationInfo};
 use ctcr_workflow::{run, Bench, Operator, RunSpec, Step, TubePlan, WorkflowError};
@@ -36,18 +35,11 @@ impl SimulatedDevices {
     /// A world for `session`'s robot and settings, at the plan's S-5 pose
     /// with the sensor where the plan puts it for the first tube.
     pub fn new(session: &Session, the_plan: &ctcr_workflow::Plan) -> Result<Self, WorkflowError> {
-        let first_pose = the_plan
-            .tubes
-            .first()
-            .map(|t| t.sensor_pose)
-            .unwrap_or(SensorPose {
-                position_mm: [0.0; 3],
-            });
         let world = World::new(
             session.robot.clone(),
             session.bench.sim.clone(),
             &the_plan.retract_beta_mm,
-            first_pose,
+            the_plan.first_sensor_pose(),
         )
         .map_err(|e| WorkflowError::Plan(e.to_string()))?;
         Ok(Self {

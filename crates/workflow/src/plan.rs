@@ -72,6 +72,19 @@ pub struct Plan {
     pub notes: Vec<String>,
 }
 
+impl Plan {
+    /// Where the sensor stands for the first tube: where a world starts
+    /// (the origin for a plan without tubes).
+    pub fn first_sensor_pose(&self) -> SensorPose {
+        self.tubes.first().map_or(
+            SensorPose {
+                position_mm: [0.0; 3],
+            },
+            |t| t.sensor_pose,
+        )
+    }
+}
+
 /// Acceptable gap at home (mm): inductive within its 5 mm range with room to
 /// fall; Hall close enough for a strong peak, not so close it saturates.
 fn gap_range(kind: SensorKind) -> (f64, f64) {
