@@ -188,13 +188,6 @@ impl Emulators {
             Path::new("."),
         );
         let plan = session.plan()?;
-        let first_pose = plan
-            .tubes
-            .first()
-            .map(|t| t.sensor_pose)
-            .unwrap_or(SensorPose {
-                position_mm: [0.0; 3],
-            });
         let truth = crate::session::true_robot(robot, &cfg);
         // The fixture lines the sensor up with the actual tip as the
         // simulated operator does: a PLACE at a tube's planned pose goes
@@ -207,8 +200,12 @@ impl Emulators {
                 (tp.sensor_pose.position_mm, pose)
             })
             .collect();
-        let world =
-            RealTimeWorld::new(World::build(truth, cfg, &plan.retract_beta_mm, first_pose)?);
+        let world = RealTimeWorld::new(World::build(
+            truth,
+            cfg,
+            &plan.retract_beta_mm,
+            plan.first_sensor_pose(),
+        )?);
         let mut me = Self {
             world: world.clone(),
             galil: None,

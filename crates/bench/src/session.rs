@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use ctcr_devices::{JointRanges, SensorPose};
 use ctcr_model::{FkSolver, Joints, Robot};
-use ctcr_sensors::SensorKind;
+use ctcr_sensors::{RingMagnet, SensorKind};
 use ctcr_sim::bench::BenchConfig;
 use std::sync::atomic::AtomicBool;
 
@@ -105,7 +105,7 @@ impl Session {
             software_version: env!("CARGO_PKG_VERSION").to_string(),
             sensor: plan.sensor,
             signal_delay_s: 0.0,
-            magnet_mm: [5.0, 1.5, 4.0],
+            magnet_mm: RingMagnet::PAPER_MM,
             robot_toml: self.robot_toml.clone(),
             bench_toml: self.bench_toml.clone(),
             plan: plan.clone(),

@@ -2,7 +2,7 @@
 
 use ctcr_devices::SensorPose;
 use ctcr_model::{follow_path, FkSolver, Joints, Robot};
-use ctcr_sensors::SensorKind;
+use ctcr_sensors::{SensorDefaults, SensorKind};
 use serde::{Deserialize, Serialize};
 
 use crate::WorkflowError;
@@ -78,12 +78,16 @@ pub struct Plan {
     pub notes: Vec<String>,
 }
 
-/// Default sweep half-range per sensor (deg): the slow EM tracker needs a
-/// wide sweep for enough samples.
-fn default_half_range(kind: SensorKind) -> f64 {
-    match kind {
-        SensorKind::Inductive | SensorKind::Hall => 60.0,
-        SensorKind::Em => 90.0,
+impl Plan {
+    /// Where the sensor stands for the first tube: where a world starts
+    /// (the origin for a plan without tubes).
+    pub fn first_sensor_pose(&self) -> SensorPose {
+        self.tubes.first().map_or(
+            SensorPose {
+                position_mm: [0.0; 3],
+            },
+            |t| t.sensor_pose,
+        )
     }
 }
 
@@ -351,7 +355,8 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
     let mut tubes = Vec::with_capacity(n);
     for i in 0..n {
         let beta = s6_pose(robot, i, settings, backs[i], levers[i]);
-        let mut half = default_half_range(settings.sensor)
+        let mut half = SensorDefaults::for_kind(settings.sensor)
+            .half_range_deg
             .min(settings.limits.alpha_limit_deg - settings.home_uncertainty_deg);
         if half < 20.0 {
             return Err(WorkflowError::Plan(format!(
