@@ -49,7 +49,7 @@ impl SimulatedDevices {
             &the_plan.retract_beta_mm,
             first_pose,
         )
-        .map_err(|e| WorkflowError::Plan(e.to_string()))?;
+        .map_err(|e| WorkflowError::World(Box::new(e)))?;
         Ok(Self {
             actuators: SimActuators(world.clone()),
             sensor: SimSensor(world.clone()),

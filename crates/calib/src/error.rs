@@ -19,7 +19,7 @@ pub enum CalibError {
     NotText { path: PathBuf, detail: String },
     #[error("{path} looks semicolon-separated; ctcr reads commas or tabs (semicolon files usually carry decimal commas: export with decimal points and commas, or e.g. `tr ';' ','` when the numbers use points)")]
     Semicolon { path: PathBuf },
-    #[error("{path} has no header row (its first line '{first}' is all numbers): name its columns in order (ctcr calibrate --columns for the signal, --joint-columns for the joint)")]
+    #[error("{path} has no header row (its first line '{first}' is all numbers): name its columns in order")]
     NoHeader { path: PathBuf, first: String },
     #[error("{path} has no column '{column}' (found: {found}); {hint}")]
     MissingColumn {
@@ -36,7 +36,7 @@ pub enum CalibError {
     },
     #[error("{what} has {n} samples, at least {need} are needed")]
     TooFewSamples { what: String, n: usize, need: usize },
-    #[error("the signal ({s0:.3}..{s1:.3} s) and joint ({j0:.3}..{j1:.3} s) streams do not overlap in time: they must share one clock (check --signal-delay-s)")]
+    #[error("the signal ({s0:.3}..{s1:.3} s) and joint ({j0:.3}..{j1:.3} s) streams do not overlap in time: they must share one clock")]
     NoOverlap { s0: f64, s1: f64, j0: f64, j1: f64 },
     #[error("the joint angle never moves (range {range_deg:.4}°): the recording holds no calibration motion")]
     NoMotion { range_deg: f64 },

@@ -28,9 +28,24 @@ pub enum Level2Error {
         /// What is wrong.
         message: String,
     },
-    /// The poses file cannot be read or has the wrong columns.
+    /// The poses file has the wrong columns.
     #[error("poses file: {0}")]
     PosesFile(String),
+    /// The poses file is not readable CSV.
+    #[error("poses file: {0}")]
+    PosesCsv(#[source] csv::Error),
+    /// A row of the poses file is not readable CSV.
+    #[error("poses file: pose {pose}: {source}")]
+    PoseCsv {
+        /// 1-based pose (data row) number.
+        pose: usize,
+        /// The reader's error.
+        #[source]
+        source: csv::Error,
+    },
+    /// The poses cannot be written.
+    #[error("poses file: {0}")]
+    PosesWrite(#[source] std::io::Error),
     /// The robot or a configuration is invalid for the model.
     #[error(transparent)]
     Model(#[from] ModelError),
@@ -41,7 +56,9 @@ pub enum Level2Error {
     #[error("{0}")]
     Settings(String),
     /// The data determine none of the selected parameters.
-    #[error("the poses determine none of the selected parameters ({0}): vary the configurations more (ctcr plan --level2 N designs them)")]
+    #[error(
+        "the poses determine none of the selected parameters ({0}): vary the configurations more"
+    )]
     NothingIdentifiable(String),
     /// Experiment design found too few usable candidates.
     #[error("only {found} feasible, snapping-free candidate configurations for {wanted} poses: ask for fewer poses or more candidates")]

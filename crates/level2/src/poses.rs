@@ -72,7 +72,7 @@ fn read_rows<R: Read>(reader: R, n: usize, with_tip: bool) -> Result<Vec<Pose>, 
         .from_reader(reader);
     let head: Vec<String> = rdr
         .headers()
-        .map_err(|e| Level2Error::PosesFile(e.to_string()))?
+        .map_err(Level2Error::PosesCsv)?
         .iter()
         .map(str::to_string)
         .collect();
@@ -100,7 +100,7 @@ fn read_rows<R: Read>(reader: R, n: usize, with_tip: bool) -> Result<Vec<Pose>, 
     let mut poses = Vec::new();
     for (k, rec) in rdr.records().enumerate() {
         let pose = k + 1;
-        let rec = rec.map_err(|e| Level2Error::PosesFile(format!("pose {pose}: {e}")))?;
+        let rec = rec.map_err(|source| Level2Error::PoseCsv { pose, source })?;
         let get = |c: usize, name: &str| -> Result<f64, Level2Error> {
             let text = rec.get(c).unwrap_or("");
             let v: f64 = text.parse().map_err(|_| Level2Error::Pose {
@@ -148,7 +148,7 @@ fn read_rows<R: Read>(reader: R, n: usize, with_tip: bool) -> Result<Vec<Pose>, 
 /// Writes poses in the format [`read_poses`] reads (shortest round-trip
 /// decimals); the quaternion columns only when every pose has one.
 pub fn write_poses<W: Write>(writer: W, poses: &[Pose]) -> Result<(), Level2Error> {
-    let io = |e: csv::Error| Level2Error::PosesFile(e.to_string());
+    let io = Level2Error::PosesCsv;
     let n = poses.first().map_or(0, |p| p.alpha_deg.len());
     let with_quat = !poses.is_empty() && poses.iter().all(|p| p.quat.is_some());
     let mut w = csv::Writer::from_writer(writer);
@@ -166,8 +166,7 @@ pub fn write_poses<W: Write>(writer: W, poses: &[Pose]) -> Result<(), Level2Erro
         }
         w.write_record(&row).map_err(io)?;
     }
-    w.flush()
-        .map_err(|e| Level2Error::PosesFile(e.to_string()))?;
+    w.flush().map_err(Level2Error::PosesWrite)?;
     Ok(())
 }
 

@@ -53,7 +53,7 @@ pub enum StudyError {
     Sensitivity(#[from] SensitivityError),
     #[error("configuration {config}: {source}")]
     Model { config: usize, source: ModelError },
-    #[error("could not find {wanted} configurations whose every perturbation is feasible ({found} after {tries} tries): reduce --beta-range-mm")]
+    #[error("could not find {wanted} configurations whose every perturbation is feasible ({found} after {tries} tries)")]
     NoConfigs {
         wanted: usize,
         found: usize,

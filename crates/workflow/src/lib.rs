@@ -29,18 +29,87 @@ pub use session::{reprocess, SessionInfo, SessionResult, TubeResult};
 /// Errors of the workflow.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkflowError {
+    /// The plan cannot serve this robot, bench or sweep.
     #[error("plan: {0}")]
     Plan(String),
+    /// A pose the plan needs violates the robot's joint constraints.
+    #[error("plan: {pose} is infeasible: {source}")]
+    InfeasiblePose {
+        /// Which pose, e.g. `tube 2: the S-6 pose`.
+        pose: String,
+        /// The violated constraint.
+        #[source]
+        source: ModelError,
+    },
+    /// The simulated world cannot be built at the plan's poses.
+    #[error("plan: {0}")]
+    World(#[source] Box<dyn std::error::Error + Send + Sync>),
     #[error(transparent)]
     Device(#[from] DeviceError),
     #[error("model: {0}")]
     Model(#[from] ModelError),
     #[error("tube {tube}: {source}")]
     Calibration { tube: usize, source: CalibError },
-    #[error("cannot write {path}: {detail}")]
-    Io { path: PathBuf, detail: String },
-    #[error("session {path}: {detail}")]
-    Session { path: PathBuf, detail: String },
+    /// A session file or folder cannot be written.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A session file cannot be encoded (TOML or JSON).
+    #[error("cannot write {path}: {source}")]
+    Encode {
+        /// The file.
+        path: PathBuf,
+        /// The encoder's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A session file cannot be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A folder without `session.toml`, or one that cannot be read.
+    #[error("session {path}: {source} (is this a session folder written by `ctcr run`?)")]
+    NotASession {
+        /// Its `session.toml`.
+        path: PathBuf,
+        /// Why it cannot be read.
+        #[source]
+        source: std::io::Error,
+    },
+    /// `session.toml` is not a session description.
+    #[error("session {path}: {}", source.message())]
+    SessionToml {
+        /// The file.
+        path: PathBuf,
+        /// The parser's error (its message, without the file excerpt).
+        #[source]
+        source: toml::de::Error,
+    },
+    /// `result.json` is not a session result.
+    #[error("session {path}: {source}")]
+    SessionJson {
+        /// The file.
+        path: PathBuf,
+        /// The parser's error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A session folder without any tube's recordings.
+    #[error("session {path}: no tubeN recordings in it")]
+    NoRecordings {
+        /// The folder.
+        path: PathBuf,
+    },
     #[error("stopped by the user (Ctrl-C or SIGTERM); motion halted, the recorded data is in the session folder")]
     Interrupted,
     #[error("cannot resume {path}: {detail}")]

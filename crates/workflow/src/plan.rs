@@ -183,7 +183,10 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
         .collect();
     robot
         .check_joints(&Joints::from_deg_mm(&zero, &retract))
-        .map_err(|e| WorkflowError::Plan(format!("the retracted pose (S-5) is infeasible: {e}")))?;
+        .map_err(|source| WorkflowError::InfeasiblePose {
+            pose: "the retracted pose (S-5)".into(),
+            source,
+        })?;
     let mut notes = Vec::new();
     // Largest pull-back keeping tube i's curved part out of the next tube.
     let max_back = |i: usize| -> f64 {
@@ -223,8 +226,9 @@ pub fn plan(robot: &Robot, settings: &PlanSettings) -> Result<Plan, WorkflowErro
         let beta = s6_pose(robot, i, settings.retract_end_mm, 0.0, levers[i]);
         robot
             .check_joints(&Joints::from_deg_mm(&zero, &beta))
-            .map_err(|e| {
-                WorkflowError::Plan(format!("tube {}: the S-6 pose is infeasible: {e}", i + 1))
+            .map_err(|source| WorkflowError::InfeasiblePose {
+                pose: format!("tube {}: the S-6 pose", i + 1),
+                source,
             })?;
         tips.push(tip_mm(&solver, robot, &beta, &zero)?);
     }
@@ -428,7 +432,10 @@ impl Plan {
             }
             robot
                 .check_joints(&Joints::from_deg_mm(&vec![0.0; n], &t.beta_mm))
-                .map_err(|e| WorkflowError::Plan(format!("tube {}: S-6 pose: {e}", t.tube)))?;
+                .map_err(|source| WorkflowError::InfeasiblePose {
+                    pose: format!("tube {}: the planned S-6 pose", t.tube),
+                    source,
+                })?;
         }
         Ok(())
     }

@@ -39,7 +39,7 @@ struct CompleteMarker {
 fn io_err(path: &Path, e: std::io::Error) -> WorkflowError {
     WorkflowError::Io {
         path: path.to_path_buf(),
-        detail: e.to_string(),
+        source: e,
     }
 }
 

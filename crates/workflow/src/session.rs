@@ -248,10 +248,17 @@ impl SessionResult {
     }
 }
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> WorkflowError {
+fn io_err(path: &Path, e: std::io::Error) -> WorkflowError {
     WorkflowError::Io {
         path: path.to_path_buf(),
-        detail: e.to_string(),
+        source: e,
+    }
+}
+
+fn encode_err(path: &Path, e: impl std::error::Error + Send + Sync + 'static) -> WorkflowError {
+    WorkflowError::Encode {
+        path: path.to_path_buf(),
+        source: Box::new(e),
     }
 }
 
@@ -275,37 +282,34 @@ pub fn write_atomic(path: &Path, text: &str) -> Result<(), WorkflowError> {
 /// Writes `session.toml` (creating the folder).
 pub fn write_info(dir: &Path, info: &SessionInfo) -> Result<(), WorkflowError> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-    let text = toml::to_string_pretty(info).map_err(|e| io_err(dir, e))?;
+    let text = toml::to_string_pretty(info).map_err(|e| encode_err(dir, e))?;
     write_atomic(&dir.join("session.toml"), &text)
 }
 
 /// Reads `session.toml`.
 pub fn read_info(dir: &Path) -> Result<SessionInfo, WorkflowError> {
     let path = dir.join("session.toml");
-    let text = std::fs::read_to_string(&path).map_err(|e| WorkflowError::Session {
+    let text = std::fs::read_to_string(&path).map_err(|source| WorkflowError::NotASession {
         path: path.clone(),
-        detail: format!("{e} (is this a session folder written by `ctcr run`?)"),
+        source,
     })?;
-    toml::from_str(&text).map_err(|e| WorkflowError::Session {
-        path,
-        detail: e.message().to_string(),
-    })
+    toml::from_str(&text).map_err(|source| WorkflowError::SessionToml { path, source })
 }
 
 /// Reads `result.json`.
 pub fn read_result(dir: &Path) -> Result<SessionResult, WorkflowError> {
     let path = dir.join("result.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
-    serde_json::from_str(&text).map_err(|e| WorkflowError::Session {
-        path,
-        detail: e.to_string(),
-    })
+    let text = std::fs::read_to_string(&path).map_err(|source| WorkflowError::Read {
+        path: path.clone(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|source| WorkflowError::SessionJson { path, source })
 }
 
 /// Writes `result.json` atomically.
 pub fn write_result(dir: &Path, result: &SessionResult) -> Result<(), WorkflowError> {
     let path = dir.join("result.json");
-    let text = serde_json::to_string_pretty(result).map_err(|e| io_err(&path, e))? + "\n";
+    let text = serde_json::to_string_pretty(result).map_err(|e| encode_err(&path, e))? + "\n";
     write_atomic(&path, &text)
 }
 
@@ -467,9 +471,8 @@ pub fn reprocess(dir: &Path) -> Result<SessionResult, WorkflowError> {
     }
     result.complete = settled && result.error.is_none();
     if result.tubes.is_empty() && result.error.is_none() {
-        return Err(WorkflowError::Session {
+        return Err(WorkflowError::NoRecordings {
             path: dir.to_path_buf(),
-            detail: "no tubeN recordings in it".into(),
         });
     }
     if let Some(sim) = &info.simulation {
