@@ -13,7 +13,7 @@ use crate::convert::{array1, array2};
 use crate::guarded;
 
 /// Unusable robots and joints are input errors (`ValueError`).
-fn input_err(e: ModelError) -> PyErr {
+fn input_err(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(one_line(e))
 }
 
@@ -65,18 +65,18 @@ impl Robot {
         let is_path_like = path_or_text.is_instance(&py.import("os")?.getattr("PathLike")?)?;
         let robot = if is_path_like {
             let path: std::path::PathBuf = path_or_text.extract()?;
-            ctcr_model::Robot::from_file(&path)
+            ctcr_model::Robot::from_file(&path).map_err(input_err)
         } else {
             let s: String = path_or_text.extract().map_err(|_| {
                 PyValueError::new_err("from_toml takes a path or the text of a robot.toml")
             })?;
             if s.contains('\n') || s.contains('=') {
-                ctcr_model::Robot::from_toml_str(&s)
+                ctcr_model::Robot::from_toml_str(&s).map_err(input_err)
             } else {
-                ctcr_model::Robot::from_file(std::path::Path::new(&s))
+                ctcr_model::Robot::from_file(std::path::Path::new(&s)).map_err(input_err)
             }
         };
-        robot.map(|robot| Robot { robot }).map_err(input_err)
+        robot.map(|robot| Robot { robot })
     }
 
     /// The robot's name.

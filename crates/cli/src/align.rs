@@ -14,7 +14,7 @@ use ctcr_bench::Session;
 use ctcr_devices::WallClock;
 use ctcr_workflow::{Operator, TubePlan, WorkflowError};
 
-use crate::run::{bench_file, robot_and_text};
+use crate::run::bench_file;
 use crate::Failure;
 
 #[derive(clap::Args)]
@@ -121,7 +121,7 @@ fn show(r: &AlignReport) {
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
-    let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
+    let (robot, robot_text) = ctcr_model::Robot::load(a.choice.robot.as_deref())?;
     let (bench, _) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, None)?;
     if a.tube == 0 || a.tube > robot.len() {
         return Err(Failure::input(format!(

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use ctcr_bench::emulator::{EmulateOptions, Emulated, Emulators};
 use ctcr_emulate::plant::Faults;
 
-use crate::run::{bench_file, robot_and_text};
+use crate::run::bench_file;
 use crate::Failure;
 
 #[derive(clap::Args)]
@@ -75,7 +75,7 @@ fn parse_device(s: &str) -> Result<Emulated, String> {
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
-    let (robot, _) = robot_and_text(a.robot.as_deref())?;
+    let (robot, _) = ctcr_model::Robot::load(a.robot.as_deref())?;
     let (bench, text) = bench_file(a.bench.as_deref(), None, a.seed)?;
     let mut text = text.unwrap_or_default();
     if let Some(seed) = a.seed {

@@ -34,11 +34,27 @@ fn one_line(m: impl std::fmt::Display) -> String {
 
 impl From<CalibError> for Failure {
     fn from(e: CalibError) -> Self {
+        // The library names no flags; the flags that fix it are the CLI's.
+        let hint = match e {
+            CalibError::NoHeader { .. } => {
+                " (ctcr calibrate --columns for the signal, --joint-columns for the joint)"
+            }
+            CalibError::NoOverlap { .. } => " (check --signal-delay-s)",
+            _ => "",
+        };
+        let message = format!("{e}{hint}");
         if e.is_input_error() {
-            Failure::input(e)
+            Failure::input(message)
         } else {
-            Failure::failed(e)
+            Failure::failed(message)
         }
+    }
+}
+
+impl From<ctcr_model::RobotFileError> for Failure {
+    /// A robot file that cannot be read or is not a robot is unusable input.
+    fn from(e: ctcr_model::RobotFileError) -> Self {
+        Failure::input(e)
     }
 }
 

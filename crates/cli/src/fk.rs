@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use ctcr_experiments::csv_format::{nine_decimals, six_decimals, write_records};
 use ctcr_model::{FkSolution, FkSolver, Joints, ModelError, Robot};
 use indicatif::ProgressBar;
 use rayon::prelude::*;
@@ -42,11 +43,18 @@ pub struct Args {
     tolerance_mm: f64,
 }
 
-pub fn load_robot(path: Option<&Path>) -> Result<Robot, Failure> {
-    match path {
-        Some(p) => Robot::from_file(p).map_err(Failure::input),
-        None => Ok(Robot::paper()),
-    }
+/// One backbone sample of `--backbone`'s CSV: arc length with six
+/// decimals, the position with nine.
+#[derive(serde::Serialize)]
+struct BackboneRow {
+    #[serde(serialize_with = "six_decimals")]
+    s_mm: f64,
+    #[serde(serialize_with = "nine_decimals")]
+    x_mm: f64,
+    #[serde(serialize_with = "nine_decimals")]
+    y_mm: f64,
+    #[serde(serialize_with = "nine_decimals")]
+    z_mm: f64,
 }
 
 /// Unusable joints are input errors; a solve that fails is not.
@@ -58,7 +66,7 @@ fn model_failure(e: ModelError) -> Failure {
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
-    let robot = load_robot(a.robot.as_deref())?;
+    let (robot, _) = Robot::load(a.robot.as_deref())?;
     if !(a.tolerance_mm.is_finite() && a.tolerance_mm > 0.0) {
         return Err(Failure::input(format!(
             "--tolerance-mm {} is not a positive length; give e.g. 0.0001",
@@ -105,18 +113,18 @@ pub fn run(a: Args) -> Result<(), Failure> {
         let bb = solver
             .backbone(&robot, &q, &sol, a.backbone_step_mm * 1e-3)
             .map_err(model_failure)?;
-        let mut text = String::from("s_mm,x_mm,y_mm,z_mm\n");
-        for p in &bb {
+        let rows = bb.iter().map(|p| {
             let v = p.position_m * 1e3;
-            text.push_str(&format!(
-                "{:.6},{:.9},{:.9},{:.9}\n",
-                p.s_m * 1e3,
-                v.x,
-                v.y,
-                v.z
-            ));
-        }
-        crate::write_output(path, text.as_bytes())?;
+            BackboneRow {
+                s_mm: p.s_m * 1e3,
+                x_mm: v.x,
+                y_mm: v.y,
+                z_mm: v.z,
+            }
+        });
+        let mut csv = Vec::new();
+        write_records(rows, &mut csv).map_err(Failure::failed)?;
+        crate::write_output(path, &csv)?;
     }
     if a.json {
         let text = serde_json::to_string_pretty(&solution_json(&sol)).map_err(Failure::failed)?;

@@ -10,7 +10,7 @@ use ctcr_bench::hardware::{connect, identify, run_on_devices, Identity};
 use ctcr_bench::{OperatorChoice, Session};
 use ctcr_workflow::{Operator, Plan, SessionResult, Step, TubePlan, WorkflowError};
 
-use crate::run::{bench_file, robot_and_text};
+use crate::run::bench_file;
 use crate::Failure;
 
 /// A person at the terminal performs S-1..S-3.
@@ -123,7 +123,7 @@ enum DevicesCommand {
 
 pub fn devices(a: DevicesArgs) -> Result<(), Failure> {
     let DevicesCommand::Check { bench, robot } = a.command;
-    let (robot, _) = robot_and_text(robot.as_deref())?;
+    let (robot, _) = ctcr_model::Robot::load(robot.as_deref())?;
     let (bench, _) = bench_file(Some(&bench), None, None)?;
     if bench.is_simulated() {
         crate::outln!(

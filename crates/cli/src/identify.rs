@@ -44,7 +44,10 @@ pub struct Args {
 /// Library errors as exit codes: unusable input 2, no result 1.
 fn failure(e: Level2Error) -> Failure {
     match e {
-        Level2Error::NothingIdentifiable(_) | Level2Error::Lsq(_) => Failure::failed(e),
+        Level2Error::NothingIdentifiable(_) => {
+            Failure::failed(format!("{e} (ctcr plan --level2 N designs them)"))
+        }
+        Level2Error::Lsq(_) => Failure::failed(e),
         other => Failure::input(other),
     }
 }
@@ -81,7 +84,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
             "--out must be a folder (it receives identified.toml, identify.json and tip_errors.svg), not -",
         ));
     }
-    let nominal = crate::fk::load_robot(a.robot.as_deref())?;
+    let (nominal, _) = ctcr_model::Robot::load(a.robot.as_deref())?;
     let set = ParamSet::parse(&a.params, &nominal)
         .map_err(|e| Failure::input(format!("--params: {e}")))?;
     let file = std::fs::File::open(&a.poses)
@@ -455,7 +458,7 @@ pub struct SimulateArgs {
 /// robot drawn from the nominal one (κ ±5 %, E ±10 %, β offsets ±2 mm,
 /// straight lengths ±1 mm, seeded), with Gaussian tracker noise.
 pub fn simulate_poses(a: SimulateArgs) -> Result<(), Failure> {
-    let nominal = crate::fk::load_robot(a.robot.as_deref())?;
+    let (nominal, _) = ctcr_model::Robot::load(a.robot.as_deref())?;
     let file = std::fs::File::open(&a.configs)
         .map_err(|e| Failure::input(format!("cannot read {}: {e}", a.configs.display())))?;
     let configs = ctcr_level2::read_configs(std::io::BufReader::new(file), nominal.len())

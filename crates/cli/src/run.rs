@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use ctcr_bench::simulated::run_simulated;
 use ctcr_bench::{BenchFile, Session};
-use ctcr_model::{Robot, PAPER_ROBOT_TOML};
+use ctcr_model::Robot;
 use ctcr_sensors::SensorKind;
 use ctcr_workflow::{Approach, Plan, SessionResult, Step};
 
@@ -70,20 +70,6 @@ pub struct PlanArgs {
     /// Parameters the Level-2 design is for (as `ctcr identify --params`).
     #[arg(long, default_value = ctcr_level2::DEFAULT_PARAMS, requires = "level2")]
     level2_params: String,
-}
-
-/// Robot and its file text (recorded in session.toml).
-pub(crate) fn robot_and_text(path: Option<&Path>) -> Result<(Robot, String), Failure> {
-    match path {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))?;
-            let robot = Robot::from_toml_str(&text)
-                .map_err(|e| Failure::input(format!("{}: {e}", p.display())))?;
-            Ok((robot, text))
-        }
-        None => Ok((Robot::paper(), PAPER_ROBOT_TOML.to_string())),
-    }
 }
 
 /// The bench file (or the default simulated bench) with the command-line
@@ -275,7 +261,7 @@ fn describe(step: &Step) -> Option<String> {
 }
 
 pub fn run(a: RunArgs) -> Result<(), Failure> {
-    let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
+    let (robot, robot_text) = Robot::load(a.choice.robot.as_deref())?;
     let (bench, bench_text) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, a.seed)?;
     check_settings(&bench)?;
     let (dir, resume) = session_dir(&a)?;
@@ -472,7 +458,7 @@ fn print_table(r: &SessionResult) {
 }
 
 pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
-    let (robot, robot_text) = robot_and_text(a.choice.robot.as_deref())?;
+    let (robot, robot_text) = Robot::load(a.choice.robot.as_deref())?;
     let (bench, _) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, None)?;
     check_settings(&bench)?;
     if let Some(n) = a.level2 {

@@ -3,9 +3,9 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
+use ctcr_experiments::sensitivity::{Outputs, SensitivityReport};
 use ctcr_sensitivity::study::{self, ConfigResult, StudySettings};
 use ctcr_sensitivity::Sampling;
-use serde_json::json;
 
 use crate::Failure;
 
@@ -64,7 +64,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
-    let robot = crate::fk::load_robot(a.robot.as_deref())?;
+    let (robot, _) = ctcr_model::Robot::load(a.robot.as_deref())?;
     if a.samples < 2 || a.configs == 0 {
         return Err(Failure::input(
             "--samples must be at least 2 and --configs at least 1",
@@ -104,13 +104,21 @@ pub fn run(a: Args) -> Result<(), Failure> {
         bar.set_position(seen.load(Ordering::Relaxed));
     })
     .map_err(|e| match e {
-        study::StudyError::Setting(_) | study::StudyError::NoConfigs { .. } => Failure::input(e),
+        study::StudyError::Setting(_) => Failure::input(e),
+        study::StudyError::NoConfigs { .. } => {
+            Failure::input(format!("{e}: reduce --beta-range-mm"))
+        }
         other => Failure::failed(other),
     })?;
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
-    let names = study::parameter_names(robot.len());
-    write_outputs(&a, &names, &results)?;
+    let outputs = Outputs {
+        position: a.outputs.contains(&Output::Position),
+        orientation: a.outputs.contains(&Output::Orientation),
+    };
+    let report = SensitivityReport::new(robot.len(), &settings, &results, outputs);
+    let names = &report.parameters;
+    write_outputs(&a, &report)?;
     if !a.no_report {
         let p = ctcr_report::html::write_sensitivity_report(&a.out).map_err(Failure::failed)?;
         crate::outln!("report written to {}", p.display());
@@ -142,76 +150,21 @@ pub fn run(a: Args) -> Result<(), Failure> {
     Ok(())
 }
 
-fn write_outputs(a: &Args, names: &[String], results: &[ConfigResult]) -> Result<(), Failure> {
+fn write_outputs(a: &Args, report: &SensitivityReport) -> Result<(), Failure> {
     std::fs::create_dir_all(&a.out)
         .map_err(|e| Failure::input(format!("cannot create {}: {e}", a.out.display())))?;
-    let want = |o: Output| a.outputs.contains(&o);
-    let configs: Vec<serde_json::Value> = results
-        .iter()
-        .map(|c| {
-            let mut v = json!({
-                "config": c.config, "alpha_deg": c.alpha_deg, "beta_mm": c.beta_mm, "tip_mm": c.tip_mm,
-                "mean_position_error_mm": c.mean_position_error_mm, "mean_orientation_error_deg": c.mean_orientation_error_deg,
-            });
-            if want(Output::Position) {
-                v["position"] = json!(c.position);
-            }
-            if want(Output::Orientation) {
-                v["orientation"] = json!(c.orientation);
-            }
-            v
-        })
-        .collect();
-    crate::calibrate::write_json(
-        &a.out.join("sensitivity.json"),
-        &json!({
-            "parameters": names, "samples": a.samples, "seed": a.seed,
-            "alpha_range_deg": a.alpha_range_deg, "beta_range_mm": a.beta_range_mm,
-            "configurations": configs,
-        }),
-    )?;
-    let mut csv =
-        String::from("config,output,parameter,S1,S1_conf,ST,ST_conf,tip_x_mm,tip_y_mm,tip_z_mm\n");
-    for c in results {
-        for (label, ix, on) in [
-            ("position", &c.position, want(Output::Position)),
-            ("orientation", &c.orientation, want(Output::Orientation)),
-        ] {
-            if !on {
-                continue;
-            }
-            for (k, n) in names.iter().enumerate() {
-                csv.push_str(&format!(
-                    "{},{label},{n},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}\n",
-                    c.config,
-                    ix.s1[k],
-                    ix.s1_conf[k],
-                    ix.st[k],
-                    ix.st_conf[k],
-                    c.tip_mm[0],
-                    c.tip_mm[1],
-                    c.tip_mm[2]
-                ));
-            }
-        }
-    }
-    let p = a.out.join("sensitivity.csv");
-    std::fs::write(&p, csv)
-        .map_err(|e| Failure::input(format!("cannot write {}: {e}", p.display())))?;
-    let mut panels: Vec<(&str, Vec<Vec<f64>>)> = Vec::new();
-    if want(Output::Position) {
-        panels.push((
-            "tip position error",
-            results.iter().map(|c| c.position.st.clone()).collect(),
-        ));
-    }
-    if want(Output::Orientation) {
-        panels.push((
-            "tip orientation error",
-            results.iter().map(|c| c.orientation.st.clone()).collect(),
-        ));
-    }
-    let tips: Vec<[f64; 3]> = results.iter().map(|c| c.tip_mm).collect();
-    ctcr_report::sensitivity_figure(names, &panels, &tips, &a.out.join("fig3-sensitivity.svg"))
-        .map_err(Failure::failed)
+    // Through a `serde_json::Value`, whose map is sorted: the key order
+    // sensitivity.json has always had.
+    let json = serde_json::to_value(report).map_err(Failure::failed)?;
+    crate::calibrate::write_json(&a.out.join("sensitivity.json"), &json)?;
+    let mut csv = Vec::new();
+    report.write_csv(&mut csv).map_err(Failure::failed)?;
+    crate::write_output(&a.out.join("sensitivity.csv"), &csv)?;
+    ctcr_report::sensitivity_figure(
+        &report.parameters,
+        &report.figure_panels(),
+        &report.tips_mm(),
+        &a.out.join("fig3-sensitivity.svg"),
+    )
+    .map_err(Failure::failed)
 }

@@ -2,13 +2,10 @@
 //! and `ctcr repro`: the paper's experiment (III-B) on the simulated bench.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 
 use ctcr_calib::stats::{summarize, Alternative, PValues, SeriesStats, Summary};
+use ctcr_experiments::repro::{self, ReproError, ReproSettings};
 use ctcr_sensors::SensorKind;
-use ctcr_sim::bench::BenchConfig;
-use rand::{Rng, SeedableRng};
-use rayon::prelude::*;
 use serde_json::json;
 
 use crate::Failure;
@@ -262,158 +259,41 @@ pub struct ReproArgs {
     no_report: bool,
 }
 
-/// One repro run: its series, run index and (α_c, true home) per tube.
-type RunHomes = (String, usize, Vec<(f64, f64)>);
-
 pub fn repro(a: ReproArgs) -> Result<(), Failure> {
-    if a.runs < 2 {
-        return Err(Failure::input(
-            "--runs must be at least 2 (σ needs two calibrations)",
-        ));
-    }
-    if let Some(dup) = a
-        .sensors
-        .iter()
-        .enumerate()
-        .find(|(i, s)| a.sensors[..*i].contains(s))
-        .map(|(_, s)| s)
-    {
-        return Err(Failure::input(format!(
-            "--sensors names {dup} twice: each series needs its own sensor (e.g. --sensors inductive,hall,em)"
-        )));
-    }
+    let settings = ReproSettings {
+        runs: a.runs,
+        sensors: a.sensors.clone(),
+        manual_sigma_deg: a.manual_sigma_deg,
+        seed: a.seed,
+    };
+    settings.validate().map_err(repro_failure)?;
     if crate::failure::is_stdout(&a.out) {
         return Err(Failure::input(
             "--out names a folder (repro.json, repro.csv, figures, sessions/); it cannot be standard output",
         ));
     }
-    if !(a.manual_sigma_deg >= 0.0 && a.manual_sigma_deg.is_finite()) {
-        return Err(Failure::input(
-            "--manual-sigma-deg must be a non-negative number",
-        ));
-    }
-    let (robot, robot_text) = crate::run::robot_and_text(a.robot.as_deref())?;
+    let (robot, robot_text) = ctcr_model::Robot::load(a.robot.as_deref())?;
     std::fs::create_dir_all(&a.out)
         .map_err(|e| Failure::input(format!("cannot create {}: {e}", a.out.display())))?;
-    // One manual pre-calibration per series (its true homes), then N runs.
-    let jobs: Vec<(usize, SensorKind, usize)> = a
-        .sensors
-        .iter()
-        .enumerate()
-        .flat_map(|(si, &s)| (0..a.runs).map(move |r| (si, s, r)))
-        .collect();
+    let jobs = a.sensors.len() * a.runs;
     let bar = crate::progress_bar(
-        jobs.len() as u64,
+        jobs as u64,
         "{bar:40} {pos}/{len} calibrations ({elapsed}, {eta} left)",
     );
-    let results: Vec<Result<RunHomes, String>> = jobs
-        .par_iter()
-        .map(|&(si, sensor, run)| {
-            let cfg = BenchConfig {
-                sensor,
-                home_seed: Some(a.seed * 1000 + si as u64),
-                seed: a.seed * 1_000_000 + si as u64 * 1000 + run as u64,
-                ..BenchConfig::default()
-            };
-            let dir = a
-                .out
-                .join("sessions")
-                .join(format!("{sensor}-run{:02}", run + 1));
-            let session = ctcr_bench::Session::simulated(&robot, &robot_text, &cfg, &dir);
-            let r = ctcr_bench::simulated::run_simulated(
-                &session,
-                &AtomicBool::new(false),
-                &mut |_| {},
-            )
-            .map_err(|e| format!("{sensor} run {}: {e} (data in {})", run + 1, dir.display()))
-            .map(|r| {
-                (
-                    sensor.to_string(),
-                    run,
-                    r.tubes
-                        .iter()
-                        .map(|t| (t.alpha_c_deg, t.true_home_deg.unwrap_or(f64::NAN)))
-                        .collect(),
-                )
-            });
-            bar.inc(1);
-            r
-        })
-        .collect();
+    let result = repro::run(&robot, &robot_text, &settings, &a.out, &|| bar.inc(1));
     bar.finish_and_clear();
-    // Manual calibration: visual alignment, N(true home, σ_manual) per run.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0x6d61_6e75_616c);
-    let manual_homes: Vec<f64> = (0..robot.len())
-        .map(|_| (rng.gen::<f64>() * 2.0 - 1.0) * 5.0)
-        .collect();
-    let mut table: Vec<(String, usize, usize, f64, f64)> = Vec::new(); // series, tube, run, α_c, truth
-    for r in results {
-        let (series, run, tubes) = r.map_err(Failure::failed)?;
-        for (k, (ac, truth)) in tubes.iter().enumerate() {
-            table.push((series.clone(), k + 1, run + 1, *ac, *truth));
-        }
-    }
-    for run in 0..a.runs {
-        for (k, h) in manual_homes.iter().enumerate() {
-            let z: f64 = {
-                let (u1, u2): (f64, f64) = (rng.gen::<f64>().max(f64::MIN_POSITIVE), rng.gen());
-                (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-            };
-            table.push((
-                "manual".into(),
-                k + 1,
-                run + 1,
-                h + a.manual_sigma_deg * z,
-                *h,
-            ));
-        }
-    }
-    table.sort_by(|x, y| (x.1, &x.0, x.2).cmp(&(y.1, &y.0, y.2)));
-    let rows: Vec<(String, usize, f64)> = table.iter().map(|r| (r.0.clone(), r.1, r.3)).collect();
-    let summary = analyse(&rows, 0.95, Alternative::TwoSided)?;
-    print_summary(&summary, 0.95, false);
-    let (stats, ps) = (&summary.series, &summary.p_values);
-    let series_json: Vec<serde_json::Value> = stats
-        .iter()
-        .map(|s| {
-            let mine: Vec<&(String, usize, usize, f64, f64)> = table
-                .iter()
-                .filter(|r| r.0 == s.series && r.1 == s.tube)
-                .collect();
-            let errs: Vec<f64> = mine.iter().map(|r| r.3 - r.4).collect();
-            let m = errs.len() as f64;
-            json!({
-                "series": s.series, "tube": s.tube, "n": s.n,
-                "values_deg": mine.iter().map(|r| r.3).collect::<Vec<_>>(),
-                "mean_deg": s.mean_deg, "sigma_deg": s.sigma_deg,
-                "ci_low_deg": s.ci_low_deg, "ci_high_deg": s.ci_high_deg,
-                "bias_deg": errs.iter().sum::<f64>() / m,
-                "rms_error_deg": (errs.iter().map(|e| e * e).sum::<f64>() / m).sqrt(),
-            })
-        })
-        .collect();
-    crate::calibrate::write_json(
-        &a.out.join("repro.json"),
-        &json!({"runs": a.runs, "seed": a.seed, "manual_sigma_deg": a.manual_sigma_deg, "confidence": 0.95, "series": series_json, "p_values": ps}),
-    )?;
-    let mut csv = String::from("series,tube,run,alpha_c_deg,true_home_deg,error_deg\n");
-    for r in &table {
-        csv.push_str(&format!(
-            "{},{},{},{:.9},{:.9},{:.9}\n",
-            r.0,
-            r.1,
-            r.2,
-            r.3,
-            r.4,
-            r.3 - r.4
-        ));
-    }
-    let csv_path = a.out.join("repro.csv");
-    std::fs::write(&csv_path, csv)
-        .map_err(|e| Failure::input(format!("cannot write {}: {e}", csv_path.display())))?;
+    let r = result.map_err(repro_failure)?;
+    print_summary(&r.summary, repro::CONFIDENCE, false);
+    // Through a `serde_json::Value`, whose map is sorted: the key order
+    // repro.json has always had.
+    let study = serde_json::to_value(&r.study).map_err(Failure::failed)?;
+    crate::calibrate::write_json(&a.out.join("repro.json"), &study)?;
+    let mut csv = Vec::new();
+    r.write_csv(&mut csv).map_err(Failure::failed)?;
+    crate::write_output(&a.out.join("repro.csv"), &csv)?;
     figures(
-        stats,
-        ps,
+        &r.summary.series,
+        &r.summary.p_values,
         &a.out.join("fig8-sigma.svg"),
         &a.out.join("fig9-pvalues.svg"),
     )?;
@@ -426,4 +306,21 @@ pub fn repro(a: ReproArgs) -> Result<(), Failure> {
         crate::outln!("report written to {}", p.display());
     }
     Ok(())
+}
+
+/// The experiment's refusals as the flags that caused them.
+fn repro_failure(e: ReproError) -> Failure {
+    match e {
+        ReproError::TooFewRuns { .. } => {
+            Failure::input("--runs must be at least 2 (σ needs two calibrations)")
+        }
+        ReproError::SensorTwice(s) => Failure::input(format!(
+            "--sensors names {s} twice: each series needs its own sensor (e.g. --sensors inductive,hall,em)"
+        )),
+        ReproError::ManualSigma { .. } => {
+            Failure::input("--manual-sigma-deg must be a non-negative number")
+        }
+        ReproError::Statistics(e) => Failure::input(e),
+        e @ ReproError::Run { .. } => Failure::failed(e),
+    }
 }

@@ -29,7 +29,7 @@ pub use robot::{Joints, Robot, Tube, MAX_TUBES, PAPER_ROBOT_TOML};
 /// Errors of the model.
 #[derive(Debug, thiserror::Error, Clone, PartialEq)]
 pub enum ModelError {
-    /// The robot file cannot be read or parsed.
+    /// The robot file's text cannot be parsed.
     #[error("robot file: {0}")]
     RobotFile(String),
     /// The robot's geometry or material is invalid.
@@ -46,6 +46,29 @@ pub enum ModelError {
         "the shooting Jacobian is singular: the configuration sits on a bifurcation (snapping)"
     )]
     Singular,
+}
+
+/// A robot file that cannot be loaded; the message names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotFileError {
+    /// The file cannot be read.
+    #[error("cannot read {}: {source}", path.display())]
+    Read {
+        /// The robot file.
+        path: std::path::PathBuf,
+        /// Why it cannot be read.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file's text is not a valid robot.
+    #[error("{}: {source}", path.display())]
+    Invalid {
+        /// The robot file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        #[source]
+        source: ModelError,
+    },
 }
 
 /// A point of a continuation sweep.

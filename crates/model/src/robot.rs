@@ -2,7 +2,7 @@
 
 use serde::Deserialize;
 
-use crate::ModelError;
+use crate::{ModelError, RobotFileError};
 
 /// The most tubes a robot may have (fixed-size state in the solver).
 pub const MAX_TUBES: usize = 4;
@@ -150,13 +150,31 @@ impl Robot {
     }
 
     /// Reads and validates a robot file.
-    pub fn from_file(path: &std::path::Path) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ModelError::RobotFile(format!("cannot read {}: {e}", path.display())))?;
-        Self::from_toml_str(&text).map_err(|e| match e {
-            ModelError::RobotFile(m) => ModelError::RobotFile(format!("{}: {m}", path.display())),
-            other => other,
-        })
+    pub fn from_file(path: &std::path::Path) -> Result<Self, RobotFileError> {
+        Self::read(path).map(|(robot, _)| robot)
+    }
+
+    /// Reads and validates a robot file: the robot and the file's text (a
+    /// session keeps the text, so that it can be resumed and reprocessed).
+    pub fn read(path: &std::path::Path) -> Result<(Self, String), RobotFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RobotFileError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let robot = Self::from_toml_str(&text).map_err(|source| RobotFileError::Invalid {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok((robot, text))
+    }
+
+    /// The robot in `path` with its text, or the embedded paper robot
+    /// ([`PAPER_ROBOT_TOML`]) when there is no file.
+    pub fn load(path: Option<&std::path::Path>) -> Result<(Self, String), RobotFileError> {
+        match path {
+            Some(p) => Self::read(p),
+            None => Ok((Self::paper(), PAPER_ROBOT_TOML.to_string())),
+        }
     }
 
     /// Checks geometry and material of every tube.
