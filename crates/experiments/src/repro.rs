@@ -91,9 +91,9 @@ pub enum ReproError {
         run: usize,
         /// Its session folder.
         dir: PathBuf,
-        /// Why it failed.
+        /// Why it failed (boxed: a workflow error is large).
         #[source]
-        source: WorkflowError,
+        source: Box<WorkflowError>,
     },
     /// The calibrations cannot be summarised.
     #[error(transparent)]
@@ -215,7 +215,7 @@ pub fn run(
                     sensor,
                     run: run + 1,
                     dir: dir.clone(),
-                    source,
+                    source: Box::new(source),
                 })
                 .map(|r| {
                     r.tubes

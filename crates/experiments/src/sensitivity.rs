@@ -125,7 +125,7 @@ impl SensitivityReport {
 
     /// The outputs in the report, in file order: (name, indices) per
     /// configuration.
-    fn outputs_of<'a>(c: &'a ConfigReport) -> impl Iterator<Item = (&'static str, &'a Indices)> {
+    fn outputs_of(c: &ConfigReport) -> impl Iterator<Item = (&'static str, &Indices)> {
         [
             ("position", c.position.as_ref()),
             ("orientation", c.orientation.as_ref()),
