@@ -269,13 +269,11 @@ fn record_level2(
         let dir = layout.level2_dir();
         std::fs::create_dir_all(&dir).map_err(|e| WorkflowError::Io {
             path: dir.clone(),
-            detail: e.to_string(),
+            source: e,
         })?;
         let path = dir.join(TRUE_ROBOT_FILE);
-        std::fs::write(&path, t.to_toml_string()).map_err(|e| WorkflowError::Io {
-            path,
-            detail: e.to_string(),
-        })?;
+        std::fs::write(&path, t.to_toml_string())
+            .map_err(|e| WorkflowError::Io { path, source: e })?;
     }
     // The simulated tracker reports the tip relative to its reference
     // origin (the plan's EM sensor pose); the Aurora driver maps it into

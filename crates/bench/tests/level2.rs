@@ -84,10 +84,14 @@ fn run_level2_recovers_the_true_robot_on_the_simulated_bench() {
         let all = poses(tmp.path());
         assert_eq!(all.len(), 60);
         // Every fourth pose held out, scored only.
-        let (held, fit): (Vec<(usize, Pose)>, Vec<(usize, Pose)>) =
-            all.into_iter().enumerate().partition(|(k, _)| k % 4 == 3);
-        let fit: Vec<Pose> = fit.into_iter().map(|(_, p)| p).collect();
-        let held: Vec<Pose> = held.into_iter().map(|(_, p)| p).collect();
+        let pick = |held_out: bool| -> Vec<Pose> {
+            all.iter()
+                .enumerate()
+                .filter(|(k, _)| (k % 4 == 3) == held_out)
+                .map(|(_, p)| p.clone())
+                .collect()
+        };
+        let (held, fit) = (pick(true), pick(false));
         let id = identify(&nominal, &set, &fit, &IdentifyOptions::default()).unwrap();
         let offsets = effective_offsets_mm(&nominal, &truth);
         for (i, t) in truth.tubes.iter().enumerate() {

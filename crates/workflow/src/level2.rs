@@ -75,11 +75,9 @@ struct SampleRow {
     z_mm: f64,
 }
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> WorkflowError {
-    WorkflowError::Io {
-        path: path.to_path_buf(),
-        detail: e.to_string(),
-    }
+/// A write failure of a Level-2 file (csv errors carry their io error).
+fn io_err(path: &Path, e: impl Into<std::io::Error>) -> WorkflowError {
+    crate::session::io_err(path, e.into())
 }
 
 /// Checks every configuration before anything moves: one rotation and one
