@@ -429,6 +429,16 @@ fn design_level2(
     }
     let set = ctcr_level2::ParamSet::parse(&a.level2_params, robot)
         .map_err(|e| Failure::input(format!("--level2-params: {e}")))?;
+    // Found out now, not after an hour of motion: the fit needs a pose per
+    // parameter at the least, after the hold-out.
+    let fitted = count - (a.level2_holdout * count as f64).round() as usize;
+    if fitted < set.len() {
+        return Err(Failure::input(format!(
+            "--level2 {count}: {fitted} poses would be fitted for {} parameters; ask for at least {} poses (3 per parameter is better) or fewer parameters",
+            set.len(),
+            (set.len() as f64 / (1.0 - a.level2_holdout)).ceil() as usize
+        )));
+    }
     // Each rotation is approached from both sides (see workflow::level2).
     let alpha_limit_deg = bench.sim.alpha_limit_deg
         - bench.sim.home_spread_deg

@@ -392,6 +392,20 @@ fn run_level2_without_an_em_tracker_is_refused_before_motion() {
         "{err}"
     );
     assert!(!session.join("session.toml").exists());
+    // Fewer poses than parameters cannot be identified: refused before the
+    // run, not after it.
+    let out = ctcr(&[
+        "run",
+        "--sensor",
+        "em",
+        "--out",
+        session.to_str().unwrap(),
+        "--level2",
+        "5",
+    ]);
+    let err = one_error_line(&out);
+    assert!(err.contains("6 parameters"), "{err}");
+    assert!(!session.join("session.toml").exists());
 }
 
 /// `ctcr report` on a `ctcr identify` folder: one page with the estimates
