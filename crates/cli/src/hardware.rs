@@ -82,6 +82,12 @@ pub fn run(
     }
     if !yes {
         crate::run::print_plan(&the_plan);
+        if let Some(l2) = &session.level2 {
+            crate::outln!(
+                "then Level 2: {} designed configurations, each reached from the tubes at their homes and approached from below and from above, the tracker sampled at each",
+                l2.configs.len()
+            );
+        }
         if !interactive {
             return Err(Failure::input(
                 "a real bench moves only after confirmation: run in a terminal, or give --yes for unattended runs",
