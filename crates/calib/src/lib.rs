@@ -416,7 +416,7 @@ fn run(
     };
     let (seg, _report) = segment::fit(bt, bv, bw, t_r, &p0)?;
     d.segmentation = Some(seg.fit.clone());
-    let tc = [seg.params[0], seg.params[1], seg.params[2], seg.params[3]];
+    let tc = seg.params.t_c;
     if !(tc[0] < tc[1] && tc[1] <= tc[2] && tc[2] < tc[3]) {
         return Err(CalibError::Segmentation(format!(
             "the fitted section boundaries are out of order ({:.4}, {:.4}, {:.4}, {:.4} normalised); the signal may not show one clear pass per direction",
@@ -426,7 +426,7 @@ fn run(
     d.segments_s = Some(tc.map(|x| norm.t_inv(x)));
     // The segmentation only selects each pass's samples (which are trimmed
     // again below); an exhausted budget with ordered boundaries is usable.
-    if seg.fit.termination == "max_nfev" {
+    if seg.fit.termination == ctcr_lsq::TerminationReason::MaxEvaluations {
         d.warnings.push("segmentation (eq. 5) used its whole evaluation budget; its section boundaries were used as found".into());
     }
     let axis_full_scale = (settings.sensor == SensorKind::Hall).then_some(HALL_FULL_SCALE_MT);
@@ -434,7 +434,7 @@ fn run(
     d.rest_noise = rests.noise;
     d.saturation_min_run = (rests.min_run != usize::MAX).then_some(rests.min_run);
     let model = settings.model();
-    let levels = [seg.params[12], seg.params[13], seg.params[14]];
+    let levels = seg.params.levels;
     // Each pass's samples after trimming (before the symmetric window).
     let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
     for pass in 0..2 {
@@ -720,7 +720,7 @@ fn em_both_passes(
             residual_rms: (res.iter().map(|x| x * x).sum::<f64>() / m.max(1) as f64).sqrt(),
             iterations: r.iterations,
             evaluations: r.nfev,
-            termination: r.termination.as_str(),
+            termination: r.termination,
         };
         pass.alpha_deg = alpha[k].iter().map(|a| a.to_degrees()).collect();
         pass.value = y[k].clone();
@@ -1028,7 +1028,7 @@ fn segmentation_start(
     vn: &[f64],
     m: [f64; 4],
     speed: [f64; 2],
-) -> Result<([[f64; 15]; 2], f64), CalibError> {
+) -> Result<([segment::SegmentParams; 2], f64), CalibError> {
     let in_range = |a: f64, b: f64| -> Vec<f64> {
         tn.iter()
             .zip(vn)
@@ -1051,8 +1051,8 @@ fn segmentation_start(
         }
     }
     let sigma = median(&rests).unwrap_or_else(|| noise_sigma(vn));
-    let mut p = [0.0; 15];
-    let mut bump = [0.0; 15];
+    let mut p = segment::SegmentParams::default();
+    let mut bump = segment::SegmentParams::default();
     for (pass, (a, b, ya, yb)) in [(m[0], m[1], y1, y3), (m[2], m[3], y3, y5)]
         .into_iter()
         .enumerate()
@@ -1089,8 +1089,8 @@ fn segmentation_start(
             .map(|s| s.0)
             .unwrap_or(b);
         let (ta, tb) = if ta < tb { (ta, tb) } else { (a, b) };
-        p[2 * pass] = ta;
-        p[2 * pass + 1] = tb;
+        p.t_c[2 * pass] = ta;
+        p.t_c[2 * pass + 1] = tb;
         // Average position: the extremum sample alone is noisy; the edge
         // nearer the extremum in time anchors the amplitude.
         let (t_edge, edge) = if t_ext - ta < tb - t_ext {
@@ -1098,16 +1098,16 @@ fn segmentation_start(
         } else {
             (tb, yb)
         };
-        let s = segment::sinusoid_start(360.0 / speed[pass], t_ext, ext, t_edge, edge);
-        p[4 + 4 * pass..8 + 4 * pass].copy_from_slice(&s);
-        let s = segment::bump_start(ta, tb, base, ext);
-        bump[4 + 4 * pass..8 + 4 * pass].copy_from_slice(&s);
+        let sine = segment::sinusoid_start(360.0 / speed[pass], t_ext, ext, t_edge, edge);
+        let peak = segment::bump_start(ta, tb, base, ext);
+        if pass == 0 {
+            (p.pass1, bump.pass1) = (sine, peak);
+        } else {
+            (p.pass2, bump.pass2) = (sine, peak);
+        }
     }
-    for q in [&mut p, &mut bump] {
-        q[12] = y1;
-        q[13] = y3;
-        q[14] = y5;
-    }
-    bump[..4].copy_from_slice(&p[..4]);
+    p.levels = [y1, y3, y5];
+    bump.levels = p.levels;
+    bump.t_c = p.t_c;
     Ok(([p, bump], sigma))
 }

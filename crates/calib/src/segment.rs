@@ -4,26 +4,100 @@
 //! Y_k, sections 2 and 4 sinusoids f_{s,k}(t) = A sin(2π t/T − π C/T) + B,
 //! blended at t_{C,k|k+1} by ½ tanh(5 (t − t_C)/t_R) with one constant t_R.
 
-use ctcr_lsq::{Problem, Report, TrustRegionReflective};
+use ctcr_lsq::{Problem, Report, TerminationReason, TrustRegionReflective};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 use std::f64::consts::PI;
 
-/// Names of the 15 coefficients, in the order of eq. 4.
+/// Names of the 15 coefficients, in the order of eq. 4: the order of
+/// [`SegmentParams::to_vector`], of the solver's parameter vector and of
+/// the gradient [`f_cp`] fills.
 pub const PARAM_NAMES: [&str; 15] = [
     "t_c12", "t_c23", "t_c34", "t_c45", "A2", "B2", "C2", "T2", "A4", "B4", "C4", "T4", "Y1", "Y3",
     "Y5",
 ];
 
+/// One sinusoid section of eq. 2, f_s(t) = A sin(2π t/T − π C/T) + B, in
+/// normalised units.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Sinusoid {
+    /// Amplitude A.
+    pub amplitude: f64,
+    /// Offset B.
+    pub offset: f64,
+    /// Phase C (normalised time; the sine's argument is 2πt/T − πC/T).
+    pub phase: f64,
+    /// Period T (normalised time).
+    pub period: f64,
+}
+
+impl Sinusoid {
+    /// `[A, B, C, T]`.
+    pub fn to_array(self) -> [f64; 4] {
+        [self.amplitude, self.offset, self.phase, self.period]
+    }
+
+    /// From `[A, B, C, T]`.
+    pub fn from_array([amplitude, offset, phase, period]: [f64; 4]) -> Self {
+        Self {
+            amplitude,
+            offset,
+            phase,
+            period,
+        }
+    }
+}
+
+/// The 15 coefficients of eq. 4 by name (normalised units).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct SegmentParams {
+    /// Section boundaries t_{C,1|2}, t_{C,2|3}, t_{C,3|4}, t_{C,4|5}.
+    pub t_c: [f64; 4],
+    /// Section 2: the first pass.
+    pub pass1: Sinusoid,
+    /// Section 4: the second pass.
+    pub pass2: Sinusoid,
+    /// Constant levels Y1, Y3, Y5 of sections 1, 3 and 5 (the rests).
+    pub levels: [f64; 3],
+}
+
+impl SegmentParams {
+    /// The solver's parameter vector, in the order of [`PARAM_NAMES`].
+    pub fn to_vector(&self) -> [f64; 15] {
+        let mut x = [0.0; 15];
+        x[..4].copy_from_slice(&self.t_c);
+        x[4..8].copy_from_slice(&self.pass1.to_array());
+        x[8..12].copy_from_slice(&self.pass2.to_array());
+        x[12..].copy_from_slice(&self.levels);
+        x
+    }
+
+    /// From the solver's parameter vector (order of [`PARAM_NAMES`]).
+    pub fn from_vector(x: &[f64; 15]) -> Self {
+        Self {
+            t_c: [x[0], x[1], x[2], x[3]],
+            pass1: Sinusoid::from_array([x[4], x[5], x[6], x[7]]),
+            pass2: Sinusoid::from_array([x[8], x[9], x[10], x[11]]),
+            levels: [x[12], x[13], x[14]],
+        }
+    }
+
+    /// From the solver's `DVector` (15 entries, as the problem declares).
+    fn from_solver(x: &DVector<f64>) -> Self {
+        Self::from_vector(&std::array::from_fn(|k| x[k]))
+    }
+}
+
 /// Beyond this argument `tanh` rounds to exactly ±1 in f64.
 const TANH_SATURATES: f64 = 19.5;
 
-/// f_cp and its gradient with respect to the 15 coefficients at normalised time t.
-pub fn f_cp(t: f64, p: &[f64], t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
+/// f_cp and its gradient with respect to the 15 coefficients (in the order
+/// of [`PARAM_NAMES`]) at normalised time t.
+pub fn f_cp(t: f64, params: &SegmentParams, t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
     let mut a = [0.0; 4]; // 0.5 + blf (rising 0 → 1)
     let mut w = [0.0; 4]; // d a / d t_c  (negated)
     for k in 0..4 {
-        let x = 5.0 * (t - p[k]) / t_r;
+        let x = 5.0 * (t - params.t_c[k]) / t_r;
         // tanh is exactly ±1 in f64 beyond |x| ≈ 19.06: skip the call
         // (most samples are far from all but one boundary).
         let th = if x.abs() > TANH_SATURATES {
@@ -37,11 +111,11 @@ pub fn f_cp(t: f64, p: &[f64], t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
     let b = [1.0 - a[0], 1.0 - a[1], 1.0 - a[2], 1.0 - a[3]];
     // A sinusoid whose blending weight is exactly zero (tanh saturated in
     // floating point) contributes nothing to f or its gradient: skip it.
-    let sine = |o: usize, weight: f64| {
+    let sine = |s: &Sinusoid, weight: f64| {
         if weight == 0.0 {
             return (0.0, [0.0; 4]);
         }
-        let (amp, off, c, per) = (p[o], p[o + 1], p[o + 2], p[o + 3]);
+        let (amp, off, c, per) = (s.amplitude, s.offset, s.phase, s.period);
         let psi = (2.0 * PI * t - PI * c) / per;
         let (s, co) = psi.sin_cos();
         (
@@ -49,9 +123,9 @@ pub fn f_cp(t: f64, p: &[f64], t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
             [s, 1.0, -amp * co * PI / per, -amp * co * psi / per],
         )
     };
-    let (s2, ds2) = sine(4, a[0] * b[1]);
-    let (s4, ds4) = sine(8, a[2] * b[3]);
-    let (y1, y3, y5) = (p[12], p[13], p[14]);
+    let (s2, ds2) = sine(&params.pass1, a[0] * b[1]);
+    let (s4, ds4) = sine(&params.pass2, a[2] * b[3]);
+    let [y1, y3, y5] = params.levels;
     let f = y1 * b[0] + a[0] * s2 * b[1] + a[1] * y3 * b[2] + a[2] * s4 * b[3] + a[3] * y5;
     if let Some(g) = grad {
         g[0] = w[0] * (y1 - s2 * b[1]);
@@ -156,16 +230,16 @@ impl Problem for SegmentationProblem<'_> {
         self.t.len()
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
-        let p = x.as_slice();
+        let p = SegmentParams::from_solver(x);
         for i in 0..self.t.len() {
-            r[i] = self.weight(i) * (f_cp(self.t[i], p, self.t_r, None) - self.v[i]);
+            r[i] = self.weight(i) * (f_cp(self.t[i], &p, self.t_r, None) - self.v[i]);
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
-        let p = x.as_slice();
+        let p = SegmentParams::from_solver(x);
         let mut g = [0.0; 15];
         for i in 0..self.t.len() {
-            f_cp(self.t[i], p, self.t_r, Some(&mut g));
+            f_cp(self.t[i], &p, self.t_r, Some(&mut g));
             let w = self.weight(i);
             for k in 0..15 {
                 j[(i, k)] = w * g[k];
@@ -192,7 +266,7 @@ impl Problem for SegmentationProblem<'_> {
 #[derive(Debug, Clone, Serialize)]
 pub struct Segmentation {
     /// The 15 coefficients of eq. 4 (normalised units).
-    pub params: Vec<f64>,
+    pub params: SegmentParams,
     /// Blending half-width used (normalised).
     pub t_r: f64,
     /// Fit diagnostics.
@@ -210,8 +284,8 @@ pub struct FitDiagnostics {
     pub iterations: usize,
     /// Residual evaluations.
     pub evaluations: usize,
-    /// Why the solver stopped.
-    pub termination: &'static str,
+    /// Why the solver stopped (its SciPy-style short name in JSON).
+    pub termination: TerminationReason,
 }
 
 impl FitDiagnostics {
@@ -222,7 +296,7 @@ impl FitDiagnostics {
             residual_rms: r.residual_rms(),
             iterations: r.iterations,
             evaluations: r.nfev,
-            termination: r.termination.as_str(),
+            termination: r.termination,
         }
     }
 }
@@ -239,7 +313,7 @@ pub fn fit(
     v: &[f64],
     weight: Option<&[f64]>,
     t_r: f64,
-    p0: &[f64; 15],
+    p0: &SegmentParams,
 ) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
     let problem = SegmentationProblem { t, v, weight, t_r };
     let solver = TrustRegionReflective {
@@ -248,10 +322,10 @@ pub fn fit(
         max_nfev: Some(1500),
         ..TrustRegionReflective::default()
     };
-    let report = solver.minimize(&problem, DVector::from_column_slice(p0))?;
+    let report = solver.minimize(&problem, DVector::from_column_slice(&p0.to_vector()))?;
     Ok((
         Segmentation {
-            params: report.x.as_slice().to_vec(),
+            params: SegmentParams::from_solver(&report.x),
             t_r,
             fit: FitDiagnostics::from_report(&report),
         },
@@ -263,14 +337,14 @@ pub fn fit(
 /// and `t_b` from `base` to `extreme` and back: one full period, the
 /// minimum of sin at t_a. Suits peaked signals (Hall) whose active part is
 /// much shorter than a revolution.
-pub fn bump_start(t_a: f64, t_b: f64, base: f64, extreme: f64) -> [f64; 4] {
+pub fn bump_start(t_a: f64, t_b: f64, base: f64, extreme: f64) -> Sinusoid {
     let per = (t_b - t_a).max(1e-3);
     let amp = 0.5 * (extreme - base);
-    [amp, base + amp, 2.0 * t_a + 0.5 * per, per]
+    Sinusoid::from_array([amp, base + amp, 2.0 * t_a + 0.5 * per, per])
 }
 
 /// Sum of squared (weighted) residuals of eq. 5 at `p`.
-pub fn cost(t: &[f64], v: &[f64], weight: Option<&[f64]>, t_r: f64, p: &[f64; 15]) -> f64 {
+pub fn cost(t: &[f64], v: &[f64], weight: Option<&[f64]>, t_r: f64, p: &SegmentParams) -> f64 {
     t.iter()
         .zip(v)
         .enumerate()
@@ -281,12 +355,18 @@ pub fn cost(t: &[f64], v: &[f64], weight: Option<&[f64]>, t_r: f64, p: &[f64; 15
         .sum()
 }
 
-/// Start values `[A, B, C, T]` of a sinusoid section from the physics of the
+/// Start values of a sinusoid section from the physics of the
 /// pass: the signal is close to a sinusoid of the *tip angle*, so its period
 /// in time is one revolution at the joint speed, `period = 360° / speed`
 /// (normalised time). Its extremum `extreme` lies at `t_ext`; at `t_edge`, a
 /// time where the section meets the adjacent constant, it equals `edge`.
-pub fn sinusoid_start(period: f64, t_ext: f64, extreme: f64, t_edge: f64, edge: f64) -> [f64; 4] {
+pub fn sinusoid_start(
+    period: f64,
+    t_ext: f64,
+    extreme: f64,
+    t_edge: f64,
+    edge: f64,
+) -> Sinusoid {
     let per = period.clamp(2e-3, 8.0);
     // A sin(2πt/T − πC/T) + B peaks (for A > 0) where the argument is π/2.
     let c = 2.0 * (t_ext - 0.25 * per);
@@ -296,7 +376,7 @@ pub fn sinusoid_start(period: f64, t_ext: f64, extreme: f64, t_edge: f64, edge: 
     } else {
         0.5 * (extreme - edge)
     };
-    [amp, extreme - amp, c, per]
+    Sinusoid::from_array([amp, extreme - amp, c, per])
 }
 
 #[cfg(test)]
@@ -310,14 +390,14 @@ mod tests {
         ];
         let mut g = [0.0; 15];
         for &t in &[0.1, 0.21, 0.3, 0.41, 0.55, 0.62, 0.7, 0.79, 0.95] {
-            f_cp(t, &p, 0.02, Some(&mut g));
+            f_cp(t, &SegmentParams::from_vector(&p), 0.02, Some(&mut g));
             for k in 0..15 {
                 let h = 1e-7;
                 let mut q = p;
                 q[k] += h;
-                let up = f_cp(t, &q, 0.02, None);
+                let up = f_cp(t, &SegmentParams::from_vector(&q), 0.02, None);
                 q[k] -= 2.0 * h;
-                let dn = f_cp(t, &q, 0.02, None);
+                let dn = f_cp(t, &SegmentParams::from_vector(&q), 0.02, None);
                 let fd = (up - dn) / (2.0 * h);
                 assert!(
                     (fd - g[k]).abs() < 1e-5 * (1.0 + fd.abs()),
@@ -326,6 +406,21 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The named struct and the solver's vector are one parameter set in
+    /// the order of the names, both ways.
+    #[test]
+    fn named_parameters_round_trip_through_the_solver_vector() {
+        let x: [f64; 15] = std::array::from_fn(|k| k as f64 + 0.5);
+        let p = SegmentParams::from_vector(&x);
+        assert_eq!(p.to_vector(), x);
+        assert_eq!(p.t_c, [0.5, 1.5, 2.5, 3.5]);
+        assert_eq!((p.pass1.amplitude, p.pass1.period), (4.5, 7.5));
+        assert_eq!((p.pass2.offset, p.pass2.phase), (9.5, 10.5));
+        assert_eq!(p.levels, [12.5, 13.5, 14.5]);
+        assert_eq!(PARAM_NAMES[7], "T2");
+        assert_eq!(PARAM_NAMES[13], "Y3");
     }
 
     #[test]
@@ -344,6 +439,7 @@ mod tests {
         let p = [
             2.0, 2.0, 2.0, 2.0, 0.0, 4.0, 0.0, 1.0, 0.0, 4.0, 0.0, 1.0, 4.0, 4.0, 4.0,
         ];
+        let p = SegmentParams::from_vector(&p);
         let full = cost(&t, &v, None, 0.01, &p);
         let spread = 2.0 + 2.0; // (1-2)²+(3-2)² and (5-6)²+(7-6)²
         let binned = cost(&b.t, &b.v, Some(&b.weight), 0.01, &p);
@@ -355,6 +451,7 @@ mod tests {
         let p = [
             0.2, 0.4, 0.6, 0.8, 0.3, 0.5, 0.45, 0.2, -0.2, 0.5, 1.25, 0.2, 0.9, 0.8, 0.7,
         ];
+        let p = SegmentParams::from_vector(&p);
         assert!((f_cp(0.05, &p, 0.01, None) - 0.9).abs() < 1e-9);
         assert!((f_cp(0.5, &p, 0.01, None) - 0.8).abs() < 1e-9);
         assert!((f_cp(0.95, &p, 0.01, None) - 0.7).abs() < 1e-9);

@@ -102,7 +102,7 @@ fn segmentation_panel(cal: &Calibration, area: &crate::style::Area) -> Result<()
     chart
         .draw_series(LineSeries::new(curve, FCP.stroke_width(2)))
         .map_err(|e| e.to_string())?;
-    for &tc in &seg.params[..4] {
+    for &tc in &seg.params.t_c {
         chart
             .draw_series(LineSeries::new(
                 vec![(tc, -0.05), (tc, 1.05)],

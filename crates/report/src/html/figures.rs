@@ -37,7 +37,7 @@ const MAX_DOTS: usize = 300;
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct FcpCurve<'a> {
     /// The 15 coefficients of eq. 4 (normalised units).
-    pub params: &'a [f64],
+    pub params: &'a segment::SegmentParams,
     /// Blending half-width (normalised time).
     pub t_r: f64,
     /// Maps between input and normalised units.
@@ -192,7 +192,7 @@ fn signal_panel(
     }
     // f_cp first and wide, so the signal stays visible on top of it.
     if let Some(f) = v.fcp {
-        if f.params.len() == 15 && f.norm.t_span > 0.0 {
+        if f.norm.t_span > 0.0 {
             let curve = (0..=LINE_BUCKETS).map(|k| {
                 let tn = k as f64 / LINE_BUCKETS as f64;
                 let value = f.norm.v0 + f.norm.v_span * segment::f_cp(tn, f.params, f.t_r, None);

@@ -248,7 +248,7 @@ fn diagnostics_table(
             Html::text(f.samples.to_string()),
             Html::text(f.iterations.to_string()),
             Html::text(f.evaluations.to_string()),
-            Html::text(f.termination),
+            Html::text(f.termination.as_str()),
             doc::sci(f.residual_rms),
             Html::text("–"),
         ]);
@@ -267,7 +267,7 @@ fn diagnostics_table(
             Html::text(p.fit.samples.to_string()),
             Html::text(p.fit.iterations.to_string()),
             Html::text(p.fit.evaluations.to_string()),
-            Html::text(p.fit.termination),
+            Html::text(p.fit.termination.as_str()),
             doc::sci(p.fit.residual_rms),
             doc::opt(ratio, |r| num(r, 2)),
         ]);
