@@ -1,7 +1,7 @@
 //! S-10: fit the sensor's model to one pass, v as a function of α.
 
 use ctcr_lsq::{Problem, Report, TrustRegionReflective};
-use ctcr_sensors::PassModel;
+use ctcr_sensors::{HalfAngle, PassModel};
 use nalgebra::{DMatrix, DVector};
 
 /// Least-squares problem: a [`PassModel`] on (α, v) samples, α in radians.
@@ -16,6 +16,37 @@ pub struct PassProblem<'a> {
     pub lb: DVector<f64>,
     /// Upper bounds.
     pub ub: DVector<f64>,
+    /// Half of each joint angle, so that an evaluation at one α0 needs one
+    /// trigonometric call rather than one per sample.
+    half_alpha: Vec<HalfAngle>,
+}
+
+impl<'a> PassProblem<'a> {
+    /// The problem on `(alpha, v)` within `[lb, ub]`.
+    pub fn new(
+        alpha: &'a [f64],
+        v: &'a [f64],
+        model: &'a dyn PassModel,
+        lb: DVector<f64>,
+        ub: DVector<f64>,
+    ) -> Self {
+        Self {
+            alpha,
+            v,
+            model,
+            lb,
+            ub,
+            half_alpha: alpha.iter().map(|&a| HalfAngle::of(a)).collect(),
+        }
+    }
+
+    /// Each sample's half angle from the extremum at `alpha0`.
+    fn halves(&self, alpha0: f64) -> impl Iterator<Item = HalfAngle> + '_ {
+        let h0 = HalfAngle::of(alpha0);
+        self.half_alpha
+            .iter()
+            .map(move |&h| HalfAngle::between(h, h0))
+    }
 }
 
 impl Problem for PassProblem<'_> {
@@ -28,15 +59,15 @@ impl Problem for PassProblem<'_> {
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
         let mut g = [0.0; 8];
         let n = self.model.num_params();
-        for i in 0..self.alpha.len() {
-            r[i] = self.model.eval(self.alpha[i], x.as_slice(), &mut g[..n]) - self.v[i];
+        for (i, h) in self.halves(x[0]).enumerate() {
+            r[i] = self.model.eval_half(h, x.as_slice(), &mut g[..n]) - self.v[i];
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let mut g = [0.0; 8];
         let n = self.model.num_params();
-        for i in 0..self.alpha.len() {
-            self.model.eval(self.alpha[i], x.as_slice(), &mut g[..n]);
+        for (i, h) in self.halves(x[0]).enumerate() {
+            self.model.eval_half(h, x.as_slice(), &mut g[..n]);
             for k in 0..n {
                 j[(i, k)] = g[k];
             }
@@ -86,6 +117,9 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
     let (ic, ik) = model.linear_params();
     let mut g = vec![0.0; n];
     let mut best: Option<(f64, Vec<f64>)> = None;
+    // α0 is the same at every grid point: the half angles once.
+    let halves: Vec<HalfAngle> = alpha.iter().map(|&a| HalfAngle::of(a - alpha0)).collect();
+    let mut phi = vec![0.0; alpha.len()];
     for shape in model.shape_grid() {
         let mut p = vec![0.0; n];
         p[0] = alpha0;
@@ -96,7 +130,9 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         }
         // Linear regression of v on the basis φ(α).
         let (mut s1, mut sx, mut sxx, mut sy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        let phi: Vec<f64> = alpha.iter().map(|&a| model.eval(a, &p, &mut g)).collect();
+        for (x, &h) in phi.iter_mut().zip(&halves) {
+            *x = model.eval_half(h, &p, &mut g);
+        }
         for (x, y) in phi.iter().zip(v) {
             s1 += 1.0;
             sx += x;
@@ -215,13 +251,7 @@ fn fit_window(
         ub[k] = sub[k - 1];
         p0[k] = p0[k].clamp(lb[k], ub[k]);
     }
-    let problem = PassProblem {
-        alpha,
-        v,
-        model,
-        lb,
-        ub,
-    };
+    let problem = PassProblem::new(alpha, v, model, lb, ub);
     // Along the Hall model's flat valley TRF can crawl for a few thousand
     // evaluations while α0 is long settled; the budget allows that (≈50 ms
     // for a 200-sample pass).

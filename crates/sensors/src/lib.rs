@@ -130,6 +130,9 @@ impl RingMagnet {
     }
 }
 
+/// The fit models' angle argument (see [`PassModel::eval_half`]).
+pub use models::HalfAngle;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,7 +14,14 @@ pub trait PassModel: Sync {
         self.param_names().len()
     }
     /// Value at joint angle `alpha` (rad); fills ∂v/∂p into `grad`.
-    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64;
+    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
+        self.eval_half(HalfAngle::of(alpha - p[0]), p, grad)
+    }
+    /// [`PassModel::eval`] at the half angle from the extremum, (α − α0)/2:
+    /// every model depends on α only through it, and a fit that evaluates
+    /// many samples at one α0 gets it by angle subtraction
+    /// ([`HalfAngle::between`]) without a trigonometric call per sample.
+    fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64;
     /// Box bounds on all parameters except α0 (whose bounds come from the data).
     fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>);
     /// Candidate values of the shape parameters (all but α0 and the linear
@@ -24,6 +31,41 @@ pub trait PassModel: Sync {
     /// (offset index, gain index).
     fn linear_params(&self) -> (usize, usize) {
         (1, 2)
+    }
+}
+
+/// sin and cos of half an angle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HalfAngle {
+    /// sin(θ/2).
+    pub sin: f64,
+    /// cos(θ/2).
+    pub cos: f64,
+}
+
+impl HalfAngle {
+    /// Of the angle `theta` (rad).
+    pub fn of(theta: f64) -> Self {
+        let (sin, cos) = (0.5 * theta).sin_cos();
+        Self { sin, cos }
+    }
+
+    /// Of the difference a − b of two angles from their half angles.
+    pub fn between(a: HalfAngle, b: HalfAngle) -> Self {
+        Self {
+            sin: a.sin * b.cos - a.cos * b.sin,
+            cos: a.cos * b.cos + a.sin * b.sin,
+        }
+    }
+
+    /// 1 − cos θ = 2 sin²(θ/2), without cancellation near θ = 0.
+    pub fn one_minus_cos(self) -> f64 {
+        2.0 * self.sin * self.sin
+    }
+
+    /// sin θ.
+    pub fn sin_full(self) -> f64 {
+        2.0 * self.sin * self.cos
     }
 }
 
@@ -47,19 +89,16 @@ impl PassModel for InductiveModel {
     fn param_names(&self) -> &'static [&'static str] {
         &["alpha0_rad", "offset", "gain", "rho"]
     }
-    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
-        let (a0, c, a, rho) = (p[0], p[1], p[2], p[3]);
-        let phi = alpha - a0;
-        let half = 0.5 * phi;
-        // u = 1 − cos φ without cancellation.
-        let u = 2.0 * half.sin().powi(2);
+    fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
+        let (c, a, rho) = (p[1], p[2], p[3]);
+        let u = half.one_minus_cos();
         let s = ((1.0 - rho).powi(2) + 2.0 * rho * u).sqrt();
         let den = s + 1.0 - rho;
         let h = 2.0 * u / den;
         let dh_du = 2.0 / den - 2.0 * u * (rho / s) / (den * den);
         let ds_drho = (u - (1.0 - rho)) / s;
         let dh_drho = -2.0 * u * (ds_drho - 1.0) / (den * den);
-        grad[0] = -a * dh_du * phi.sin();
+        grad[0] = -a * dh_du * half.sin_full();
         grad[1] = 1.0;
         grad[2] = h;
         grad[3] = a * dh_drho;
@@ -97,10 +136,9 @@ impl PassModel for HallModel {
     fn param_names(&self) -> &'static [&'static str] {
         &["alpha0_rad", "offset", "gain", "gap_m", "radius_m"]
     }
-    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
-        let (a0, c, k, e, r) = (p[0], p[1], p[2], p[3], p[4]);
-        let phi = alpha - a0;
-        let u = 2.0 * (0.5 * phi).sin().powi(2);
+    fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
+        let (c, k, e, r) = (p[1], p[2], p[3], p[4]);
+        let u = half.one_minus_cos();
         let g = e + r;
         let d = (e * e + 2.0 * g * r * u).sqrt();
         let unit = RingMagnet {
@@ -108,7 +146,7 @@ impl PassModel for HallModel {
             ..self.magnet
         };
         let (b, db) = unit.on_axis(d);
-        grad[0] = -k * db * g * r * phi.sin() / d;
+        grad[0] = -k * db * g * r * half.sin_full() / d;
         grad[1] = 1.0;
         grad[2] = b;
         grad[3] = k * db * (e + r * u) / d;
@@ -150,9 +188,8 @@ impl PassModel for EmModel {
     fn param_names(&self) -> &'static [&'static str] {
         &["alpha0_rad", "offset", "amplitude", "amplitude2"]
     }
-    fn eval(&self, alpha: f64, p: &[f64], grad: &mut [f64]) -> f64 {
-        let phi = alpha - p[0];
-        let (s, c) = phi.sin_cos();
+    fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
+        let (s, c) = (half.sin_full(), 1.0 - half.one_minus_cos());
         let (s2, c2) = (2.0 * s * c, c * c - s * s);
         grad[0] = p[2] * s + 2.0 * p[3] * s2;
         grad[1] = 1.0;
@@ -209,6 +246,19 @@ mod tests {
             &alphas,
         );
         check_gradient(&EmModel, &[0.05, -30.0, -20.0, 1.5], &alphas);
+    }
+
+    /// The half angle of a difference from the two half angles is the half
+    /// angle of the difference itself.
+    #[test]
+    fn half_angle_of_a_difference_by_angle_subtraction() {
+        for (a, b) in [(0.3, 0.1), (-1.2, 0.4), (2.9, -2.9), (0.5, 0.5)] {
+            let h = HalfAngle::between(HalfAngle::of(a), HalfAngle::of(b));
+            let d = HalfAngle::of(a - b);
+            assert!((h.sin - d.sin).abs() < 1e-15 && (h.cos - d.cos).abs() < 1e-15);
+            assert!((h.sin_full() - (a - b).sin()).abs() < 1e-15);
+            assert!((h.one_minus_cos() - (1.0 - (a - b).cos())).abs() < 1e-15);
+        }
     }
 
     #[test]
