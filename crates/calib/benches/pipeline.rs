@@ -1,40 +1,67 @@
-//! Processing one inductive recording (≈2,000 signal and 4,000 joint
-//! samples): sync + segmentation + identification. Target: ≤ 5 ms median.
+//! In-library processing (sync + segmentation + identification) of one
+//! recording. Target (issue 11): ≤ 1 ms median for a 2k-signal / 5k-joint
+//! recording of every sensor, and for every variant of
+//! `examples/variants.rs`.
+//!
+//! `cargo bench -p ctcr-calib --bench pipeline` runs all; a filter picks a
+//! part (`-- 'variants/hall'`).
 #[path = "../tests/common/mod.rs"]
 mod common;
+#[path = "../tests/common/variants.rs"]
+mod variants;
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use ctcr_calib::{calibrate, SensorKind, Settings};
+use ctcr_calib::{calibrate, SensorKind, Settings, TimeSeries};
 use ctcr_sim::RecordingConfig;
 
-fn recording(
-    kind: SensorKind,
-    sensor_period_s: f64,
-    joint_period_s: f64,
-) -> (ctcr_calib::TimeSeries, ctcr_calib::TimeSeries) {
+fn streams(cfg: &RecordingConfig) -> (TimeSeries, TimeSeries) {
+    let rec = common::record(cfg, &mut common::circle(cfg));
+    common::streams(&rec, cfg.sensor)
+}
+
+/// `kind`'s default recording (0.5 s rests) resampled to about 2,000 signal
+/// and 4,000 joint samples.
+fn two_k(kind: SensorKind) -> (TimeSeries, TimeSeries) {
     let mut cfg = RecordingConfig::for_sensor(kind, 42);
     cfg.rest_s = 0.5;
-    cfg.sensor_period_s = Some(sensor_period_s);
-    cfg.joint_period_s = joint_period_s;
-    let rec = common::record(&cfg, &mut common::circle(&cfg));
-    let (j, s) = common::streams(&rec, kind);
-    (j, s)
+    cfg.joint_period_s = 0.004;
+    let (_, s) = streams(&cfg);
+    let span_s = s.time_s[s.len() - 1] - s.time_s[0];
+    cfg.sensor_period_s = Some(span_s / 2000.0);
+    streams(&cfg)
 }
 
 fn bench(c: &mut Criterion) {
-    let (j, s) = recording(SensorKind::Inductive, 0.008, 0.004);
-    assert!((1900..2100).contains(&s.len()) && (3900..4100).contains(&j.len()));
-    let settings = Settings::new(SensorKind::Inductive);
-    c.bench_function("calibrate inductive 2k signal / 4k joint", |b| {
-        b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
-    });
+    for kind in SensorKind::ALL {
+        let (j, s) = two_k(kind);
+        assert!((1900..2100).contains(&s.len()) && (3900..4100).contains(&j.len()));
+        let settings = Settings::new(kind);
+        c.bench_function(&format!("calibrate {kind} 2k signal / 4k joint"), |b| {
+            b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
+        });
+    }
     for kind in [SensorKind::Hall, SensorKind::Em] {
-        let cfg = RecordingConfig::for_sensor(kind, 42);
-        let (j, s) = recording(kind, cfg.sensor_period(), 0.002);
+        let (j, s) = streams(&RecordingConfig::for_sensor(kind, 42));
         let settings = Settings::new(kind);
         c.bench_function(&format!("calibrate {kind} default recording"), |b| {
             b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
         });
+    }
+    // Every variant at its own (default) sampling, one seed each; one that
+    // the calibration refuses (an inductive sensor out of reach) is left out.
+    for kind in SensorKind::ALL {
+        for (name, tweak) in variants::variants() {
+            let mut cfg = RecordingConfig::for_sensor(kind, 900);
+            tweak(&mut cfg);
+            let (j, s) = streams(&cfg);
+            let settings = Settings::new(kind);
+            if calibrate(&j, &s, &settings).is_err() {
+                continue;
+            }
+            c.bench_function(&format!("variants/{kind}/{name}"), |b| {
+                b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
+            });
+        }
     }
 }
 
