@@ -24,10 +24,10 @@ fn streams(cfg: &RecordingConfig) -> (TimeSeries, TimeSeries) {
 fn two_k(kind: SensorKind) -> (TimeSeries, TimeSeries) {
     let mut cfg = RecordingConfig::for_sensor(kind, 42);
     cfg.rest_s = 0.5;
-    cfg.joint_period_s = 0.004;
-    let (_, s) = streams(&cfg);
-    let span_s = s.time_s[s.len() - 1] - s.time_s[0];
+    let (j, _) = streams(&cfg);
+    let span_s = j.time_s[j.len() - 1] - j.time_s[0];
     cfg.sensor_period_s = Some(span_s / 2000.0);
+    cfg.joint_period_s = span_s / 4000.0;
     streams(&cfg)
 }
 

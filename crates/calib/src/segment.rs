@@ -360,13 +360,7 @@ pub fn cost(t: &[f64], v: &[f64], weight: Option<&[f64]>, t_r: f64, p: &SegmentP
 /// in time is one revolution at the joint speed, `period = 360° / speed`
 /// (normalised time). Its extremum `extreme` lies at `t_ext`; at `t_edge`, a
 /// time where the section meets the adjacent constant, it equals `edge`.
-pub fn sinusoid_start(
-    period: f64,
-    t_ext: f64,
-    extreme: f64,
-    t_edge: f64,
-    edge: f64,
-) -> Sinusoid {
+pub fn sinusoid_start(period: f64, t_ext: f64, extreme: f64, t_edge: f64, edge: f64) -> Sinusoid {
     let per = period.clamp(2e-3, 8.0);
     // A sin(2πt/T − πC/T) + B peaks (for A > 0) where the argument is π/2.
     let c = 2.0 * (t_ext - 0.25 * per);

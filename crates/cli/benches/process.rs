@@ -10,8 +10,15 @@ use criterion::{criterion_group, criterion_main, Criterion};
 /// `ctcr simulate-recording` of `sensor` into `out`, seed 42.
 fn simulate(exe: &str, sensor: &str, out: &Path, sensor_period_s: Option<f64>) {
     let mut cmd = Command::new(exe);
-    cmd.args(["simulate-recording", "--sensor", sensor, "--seed", "42", "--out"])
-        .arg(out);
+    cmd.args([
+        "simulate-recording",
+        "--sensor",
+        sensor,
+        "--seed",
+        "42",
+        "--out",
+    ])
+    .arg(out);
     if let Some(p) = sensor_period_s {
         cmd.arg("--sensor-period-s").arg(p.to_string());
     }
