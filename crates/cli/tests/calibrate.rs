@@ -95,6 +95,11 @@ fn every_sensor_round_trips_through_the_cli_with_the_json_contract() {
             seg.windows(2).all(|w| w[0] < w[1]) && seg[0] > 1.6e9,
             "{seg:?}"
         );
+        // The segmentation's 15 coefficients of eq. 4 stay a list, in the
+        // documented order (t_C first).
+        let coeffs = v["segmentation"]["params"].as_array().unwrap();
+        assert_eq!(coeffs.len(), 15);
+        assert!(coeffs.iter().all(|c| c.is_f64()));
         for pass in v["passes"].as_array().unwrap() {
             assert!(pass["fit"]["residual_rms"].is_f64());
             assert!(pass["fit"]["iterations"].is_u64());
