@@ -291,9 +291,18 @@ pub fn run_on_devices(
         info: &info,
         resume: session.resume,
     };
-    let result = run(&spec, &mut bench, stop, progress)?;
+    let mut result = match crate::session::completed_rounds(session, &info)? {
+        Some(done) => done,
+        None => run(&spec, &mut bench, stop, progress)?,
+    };
     crate::session::level2_phase(
-        session, &result, &the_plan, &mut bench, stop, progress, None,
+        session,
+        &mut result,
+        &the_plan,
+        &mut bench,
+        stop,
+        progress,
+        None,
     )?;
     Ok(result)
 }

@@ -233,13 +233,33 @@ pub fn aligned_sensor_pose(
     }
 }
 
+/// How Level 2 is designed for a bench: rotations within the limit less
+/// the homes' uncertainty, the ±3° approach and 1° to spare (the designed
+/// rotations are commanded relative to the homes), and each translation
+/// feasible with half the planner's tube margin of error (at least the
+/// design's default 3.5 mm).
+pub fn level2_design_options(bench: &BenchFile) -> ctcr_level2::DesignOptions {
+    let cfg = &bench.sim;
+    let d = ctcr_level2::DesignOptions::default();
+    ctcr_level2::DesignOptions {
+        alpha_limit_deg: cfg.alpha_limit_deg
+            - cfg.home_spread_deg
+            - ctcr_workflow::APPROACH_OVERSHOOT_DEG
+            - 1.0,
+        margin_mm: d.margin_mm.max(cfg.tube_margin() / 2.0),
+        ..d
+    }
+}
+
 /// Level 2 after a complete rotational session on `bench`: records the
 /// poses of `session.level2` (if any) into `DIR/level2/`, with the homes
-/// of `result`; the simulated bench also writes the true robot there
-/// (`true_robot.toml`, what the simulation knows and a real bench does not).
+/// of `result`, and adds the configurations it had to skip to the
+/// session's notes (`result.json` is written again). The simulated bench
+/// also writes the true robot there (`true_robot.toml`, what the
+/// simulation knows and a real bench does not).
 fn record_level2(
     session: &Session,
-    result: &SessionResult,
+    result: &mut SessionResult,
     plan: &Plan,
     bench: &mut Bench<'_>,
     stop: &AtomicBool,
@@ -279,10 +299,7 @@ fn record_level2(
     // origin (the plan's EM sensor pose); the Aurora driver maps it into
     // the base frame itself (`reference_to_base`).
     let reference_mm = match session.bench.sensor {
-        crate::SensorChoice::Sim => plan
-            .tubes
-            .first()
-            .map_or([0.0; 3], |t| t.sensor_pose.position_mm),
+        crate::SensorChoice::Sim => plan.first_sensor_pose().position_mm,
         _ => [0.0; 3],
     };
     let run = PoseRun {
@@ -294,15 +311,22 @@ fn record_level2(
         reference_mm,
         settle_s: req.settle_s,
         samples_per_pose: req.samples_per_pose,
+        margin_mm: level2_design_options(&session.bench).margin_mm,
+        resume: session.resume,
         dir: &session.dir,
     };
-    record_poses(&run, bench, stop, progress).map(|_| ())
+    let record = record_poses(&run, bench, stop, progress)?;
+    if !record.skipped.is_empty() {
+        result.notes.extend(record.skipped);
+        ctcr_workflow::session::write_result(&session.dir, result)?;
+    }
+    Ok(())
 }
 
 /// [`record_level2`] with its failure marked as Level 2's.
 pub(crate) fn level2_phase(
     session: &Session,
-    result: &SessionResult,
+    result: &mut SessionResult,
     plan: &Plan,
     bench: &mut Bench<'_>,
     stop: &AtomicBool,
@@ -311,6 +335,34 @@ pub(crate) fn level2_phase(
 ) -> Result<(), WorkflowError> {
     record_level2(session, result, plan, bench, stop, progress, truth)
         .map_err(|e| WorkflowError::Level2(Box::new(e)))
+}
+
+/// The session's rotational part when only Level 2 is left: `--resume`
+/// with Level 2 asked of a session whose rounds are complete (its
+/// `session.toml` must match, as for any resume). `None`: run the rounds.
+pub(crate) fn completed_rounds(
+    session: &Session,
+    info: &SessionInfo,
+) -> Result<Option<SessionResult>, WorkflowError> {
+    if !(session.resume && session.level2.is_some()) {
+        return Ok(None);
+    }
+    let Ok(result) = ctcr_workflow::session::read_result(&session.dir) else {
+        return Ok(None);
+    };
+    if !result.complete {
+        return Ok(None);
+    }
+    let recorded = ctcr_workflow::session::read_info(&session.dir)?;
+    if let Some(why) = recorded.resume_mismatch(info) {
+        return Err(WorkflowError::Resume {
+            path: session.dir.clone(),
+            detail: format!(
+                "{why}; resume with the same robot, bench and settings, or start a new session"
+            ),
+        });
+    }
+    Ok(Some(result))
 }
 
 /// `DIR/level2/true_robot.toml` on the simulated bench.

@@ -8,7 +8,9 @@ use ctcr_sim::bench::{SimActuators, SimClock, SimSensor, World, WorldRef};
 use ctcr_workflow::session::{SessionResult, SimulationInfo};
 use ctcr_workflow::{run, Bench, Operator, RunSpec, Step, TubePlan, WorkflowError};
 
-use crate::session::{aligned_sensor_pose, level2_phase, limits, max_rounds, motion, true_robot};
+use crate::session::{
+    aligned_sensor_pose, completed_rounds, level2_phase, limits, max_rounds, motion, true_robot,
+};
 use crate::Session;
 
 pub use crate::session::plan_settings;
@@ -112,12 +114,15 @@ pub fn run_simulated(
         info: &info,
         resume: session.resume,
     };
-    let result = run(&spec, &mut devices.bench(), stop, progress)?;
+    let mut result = match completed_rounds(session, &info)? {
+        Some(done) => done,
+        None => run(&spec, &mut devices.bench(), stop, progress)?,
+    };
     let truth = devices.world.borrow().robot().clone();
     let truth = (truth != session.robot).then_some(truth);
     level2_phase(
         session,
-        &result,
+        &mut result,
         &the_plan,
         &mut devices.bench(),
         stop,

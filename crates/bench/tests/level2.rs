@@ -9,8 +9,8 @@ use ctcr_bench::session::{Level2Request, TRUE_ROBOT_FILE};
 use ctcr_bench::simulated::run_simulated;
 use ctcr_bench::Session;
 use ctcr_level2::{
-    design, effective_offsets_mm, identify, read_poses, rms, tip_errors_mm, DesignOptions,
-    IdentifyOptions, ParamSet, Pose, Registration,
+    design, effective_offsets_mm, identify, read_poses, rms, tip_errors_mm, IdentifyOptions,
+    ParamSet, Pose, Registration,
 };
 use ctcr_model::{Joints, Robot, PAPER_ROBOT_TOML};
 use ctcr_sensors::SensorKind;
@@ -36,10 +36,11 @@ fn em_bench(seed: u64) -> BenchConfig {
 fn designed(count: usize) -> Vec<Joints> {
     let nominal = Robot::paper();
     let set = ParamSet::parse(PARAMS, &nominal).unwrap();
-    let options = DesignOptions {
-        alpha_limit_deg: 180.0 - 5.0 - 3.0 - 1.0,
-        ..DesignOptions::default()
+    let bench = ctcr_bench::BenchFile {
+        sim: em_bench(1),
+        ..ctcr_bench::BenchFile::default()
     };
+    let options = ctcr_bench::session::level2_design_options(&bench);
     design(&nominal, &set, count, &options).unwrap().configs
 }
 
@@ -156,9 +157,11 @@ fn level2_needs_an_em_tracker() {
 
 /// Data safety: a run stopped during Level 2 keeps every pose recorded
 /// before the stop in poses.csv (each row is flushed as it is taken), with
-/// its raw tracker samples, from below and from above.
+/// its raw tracker samples, from below and from above; resumed, it skips
+/// the completed rounds and carries on after the last pose, leaving the
+/// rows already recorded exactly as they were.
 #[test]
-fn a_stopped_level2_run_keeps_the_poses_taken() {
+fn a_stopped_level2_run_keeps_its_poses_and_resumes_after_them() {
     let tmp = tempfile::tempdir().unwrap();
     let stop = AtomicBool::new(false);
     let mut progress = |s: &Step| {
@@ -166,8 +169,9 @@ fn a_stopped_level2_run_keeps_the_poses_taken() {
             stop.store(true, Ordering::SeqCst);
         }
     };
+    let configs = designed(6);
     let err = run_simulated(
-        &session(&em_bench(5), tmp.path(), designed(6)),
+        &session(&em_bench(5), tmp.path(), configs.clone()),
         &stop,
         &mut progress,
     )
@@ -178,13 +182,64 @@ fn a_stopped_level2_run_keeps_the_poses_taken() {
         }
         other => panic!("{other}"),
     }
+    let layout = SessionLayout::new(tmp.path(), 3);
     assert_eq!(poses(tmp.path()).len(), 3);
-    let samples =
-        std::fs::read_to_string(SessionLayout::new(tmp.path(), 3).level2_samples()).unwrap();
+    let before = std::fs::read_to_string(layout.level2_poses()).unwrap();
+    let samples = std::fs::read_to_string(layout.level2_samples()).unwrap();
     let mut lines = samples.lines();
     assert_eq!(lines.next(), Some("pose,approach,time_s,x_mm,y_mm,z_mm"));
     let rows: Vec<&str> = lines.collect();
     // Three poses, each 8 samples from below and 8 from above.
     assert_eq!(rows.len(), 3 * 2 * 8);
     assert!(rows.iter().any(|r| r.starts_with("3,above,")));
+
+    let mut resumed = session(&em_bench(5), tmp.path(), configs);
+    resumed.resume = true;
+    let mut steps = Vec::new();
+    run_simulated(&resumed, &AtomicBool::new(false), &mut |s: &Step| {
+        steps.push(s.clone())
+    })
+    .unwrap();
+    assert!(
+        !steps.iter().any(|s| matches!(s, Step::Sweep { .. })),
+        "the completed rounds are not swept again"
+    );
+    let after = std::fs::read_to_string(layout.level2_poses()).unwrap();
+    assert!(
+        after.starts_with(&before),
+        "the recorded rows are kept as they were"
+    );
+    assert_eq!(poses(tmp.path()).len(), 6);
+    let samples = std::fs::read_to_string(layout.level2_samples()).unwrap();
+    assert_eq!(samples.lines().count(), 1 + 6 * 2 * 8);
+    assert!(samples.lines().any(|r| r.starts_with("6,above,")));
+}
+
+/// The design leaves room for the homes' uncertainty; a configuration the
+/// bench still cannot take with the homes actually found (here one at
+/// 175°, which with the ±3° approach would pass the ±180° limit) is skipped
+/// with a note in result.json rather than ending Level 2 or being sent.
+#[test]
+fn a_configuration_beyond_the_rotation_limit_is_skipped_with_a_note() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut configs = designed(4);
+    let mut far = configs[1].clone();
+    far.alpha_rad[0] = 175f64.to_radians();
+    configs.insert(2, far);
+    run_simulated(
+        &session(&em_bench(2), tmp.path(), configs),
+        &AtomicBool::new(false),
+        &mut |_| {},
+    )
+    .unwrap();
+    assert_eq!(poses(tmp.path()).len(), 4);
+    let result = ctcr_workflow::session::read_result(tmp.path()).unwrap();
+    assert!(
+        result
+            .notes
+            .iter()
+            .any(|n| n.contains("configuration 3 skipped") && n.contains("limit")),
+        "{:?}",
+        result.notes
+    );
 }

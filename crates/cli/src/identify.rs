@@ -265,16 +265,12 @@ pub fn plan_level2(
     robot: &Robot,
     count: usize,
     params: &str,
-    alpha_limit_deg: f64,
+    options: &ctcr_level2::DesignOptions,
     json: bool,
 ) -> Result<(), Failure> {
     let set = ParamSet::parse(params, robot)
         .map_err(|e| Failure::input(format!("--level2-params: {e}")))?;
-    let options = ctcr_level2::DesignOptions {
-        alpha_limit_deg,
-        ..ctcr_level2::DesignOptions::default()
-    };
-    let d = ctcr_level2::design(robot, &set, count, &options).map_err(|e| match e {
+    let d = ctcr_level2::design(robot, &set, count, options).map_err(|e| match e {
         Level2Error::TooFewCandidates { .. } => Failure::failed(e),
         other => Failure::input(other),
     })?;

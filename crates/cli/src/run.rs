@@ -279,6 +279,12 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
     let (robot, robot_text) = Robot::load(a.choice.robot.as_deref())?;
     let (bench, bench_text) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, a.seed)?;
     check_settings(&bench)?;
+    // Level 2 is designed (and its flags checked) before --overwrite clears
+    // anything or the plan is shown.
+    let level2 = match a.level2 {
+        Some(count) => Some(design_level2(&robot, &bench, count, &a)?),
+        None => None,
+    };
     let (dir, resume) = session_dir(&a)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -309,14 +315,10 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         crate::outln!("note: {note}");
     }
     session.plan = Some(the_plan);
-    let level2_set = match a.level2 {
-        Some(count) => {
-            let (set, configs) = design_level2(&robot, &session.bench, count, &a)?;
-            session.level2 = Some(ctcr_bench::session::Level2Request::new(configs));
-            Some(set)
-        }
-        None => None,
-    };
+    let level2_set = level2.map(|(set, configs)| {
+        session.level2 = Some(ctcr_bench::session::Level2Request::new(configs));
+        set
+    });
     let started = std::time::Instant::now();
     // The step lines are the record (stdout); on a terminal a spinner on
     // stderr shows the step under way and how long it has taken.
@@ -439,21 +441,15 @@ fn design_level2(
             (set.len() as f64 / (1.0 - a.level2_holdout)).ceil() as usize
         )));
     }
-    // Each rotation is approached from both sides (see workflow::level2).
-    let alpha_limit_deg = bench.sim.alpha_limit_deg
-        - bench.sim.home_spread_deg
-        - ctcr_workflow::APPROACH_OVERSHOOT_DEG
-        - 1.0;
-    if alpha_limit_deg <= 0.0 {
+    let options = ctcr_bench::session::level2_design_options(bench);
+    if options.alpha_limit_deg <= 0.0 {
         return Err(Failure::input(format!(
-            "--level2: the rotation limit ±{}° leaves no room beyond the homes' uncertainty ±{}°",
-            bench.sim.alpha_limit_deg, bench.sim.home_spread_deg
+            "--level2: the rotation limit ±{}° leaves no room beyond the homes' uncertainty ±{}° and the ±{}° approach",
+            bench.sim.alpha_limit_deg,
+            bench.sim.home_spread_deg,
+            ctcr_workflow::APPROACH_OVERSHOOT_DEG
         )));
     }
-    let options = ctcr_level2::DesignOptions {
-        alpha_limit_deg,
-        ..ctcr_level2::DesignOptions::default()
-    };
     let spinner = crate::progress_bar(0, "{spinner} {msg} ({elapsed})");
     spinner.enable_steady_tick(std::time::Duration::from_millis(200));
     spinner.set_message(format!("designing {count} Level-2 configurations"));
@@ -496,6 +492,8 @@ fn identify_level2(
         out: &layout.level2_dir(),
     })
     .map(|_| ())
+    // The poses were recorded and read: whatever fails now is no result.
+    .map_err(|f| Failure::failed(f.message))
 }
 
 /// The bag `ctcr run --mcap` writes beside the session's CSV files.
@@ -594,8 +592,9 @@ pub fn plan_cmd(a: PlanArgs) -> Result<(), Failure> {
     let (bench, _) = bench_file(a.choice.bench.as_deref(), a.choice.sensor, None)?;
     check_settings(&bench)?;
     if let Some(n) = a.level2 {
-        let limit = bench.sim.alpha_limit_deg;
-        return crate::identify::plan_level2(&robot, n, &a.level2_params, limit, a.json);
+        // The configurations `ctcr run --level2` would drive on this bench.
+        let options = ctcr_bench::session::level2_design_options(&bench);
+        return crate::identify::plan_level2(&robot, n, &a.level2_params, &options, a.json);
     }
     let p = Session::new(&robot, &robot_text, bench, Path::new("."))
         .plan()

@@ -306,8 +306,9 @@ fn plan_simulate_identify_closes_the_loop() {
 /// `ctcr run --level2 N` on a simulated EM bench whose robot differs from
 /// the robot file: after the rotational homes it records N designed poses
 /// and identifies them into DIR/level2/ with the same files as `ctcr
-/// identify`; the tip error on the held-out poses drops from the nominal
-/// model's to near the tracker noise, and the session report shows it.
+/// identify`; the tip error on the held-out poses drops to less than a
+/// third of the nominal model's (the default parameters leave the
+/// stiffness errors to the curvatures), and the session report shows it.
 #[test]
 fn run_level2_records_designed_poses_and_identifies_them() {
     let dir = tempfile::tempdir().unwrap();

@@ -100,7 +100,7 @@ pub struct Design {
 }
 
 /// Whether `q` stays feasible with every tube shifted by ±`margin_m`.
-fn feasible_with_margin(robot: &Robot, q: &Joints, margin_m: f64) -> bool {
+pub fn feasible_with_margin(robot: &Robot, q: &Joints, margin_m: f64) -> bool {
     let n = robot.len();
     (0..1usize << n).all(|mask| {
         let mut qq = q.clone();
@@ -117,31 +117,40 @@ fn feasible_with_margin(robot: &Robot, q: &Joints, margin_m: f64) -> bool {
 
 /// Whether `q` is free of snapping (see
 /// [`DesignOptions::min_singular_fraction`]): the rotation from the aligned
-/// configuration to `q` — relative angles the short way round — has no
-/// jump and keeps the singular value up, and the same rotation the long way
-/// round (the path to the other solution branch, if there is one) and a
-/// cold solve end at the same tip. Where two stable branches coexist (near
-/// 180° relative rotation of curved tubes) the robot's shape depends on how
-/// it got there, so such a configuration cannot be used for identification.
+/// configuration to `q` as a bench drives it — every joint from 0 to its
+/// reading on one coordinated profile, so the relative angles α_i − α_1
+/// grow linearly, unwrapped — has no jump and keeps the singular value up,
+/// and the rotation the other way round (the path to the other solution
+/// branch, if there is one) and a cold solve end at the same tip. Where two
+/// stable branches coexist (near 180° relative rotation of curved tubes) the
+/// robot's shape depends on how it got there, so such a configuration
+/// cannot be used for identification.
 fn snapping_free(solver: &FkSolver, robot: &Robot, q: &Joints, o: &DesignOptions) -> bool {
     let steps = o.path_steps.max(2);
     let tau = std::f64::consts::TAU;
     let a1 = q.alpha_rad[0];
-    let rel_short: Vec<f64> = q
-        .alpha_rad
+    // The relative angles as driven, and the same configuration reached
+    // the other way round each relative rotation.
+    let rel_driven: Vec<f64> = q.alpha_rad.iter().map(|&a| a - a1).collect();
+    let rel_other: Vec<f64> = rel_driven
         .iter()
-        .map(|&a| {
-            let d = (a - a1).rem_euclid(tau);
-            if d > 0.5 * tau {
-                d - tau
+        .map(|&d| {
+            let short = {
+                let w = d.rem_euclid(tau);
+                if w > 0.5 * tau {
+                    w - tau
+                } else {
+                    w
+                }
+            };
+            if (short - d).abs() > 1e-12 {
+                short
+            } else if d == 0.0 {
+                0.0
             } else {
-                d
+                d - tau * d.signum()
             }
         })
-        .collect();
-    let rel_long: Vec<f64> = rel_short
-        .iter()
-        .map(|&d| if d == 0.0 { 0.0 } else { d - tau * d.signum() })
         .collect();
     let path = |rel: &[f64]| -> Vec<Joints> {
         (0..=steps)
@@ -154,27 +163,27 @@ fn snapping_free(solver: &FkSolver, robot: &Robot, q: &Joints, o: &DesignOptions
             })
             .collect()
     };
-    let Ok(short) = follow_path(solver, robot, &path(&rel_short)) else {
+    let Ok(driven) = follow_path(solver, robot, &path(&rel_driven)) else {
         return false;
     };
-    let start = short.points[0].min_singular_value;
-    if !short.jumps.is_empty()
-        || short
+    let start = driven.points[0].min_singular_value;
+    if !driven.jumps.is_empty()
+        || driven
             .points
             .iter()
             .any(|p| p.min_singular_value < o.min_singular_fraction * start)
     {
         return false;
     }
-    let end = short.points[steps].solution.tip_m;
-    let Ok(long) = follow_path(solver, robot, &path(&rel_long)) else {
+    let end = driven.points[steps].solution.tip_m;
+    let Ok(other) = follow_path(solver, robot, &path(&rel_other)) else {
         return false;
     };
     let Ok(cold) = solver.solve(robot, q) else {
         return false;
     };
     // 1 µm: far above the solver's error, far below any second branch.
-    (long.points[steps].solution.tip_m - end).norm() < 1e-6 && (cold.tip_m - end).norm() < 1e-6
+    (other.points[steps].solution.tip_m - end).norm() < 1e-6 && (cold.tip_m - end).norm() < 1e-6
 }
 
 /// Tip Jacobian rows (3 × p, mm per target accuracy) of one configuration

@@ -55,13 +55,13 @@ mod poses;
 mod report;
 mod truth;
 
-pub use design::{design, Design, DesignCriterion, DesignOptions};
+pub use design::{design, feasible_with_margin, Design, DesignCriterion, DesignOptions};
 pub use error::Level2Error;
 pub use identify::{
     identify, predicted_tips_mm, rms, tip_errors_mm, DroppedPose, Identification, IdentifyOptions,
     ParamEstimate,
 };
 pub use params::{ParamKind, ParamSet, Registration, DEFAULT_PARAMS};
-pub use poses::{header, read_configs, read_poses, write_poses, Pose};
+pub use poses::{header, pose_record, read_configs, read_poses, write_poses, Pose};
 pub use report::{DroppedRecord, HoldoutScores, IdentifyReport, ParamRecord, TipErrorRecord};
 pub use truth::{effective_offsets_mm, perturbed_robot, simulate_poses, Perturbation};

@@ -145,6 +145,22 @@ fn read_rows<R: Read>(reader: R, n: usize, with_tip: bool) -> Result<Vec<Pose>, 
     Ok(poses)
 }
 
+/// One pose as a `poses.csv` row (shortest round-trip decimals), with the
+/// quaternion columns if asked and present.
+pub fn pose_record(p: &Pose, with_quat: bool) -> Vec<String> {
+    let mut row: Vec<String> = p
+        .alpha_deg
+        .iter()
+        .chain(&p.beta_mm)
+        .chain(p.tip_mm.iter())
+        .map(|v| format!("{v:?}"))
+        .collect();
+    if with_quat {
+        row.extend(p.quat.iter().flatten().map(|v| format!("{v:?}")));
+    }
+    row
+}
+
 /// Writes poses in the format [`read_poses`] reads (shortest round-trip
 /// decimals); the quaternion columns only when every pose has one.
 pub fn write_poses<W: Write>(writer: W, poses: &[Pose]) -> Result<(), Level2Error> {
@@ -154,17 +170,7 @@ pub fn write_poses<W: Write>(writer: W, poses: &[Pose]) -> Result<(), Level2Erro
     let mut w = csv::Writer::from_writer(writer);
     w.write_record(header(n, with_quat)).map_err(io)?;
     for p in poses {
-        let mut row: Vec<String> = p
-            .alpha_deg
-            .iter()
-            .chain(&p.beta_mm)
-            .chain(p.tip_mm.iter())
-            .map(|v| format!("{v:?}"))
-            .collect();
-        if with_quat {
-            row.extend(p.quat.iter().flatten().map(|v| format!("{v:?}")));
-        }
-        w.write_record(&row).map_err(io)?;
+        w.write_record(pose_record(p, with_quat)).map_err(io)?;
     }
     w.flush().map_err(Level2Error::PosesWrite)?;
     Ok(())

@@ -5,9 +5,17 @@
 //!
 //! Every configuration is reached the same way: all tubes to their homes
 //! (aligned precurvatures, where no configuration snaps), then the
-//! translations, then the rotations to the designed ones. That is the path
-//! along which the design checked each configuration for snapping, so the
-//! robot is on the branch the model predicts.
+//! translations, then the rotations on one coordinated profile. The
+//! relative angles α_i − α_1 then grow linearly from zero, which is the path
+//! the design checked each configuration for snapping along (the ±3°
+//! approach turns every tube alike and leaves them unchanged), so the robot
+//! is on the branch the model predicts.
+//!
+//! A configuration the bench cannot take with the homes actually found
+//! (beyond the rotation limit, or infeasible with the translation margin)
+//! is skipped with a note rather than ending Level 2. A run that stopped
+//! carries on (`resume`) after the last row of `poses.csv`, once the rows
+//! there are checked to be this design's; a file is never truncated.
 //!
 //! Gear backlash leaves each tube b/2 behind its last direction of motion,
 //! which the encoders do not see. So the tip is recorded twice, with the
@@ -54,8 +62,22 @@ pub struct PoseRun<'a> {
     pub settle_s: f64,
     /// Tracker samples averaged per configuration and approach side.
     pub samples_per_pose: usize,
+    /// Every configuration must stay feasible with each tube's translation
+    /// off by up to this (mm): the offsets Level 2 identifies are unknown.
+    pub margin_mm: f64,
+    /// Carry on after the poses already in `poses.csv`.
+    pub resume: bool,
     /// The session folder.
     pub dir: &'a Path,
+}
+
+/// What [`record_poses`] recorded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseRecord {
+    /// Every pose in `poses.csv` (those of an earlier, stopped run first).
+    pub poses: Vec<Pose>,
+    /// Configurations skipped, and why (1-based design numbers).
+    pub skipped: Vec<String>,
 }
 
 /// A pose is refused if its tracker samples do not arrive within this
@@ -80,10 +102,12 @@ fn io_err(path: &Path, e: impl Into<std::io::Error>) -> WorkflowError {
     crate::session::io_err(path, e.into())
 }
 
-/// Checks every configuration before anything moves: one rotation and one
-/// translation per tube, feasible for the model, every rotation command
-/// (home plus designed rotation) within the limit.
-fn check_configs(run: &PoseRun<'_>) -> Result<(), WorkflowError> {
+/// Checks the settings before anything moves, and returns per
+/// configuration why the bench cannot take it, if it cannot: one rotation
+/// and one translation per tube, feasible for the model with the margin,
+/// every rotation command (home plus designed rotation, ± the approach)
+/// within the limit.
+fn check_configs(run: &PoseRun<'_>) -> Result<Vec<Option<String>>, WorkflowError> {
     let n = run.robot.len();
     if run.homes_deg.len() != n {
         return Err(WorkflowError::Plan(format!(
@@ -96,70 +120,158 @@ fn check_configs(run: &PoseRun<'_>) -> Result<(), WorkflowError> {
             "Level 2 needs at least one tracker sample per pose and a settling time ≥ 0 s".into(),
         ));
     }
-    for (k, q) in run.configs.iter().enumerate() {
+    let why = |q: &Joints| -> Option<String> {
         if q.alpha_rad.len() != n || q.beta_m.len() != n {
-            return Err(WorkflowError::Plan(format!(
-                "Level-2 pose {}: it has not one rotation and one translation per tube",
-                k + 1
-            )));
+            return Some("it has not one rotation and one translation per tube".into());
         }
-        run.robot.check_joints(q).map_err(|e| {
-            WorkflowError::Plan(format!("Level-2 pose {} is infeasible: {e}", k + 1))
-        })?;
-        for (i, (a, h)) in q.alpha_rad.iter().zip(run.homes_deg).enumerate() {
-            let cmd = a.to_degrees() + h;
-            if !cmd.is_finite() || cmd.abs() + APPROACH_OVERSHOOT_DEG > run.limits.alpha_limit_deg {
-                return Err(WorkflowError::Device(ctcr_devices::DeviceError::Limit(format!(
-                    "Level-2 pose {}: tube {} would need α = {cmd:.3}° ± {APPROACH_OVERSHOOT_DEG}° beyond ±{}°; design the poses with a smaller rotation range",
-                    k + 1,
-                    i + 1,
-                    run.limits.alpha_limit_deg
-                ))));
-            }
+        if let Err(e) = run.robot.check_joints(q) {
+            return Some(format!("infeasible: {e}"));
         }
-    }
-    Ok(())
+        if !ctcr_level2::feasible_with_margin(run.robot, q, run.margin_mm * 1e-3) {
+            return Some(format!(
+                "infeasible if a translation is off by {} mm",
+                run.margin_mm
+            ));
+        }
+        q.alpha_rad
+            .iter()
+            .zip(run.homes_deg)
+            .enumerate()
+            .find_map(|(i, (a, h))| {
+                let cmd = a.to_degrees() + h;
+                (!cmd.is_finite() || cmd.abs() + APPROACH_OVERSHOOT_DEG > run.limits.alpha_limit_deg)
+                    .then(|| {
+                        format!(
+                            "tube {} would need α = {cmd:.3}° ± {APPROACH_OVERSHOOT_DEG}° beyond the limit ±{}°",
+                            i + 1,
+                            run.limits.alpha_limit_deg
+                        )
+                    })
+            })
+    };
+    Ok(run.configs.iter().map(why).collect())
 }
 
-/// Records the tip at every configuration of `run` and returns the poses
-/// (rotations relative to the homes, translations and tip as read).
+/// The poses an earlier, stopped run left in `poses.csv`, checked to be
+/// the first configurations of this design (within encoder resolution).
+fn earlier_poses(
+    run: &PoseRun<'_>,
+    path: &Path,
+    usable: &[usize],
+) -> Result<Vec<Pose>, WorkflowError> {
+    let n = run.robot.len();
+    let file = File::open(path).map_err(|e| crate::session::io_err(path, e))?;
+    let poses = ctcr_level2::read_poses(std::io::BufReader::new(file), n).map_err(|e| {
+        WorkflowError::Plan(format!(
+            "cannot resume Level 2 from {}: {e}",
+            path.display()
+        ))
+    })?;
+    let mismatch = |k: usize| {
+        WorkflowError::Plan(format!(
+            "cannot resume Level 2: pose {} in {} is not this design's; ask for the same --level2 count and parameters, or move the folder's level2/ aside",
+            k + 1,
+            path.display()
+        ))
+    };
+    if poses.len() > usable.len() {
+        return Err(mismatch(usable.len()));
+    }
+    for (k, p) in poses.iter().enumerate() {
+        let q = &run.configs[usable[k]];
+        let close = p
+            .alpha_deg
+            .iter()
+            .zip(&q.alpha_rad)
+            .all(|(a, d)| (a - d.to_degrees()).abs() < 0.05)
+            && p.beta_mm
+                .iter()
+                .zip(&q.beta_m)
+                .all(|(b, d)| (b - d * 1e3).abs() < 0.05);
+        if !close {
+            return Err(mismatch(k));
+        }
+    }
+    Ok(poses)
+}
+
+/// Records the tip at every configuration of `run` the bench can take and
+/// returns the poses (rotations relative to the homes, translations as
+/// read, tips in the base frame).
 ///
-/// `poses.csv` gets a row, and `tip_samples.csv` the samples behind it, as
-/// each pose is recorded (flushed at once), so a run that stops keeps every
-/// pose taken so far. The sensor must be an EM tracker. Ends with every
-/// tube at its home.
+/// `poses.csv` gets a row, and `tip_samples.csv` the samples behind it (in
+/// the base frame too), as each pose is recorded (flushed at once), so a
+/// run that stops keeps every pose taken so far; with `resume` it carries
+/// on after them. The sensor must be an EM tracker. Ends with every tube at
+/// its home.
 pub fn record_poses(
     run: &PoseRun<'_>,
     bench: &mut Bench<'_>,
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Step),
-) -> Result<Vec<Pose>, WorkflowError> {
+) -> Result<PoseRecord, WorkflowError> {
     if bench.sensor.kind() != SensorKind::Em {
         return Err(WorkflowError::Plan(format!(
             "Level 2 needs the tip tracked in 3D by an EM tracker; the bench has a {} sensor",
             bench.sensor.kind()
         )));
     }
-    check_configs(run)?;
+    check_stop(bench, stop)?;
+    let reasons = check_configs(run)?;
+    let mut skipped = Vec::new();
+    let mut usable = Vec::new();
+    for (k, r) in reasons.into_iter().enumerate() {
+        match r {
+            Some(why) => skipped.push(format!("Level-2 configuration {} skipped: {why}", k + 1)),
+            None => usable.push(k),
+        }
+    }
     let n = run.robot.len();
     let layout = SessionLayout::new(run.dir, n);
     let dir = layout.level2_dir();
     std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
     let poses_path = layout.level2_poses();
     let samples_path = layout.level2_samples();
-    let mut poses_csv =
-        csv::Writer::from_writer(File::create(&poses_path).map_err(|e| io_err(&poses_path, e))?);
-    poses_csv
-        .write_record(ctcr_level2::header(n, false))
-        .map_err(|e| io_err(&poses_path, e))?;
-    poses_csv.flush().map_err(|e| io_err(&poses_path, e))?;
-    let mut samples_csv = csv::Writer::from_writer(
-        File::create(&samples_path).map_err(|e| io_err(&samples_path, e))?,
-    );
+    let mut out = if run.resume && poses_path.is_file() {
+        earlier_poses(run, &poses_path, &usable)?
+    } else {
+        Vec::new()
+    };
+    // Append to what is there; a file that exists is only ever extended.
+    let open = |path: &Path, fresh: bool| -> Result<File, WorkflowError> {
+        let mut o = std::fs::OpenOptions::new();
+        if fresh {
+            o.write(true).create_new(true);
+        } else {
+            o.append(true);
+        }
+        o.open(path).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::AlreadyExists {
+                WorkflowError::Plan(format!(
+                    "{} already holds Level-2 poses; resume the session to carry on after them, or move the folder's level2/ aside",
+                    path.display()
+                ))
+            } else {
+                io_err(path, e)
+            }
+        })
+    };
+    let fresh = out.is_empty();
+    let mut poses_csv = csv::Writer::from_writer(open(&poses_path, fresh)?);
+    let mut samples_csv = csv::WriterBuilder::new()
+        .has_headers(fresh || !samples_path.is_file())
+        .from_writer(open(&samples_path, fresh || !samples_path.is_file())?);
+    if fresh {
+        poses_csv
+            .write_record(ctcr_level2::header(n, false))
+            .map_err(|e| io_err(&poses_path, e))?;
+        poses_csv.flush().map_err(|e| io_err(&poses_path, e))?;
+    }
+    let reference = Vector3::from(run.reference_mm);
     let homes: Vec<Option<f64>> = run.homes_deg.iter().map(|&h| Some(h)).collect();
-    let mut out = Vec::with_capacity(run.configs.len());
     let recorded = (|| -> Result<(), WorkflowError> {
-        for (k, q) in run.configs.iter().enumerate() {
+        for &k in &usable[out.len()..] {
+            let q = &run.configs[k];
             progress(&Step::Level2Pose {
                 pose: k + 1,
                 poses: run.configs.len(),
@@ -188,9 +300,10 @@ pub fn record_poses(
                 let samples = sample_tip(run, bench, stop)?;
                 readings.push(bench.actuators.read()?);
                 for (t, p) in &samples {
+                    let p = p + reference;
                     samples_csv
                         .serialize(SampleRow {
-                            pose: k + 1,
+                            pose: out.len() + 1,
                             approach,
                             time_s: *t,
                             x_mm: p.x,
@@ -209,29 +322,18 @@ pub fn record_poses(
                     .map(|i| readings.iter().map(|r| f(r)[i]).sum::<f64>() / readings.len() as f64)
                     .collect()
             };
-            let enc_alpha = mean_of(&|r| &r.alpha_deg);
-            let enc_beta = mean_of(&|r| &r.beta_mm);
-            let mean = (means[0] + means[1]) / 2.0;
-            let reference = Vector3::from(run.reference_mm);
             let pose = Pose {
-                alpha_deg: enc_alpha
+                alpha_deg: mean_of(&|r| &r.alpha_deg)
                     .iter()
                     .zip(run.homes_deg)
                     .map(|(a, h)| a - h)
                     .collect(),
-                beta_mm: enc_beta,
-                tip_mm: mean + reference,
+                beta_mm: mean_of(&|r| &r.beta_mm),
+                tip_mm: (means[0] + means[1]) / 2.0 + reference,
                 quat: None,
             };
-            let row: Vec<String> = pose
-                .alpha_deg
-                .iter()
-                .chain(&pose.beta_mm)
-                .chain(pose.tip_mm.iter())
-                .map(|v| v.to_string())
-                .collect();
             poses_csv
-                .write_record(&row)
+                .write_record(ctcr_level2::pose_record(&pose, false))
                 .map_err(|e| io_err(&poses_path, e))?;
             poses_csv.flush().map_err(|e| io_err(&poses_path, e))?;
             out.push(pose);
@@ -242,7 +344,10 @@ pub fn record_poses(
         let _ = bench.actuators.stop();
         let _ = bench.sensor.stop();
     }
-    recorded.map(|()| out)
+    recorded.map(|()| PoseRecord {
+        poses: out,
+        skipped,
+    })
 }
 
 fn move_to(

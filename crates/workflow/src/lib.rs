@@ -277,6 +277,8 @@ pub fn execute_move(
             "refusing to command α = {a:.3}° beyond ±{limit}°"
         ))));
     }
+    // A stop asked before the move (e.g. Ctrl-C at a prompt) sends none.
+    check_stop(bench, stop)?;
     bench.actuators.start_move(m)?;
     while bench.actuators.is_moving()? {
         check_stop(bench, stop)?;

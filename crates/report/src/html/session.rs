@@ -104,9 +104,10 @@ pub fn session_report(dir: &Path) -> Result<String, ReportError> {
                 doc::Level::Warning,
                 "Poses recorded, not identified",
                 &[format!(
-                    "{} holds the Level-2 poses but no identify.json: identify them with ctcr identify --poses {}",
+                    "{} holds Level-2 poses but no identify.json: Level 2 stopped or failed (see the notes); identify what was recorded with ctcr identify --robot ROBOT.toml --poses {} --out {}",
                     level2.display(),
-                    level2.join("poses.csv").display()
+                    SessionLayout::new(&m.dir, m.info.plan.tubes.len()).level2_poses().display(),
+                    level2.display()
                 )],
             ),
         ));
