@@ -316,14 +316,21 @@ fn record_level2(
         dir: &session.dir,
     };
     let record = record_poses(&run, bench, stop, progress)?;
-    if !record.skipped.is_empty() {
+    // A resumed Level 2 that finished is no longer unfinished.
+    let before = result.notes.len();
+    result.notes.retain(|n| !n.starts_with(LEVEL2_UNFINISHED));
+    if !record.skipped.is_empty() || result.notes.len() != before {
         result.notes.extend(record.skipped);
         ctcr_workflow::session::write_result(&session.dir, result)?;
     }
     Ok(())
 }
 
-/// [`record_level2`] with its failure marked as Level 2's.
+/// How `result.json`'s note on a Level 2 that failed or stopped begins.
+const LEVEL2_UNFINISHED: &str = "Level 2 did not finish";
+
+/// [`record_level2`] with its failure marked as Level 2's (and noted in
+/// `result.json`).
 pub(crate) fn level2_phase(
     session: &Session,
     result: &mut SessionResult,
@@ -333,8 +340,14 @@ pub(crate) fn level2_phase(
     progress: &mut dyn FnMut(&Step),
     truth: Option<&Robot>,
 ) -> Result<(), WorkflowError> {
-    record_level2(session, result, plan, bench, stop, progress, truth)
-        .map_err(|e| WorkflowError::Level2(Box::new(e)))
+    record_level2(session, result, plan, bench, stop, progress, truth).map_err(|e| {
+        // On disk too: the rounds are complete, Level 2 is not.
+        result.notes.push(format!(
+            "{LEVEL2_UNFINISHED}: {e}; the poses recorded are in level2/poses.csv"
+        ));
+        let _ = ctcr_workflow::session::write_result(&session.dir, result);
+        WorkflowError::Level2(Box::new(e))
+    })
 }
 
 /// The session's rotational part when only Level 2 is left: `--resume`

@@ -184,6 +184,16 @@ fn a_stopped_level2_run_keeps_its_poses_and_resumes_after_them() {
     }
     let layout = SessionLayout::new(tmp.path(), 3);
     assert_eq!(poses(tmp.path()).len(), 3);
+    let noted = ctcr_workflow::session::read_result(tmp.path()).unwrap();
+    assert!(noted.complete, "the rounds stay complete");
+    assert!(
+        noted
+            .notes
+            .iter()
+            .any(|n| n.contains("Level 2 did not finish")),
+        "{:?}",
+        noted.notes
+    );
     let before = std::fs::read_to_string(layout.level2_poses()).unwrap();
     let samples = std::fs::read_to_string(layout.level2_samples()).unwrap();
     let mut lines = samples.lines();
@@ -204,6 +214,8 @@ fn a_stopped_level2_run_keeps_its_poses_and_resumes_after_them() {
         !steps.iter().any(|s| matches!(s, Step::Sweep { .. })),
         "the completed rounds are not swept again"
     );
+    let done = ctcr_workflow::session::read_result(tmp.path()).unwrap();
+    assert!(!done.notes.iter().any(|n| n.contains("did not finish")));
     let after = std::fs::read_to_string(layout.level2_poses()).unwrap();
     assert!(
         after.starts_with(&before),

@@ -441,6 +441,13 @@ fn design_level2(
             (set.len() as f64 / (1.0 - a.level2_holdout)).ceil() as usize
         )));
     }
+    if let ctcr_bench::SensorChoice::Aurora(table) = &bench.sensor {
+        if !table.contains_key("reference_to_base") && !set.has_registration() {
+            crate::warn(
+                "the Aurora has no reference_to_base, so its tips are in the reference tool's frame, not the base frame: set reference_to_base in the bench file or add registration to --level2-params",
+            );
+        }
+    }
     let options = ctcr_bench::session::level2_design_options(bench);
     if options.alpha_limit_deg <= 0.0 {
         return Err(Failure::input(format!(

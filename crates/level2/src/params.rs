@@ -223,6 +223,11 @@ impl ParamSet {
         self.kinds.len()
     }
 
+    /// Whether the tracker-to-base registration is among the parameters.
+    pub fn has_registration(&self) -> bool {
+        self.kinds.iter().any(|k| k.is_registration())
+    }
+
     /// Whether the set is empty (never for a parsed set).
     pub fn is_empty(&self) -> bool {
         self.kinds.is_empty()
