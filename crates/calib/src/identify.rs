@@ -3,6 +3,7 @@
 use ctcr_lsq::{Problem, Report, TrustRegionReflective};
 use ctcr_sensors::{HalfAngle, PassModel};
 use nalgebra::{DMatrix, DVector};
+use std::cell::RefCell;
 
 /// Least-squares problem: a [`PassModel`] on (α, v) samples, α in radians.
 pub struct PassProblem<'a> {
@@ -110,6 +111,26 @@ pub fn guess_alpha0(alpha: &[f64], v: &[f64]) -> f64 {
     }
 }
 
+/// Offset and gain `(c, k)` of the least-squares fit v ≈ c + k·φ, in the
+/// centred form (no cancellation when φ has a large mean); `None` when φ
+/// is (numerically) constant and k is not determined.
+pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
+    let m = phi.len() as f64;
+    let phi_mean = phi.iter().sum::<f64>() / m;
+    let v_mean = v.iter().sum::<f64>() / m;
+    let (mut spp, mut spv) = (0.0, 0.0);
+    for (&x, &y) in phi.iter().zip(v) {
+        let dx = x - phi_mean;
+        spp += dx * dx;
+        spv += dx * (y - v_mean);
+    }
+    if !(m * spp >= 1e-300) {
+        return None;
+    }
+    let k = spv / spp;
+    Some((v_mean - k * phi_mean, k))
+}
+
 /// Start values: for each point of the model's shape grid, the offset and
 /// gain are solved linearly (they enter as c + k·φ); the best grid point wins.
 pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64) -> Vec<f64> {
@@ -128,24 +149,12 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         for (j, s) in shape.iter().enumerate() {
             p[3 + j] = *s;
         }
-        // Linear regression of v on the basis φ(α).
-        let (mut s1, mut sx, mut sxx, mut sy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (x, &h) in phi.iter_mut().zip(&halves) {
             *x = model.eval_half(h, &p, &mut g);
         }
-        for (x, y) in phi.iter().zip(v) {
-            s1 += 1.0;
-            sx += x;
-            sxx += x * x;
-            sy += y;
-            sxy += x * y;
-        }
-        let det = s1 * sxx - sx * sx;
-        if det.abs() < 1e-300 {
+        let Some((c, k)) = offset_gain(&phi, v) else {
             continue;
-        }
-        let k = (s1 * sxy - sx * sy) / det;
-        let c = (sy - k * sx) / s1;
+        };
         let sse: f64 = phi
             .iter()
             .zip(v)
@@ -162,6 +171,146 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         p[0] = alpha0;
         p
     })
+}
+
+/// A [`PassProblem`] with the offset and gain eliminated (variable
+/// projection, Golub–Pereyra). Every model is linear in them,
+/// v = c + k·φ₁(α; θ) + φ₀(α; θ) with θ the other parameters (α0 and the
+/// shape; φ₀ carries a term not scaled by the gain, as EM's cos 2φ), so at
+/// every θ the best (c, k) is a linear regression and the solver iterates
+/// over θ alone. Its cost at θ is the full model's minimised over (c, k):
+/// the two problems share their minimum, but the flat direction along which
+/// the gain trades against the shape (the Hall model's (gain, gap, radius)
+/// valley) is gone.
+///
+/// The Jacobian is Kaufman's: the full model's θ-columns at the best
+/// (c, k), projected orthogonally to span{1, φ₁} (the term of the exact
+/// derivative that vanishes with the residual is dropped).
+struct Projected<'p, 'a> {
+    pass: &'p PassProblem<'a>,
+    /// The full-model index of each of θ's entries.
+    free: Vec<usize>,
+    /// The offset and gain indices in the full model.
+    linear: (usize, usize),
+    /// θ of the last residual evaluation and its (c, k): the solver asks for
+    /// the Jacobian where it last evaluated the residuals.
+    last: RefCell<Option<(DVector<f64>, (f64, f64))>>,
+}
+
+impl<'p, 'a> Projected<'p, 'a> {
+    fn new(pass: &'p PassProblem<'a>) -> Self {
+        let linear = pass.model.linear_params();
+        let free = (0..pass.model.num_params())
+            .filter(|&k| k != linear.0 && k != linear.1)
+            .collect();
+        Self {
+            pass,
+            free,
+            linear,
+            last: RefCell::new(None),
+        }
+    }
+
+    /// θ's part of full-model parameters.
+    fn theta_of(&self, p: &[f64]) -> DVector<f64> {
+        DVector::from_iterator(self.free.len(), self.free.iter().map(|&k| p[k]))
+    }
+
+    /// Full-model parameters from θ and (c, k).
+    fn full_of(&self, theta: &DVector<f64>, (c, k): (f64, f64)) -> DVector<f64> {
+        let mut p = DVector::zeros(self.pass.model.num_params());
+        for (q, &i) in self.free.iter().enumerate() {
+            p[i] = theta[q];
+        }
+        p[self.linear.0] = c;
+        p[self.linear.1] = k;
+        p
+    }
+
+    /// The best (c, k) at θ; the full model's residuals there into `r`.
+    fn solve_linear(&self, theta: &DVector<f64>, r: &mut [f64]) -> (f64, f64) {
+        let pass = self.pass;
+        let m = pass.alpha.len();
+        // At c = k = 0 the value is φ₀ and ∂v/∂k is φ₁.
+        let p = self.full_of(theta, (0.0, 0.0));
+        let n = p.len();
+        let mut g = [0.0; 8];
+        let mut phi1 = vec![0.0; m];
+        for (i, h) in pass.halves(theta[0]).enumerate() {
+            // The target of the regression, v − φ₀, into r for now.
+            r[i] = pass.v[i] - pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
+            phi1[i] = g[self.linear.1];
+        }
+        let (c, k) =
+            offset_gain(&phi1, r).unwrap_or_else(|| (r.iter().sum::<f64>() / m as f64, 0.0));
+        for (ri, x) in r.iter_mut().zip(&phi1) {
+            *ri = c + k * x - *ri;
+        }
+        *self.last.borrow_mut() = Some((theta.clone(), (c, k)));
+        (c, k)
+    }
+
+    /// The (c, k) of the last residual evaluation if it was at θ.
+    fn linear_at(&self, theta: &DVector<f64>) -> (f64, f64) {
+        if let Some((t, ck)) = self.last.borrow().as_ref() {
+            if t == theta {
+                return *ck;
+            }
+        }
+        let mut r = vec![0.0; self.pass.alpha.len()];
+        self.solve_linear(theta, &mut r)
+    }
+}
+
+impl Problem for Projected<'_, '_> {
+    fn num_params(&self) -> usize {
+        self.free.len()
+    }
+    fn num_residuals(&self) -> usize {
+        self.pass.alpha.len()
+    }
+    fn residuals(&self, theta: &DVector<f64>, r: &mut DVector<f64>) {
+        self.solve_linear(theta, r.as_mut_slice());
+    }
+    fn jacobian(&self, theta: &DVector<f64>, j: &mut DMatrix<f64>) {
+        let pass = self.pass;
+        let m = pass.alpha.len();
+        let p = self.full_of(theta, self.linear_at(theta));
+        let n = p.len();
+        let mut g = [0.0; 8];
+        let mut phi1 = vec![0.0; m];
+        let cols = j.as_mut_slice();
+        for (i, h) in pass.halves(theta[0]).enumerate() {
+            pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
+            phi1[i] = g[self.linear.1];
+            for (q, &k) in self.free.iter().enumerate() {
+                cols[q * m + i] = g[k];
+            }
+        }
+        // Project each column orthogonally to 1 and φ₁ (centred).
+        let phi_mean = phi1.iter().sum::<f64>() / m as f64;
+        for x in phi1.iter_mut() {
+            *x -= phi_mean;
+        }
+        let spp: f64 = phi1.iter().map(|x| x * x).sum();
+        for col in cols.chunks_exact_mut(m) {
+            let mean = col.iter().sum::<f64>() / m as f64;
+            let b = if spp > 0.0 {
+                col.iter().zip(&phi1).map(|(g, x)| g * x).sum::<f64>() / spp
+            } else {
+                0.0
+            };
+            for (g, x) in col.iter_mut().zip(&phi1) {
+                *g -= mean + b * x;
+            }
+        }
+    }
+    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        (
+            self.theta_of(self.pass.lb.as_slice()),
+            self.theta_of(self.pass.ub.as_slice()),
+        )
+    }
 }
 
 /// Fits one pass, `alpha` in radians, α0 bounded to the pass's angle range;
@@ -252,9 +401,7 @@ fn fit_window(
         p0[k] = p0[k].clamp(lb[k], ub[k]);
     }
     let problem = PassProblem::new(alpha, v, model, lb, ub);
-    // Along the Hall model's flat valley TRF can crawl for a few thousand
-    // evaluations while α0 is long settled; the budget allows that (≈50 ms
-    // for a 200-sample pass).
+    let projected = Projected::new(&problem);
     let solver = TrustRegionReflective {
         ftol: tol,
         xtol: tol,
@@ -262,7 +409,36 @@ fn fit_window(
         max_nfev: Some(5000),
         ..TrustRegionReflective::default()
     };
-    solver.minimize(&problem, DVector::from_vec(p0))
+    let reduced = solver.minimize(&projected, projected.theta_of(&p0))?;
+    // The full model at the solution: its residuals and its covariance
+    // (offset and gain included, as the fit of all parameters reports it).
+    let m = alpha.len();
+    let mut residuals = DVector::zeros(m);
+    let x = projected.full_of(
+        &reduced.x,
+        projected.solve_linear(&reduced.x, residuals.as_mut_slice()),
+    );
+    let mut jac = DMatrix::zeros(m, n);
+    problem.jacobian(&x, &mut jac);
+    let cost = 0.5 * residuals.norm_squared();
+    let (covariance, rank) = ctcr_lsq::covariance(&jac.tr_mul(&jac), cost, m, n);
+    let mut active_mask = vec![0; n];
+    for (q, &k) in projected.free.iter().enumerate() {
+        active_mask[k] = reduced.active_mask[q];
+    }
+    Ok(Report {
+        x,
+        cost,
+        residuals,
+        termination: reduced.termination,
+        nfev: reduced.nfev + 1,
+        njev: reduced.njev + 1,
+        iterations: reduced.iterations,
+        optimality: reduced.optimality,
+        active_mask,
+        covariance,
+        rank,
+    })
 }
 
 /// Both EM passes in one fit: y = c_k + A cos φ + A₂ cos 2φ with φ = α − α0_k
