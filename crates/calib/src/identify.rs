@@ -412,12 +412,10 @@ fn fit_window(
     let reduced = solver.minimize(&projected, projected.theta_of(&p0))?;
     // The full model at the solution: its residuals and its covariance
     // (offset and gain included, as the fit of all parameters reports it).
+    // The reduced residuals are the full model's at the best (c, k).
     let m = alpha.len();
-    let mut residuals = DVector::zeros(m);
-    let x = projected.full_of(
-        &reduced.x,
-        projected.solve_linear(&reduced.x, residuals.as_mut_slice()),
-    );
+    let x = projected.full_of(&reduced.x, projected.linear_at(&reduced.x));
+    let residuals = reduced.residuals;
     let mut jac = DMatrix::zeros(m, n);
     problem.jacobian(&x, &mut jac);
     let cost = 0.5 * residuals.norm_squared();
@@ -431,7 +429,7 @@ fn fit_window(
         cost,
         residuals,
         termination: reduced.termination,
-        nfev: reduced.nfev + 1,
+        nfev: reduced.nfev,
         njev: reduced.njev + 1,
         iterations: reduced.iterations,
         optimality: reduced.optimality,
@@ -534,4 +532,76 @@ pub fn fit_em_both_passes(
         ..TrustRegionReflective::default()
     };
     solver.minimize(problem, p0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ctcr_sensors::{EmModel, HallModel, RingMagnet};
+    use rand::{Rng, SeedableRng};
+
+    /// A pass of `model` at `p` over ±0.5 rad, with Gaussian-like noise σ.
+    fn pass(model: &dyn PassModel, p: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut g = vec![0.0; p.len()];
+        let alpha: Vec<f64> = (0..300).map(|i| -0.5 + i as f64 / 299.0).collect();
+        let v = alpha
+            .iter()
+            .map(|&a| {
+                // Sum of 12 uniforms: mean 6, variance 1.
+                let z: f64 = (0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0;
+                model.eval(a, p, &mut g) + sigma * z
+            })
+            .collect();
+        (alpha, v)
+    }
+
+    /// Variable projection minimises the same cost as the fit of all
+    /// parameters (the cost at θ is the full cost minimised over offset and
+    /// gain), and its covariance is the full model's: the home and its
+    /// standard error agree with a fit of the full model from the same start,
+    /// including a model with a term not scaled by the gain (EM's cos 2φ).
+    #[test]
+    fn projected_fit_reaches_the_full_models_minimum_and_covariance() {
+        let hall = HallModel {
+            magnet: RingMagnet::default(),
+        };
+        let cases: [(&dyn PassModel, Vec<f64>, f64); 2] = [
+            (&hall, vec![0.05, 0.1, 2.0, 3e-3, 20e-3], 0.002),
+            (&EmModel, vec![0.05, -30.0, -20.0, 1.5], 0.05),
+        ];
+        for (model, p, sigma) in cases {
+            let (alpha, v) = pass(model, &p, sigma);
+            let vp = fit_window(model, &alpha, &v, None, FINAL_TOL).unwrap();
+            assert!(vp.termination.converged());
+            // The fit of all parameters from the same start values, tight.
+            let (amin, amax) = min_max(&alpha);
+            let a0 = guess_alpha0(&alpha, &v).clamp(amin, amax);
+            let p0 = start_values(model, &alpha, &v, a0);
+            let (slb, sub) = model.shape_bounds();
+            let n = model.num_params();
+            let lb = DVector::from_iterator(n, std::iter::once(amin).chain(slb));
+            let ub = DVector::from_iterator(n, std::iter::once(amax).chain(sub));
+            let full_problem = PassProblem::new(&alpha, &v, model, lb, ub);
+            let full = TrustRegionReflective {
+                ftol: 1e-14,
+                xtol: 1e-14,
+                gtol: 1e-14,
+                max_nfev: Some(20_000),
+                ..TrustRegionReflective::default()
+            }
+            .minimize(&full_problem, DVector::from_vec(p0))
+            .unwrap();
+            let se = full.std_err(0);
+            assert!(
+                (vp.x[0] - full.x[0]).abs() < 1e-3 * se,
+                "α0 {} vs {} (std err {se})",
+                vp.x[0],
+                full.x[0]
+            );
+            assert!((vp.std_err(0) / se - 1.0).abs() < 1e-3);
+            assert!(vp.cost <= full.cost * (1.0 + 1e-9));
+            assert!((vp.x[0] - p[0]).abs() < 5.0 * se, "the home itself");
+        }
+    }
 }
