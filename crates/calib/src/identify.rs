@@ -331,8 +331,7 @@ pub fn fit_pass(
     start: Option<&[f64]>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
     // The first fit only places the symmetric window (to well within its
-    // width): a loose tolerance spares the crawl along the Hall model's
-    // flat (gain, gap, radius) valley. The fit that is reported is tight.
+    // width): a loose tolerance will do. The fit that is reported is tight.
     let first = fit_window(model, alpha, v, start, WINDOW_TOL)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
@@ -366,13 +365,11 @@ pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
 const WINDOW_TOL: f64 = 1e-6;
 
 /// Tolerance of the reported fit. Relative cost change 1e-10 moves α0 by far
-/// less than its standard error, and stops the crawl along the nearly flat
-/// valley of the Hall model's (gain, gap, radius) when the tip's path is
-/// small compared with the gap (an outer tube).
+/// less than its standard error.
 const FINAL_TOL: f64 = 1e-10;
 
-/// One bounded fit to `tol`; start values from `start` or found from the
-/// data.
+/// One bounded fit to `tol` by variable projection ([`Projected`]); start
+/// values from `start` or found from the data.
 fn fit_window(
     model: &dyn PassModel,
     alpha: &[f64],
