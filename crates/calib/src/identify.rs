@@ -124,7 +124,8 @@ pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
         spp += dx * dx;
         spv += dx * (y - v_mean);
     }
-    if !(m * spp >= 1e-300) {
+    let det = m * spp;
+    if det.is_nan() || det < 1e-300 {
         return None;
     }
     let k = spv / spp;
@@ -173,6 +174,9 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
     })
 }
 
+/// A θ and the best (offset, gain) there.
+type LinearAt = (DVector<f64>, (f64, f64));
+
 /// A [`PassProblem`] with the offset and gain eliminated (variable
 /// projection, Golub–Pereyra). Every model is linear in them,
 /// v = c + k·φ₁(α; θ) + φ₀(α; θ) with θ the other parameters (α0 and the
@@ -194,7 +198,7 @@ struct Projected<'p, 'a> {
     linear: (usize, usize),
     /// θ of the last residual evaluation and its (c, k): the solver asks for
     /// the Jacobian where it last evaluated the residuals.
-    last: RefCell<Option<(DVector<f64>, (f64, f64))>>,
+    last: RefCell<Option<LinearAt>>,
 }
 
 impl<'p, 'a> Projected<'p, 'a> {
