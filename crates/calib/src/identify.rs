@@ -3,6 +3,7 @@
 use ctcr_lsq::{Problem, Report, TrustRegionReflective};
 use ctcr_sensors::{HalfAngle, PassModel};
 use nalgebra::{DMatrix, DVector};
+use std::cell::RefCell;
 
 /// Least-squares problem: a [`PassModel`] on (α, v) samples, α in radians.
 pub struct PassProblem<'a> {
@@ -110,6 +111,27 @@ pub fn guess_alpha0(alpha: &[f64], v: &[f64]) -> f64 {
     }
 }
 
+/// Offset and gain `(c, k)` of the least-squares fit v ≈ c + k·φ, in the
+/// centred form (no cancellation when φ has a large mean); `None` when φ
+/// is (numerically) constant and k is not determined.
+pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
+    let m = phi.len() as f64;
+    let phi_mean = phi.iter().sum::<f64>() / m;
+    let v_mean = v.iter().sum::<f64>() / m;
+    let (mut spp, mut spv) = (0.0, 0.0);
+    for (&x, &y) in phi.iter().zip(v) {
+        let dx = x - phi_mean;
+        spp += dx * dx;
+        spv += dx * (y - v_mean);
+    }
+    let det = m * spp;
+    if det.is_nan() || det < 1e-300 {
+        return None;
+    }
+    let k = spv / spp;
+    Some((v_mean - k * phi_mean, k))
+}
+
 /// Start values: for each point of the model's shape grid, the offset and
 /// gain are solved linearly (they enter as c + k·φ); the best grid point wins.
 pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64) -> Vec<f64> {
@@ -128,24 +150,12 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         for (j, s) in shape.iter().enumerate() {
             p[3 + j] = *s;
         }
-        // Linear regression of v on the basis φ(α).
-        let (mut s1, mut sx, mut sxx, mut sy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for (x, &h) in phi.iter_mut().zip(&halves) {
             *x = model.eval_half(h, &p, &mut g);
         }
-        for (x, y) in phi.iter().zip(v) {
-            s1 += 1.0;
-            sx += x;
-            sxx += x * x;
-            sy += y;
-            sxy += x * y;
-        }
-        let det = s1 * sxx - sx * sx;
-        if det.abs() < 1e-300 {
+        let Some((c, k)) = offset_gain(&phi, v) else {
             continue;
-        }
-        let k = (s1 * sxy - sx * sy) / det;
-        let c = (sy - k * sx) / s1;
+        };
         let sse: f64 = phi
             .iter()
             .zip(v)
@@ -162,6 +172,149 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         p[0] = alpha0;
         p
     })
+}
+
+/// A θ and the best (offset, gain) there.
+type LinearAt = (DVector<f64>, (f64, f64));
+
+/// A [`PassProblem`] with the offset and gain eliminated (variable
+/// projection, Golub–Pereyra). Every model is linear in them,
+/// v = c + k·φ₁(α; θ) + φ₀(α; θ) with θ the other parameters (α0 and the
+/// shape; φ₀ carries a term not scaled by the gain, as EM's cos 2φ), so at
+/// every θ the best (c, k) is a linear regression and the solver iterates
+/// over θ alone. Its cost at θ is the full model's minimised over (c, k):
+/// the two problems share their minimum, but the flat direction along which
+/// the gain trades against the shape (the Hall model's (gain, gap, radius)
+/// valley) is gone.
+///
+/// The Jacobian is Kaufman's: the full model's θ-columns at the best
+/// (c, k), projected orthogonally to span{1, φ₁} (the term of the exact
+/// derivative that vanishes with the residual is dropped).
+struct Projected<'p, 'a> {
+    pass: &'p PassProblem<'a>,
+    /// The full-model index of each of θ's entries.
+    free: Vec<usize>,
+    /// The offset and gain indices in the full model.
+    linear: (usize, usize),
+    /// θ of the last residual evaluation and its (c, k): the solver asks for
+    /// the Jacobian where it last evaluated the residuals.
+    last: RefCell<Option<LinearAt>>,
+}
+
+impl<'p, 'a> Projected<'p, 'a> {
+    fn new(pass: &'p PassProblem<'a>) -> Self {
+        let linear = pass.model.linear_params();
+        let free = (0..pass.model.num_params())
+            .filter(|&k| k != linear.0 && k != linear.1)
+            .collect();
+        Self {
+            pass,
+            free,
+            linear,
+            last: RefCell::new(None),
+        }
+    }
+
+    /// θ's part of full-model parameters.
+    fn theta_of(&self, p: &[f64]) -> DVector<f64> {
+        DVector::from_iterator(self.free.len(), self.free.iter().map(|&k| p[k]))
+    }
+
+    /// Full-model parameters from θ and (c, k).
+    fn full_of(&self, theta: &DVector<f64>, (c, k): (f64, f64)) -> DVector<f64> {
+        let mut p = DVector::zeros(self.pass.model.num_params());
+        for (q, &i) in self.free.iter().enumerate() {
+            p[i] = theta[q];
+        }
+        p[self.linear.0] = c;
+        p[self.linear.1] = k;
+        p
+    }
+
+    /// The best (c, k) at θ; the full model's residuals there into `r`.
+    fn solve_linear(&self, theta: &DVector<f64>, r: &mut [f64]) -> (f64, f64) {
+        let pass = self.pass;
+        let m = pass.alpha.len();
+        // At c = k = 0 the value is φ₀ and ∂v/∂k is φ₁.
+        let p = self.full_of(theta, (0.0, 0.0));
+        let n = p.len();
+        let mut g = [0.0; 8];
+        let mut phi1 = vec![0.0; m];
+        for (i, h) in pass.halves(theta[0]).enumerate() {
+            // The target of the regression, v − φ₀, into r for now.
+            r[i] = pass.v[i] - pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
+            phi1[i] = g[self.linear.1];
+        }
+        let (c, k) =
+            offset_gain(&phi1, r).unwrap_or_else(|| (r.iter().sum::<f64>() / m as f64, 0.0));
+        for (ri, x) in r.iter_mut().zip(&phi1) {
+            *ri = c + k * x - *ri;
+        }
+        *self.last.borrow_mut() = Some((theta.clone(), (c, k)));
+        (c, k)
+    }
+
+    /// The (c, k) of the last residual evaluation if it was at θ.
+    fn linear_at(&self, theta: &DVector<f64>) -> (f64, f64) {
+        if let Some((t, ck)) = self.last.borrow().as_ref() {
+            if t == theta {
+                return *ck;
+            }
+        }
+        let mut r = vec![0.0; self.pass.alpha.len()];
+        self.solve_linear(theta, &mut r)
+    }
+}
+
+impl Problem for Projected<'_, '_> {
+    fn num_params(&self) -> usize {
+        self.free.len()
+    }
+    fn num_residuals(&self) -> usize {
+        self.pass.alpha.len()
+    }
+    fn residuals(&self, theta: &DVector<f64>, r: &mut DVector<f64>) {
+        self.solve_linear(theta, r.as_mut_slice());
+    }
+    fn jacobian(&self, theta: &DVector<f64>, j: &mut DMatrix<f64>) {
+        let pass = self.pass;
+        let m = pass.alpha.len();
+        let p = self.full_of(theta, self.linear_at(theta));
+        let n = p.len();
+        let mut g = [0.0; 8];
+        let mut phi1 = vec![0.0; m];
+        let cols = j.as_mut_slice();
+        for (i, h) in pass.halves(theta[0]).enumerate() {
+            pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
+            phi1[i] = g[self.linear.1];
+            for (q, &k) in self.free.iter().enumerate() {
+                cols[q * m + i] = g[k];
+            }
+        }
+        // Project each column orthogonally to 1 and φ₁ (centred).
+        let phi_mean = phi1.iter().sum::<f64>() / m as f64;
+        for x in phi1.iter_mut() {
+            *x -= phi_mean;
+        }
+        let spp: f64 = phi1.iter().map(|x| x * x).sum();
+        for col in cols.chunks_exact_mut(m) {
+            let mean = col.iter().sum::<f64>() / m as f64;
+            let b = if spp > 0.0 {
+                col.iter().zip(&phi1).map(|(g, x)| g * x).sum::<f64>() / spp
+            } else {
+                0.0
+            };
+            for (g, x) in col.iter_mut().zip(&phi1) {
+                *g -= mean + b * x;
+            }
+        }
+    }
+    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        (
+            self.theta_of(self.pass.lb.as_slice()),
+            self.theta_of(self.pass.ub.as_slice()),
+        )
+    }
 }
 
 /// Fits one pass, `alpha` in radians, α0 bounded to the pass's angle range;
@@ -182,8 +335,7 @@ pub fn fit_pass(
     start: Option<&[f64]>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
     // The first fit only places the symmetric window (to well within its
-    // width): a loose tolerance spares the crawl along the Hall model's
-    // flat (gain, gap, radius) valley. The fit that is reported is tight.
+    // width): a loose tolerance will do. The fit that is reported is tight.
     let first = fit_window(model, alpha, v, start, WINDOW_TOL)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
@@ -217,13 +369,11 @@ pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
 const WINDOW_TOL: f64 = 1e-6;
 
 /// Tolerance of the reported fit. Relative cost change 1e-10 moves α0 by far
-/// less than its standard error, and stops the crawl along the nearly flat
-/// valley of the Hall model's (gain, gap, radius) when the tip's path is
-/// small compared with the gap (an outer tube).
+/// less than its standard error.
 const FINAL_TOL: f64 = 1e-10;
 
-/// One bounded fit to `tol`; start values from `start` or found from the
-/// data.
+/// One bounded fit to `tol` by variable projection ([`Projected`]); start
+/// values from `start` or found from the data.
 fn fit_window(
     model: &dyn PassModel,
     alpha: &[f64],
@@ -252,9 +402,7 @@ fn fit_window(
         p0[k] = p0[k].clamp(lb[k], ub[k]);
     }
     let problem = PassProblem::new(alpha, v, model, lb, ub);
-    // Along the Hall model's flat valley TRF can crawl for a few thousand
-    // evaluations while α0 is long settled; the budget allows that (≈50 ms
-    // for a 200-sample pass).
+    let projected = Projected::new(&problem);
     let solver = TrustRegionReflective {
         ftol: tol,
         xtol: tol,
@@ -262,7 +410,34 @@ fn fit_window(
         max_nfev: Some(5000),
         ..TrustRegionReflective::default()
     };
-    solver.minimize(&problem, DVector::from_vec(p0))
+    let reduced = solver.minimize(&projected, projected.theta_of(&p0))?;
+    // The full model at the solution: its residuals and its covariance
+    // (offset and gain included, as the fit of all parameters reports it).
+    // The reduced residuals are the full model's at the best (c, k).
+    let m = alpha.len();
+    let x = projected.full_of(&reduced.x, projected.linear_at(&reduced.x));
+    let residuals = reduced.residuals;
+    let mut jac = DMatrix::zeros(m, n);
+    problem.jacobian(&x, &mut jac);
+    let cost = 0.5 * residuals.norm_squared();
+    let (covariance, rank) = ctcr_lsq::covariance(&jac.tr_mul(&jac), cost, m, n);
+    let mut active_mask = vec![0; n];
+    for (q, &k) in projected.free.iter().enumerate() {
+        active_mask[k] = reduced.active_mask[q];
+    }
+    Ok(Report {
+        x,
+        cost,
+        residuals,
+        termination: reduced.termination,
+        nfev: reduced.nfev,
+        njev: reduced.njev + 1,
+        iterations: reduced.iterations,
+        optimality: reduced.optimality,
+        active_mask,
+        covariance,
+        rank,
+    })
 }
 
 /// Both EM passes in one fit: y = c_k + A cos φ + A₂ cos 2φ with φ = α − α0_k
@@ -358,4 +533,76 @@ pub fn fit_em_both_passes(
         ..TrustRegionReflective::default()
     };
     solver.minimize(problem, p0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ctcr_sensors::{EmModel, HallModel, RingMagnet};
+    use rand::{Rng, SeedableRng};
+
+    /// A pass of `model` at `p` over ±0.5 rad, with Gaussian-like noise σ.
+    fn pass(model: &dyn PassModel, p: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut g = vec![0.0; p.len()];
+        let alpha: Vec<f64> = (0..300).map(|i| -0.5 + i as f64 / 299.0).collect();
+        let v = alpha
+            .iter()
+            .map(|&a| {
+                // Sum of 12 uniforms: mean 6, variance 1.
+                let z: f64 = (0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0;
+                model.eval(a, p, &mut g) + sigma * z
+            })
+            .collect();
+        (alpha, v)
+    }
+
+    /// Variable projection minimises the same cost as the fit of all
+    /// parameters (the cost at θ is the full cost minimised over offset and
+    /// gain), and its covariance is the full model's: the home and its
+    /// standard error agree with a fit of the full model from the same start,
+    /// including a model with a term not scaled by the gain (EM's cos 2φ).
+    #[test]
+    fn projected_fit_reaches_the_full_models_minimum_and_covariance() {
+        let hall = HallModel {
+            magnet: RingMagnet::default(),
+        };
+        let cases: [(&dyn PassModel, Vec<f64>, f64); 2] = [
+            (&hall, vec![0.05, 0.1, 2.0, 3e-3, 20e-3], 0.002),
+            (&EmModel, vec![0.05, -30.0, -20.0, 1.5], 0.05),
+        ];
+        for (model, p, sigma) in cases {
+            let (alpha, v) = pass(model, &p, sigma);
+            let vp = fit_window(model, &alpha, &v, None, FINAL_TOL).unwrap();
+            assert!(vp.termination.converged());
+            // The fit of all parameters from the same start values, tight.
+            let (amin, amax) = min_max(&alpha);
+            let a0 = guess_alpha0(&alpha, &v).clamp(amin, amax);
+            let p0 = start_values(model, &alpha, &v, a0);
+            let (slb, sub) = model.shape_bounds();
+            let n = model.num_params();
+            let lb = DVector::from_iterator(n, std::iter::once(amin).chain(slb));
+            let ub = DVector::from_iterator(n, std::iter::once(amax).chain(sub));
+            let full_problem = PassProblem::new(&alpha, &v, model, lb, ub);
+            let full = TrustRegionReflective {
+                ftol: 1e-14,
+                xtol: 1e-14,
+                gtol: 1e-14,
+                max_nfev: Some(20_000),
+                ..TrustRegionReflective::default()
+            }
+            .minimize(&full_problem, DVector::from_vec(p0))
+            .unwrap();
+            let se = full.std_err(0);
+            assert!(
+                (vp.x[0] - full.x[0]).abs() < 1e-3 * se,
+                "α0 {} vs {} (std err {se})",
+                vp.x[0],
+                full.x[0]
+            );
+            assert!((vp.std_err(0) / se - 1.0).abs() < 1e-3);
+            assert!(vp.cost <= full.cost * (1.0 + 1e-9));
+            assert!((vp.x[0] - p[0]).abs() < 5.0 * se, "the home itself");
+        }
+    }
 }
