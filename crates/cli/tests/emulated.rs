@@ -92,19 +92,22 @@ fn one_error_line(o: &Output, code: i32, needle: &str) {
     );
 }
 
+/// The arguments of `ctcr run --bench` on the emulators' bench file into
+/// `out`, unattended.
+fn run_args<'a>(em: &'a Emulation, out: &'a Path) -> [&'a str; 6] {
+    [
+        "run",
+        "--bench",
+        em.bench.to_str().unwrap(),
+        "--yes",
+        "--out",
+        out.to_str().unwrap(),
+    ]
+}
+
 /// `ctcr run --bench` on the emulators' bench file into `out`, unattended.
 fn run_session(em: &Emulation, out: &Path, limit: Duration) -> Output {
-    ctcr(
-        &[
-            "run",
-            "--bench",
-            em.bench.to_str().unwrap(),
-            "--yes",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        limit,
-    )
+    ctcr(&run_args(em, out), limit)
 }
 
 /// [`ctcr`] that must succeed.
@@ -178,6 +181,31 @@ fn emulate(dir: &Path, devices: &[&str], template: &str, faults: &[&str]) -> Emu
         bench,
         truth,
         log,
+    }
+}
+
+/// An emulated bench in a temporary folder of its own: the emulator's
+/// files in `emu/`, the run's session to be written to `out`. The
+/// emulator is stopped before the folder is removed (fields drop in order).
+struct EmulatedBench {
+    em: Emulation,
+    out: PathBuf,
+    _tmp: tempfile::TempDir,
+}
+
+/// [`emulate`] on [`template`]`(sensor, seed)` in a fresh temporary folder.
+fn emulated_bench(sensor: &str, seed: u64, devices: &[&str], faults: &[&str]) -> EmulatedBench {
+    let tmp = tempfile::tempdir().unwrap();
+    let em = emulate(
+        &tmp.path().join("emu"),
+        devices,
+        &template(sensor, seed),
+        faults,
+    );
+    EmulatedBench {
+        em,
+        out: tmp.path().join("session"),
+        _tmp: tmp,
     }
 }
 
@@ -266,14 +294,7 @@ fn end_to_end_then(
         &[],
     );
     let out = tmp.path().join("session");
-    let mut args = vec![
-        "run",
-        "--bench",
-        em.bench.to_str().unwrap(),
-        "--yes",
-        "--out",
-        out.to_str().unwrap(),
-    ];
+    let mut args = run_args(&em, &out).to_vec();
     args.extend_from_slice(extra);
     let o = ctcr(&args, Duration::from_secs(240));
     assert!(
@@ -416,15 +437,9 @@ fn em_through_galil_and_the_aurora() {
 /// motion stopped (`ST` after the last `BG`), the recording on disk and
 /// the error in `result.json`.
 fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
-    let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(
-        &tmp.path().join("emu"),
-        devices,
-        &template(sensor, 7),
-        faults,
-    );
-    let out = tmp.path().join("session");
-    let o = run_session(&em, &out, Duration::from_secs(120));
+    let bench = emulated_bench(sensor, 7, devices, faults);
+    let (em, out) = (&bench.em, &bench.out);
+    let o = run_session(em, out, Duration::from_secs(120));
     one_error_line(&o, 1, expect);
     let log = std::fs::read_to_string(&em.log).unwrap_or_default();
     let commands: Vec<&str> = log
@@ -440,7 +455,7 @@ fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
             "{faults:?}: no ST after the last BG"
         );
     }
-    let r = result(&out);
+    let r = result(out);
     assert!(
         r["error"].as_str().is_some(),
         "{faults:?}: error in result.json"
@@ -511,15 +526,14 @@ fn corrupt_tracker_replies_or_a_tool_out_of_volume_end_the_run_cleanly() {
 #[test]
 fn slow_controller_replies_are_a_timeout_before_anything_moves() {
     let _serial = one_at_a_time();
-    let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(
-        &tmp.path().join("emu"),
+    let bench = emulated_bench(
+        "inductive",
+        7,
         &["galil", "serial-lines"],
-        &template("inductive", 7),
         &["--reply-delay-s", "2.5"],
     );
-    let out = tmp.path().join("session");
-    let o = run_session(&em, &out, Duration::from_secs(120));
+    let (em, out) = (&bench.em, &bench.out);
+    let o = run_session(em, out, Duration::from_secs(120));
     one_error_line(&o, 1, "timed out");
     assert!(pa_targets(&em.log).is_empty(), "nothing moved");
 }
@@ -527,23 +541,13 @@ fn slow_controller_replies_are_a_timeout_before_anything_moves() {
 #[test]
 fn devices_check_identifies_the_emulated_controller_and_tracker() {
     let _serial = one_at_a_time();
-    let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(
-        &tmp.path().join("emu"),
-        &["galil", "aurora"],
-        &template("em", 8),
-        &[],
-    );
-    let o = ctcr(
+    let bench = emulated_bench("em", 8, &["galil", "aurora"], &[]);
+    let em = &bench.em;
+    let o = ctcr_ok(
         &["devices", "check", "--bench", em.bench.to_str().unwrap()],
         Duration::from_secs(60),
     );
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{out}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
     assert!(out.contains("Galil controller serial"), "{out}");
     assert!(out.contains("QR data record"), "{out}");
     assert!(out.contains("TIPCOIL1"), "{out}");
@@ -555,14 +559,8 @@ fn devices_check_identifies_the_emulated_controller_and_tracker() {
 #[test]
 fn a_real_bench_moves_only_after_confirmation() {
     let _serial = one_at_a_time();
-    let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(
-        &tmp.path().join("emu"),
-        &["galil", "serial-lines"],
-        &template("hall", 9),
-        &[],
-    );
-    let out = tmp.path().join("session");
+    let bench = emulated_bench("hall", 9, &["galil", "serial-lines"], &[]);
+    let (em, out) = (&bench.em, &bench.out);
     // No terminal to ask and no --yes: refused before connecting.
     let o = ctcr(
         &[
@@ -584,23 +582,10 @@ fn a_real_bench_moves_only_after_confirmation() {
 #[test]
 fn sigterm_stops_the_motion_and_keeps_the_data() {
     let _serial = one_at_a_time();
-    let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(
-        &tmp.path().join("emu"),
-        &["galil", "serial-lines"],
-        &template("inductive", 10),
-        &[],
-    );
-    let out = tmp.path().join("session");
+    let bench = emulated_bench("inductive", 10, &["galil", "serial-lines"], &[]);
+    let (em, out) = (&bench.em, &bench.out);
     let mut child = Command::new(CTCR)
-        .args([
-            "run",
-            "--bench",
-            em.bench.to_str().unwrap(),
-            "--yes",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+        .args(run_args(em, out))
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -637,7 +622,7 @@ fn sigterm_stops_the_motion_and_keeps_the_data() {
     one_error_line(&o, 1, "stopped by the user");
     let log = std::fs::read_to_string(&em.log).unwrap();
     assert!(log.matches("ST").count() > st_before, "ST after the signal");
-    let r = result(&out);
+    let r = result(out);
     assert!(r["error"].as_str().unwrap().contains("stopped"));
     assert!(std::fs::read_to_string(&signal).unwrap().lines().count() > 20);
 }
@@ -645,14 +630,9 @@ fn sigterm_stops_the_motion_and_keeps_the_data() {
 #[test]
 fn align_sweeps_through_the_drivers_and_finds_the_extremum_near_the_home() {
     let _serial = one_at_a_time();
-    let tmp = tempfile::tempdir().unwrap();
-    let em = emulate(
-        &tmp.path().join("emu"),
-        &["galil", "serial-lines"],
-        &template("hall", 11),
-        &[],
-    );
-    let o = ctcr(
+    let bench = emulated_bench("hall", 11, &["galil", "serial-lines"], &[]);
+    let em = &bench.em;
+    let o = ctcr_ok(
         &[
             "align",
             "--bench",
@@ -666,11 +646,6 @@ fn align_sweeps_through_the_drivers_and_finds_the_extremum_near_the_home() {
         Duration::from_secs(90),
     );
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{out}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
     let at: f64 = out
         .split("extremum at ")
         .nth(1)
