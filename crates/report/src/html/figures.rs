@@ -11,6 +11,7 @@ use std::path::Path;
 
 use ctcr_calib::{segment, Normalisation, PassFit};
 use ctcr_sensors::PassModel;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::calibration::padded_range;
@@ -32,6 +33,10 @@ const NOISE: RGBColor = RGBColor(120, 120, 120);
 const LINE_BUCKETS: usize = 800;
 /// Most dots of a scatter series.
 const MAX_DOTS: usize = 300;
+/// The time axis of the recording's panels.
+const TIME_AXIS: &str = "time since the first sample (s)";
+/// The joint-angle axis.
+const ALPHA_AXIS: &str = "α (deg)";
 
 /// The fitted segmentation, to draw f_cp in the signal's units.
 #[derive(Debug, Clone, Copy)]
@@ -65,15 +70,19 @@ pub(crate) struct TimeView<'a> {
     pub value_label: String,
 }
 
-/// Finite (x, y) pairs, thinned to at most 2 × `buckets` points by keeping
-/// each bucket's lowest and highest value in time order.
-pub(crate) fn decimate(x: &[f64], y: &[f64], buckets: usize) -> Vec<(f64, f64)> {
-    let pts: Vec<(f64, f64)> = x
-        .iter()
+/// The (x, y) pairs where both are finite, in order.
+fn finite_pairs(x: &[f64], y: &[f64]) -> Vec<(f64, f64)> {
+    x.iter()
         .zip(y)
         .map(|(&a, &b)| (a, b))
         .filter(|(a, b)| a.is_finite() && b.is_finite())
-        .collect();
+        .collect()
+}
+
+/// Finite (x, y) pairs, thinned to at most 2 × `buckets` points by keeping
+/// each bucket's lowest and highest value in time order.
+pub(crate) fn decimate(x: &[f64], y: &[f64], buckets: usize) -> Vec<(f64, f64)> {
+    let pts = finite_pairs(x, y);
     if pts.len() <= 2 * buckets.max(1) {
         return pts;
     }
@@ -103,12 +112,7 @@ pub(crate) fn decimate(x: &[f64], y: &[f64], buckets: usize) -> Vec<(f64, f64)> 
 
 /// Every k-th finite pair, at most `max` of them.
 pub(crate) fn thin(x: &[f64], y: &[f64], max: usize) -> Vec<(f64, f64)> {
-    let pts: Vec<(f64, f64)> = x
-        .iter()
-        .zip(y)
-        .map(|(&a, &b)| (a, b))
-        .filter(|(a, b)| a.is_finite() && b.is_finite())
-        .collect();
+    let pts = finite_pairs(x, y);
     let step = pts.len().div_ceil(max.max(1)).max(1);
     pts.into_iter().step_by(step).collect()
 }
@@ -121,6 +125,35 @@ fn bounds(v: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
             None => Some((x, x)),
             Some((a, b)) => Some((a.min(x), b.max(x))),
         })
+}
+
+/// A panel's chart on linear axes.
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The chart of one signal, joint or residual panel: the same margins and
+/// label room in every panel so they line up, axes described, no light
+/// grid lines; `y_tick` formats the value axis' ticks where the default
+/// does not read well.
+fn panel_chart<'a, 'b>(
+    plot: &'a Area<'b>,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    (x_desc, y_desc): (&str, &str),
+    y_tick: Option<&dyn Fn(&f64) -> String>,
+) -> Result<Chart<'a, 'b>, String> {
+    let mut chart = ChartBuilder::on(plot)
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, y)
+        .map_err(|e| e.to_string())?;
+    let mut mesh = chart.configure_mesh();
+    mesh.max_light_lines(0).x_desc(x_desc).y_desc(y_desc);
+    if let Some(f) = y_tick {
+        mesh.y_label_formatter(f);
+    }
+    mesh.draw().map_err(|e| e.to_string())?;
+    Ok(chart)
 }
 
 /// A recording against time: the raw signal with f_cp and the four section
@@ -167,19 +200,13 @@ fn signal_panel(
     )?;
     let (lo, hi) = bounds(sig.iter().map(|p| p.1)).unwrap_or((0.0, 1.0));
     let y = padded_range(lo, hi, 0.06);
-    let mut chart = ChartBuilder::on(&plot)
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(70)
-        .build_cartesian_2d(t_range, y.clone())
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .max_light_lines(0)
-        .x_desc("time since the first sample (s)")
-        .y_desc(v.value_label.as_str())
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = panel_chart(
+        &plot,
+        t_range,
+        y.clone(),
+        (TIME_AXIS, v.value_label.as_str()),
+        None,
+    )?;
     for w in &v.windows {
         if w[0].is_finite() && w[1].is_finite() {
             chart
@@ -270,19 +297,7 @@ fn joint_panel(
     )?;
     let (lo, hi) = bounds(joint.iter().map(|p| p.1)).unwrap_or((-1.0, 1.0));
     let y = padded_range(lo, hi, 0.06);
-    let mut chart = ChartBuilder::on(&plot)
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(70)
-        .build_cartesian_2d(t_range, y.clone())
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .max_light_lines(0)
-        .x_desc("time since the first sample (s)")
-        .y_desc("α (deg)")
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = panel_chart(&plot, t_range, y.clone(), (TIME_AXIS, ALPHA_AXIS), None)?;
     chart
         .draw_series(LineSeries::new(
             joint.iter().map(|&(t, a)| (t - t0, a)),
@@ -305,12 +320,7 @@ pub(crate) fn fits_svg(
 ) -> Result<String, PlotError> {
     non_empty(label, passes.len(), "the list of fitted passes")?;
     for (k, p) in passes.iter().enumerate() {
-        let finite = p
-            .alpha_deg
-            .iter()
-            .zip(&p.value)
-            .filter(|(a, v)| a.is_finite() && v.is_finite())
-            .count();
+        let finite = finite_pairs(&p.alpha_deg, &p.value).len();
         non_empty(label, finite, &format!("pass {} (finite samples)", k + 1))?;
     }
     render_svg(label, (1100, 640), |root| {
@@ -372,19 +382,7 @@ fn fit_panel(
     let (vmin, vmax) = bounds(dots.iter().map(|d| d.1)).unwrap_or((0.0, 1.0));
     let x = padded_range(amin, amax, 0.02);
     let y = padded_range(vmin, vmax, 0.06);
-    let mut chart = ChartBuilder::on(&plot)
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x, y.clone())
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .max_light_lines(0)
-        .x_desc("α (deg)")
-        .y_desc(value_label)
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = panel_chart(&plot, x, y.clone(), (ALPHA_AXIS, value_label), None)?;
     chart
         .draw_series(
             dots.iter()
@@ -454,27 +452,15 @@ fn residual_panel(
     } else {
         format!("{unit} × 1e{exp}")
     };
-    let mut chart = ChartBuilder::on(&plot)
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x.clone(), y)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .max_light_lines(0)
-        .x_desc("α (deg)")
-        .y_desc(unit)
-        .y_label_formatter(&|v| {
-            let t = v / scale;
-            if t.abs() < 1e-9 {
-                "0".to_string()
-            } else {
-                format!("{t:.1}")
-            }
-        })
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let tick = |v: &f64| {
+        let t = v / scale;
+        if t.abs() < 1e-9 {
+            "0".to_string()
+        } else {
+            format!("{t:.1}")
+        }
+    };
+    let mut chart = panel_chart(&plot, x.clone(), y, (ALPHA_AXIS, &unit), Some(&tick))?;
     chart
         .draw_series(LineSeries::new(
             vec![(x.start, 0.0), (x.end, 0.0)],
