@@ -91,6 +91,9 @@ const DEFAULT_ACCEL: i64 = 256_000;
 const MAX_SPEED: i64 = 22_000_000;
 const ACCEL_QUANTUM: i64 = 1024;
 const MAX_ACCEL: i64 = 1_073_740_800;
+/// Positions, limits and relative moves are 32-bit counts.
+const COUNTS_MIN: i64 = i32::MIN as i64;
+const COUNTS_MAX: i64 = i32::MAX as i64;
 const MAX_LINE_BYTES: usize = 4096;
 const AXES_OFFSET: usize = 82;
 const AXIS_BLOCK: usize = 36;
@@ -225,6 +228,21 @@ fn parse_value(s: &str) -> Result<f64, u8> {
         .ok_or(E_UNRECOGNIZED)
 }
 
+/// A 0-or-1 argument (`EO`, `AB`); anything else is out of range.
+fn parse_switch(s: &str) -> Result<(), u8> {
+    let v = parse_value(s)?;
+    if v != 0.0 && v != 1.0 {
+        return Err(E_RANGE);
+    }
+    Ok(())
+}
+
+/// An interrogation's reply, one value per named axis: ` v1, v2, …`.
+fn per_axis<T: std::fmt::Display>(values: impl Iterator<Item = T>) -> Reply {
+    let v: Vec<String> = values.map(|v| v.to_string()).collect();
+    Reply::Value(format!(" {}", v.join(", ")))
+}
+
 impl Controller {
     fn n(&self) -> usize {
         self.axes.len()
@@ -266,10 +284,7 @@ impl Controller {
         let (name, args) = (&cmd[..2], cmd[2..].trim());
         match name {
             "EO" => {
-                let v = parse_value(args)?;
-                if v != 0.0 && v != 1.0 {
-                    return Err(E_RANGE);
-                }
+                parse_switch(args)?;
                 Ok(Reply::Accepted)
             }
             "SH" => {
@@ -297,21 +312,17 @@ impl Controller {
             "DC" => self.set(args, ACCEL_QUANTUM, MAX_ACCEL, |ax, v| {
                 ax.decel = quantize(v)
             }),
-            "PA" => self.set(args, i32::MIN as i64, i32::MAX as i64, |ax, v| {
+            "PA" => self.set(args, COUNTS_MIN, COUNTS_MAX, |ax, v| {
                 ax.absolute = Some(v);
                 ax.relative = None;
             }),
-            "PR" => self.set(args, i32::MIN as i64, i32::MAX as i64, |ax, v| {
+            "PR" => self.set(args, COUNTS_MIN, COUNTS_MAX, |ax, v| {
                 ax.relative = Some(v);
             }),
-            "BL" => self.set(args, i32::MIN as i64, i32::MAX as i64, |ax, v| {
-                ax.reverse_limit = v
-            }),
-            "FL" => self.set(args, i32::MIN as i64, i32::MAX as i64, |ax, v| {
-                ax.forward_limit = v
-            }),
+            "BL" => self.set(args, COUNTS_MIN, COUNTS_MAX, |ax, v| ax.reverse_limit = v),
+            "FL" => self.set(args, COUNTS_MIN, COUNTS_MAX, |ax, v| ax.forward_limit = v),
             "DP" => {
-                let values = self.values(args, i32::MIN as i64, i32::MAX as i64)?;
+                let values = self.values(args, COUNTS_MIN, COUNTS_MAX)?;
                 let mut plant = lock(&self.plant);
                 if values.iter().any(|&(a, _)| plant.is_moving(a)) {
                     return Err(E_RUNNING);
@@ -330,10 +341,7 @@ impl Controller {
             }
             "AB" => {
                 if !args.is_empty() {
-                    let v = parse_value(args)?;
-                    if v != 0.0 && v != 1.0 {
-                        return Err(E_RANGE);
-                    }
+                    parse_switch(args)?;
                 }
                 let all: Vec<usize> = (0..self.n()).collect();
                 self.stop(&all, SC_ABORT_COMMAND);
@@ -342,27 +350,15 @@ impl Controller {
             "TP" => {
                 let axes = self.axis_list(args)?;
                 let mut plant = lock(&self.plant);
-                let v: Vec<String> = axes
-                    .iter()
-                    .map(|&a| plant.position_counts(a).to_string())
-                    .collect();
-                Ok(Reply::Value(format!(" {}", v.join(", "))))
+                Ok(per_axis(axes.iter().map(|&a| plant.position_counts(a))))
             }
             "TS" => {
                 let axes = self.axis_list(args)?;
-                let v: Vec<String> = axes
-                    .iter()
-                    .map(|&a| self.status_byte(a).to_string())
-                    .collect();
-                Ok(Reply::Value(format!(" {}", v.join(", "))))
+                Ok(per_axis(axes.iter().map(|&a| self.status_byte(a))))
             }
             "SC" => {
                 let axes = self.axis_list(args)?;
-                let v: Vec<String> = axes
-                    .iter()
-                    .map(|&a| self.stop_code(a).to_string())
-                    .collect();
-                Ok(Reply::Value(format!(" {}", v.join(", "))))
+                Ok(per_axis(axes.iter().map(|&a| self.stop_code(a))))
             }
             "TC" => match args {
                 "" | "0" => Ok(Reply::Value(format!(" {}", self.error))),
@@ -557,7 +553,7 @@ impl Controller {
             } else {
                 ax.reference.unwrap_or(position)
             };
-            let clamp = |v: i64| v.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+            let clamp = |v: i64| v.clamp(COUNTS_MIN, COUNTS_MAX) as i32;
             let b = &mut r[AXES_OFFSET + k * AXIS_BLOCK..AXES_OFFSET + (k + 1) * AXIS_BLOCK];
             b[0..2].copy_from_slice(&status.to_le_bytes());
             b[2] = 0x0c;

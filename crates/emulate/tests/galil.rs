@@ -139,11 +139,33 @@ impl AxisPlant for TrapezoidPlant {
     }
 }
 
+/// An emulated 8-axis controller on a free loopback port.
 fn server(faults: Faults) -> GalilServer {
-    let plant: Arc<Mutex<dyn AxisPlant>> = Arc::new(Mutex::new(TrapezoidPlant::new(8)));
-    let mut s = GalilServer::bind("127.0.0.1:0".parse().unwrap(), plant, faults, None).unwrap();
+    server_logging(8, faults, None)
+}
+
+/// An emulated controller of `axes` axes, logging its commands to `log`.
+fn server_logging(axes: usize, faults: Faults, log: Option<std::path::PathBuf>) -> GalilServer {
+    let plant: Arc<Mutex<dyn AxisPlant>> = Arc::new(Mutex::new(TrapezoidPlant::new(axes)));
+    let mut s = GalilServer::bind("127.0.0.1:0".parse().unwrap(), plant, faults, log).unwrap();
     s.spawn().unwrap();
     s
+}
+
+/// An emulated 8-axis controller with `faults` and the driver connected to it.
+fn connected(faults: Faults) -> (GalilServer, Galil) {
+    let srv = server(faults);
+    let g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
+    (srv, g)
+}
+
+/// A rotation of tube 1 alone to `alpha_deg` at `speed_deg_s`.
+fn tube1_to(alpha_deg: f64, speed_deg_s: f64) -> Move {
+    Move {
+        alpha_deg: vec![Some(alpha_deg)],
+        rotation_speed_deg_s: speed_deg_s,
+        ..Move::default()
+    }
 }
 
 fn config(addr: SocketAddr) -> GalilConfig {
@@ -179,8 +201,7 @@ fn unix_now() -> f64 {
 
 #[test]
 fn a_coordinated_move_arrives_at_its_target_and_the_stream_follows_it() {
-    let mut srv = server(Faults::default());
-    let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
+    let (mut srv, mut g) = connected(Faults::default());
     g.start_stream(0.005).unwrap();
     g.start_move(&Move {
         alpha_deg: vec![Some(30.0), Some(-15.0), None],
@@ -235,15 +256,9 @@ fn a_coordinated_move_arrives_at_its_target_and_the_stream_follows_it() {
 
 #[test]
 fn st_stops_a_move_short_of_its_target_and_is_logged() {
-    let mut srv = server(Faults::default());
-    let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
+    let (mut srv, mut g) = connected(Faults::default());
     g.start_stream(0.002).unwrap();
-    g.start_move(&Move {
-        alpha_deg: vec![Some(90.0)],
-        rotation_speed_deg_s: 20.0,
-        ..Move::default()
-    })
-    .unwrap();
+    g.start_move(&tube1_to(90.0, 20.0)).unwrap();
     std::thread::sleep(Duration::from_millis(200));
     assert!(g.is_moving().unwrap());
     g.stop().unwrap();
@@ -261,8 +276,7 @@ fn st_stops_a_move_short_of_its_target_and_is_logged() {
 
 #[test]
 fn no_target_beyond_the_software_limits_ever_reaches_the_controller() {
-    let mut srv = server(Faults::default());
-    let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
+    let (mut srv, mut g) = connected(Faults::default());
     for bad in [200.0, -180.01] {
         let e = g
             .start_move(&Move {
@@ -399,17 +413,11 @@ fn the_emulator_speaks_the_galil_subset_with_its_error_codes() {
 
 #[test]
 fn a_rejected_command_after_bg_is_refused_with_its_tc1_reason() {
-    let mut srv = server(Faults {
+    let (mut srv, mut g) = connected(Faults {
         reject_command_after_bg: Some(1),
         ..Faults::default()
     });
-    let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
-    g.start_move(&Move {
-        alpha_deg: vec![Some(2.0)],
-        rotation_speed_deg_s: 50.0,
-        ..Move::default()
-    })
-    .unwrap();
+    g.start_move(&tube1_to(2.0, 50.0)).unwrap();
     let e = g.is_moving().unwrap_err();
     match &e {
         DeviceError::Refused {
@@ -428,17 +436,11 @@ fn a_rejected_command_after_bg_is_refused_with_its_tc1_reason() {
 
 #[test]
 fn a_connection_dropped_after_bg_is_reconnected_once_and_the_move_completes() {
-    let mut srv = server(Faults {
+    let (mut srv, mut g) = connected(Faults {
         drop_connection_after_bg: Some(1),
         ..Faults::default()
     });
-    let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
-    g.start_move(&Move {
-        alpha_deg: vec![Some(3.0)],
-        rotation_speed_deg_s: 50.0,
-        ..Move::default()
-    })
-    .unwrap();
+    g.start_move(&tube1_to(3.0, 50.0)).unwrap();
     wait_until_still(&mut g, Duration::from_secs(3));
     assert_eq!(g.read().unwrap().alpha_deg[0], 3.0);
     assert_eq!(g.reconnects(), 1);
@@ -450,17 +452,11 @@ fn a_connection_dropped_after_bg_is_reconnected_once_and_the_move_completes() {
 
 #[test]
 fn a_connection_dropped_with_the_controller_gone_is_disconnected() {
-    let mut srv = server(Faults {
+    let (mut srv, mut g) = connected(Faults {
         drop_connection_after_bg: Some(1),
         ..Faults::default()
     });
-    let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
-    g.start_move(&Move {
-        alpha_deg: vec![Some(3.0)],
-        rotation_speed_deg_s: 50.0,
-        ..Move::default()
-    })
-    .unwrap();
+    g.start_move(&tube1_to(3.0, 50.0)).unwrap();
     srv.shutdown();
     let e = g.is_moving().unwrap_err();
     assert!(matches!(e, DeviceError::Disconnected { .. }), "{e:?}");
@@ -494,8 +490,7 @@ fn replies_slower_than_the_timeout_are_a_timeout_and_slow_but_timely_ones_work()
 
 #[test]
 fn identify_against_the_emulator_finds_qr_working() {
-    let mut srv = server(Faults::default());
-    let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
+    let (mut srv, mut g) = connected(Faults::default());
     let id = g.identify().unwrap();
     assert_eq!(id.serial_number, "40123");
     assert_eq!(id.controller_axes, 8);
@@ -510,15 +505,7 @@ fn the_command_log_file_gets_every_command_one_per_line() {
         std::process::id(),
         unix_now()
     ));
-    let plant: Arc<Mutex<dyn AxisPlant>> = Arc::new(Mutex::new(TrapezoidPlant::new(6)));
-    let mut srv = GalilServer::bind(
-        "127.0.0.1:0".parse().unwrap(),
-        plant,
-        Faults::default(),
-        Some(path.clone()),
-    )
-    .unwrap();
-    srv.spawn().unwrap();
+    let mut srv = server_logging(6, Faults::default(), Some(path.clone()));
     let mut g = Galil::connect(&config(srv.local_addr()), &ranges()).unwrap();
     g.stop().unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
