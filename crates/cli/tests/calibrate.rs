@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod common;
-use common::ctcr;
+use common::{ctcr, ok, one_error_line, read_json};
 
 fn simulate(dir: &Path, sensor: &str, seed: &str) -> f64 {
     let out = ctcr(&[
@@ -16,13 +16,8 @@ fn simulate(dir: &Path, sensor: &str, seed: &str) -> f64 {
         "--seed",
         seed,
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    ok(&out);
+    let truth: serde_json::Value = read_json(&dir.join("truth.json"));
     truth["alpha_true_deg"].as_f64().unwrap()
 }
 
@@ -66,8 +61,7 @@ fn every_sensor_round_trips_through_the_cli_with_the_json_contract() {
             String::from_utf8_lossy(&out.stderr)
         );
         assert!(String::from_utf8_lossy(&out.stdout).contains("alpha_c"));
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let v: serde_json::Value = read_json(&json);
         for key in [
             "alpha_c_deg",
             "alpha_cl_deg",
@@ -114,19 +108,6 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
     p
 }
 
-fn assert_one_error_line(out: &Output, code: i32, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(code), "stderr: {err}");
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(
-        lines[0].contains(needle),
-        "expected '{needle}' in: {}",
-        lines[0]
-    );
-    assert!(!err.contains("panicked"), "{err}");
-}
-
 #[test]
 fn unusable_files_exit_2_with_one_error_line() {
     let tmp = tempfile::tempdir().unwrap();
@@ -158,10 +139,10 @@ fn unusable_files_exit_2_with_one_error_line() {
     for (name, bytes, needle) in cases {
         let p = write(dir, name, &bytes);
         let out = calibrate(dir, "inductive", &p, &[]);
-        assert_one_error_line(&out, 2, needle);
+        one_error_line(&out, 2, needle);
     }
     let out = calibrate(dir, "inductive", &dir.join("does-not-exist.csv"), &[]);
-    assert_one_error_line(&out, 2, "cannot read");
+    one_error_line(&out, 2, "cannot read");
 }
 
 #[test]
@@ -183,7 +164,7 @@ fn data_that_allows_no_calibration_exits_1() {
         .collect::<Vec<_>>()
         .join("\n");
     let p = write(dir, "flat.csv", flat.as_bytes());
-    assert_one_error_line(&calibrate(dir, "inductive", &p, &[]), 1, "constant");
+    one_error_line(&calibrate(dir, "inductive", &p, &[]), 1, "constant");
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! `ctcr fk`: the JSON contract, backbone output, batch mode and bad input.
 
 mod common;
-use common::ctcr;
+use common::{ctcr, ok};
 
 const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
 
@@ -17,11 +17,7 @@ fn json_output_follows_the_contract_and_matches_the_library() {
         "-300,-200,-100",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["converged"], true);
     let tip: Vec<f64> = v["tip_mm"]
@@ -104,11 +100,7 @@ fn batch_mode_solves_every_feasible_row_and_reports_the_others() {
         "--out",
         output.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("row 2") && err.contains("row 3"), "{err}");
     let mut r = csv::Reader::from_path(&output).unwrap();
@@ -208,11 +200,7 @@ fn a_batch_in_which_no_row_solves_exits_1_and_one_without_rows_exits_2() {
         "0,0,0,-300,-100,-200\n30,-40,10,-300,-200,-100\n",
         "-",
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.starts_with("alpha1_deg,") && stdout.lines().count() == 3,
@@ -276,11 +264,7 @@ fn the_tip_tolerance_chooses_the_steps_and_must_be_a_positive_length() {
             tol,
             "--json",
         ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        ok(&out);
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         (0..3)
             .map(|k| v["tip_mm"][k].as_f64().unwrap())

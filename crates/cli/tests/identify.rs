@@ -13,7 +13,7 @@ use ctcr_level2::{
 use ctcr_model::{FkSolver, Joints, Robot};
 
 mod common;
-use common::ctcr;
+use common::{ctcr, ok, read_json, sole_error_line};
 
 const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
 const NOISE_MM: f64 = 0.04;
@@ -30,12 +30,9 @@ fn write_tracked_poses(path: &Path, seed: u64) -> Robot {
     truth
 }
 
+/// The usage-error contract: exit 2 and standard error one `error:` line.
 fn one_error_line(out: &Output) -> String {
-    assert_eq!(out.status.code(), Some(2), "{out:?}");
-    let err = String::from_utf8_lossy(&out.stderr).to_string();
-    assert_eq!(err.lines().count(), 1, "{err}");
-    assert!(err.starts_with("error: "), "{err}");
-    err
+    sole_error_line(out, 2)
 }
 
 #[test]
@@ -59,15 +56,9 @@ fn identify_recovers_the_true_robot_and_writes_the_contract_files() {
         "--seed",
         "4",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
 
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out_dir.join("identify.json")).unwrap())
-            .unwrap();
+    let v: serde_json::Value = read_json(&out_dir.join("identify.json"));
     let params = v["params"].as_array().unwrap();
     assert_eq!(params.len(), 8);
     let nominal = Robot::paper();
@@ -121,11 +112,7 @@ fn identify_recovers_the_true_robot_and_writes_the_contract_files() {
         "-330,-210,-90",
         "--json",
     ]);
-    assert!(
-        fk.status.success(),
-        "{}",
-        String::from_utf8_lossy(&fk.stderr)
-    );
+    ok(&fk);
     let tip: Vec<f64> = serde_json::from_slice::<serde_json::Value>(&fk.stdout).unwrap()["tip_mm"]
         .as_array()
         .unwrap()
@@ -212,11 +199,7 @@ fn unusable_input_is_one_error_line_with_exit_2() {
 #[test]
 fn plan_level2_prints_feasible_designed_configurations() {
     let out = ctcr(&["plan", "--robot", ROBOT, "--level2", "9"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     let mut lines = text.lines().filter(|l| !l.starts_with('#'));
     assert_eq!(
@@ -272,11 +255,7 @@ fn plan_simulate_identify_closes_the_loop() {
         "--truth",
         &p("truth.toml"),
     ]);
-    assert!(
-        sim.status.success(),
-        "{}",
-        String::from_utf8_lossy(&sim.stderr)
-    );
+    ok(&sim);
     let truth = Robot::from_file(Path::new(&p("truth.toml"))).unwrap();
     let id = ctcr(&[
         "identify",
@@ -287,13 +266,8 @@ fn plan_simulate_identify_closes_the_loop() {
         "--params",
         "offsets,curvatures,stiffness",
     ]);
-    assert!(
-        id.status.success(),
-        "{}",
-        String::from_utf8_lossy(&id.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(p("id/identify.json")).unwrap()).unwrap();
+    ok(&id);
+    let v: serde_json::Value = read_json(p("id/identify.json").as_ref());
     assert!(v["tip_rms_before_mm"].as_f64().unwrap() > 0.3);
     assert!(v["tip_rms_after_mm"].as_f64().unwrap() < 3.0 * NOISE_MM);
     let eff = effective_offsets_mm(&Robot::paper(), &truth);
@@ -348,9 +322,7 @@ fn run_level2_records_designed_poses_and_identifies_them() {
     ] {
         assert!(level2.join(f).is_file(), "{f} missing");
     }
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(level2.join("identify.json")).unwrap())
-            .unwrap();
+    let v: serde_json::Value = read_json(&level2.join("identify.json"));
     let names: Vec<&str> = v["params"]
         .as_array()
         .unwrap()
@@ -409,17 +381,9 @@ fn report_of_an_identify_folder() {
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let out = ctcr(&["report", out_dir.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("Level-2 identification"));
     let html = std::fs::read_to_string(out_dir.join("report.html")).unwrap();
     assert!(html.contains("Tip error per pose"));

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod common;
-use common::ctcr;
+use common::{ctcr, ok, one_error_line, read_json};
 
 /// A simulated inductive recording in `dir` (signal.csv, joint.csv).
 fn simulate(dir: &Path, sensor: &str) {
@@ -19,11 +19,7 @@ fn simulate(dir: &Path, sensor: &str) {
         "--seed",
         "8",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
 }
 
 fn calibrate(sensor: &str, signal: &Path, joint: &Path, extra: &[&str]) -> Output {
@@ -44,11 +40,7 @@ fn calibrate(sensor: &str, signal: &Path, joint: &Path, extra: &[&str]) -> Outpu
 
 /// The JSON a successful `--json -` printed.
 fn result(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(out);
     serde_json::from_slice(&out.stdout).expect("standard output is the JSON alone")
 }
 
@@ -62,18 +54,6 @@ fn rewrite(src: &Path, dst: PathBuf, f: impl Fn(usize, &str) -> Option<String>) 
         .collect();
     std::fs::write(&dst, lines.join("\n") + "\n").unwrap();
     dst
-}
-
-fn one_error_line(out: &Output, code: i32, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(code), "{err}");
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(
-        lines[0].contains(needle),
-        "expected '{needle}' in {}",
-        lines[0]
-    );
 }
 
 #[test]
@@ -191,8 +171,7 @@ fn a_failed_calibration_still_writes_its_json_with_the_error_and_diagnostics() {
         json.to_str().unwrap(),
     ]);
     one_error_line(&out, 1, "constant");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v: serde_json::Value = read_json(&json);
     assert!(v["error"].as_str().unwrap().contains("constant"));
     assert_eq!(v["exit_status"], 1);
     // What was found before the stop: the synchronised samples and motion.
@@ -324,11 +303,7 @@ fn session_reprocessing_writes_json_to_standard_output_and_its_failures_too() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("session");
     let run = ctcr(&["run", "--out", dir.to_str().unwrap(), "--quiet"]);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    ok(&run);
     let out = ctcr(&[
         "calibrate",
         "--session",

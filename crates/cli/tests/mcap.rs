@@ -13,16 +13,7 @@ use ctcr_bag::{BagWriter, WriteOptions};
 use ctcr_calib::SensorKind;
 
 mod common;
-use common::ctcr;
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+use common::{ctcr, ok, read_json, sole_error_line};
 
 fn json(out: &Output) -> serde_json::Value {
     serde_json::from_str(&ok(out)).expect("standard output is the JSON alone")
@@ -30,13 +21,9 @@ fn json(out: &Output) -> serde_json::Value {
 
 /// Exit 2 and exactly one stderr line, `error: …`, containing every `want`.
 fn refused(out: &Output, want: &[&str]) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    let lines: Vec<&str> = err.lines().collect();
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(lines[0].starts_with("error: "), "{err}");
+    let line = sole_error_line(out, 2);
     for w in want {
-        assert!(lines[0].contains(w), "'{w}' not in: {err}");
+        assert!(line.contains(w), "'{w}' not in: {line}");
     }
 }
 
@@ -83,8 +70,7 @@ fn calibrate_bag(sensor: &str, bag: &Path, extra: &[&str]) -> Output {
 }
 
 fn truth(dir: &Path) -> f64 {
-    let t: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    let t: serde_json::Value = read_json(&dir.join("truth.json"));
     t["alpha_true_deg"].as_f64().unwrap()
 }
 

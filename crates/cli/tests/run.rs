@@ -2,6 +2,9 @@
 
 use std::process::Command;
 
+mod common;
+use common::{ok, read_json};
+
 #[test]
 fn run_with_no_arguments_calibrates_the_paper_robot_and_reprocesses_identically() {
     let tmp = tempfile::tempdir().unwrap();
@@ -10,11 +13,7 @@ fn run_with_no_arguments_calibrates_the_paper_robot_and_reprocesses_identically(
         .current_dir(tmp.path())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("S-7") && stdout.contains("true home"),
@@ -25,8 +24,7 @@ fn run_with_no_arguments_calibrates_the_paper_robot_and_reprocesses_identically(
         .collect();
     assert_eq!(sessions.len(), 1);
     let dir = sessions[0].as_ref().unwrap().path();
-    let result: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let result: serde_json::Value = read_json(&dir.join("result.json"));
     assert_eq!(result["sensor"], "inductive");
     assert!(result["seed"].is_u64());
     let tubes = result["tubes"].as_array().unwrap();
@@ -55,13 +53,8 @@ fn run_with_no_arguments_calibrates_the_paper_robot_and_reprocesses_identically(
         ])
         .output()
         .unwrap();
-    assert!(
-        re.status.success(),
-        "{}",
-        String::from_utf8_lossy(&re.stderr)
-    );
-    let again: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    ok(&re);
+    let again: serde_json::Value = read_json(&json);
     for (a, b) in tubes.iter().zip(again["tubes"].as_array().unwrap()) {
         assert_eq!(
             a["alpha_c_deg"], b["alpha_c_deg"],

@@ -4,7 +4,7 @@ use std::path::Path;
 use std::process::Output;
 
 mod common;
-use common::ctcr;
+use common::{ctcr, error_line, ok, read_json};
 
 fn simulate(dir: &Path, sensor: &str, extra: &[&str]) -> f64 {
     let mut args = vec![
@@ -18,13 +18,8 @@ fn simulate(dir: &Path, sensor: &str, extra: &[&str]) -> f64 {
     ];
     args.extend_from_slice(extra);
     let out = ctcr(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    ok(&out);
+    let truth: serde_json::Value = read_json(&dir.join("truth.json"));
     truth["alpha_true_deg"].as_f64().unwrap()
 }
 
@@ -41,15 +36,8 @@ fn calibrate(dir: &Path, sensor: &str) -> (Output, serde_json::Value) {
         "--json",
         json.to_str().unwrap(),
     ]);
-    let v = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v = read_json(&json);
     (out, v)
-}
-
-fn error_line(out: &Output) -> String {
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(lines.len(), 1, "{err}");
-    lines[0].to_string()
 }
 
 #[test]
@@ -58,8 +46,7 @@ fn a_clipped_extremum_exits_1_with_advice_and_the_json_says_where() {
     // The inductive minimum (≈ 0.55 V) clipped at 0.7 V by the readout.
     simulate(tmp.path(), "inductive", &["--clip", "0.7,3.3"]);
     let (out, v) = calibrate(tmp.path(), "inductive");
-    assert_eq!(out.status.code(), Some(1));
-    let line = error_line(&out);
+    let line = error_line(&out, 1);
     assert!(
         line.contains("saturates at the extremum") && line.contains("0.7000 V"),
         "{line}"
@@ -76,8 +63,7 @@ fn a_hall_sensor_too_close_is_told_how_many_mm_to_move() {
     // 1.5 mm: ≈ 199 mT at the home, beyond the TLE493D's ±160 mT.
     simulate(tmp.path(), "hall", &["--gap-mm", "1.5"]);
     let (out, _) = calibrate(tmp.path(), "hall");
-    assert_eq!(out.status.code(), Some(1));
-    let line = error_line(&out);
+    let line = error_line(&out, 1);
     assert!(line.contains("mm farther from the target"), "{line}");
 }
 
@@ -86,11 +72,7 @@ fn clipped_flanks_are_removed_with_a_counted_warning_and_the_home_is_kept() {
     let tmp = tempfile::tempdir().unwrap();
     let truth = simulate(tmp.path(), "inductive", &["--clip", "0,2.0"]);
     let (out, v) = calibrate(tmp.path(), "inductive");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(stderr.matches("warning: pass").count(), 2, "{stderr}");
     let warnings = v["warnings"].as_array().unwrap();

@@ -2,6 +2,9 @@
 
 use std::process::Command;
 
+mod common;
+use common::read_json;
+
 #[test]
 fn a_small_study_writes_json_csv_and_the_figure() {
     let tmp = tempfile::tempdir().unwrap();
@@ -23,9 +26,7 @@ fn a_small_study_writes_json_csv_and_the_figure() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sensitivity.json")).unwrap())
-            .unwrap();
+    let v: serde_json::Value = read_json(&out.join("sensitivity.json"));
     assert_eq!(v["parameters"].as_array().unwrap().len(), 6);
     let c = &v["configurations"][0];
     assert_eq!(c["position"]["st"].as_array().unwrap().len(), 6);

@@ -5,16 +5,12 @@
 use std::process::Output;
 
 mod common;
-use common::ctcr;
+use common::{ctcr, read_json, sole_error_line};
 
+/// Exit `code` and standard error one `error:` line mentioning `needle`.
 fn one_error_line(o: &Output, code: i32, needle: &str) {
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(code), "{stderr}");
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(
-        stderr.starts_with("error: ") && stderr.contains(needle),
-        "{stderr}"
-    );
+    let line = sole_error_line(o, code);
+    assert!(line.contains(needle), "{line}");
 }
 
 #[test]
@@ -41,8 +37,7 @@ fn out_into_a_session_is_refused_unless_resume_or_overwrite() {
         !dir.join("tube1/round9").exists(),
         "nothing of the old run is left"
     );
-    let second: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let second: serde_json::Value = read_json(&dir.join("result.json"));
     assert_eq!(second["seed"], 2);
     // --overwrite only replaces session folders.
     std::fs::write(dir.join("notes.txt"), "mine").unwrap();

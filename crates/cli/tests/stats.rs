@@ -3,7 +3,7 @@
 use std::process::Output;
 
 mod common;
-use common::ctcr;
+use common::{ctcr, ok, read_json};
 
 #[test]
 fn stats_reproduces_sigma_interval_and_p_values_computed_by_hand() {
@@ -28,13 +28,8 @@ fn stats_reproduces_sigma_interval_and_p_values_computed_by_hand() {
         "--plot",
         plot.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    ok(&out);
+    let v: serde_json::Value = read_json(&json);
     let a = &v["series"][0];
     let sigma = (55.0f64 / 6.0).sqrt();
     assert!((a["sigma_deg"].as_f64().unwrap() - sigma).abs() < 1e-12);
@@ -91,14 +86,8 @@ fn repro_writes_the_experiment_and_automated_beats_manual() {
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out_dir.join("repro.json")).unwrap())
-            .unwrap();
+    ok(&out);
+    let v: serde_json::Value = read_json(&out_dir.join("repro.json"));
     let series = v["series"].as_array().unwrap();
     assert_eq!(series.len(), 6, "em and manual for 3 tubes");
     for tube in 1..=3 {
@@ -155,8 +144,7 @@ fn a_series_with_one_calibration_or_no_spread_is_reported_and_the_rest_summarise
         "{stdout}"
     );
     assert!(stdout.contains("note: series 'c'"), "{stdout}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let v: serde_json::Value = read_json(&json);
     let names: Vec<&str> = v["series"]
         .as_array()
         .unwrap()
@@ -197,11 +185,7 @@ fn tab_separated_series_are_read_and_json_goes_to_standard_output() {
         "series\ttube\talpha_c_deg\na\t1\t1\na\t1\t2\na\t1\t3\n",
         &["--json", "-"],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     // Standard output is the JSON alone; the table went to stderr.
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!((v["series"][0]["sigma_deg"].as_f64().unwrap() - 1.0).abs() < 1e-12);
@@ -241,11 +225,7 @@ fn stats_figures_can_be_png_and_other_extensions_are_refused() {
         text,
         &["--plot", png.to_str().unwrap()],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     for p in [png, tmp.path().join("fig-pvalues.png")] {
         let bytes = std::fs::read(&p).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", p.display());
