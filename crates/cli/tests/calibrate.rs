@@ -4,36 +4,16 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod common;
-use common::{ctcr, ok, one_error_line, read_json};
+use common::{calibrate_csv, ctcr, one_error_line, read_json, simulate_recording};
 
+/// A simulated recording in `dir`; its true home (deg).
 fn simulate(dir: &Path, sensor: &str, seed: &str) -> f64 {
-    let out = ctcr(&[
-        "simulate-recording",
-        "--sensor",
-        sensor,
-        "--out",
-        dir.to_str().unwrap(),
-        "--seed",
-        seed,
-    ]);
-    ok(&out);
-    let truth: serde_json::Value = read_json(&dir.join("truth.json"));
-    truth["alpha_true_deg"].as_f64().unwrap()
+    simulate_recording(dir, sensor, seed, &[])
 }
 
+/// `ctcr calibrate` of `signal` against the recording's joint.csv in `dir`.
 fn calibrate(dir: &Path, sensor: &str, signal: &Path, extra: &[&str]) -> Output {
-    let joint = dir.join("joint.csv");
-    let mut args = vec![
-        "calibrate",
-        "--sensor",
-        sensor,
-        "--signal",
-        signal.to_str().unwrap(),
-        "--joint",
-        joint.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    ctcr(&args)
+    calibrate_csv(sensor, signal, &dir.join("joint.csv"), extra)
 }
 
 #[test]

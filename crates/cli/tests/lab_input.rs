@@ -6,36 +6,16 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod common;
-use common::{ctcr, ok, one_error_line, read_json};
+use common::{calibrate_csv, ctcr, ok, one_error_line, read_json, simulate_recording};
 
 /// A simulated inductive recording in `dir` (signal.csv, joint.csv).
 fn simulate(dir: &Path, sensor: &str) {
-    let out = ctcr(&[
-        "simulate-recording",
-        "--sensor",
-        sensor,
-        "--out",
-        dir.to_str().unwrap(),
-        "--seed",
-        "8",
-    ]);
-    ok(&out);
+    simulate_recording(dir, sensor, "8", &[]);
 }
 
+/// `ctcr calibrate` with the JSON result on standard output.
 fn calibrate(sensor: &str, signal: &Path, joint: &Path, extra: &[&str]) -> Output {
-    let mut args = vec![
-        "calibrate",
-        "--sensor",
-        sensor,
-        "--signal",
-        signal.to_str().unwrap(),
-        "--joint",
-        joint.to_str().unwrap(),
-        "--json",
-        "-",
-    ];
-    args.extend_from_slice(extra);
-    ctcr(&args)
+    calibrate_csv(sensor, signal, joint, &[&["--json", "-"], extra].concat())
 }
 
 /// The JSON a successful `--json -` printed.

@@ -13,7 +13,7 @@ use ctcr_bag::{BagWriter, WriteOptions};
 use ctcr_calib::SensorKind;
 
 mod common;
-use common::{ctcr, ok, read_json, sole_error_line};
+use common::{calibrate_csv, ctcr, ok, read_json, simulate_recording, sole_error_line};
 
 fn json(out: &Output) -> serde_json::Value {
     serde_json::from_str(&ok(out)).expect("standard output is the JSON alone")
@@ -33,15 +33,7 @@ fn s(p: &Path) -> &str {
 
 /// A simulated recording (CSV) and the same recording as a bag.
 fn simulate(dir: &Path, sensor: &str, seed: &str) -> std::path::PathBuf {
-    ok(&ctcr(&[
-        "simulate-recording",
-        "--sensor",
-        sensor,
-        "--out",
-        s(dir),
-        "--seed",
-        seed,
-    ]));
+    simulate_recording(dir, sensor, seed, &[]);
     let bag = dir.join("rec.mcap");
     let mut w = BagWriter::create(&bag, WriteOptions::default()).unwrap();
     let kind: SensorKind = sensor.parse().unwrap();
@@ -86,17 +78,12 @@ fn calibrate_from_a_bag_matches_the_csv_and_the_truth_for_every_sensor() {
         let dir = tmp.path().join(sensor);
         let bag = simulate(&dir, sensor, seed);
         let from_bag = json(&calibrate_bag(sensor, &bag, &["--json", "-"]));
-        let from_csv = json(&ctcr(&[
-            "calibrate",
-            "--sensor",
+        let from_csv = json(&calibrate_csv(
             sensor,
-            "--signal",
-            s(&dir.join("signal.csv")),
-            "--joint",
-            s(&dir.join("joint.csv")),
-            "--json",
-            "-",
-        ]));
+            &dir.join("signal.csv"),
+            &dir.join("joint.csv"),
+            &["--json", "-"],
+        ));
         let a = from_bag["alpha_c_deg"].as_f64().unwrap();
         let b = from_csv["alpha_c_deg"].as_f64().unwrap();
         let sigma = from_csv["alpha_c_std_err_deg"].as_f64().unwrap();
@@ -374,17 +361,12 @@ fn run_writes_a_session_mcap_that_reads_back() {
         "--json",
         "-",
     ]));
-    let from_csv = json(&ctcr(&[
-        "calibrate",
-        "--sensor",
+    let from_csv = json(&calibrate_csv(
         "hall",
-        "--signal",
-        s(&rec.join("signal.csv")),
-        "--joint",
-        s(&rec.join("joint.csv")),
-        "--json",
-        "-",
-    ]));
+        &rec.join("signal.csv"),
+        &rec.join("joint.csv"),
+        &["--json", "-"],
+    ));
     let a = from_bag["alpha_c_deg"].as_f64().unwrap();
     let b = from_csv["alpha_c_deg"].as_f64().unwrap();
     let sigma = from_csv["alpha_c_std_err_deg"].as_f64().unwrap();

@@ -4,38 +4,20 @@ use std::path::Path;
 use std::process::Output;
 
 mod common;
-use common::{ctcr, error_line, ok, read_json};
+use common::{calibrate_csv, error_line, ok, read_json, simulate_recording};
 
 fn simulate(dir: &Path, sensor: &str, extra: &[&str]) -> f64 {
-    let mut args = vec![
-        "simulate-recording",
-        "--sensor",
-        sensor,
-        "--out",
-        dir.to_str().unwrap(),
-        "--seed",
-        "4",
-    ];
-    args.extend_from_slice(extra);
-    let out = ctcr(&args);
-    ok(&out);
-    let truth: serde_json::Value = read_json(&dir.join("truth.json"));
-    truth["alpha_true_deg"].as_f64().unwrap()
+    simulate_recording(dir, sensor, "4", extra)
 }
 
 fn calibrate(dir: &Path, sensor: &str) -> (Output, serde_json::Value) {
     let json = dir.join("result.json");
-    let out = ctcr(&[
-        "calibrate",
-        "--sensor",
+    let out = calibrate_csv(
         sensor,
-        "--signal",
-        dir.join("signal.csv").to_str().unwrap(),
-        "--joint",
-        dir.join("joint.csv").to_str().unwrap(),
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+        &dir.join("signal.csv"),
+        &dir.join("joint.csv"),
+        &["--json", json.to_str().unwrap()],
+    );
     let v = read_json(&json);
     (out, v)
 }

@@ -66,3 +66,39 @@ pub fn sole_error_line(out: &Output, code: i32) -> String {
     assert!(err.starts_with("error: "), "{err}");
     err.trim_end().to_string()
 }
+
+/// `ctcr simulate-recording` of `sensor` into `dir` with `seed`, then
+/// `extra`; it must succeed. Returns the true home (deg) from its
+/// `truth.json`.
+pub fn simulate_recording(dir: &Path, sensor: &str, seed: &str, extra: &[&str]) -> f64 {
+    let mut args = vec![
+        "simulate-recording",
+        "--sensor",
+        sensor,
+        "--out",
+        dir.to_str().unwrap(),
+        "--seed",
+        seed,
+    ];
+    args.extend_from_slice(extra);
+    ok(&ctcr(&args));
+    read_json(&dir.join("truth.json"))["alpha_true_deg"]
+        .as_f64()
+        .unwrap()
+}
+
+/// `ctcr calibrate` of `sensor` from the `signal` and `joint` files, then
+/// `extra`.
+pub fn calibrate_csv(sensor: &str, signal: &Path, joint: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "calibrate",
+        "--sensor",
+        sensor,
+        "--signal",
+        signal.to_str().unwrap(),
+        "--joint",
+        joint.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    ctcr(&args)
+}
