@@ -150,6 +150,22 @@ enum Entry {
     },
 }
 
+/// Port status of an occupied, initialised and enabled handle.
+const PORT_OK: u32 = 0x31;
+
+impl Entry {
+    /// A handle seen in the volume with port status [`PORT_OK`].
+    fn seen(handle: u8, quat: [f32; 4], pos: [f32; 3], frame: u32) -> Entry {
+        Entry::Valid {
+            handle,
+            quat,
+            pos,
+            port: PORT_OK,
+            frame,
+        }
+    }
+}
+
 /// A BX body by hand: u8 count; per handle u8 handle, u8 status (1 valid,
 /// 2 missing, 4 disabled), 8 f32 if valid, u32 port status and u32 frame
 /// unless disabled; u16 system status.
@@ -229,9 +245,51 @@ fn tracker(
     }
 }
 
+/// [`tracker`], but `command` is answered with `reply`.
+fn tracker_except(
+    bx: impl FnMut(usize) -> Vec<u8> + Send + 'static,
+    command: &'static str,
+    reply: Vec<u8>,
+) -> impl FnMut(&str) -> Vec<u8> + Send + 'static {
+    let mut inner = tracker(bx);
+    move |cmd: &str| {
+        if cmd == command {
+            reply.clone()
+        } else {
+            inner(cmd)
+        }
+    }
+}
+
 fn test_clock() -> HostClock {
     let t0 = Instant::now();
     Arc::new(move || 1000.0 + t0.elapsed().as_secs_f64())
+}
+
+/// Drains a started stream every `poll` until it fails (within 3 s):
+/// the samples delivered before the failure, and the failure.
+fn drain_until_error(a: &mut Aurora, poll: Duration) -> (usize, DeviceError) {
+    let t0 = Instant::now();
+    let mut samples = 0;
+    loop {
+        match a.drain() {
+            Ok(s) => samples += s.len(),
+            Err(e) => return (samples, e),
+        }
+        assert!(t0.elapsed() < Duration::from_secs(3), "no error");
+        std::thread::sleep(poll);
+    }
+}
+
+/// The error opening a tracker whose answer to `command` is `reply`.
+fn setup_error(command: &'static str, reply: Vec<u8>) -> DeviceError {
+    let fake = Fake::spawn(tracker_except(|_| Vec::new(), command, reply));
+    open(&fake).unwrap_err()
+}
+
+/// The driver opened on `fake` with the default test configuration.
+fn open(fake: &Fake) -> Result<Aurora, DeviceError> {
+    Aurora::open_with_clock(config(fake), test_clock())
 }
 
 fn config(fake: &Fake) -> AuroraConfig {
@@ -295,13 +353,7 @@ fn commands_are_framed_as_cmd_crc_hex_cr() {
 #[test]
 fn bx_body_parses_valid_missing_and_disabled_handles_from_hand_built_bytes() {
     let body = bx_body(&[
-        Entry::Valid {
-            handle: 0x0A,
-            quat: [0.5, 0.5, -0.5, 0.5],
-            pos: [1.5, -2.25, 300.0],
-            port: 0x31,
-            frame: 77,
-        },
+        Entry::seen(0x0A, [0.5, 0.5, -0.5, 0.5], [1.5, -2.25, 300.0], 77),
         Entry::Missing {
             handle: 0x0B,
             frame: 78,
@@ -346,7 +398,7 @@ fn out_of_volume_flag_makes_a_valid_transform_unusable() {
         handle: 0x0A,
         quat: IDENTITY_Q,
         pos: [1.0, 2.0, 3.0],
-        port: 0x31 | protocol::PORT_OUT_OF_VOLUME,
+        port: PORT_OK | protocol::PORT_OUT_OF_VOLUME,
         frame: 1,
     }]);
     let r = protocol::parse_bx_body(&body).unwrap();
@@ -359,7 +411,7 @@ fn startup_without_reset_reply_falls_back_to_init_and_sets_up_handles() {
     // BX replies list no handles here: identify() measures no frame rate.
     let fake = Fake::spawn(tracker(|_| bx_frame(&[0, 0, 0])));
     let t0 = Instant::now();
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut a = open(&fake).expect("open");
     // It waited for a reset reply that a pty cannot deliver.
     assert!(t0.elapsed() >= Duration::from_millis(500));
     let want = [
@@ -418,7 +470,7 @@ fn reset_reply_to_the_break_is_recognised() {
         tracker(|_| bx_frame(&[0, 0, 0])),
         Some(b"RESETBE6F\r".to_vec()),
     );
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut a = open(&fake).expect("open");
     assert!(a.identify().unwrap().reset_reply);
     assert_eq!(fake.log()[0], "INIT:", "INIT still follows the reset");
 }
@@ -431,20 +483,8 @@ fn stream_maps_the_tool_through_the_reference_inverse_and_reference_to_base() {
     // Rx·(5, 0, 3) = (5, −3, 0) → (105, 197, 300).
     let fake = Fake::spawn(tracker(|k| {
         bx_frame(&bx_body(&[
-            Entry::Valid {
-                handle: 0x0A,
-                quat: IDENTITY_Q,
-                pos: [10.0, 25.0, 33.0],
-                port: 0x31,
-                frame: 100 + k as u32,
-            },
-            Entry::Valid {
-                handle: 0x0B,
-                quat: ROT_Z90_Q,
-                pos: [10.0, 20.0, 30.0],
-                port: 0x31,
-                frame: 100 + k as u32,
-            },
+            Entry::seen(0x0A, IDENTITY_Q, [10.0, 25.0, 33.0], 100 + k as u32),
+            Entry::seen(0x0B, ROT_Z90_Q, [10.0, 20.0, 30.0], 100 + k as u32),
         ]))
     }));
     let mut cfg = config(&fake);
@@ -470,13 +510,12 @@ fn stream_maps_the_tool_through_the_reference_inverse_and_reference_to_base() {
 fn without_reference_positions_are_field_generator_coordinates_mapped_to_base() {
     // Rx(90°)·(10, 25, 33) + (100, 200, 300) = (110, 167, 325).
     let fake = Fake::spawn(tracker(|k| {
-        bx_frame(&bx_body(&[Entry::Valid {
-            handle: 0x0A,
-            quat: ROT_Z90_Q,
-            pos: [10.0, 25.0, 33.0],
-            port: 0x31,
-            frame: k as u32,
-        }]))
+        bx_frame(&bx_body(&[Entry::seen(
+            0x0A,
+            ROT_Z90_Q,
+            [10.0, 25.0, 33.0],
+            k as u32,
+        )]))
     }));
     let mut cfg = config(&fake);
     cfg.reference = None;
@@ -494,20 +533,8 @@ fn without_reference_positions_are_field_generator_coordinates_mapped_to_base() 
 
 fn good_reply(frame: u32) -> Vec<u8> {
     bx_frame(&bx_body(&[
-        Entry::Valid {
-            handle: 0x0A,
-            quat: IDENTITY_Q,
-            pos: [1.0, 2.0, 3.0],
-            port: 0x31,
-            frame,
-        },
-        Entry::Valid {
-            handle: 0x0B,
-            quat: IDENTITY_Q,
-            pos: [0.0, 0.0, 0.0],
-            port: 0x31,
-            frame,
-        },
+        Entry::seen(0x0A, IDENTITY_Q, [1.0, 2.0, 3.0], frame),
+        Entry::seen(0x0B, IDENTITY_Q, [0.0, 0.0, 0.0], frame),
     ]))
 }
 
@@ -528,7 +555,7 @@ fn corrupt_crc_replies_are_dropped_counted_and_the_next_reply_parsed() {
         }
         f
     }));
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut a = open(&fake).expect("open");
     a.start().unwrap();
     let s = collect(&mut a, 10, Duration::from_secs(4));
     a.stop().unwrap();
@@ -550,7 +577,7 @@ fn repeated_frame_numbers_are_dropped() {
     // The tracker answers BX with its latest frame: polling faster than
     // 40 Hz sees each frame several times; only the first counts.
     let fake = Fake::spawn(tracker(|k| good_reply((k / 3) as u32)));
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut a = open(&fake).expect("open");
     a.start().unwrap();
     let s = collect(&mut a, 4, Duration::from_secs(3));
     a.stop().unwrap();
@@ -566,20 +593,8 @@ fn missing_out_of_volume_or_reference_disabled_frames_are_gaps_not_samples() {
     // flagged out of volume (port status 0x40); 3 reference disabled.
     let fake = Fake::spawn(tracker(|k| {
         let frame = k as u32;
-        let tool_ok = Entry::Valid {
-            handle: 0x0A,
-            quat: IDENTITY_Q,
-            pos: [4.0, 5.0, 6.0],
-            port: 0x31,
-            frame,
-        };
-        let reference = Entry::Valid {
-            handle: 0x0B,
-            quat: IDENTITY_Q,
-            pos: [1.0, 1.0, 1.0],
-            port: 0x31,
-            frame,
-        };
+        let tool_ok = Entry::seen(0x0A, IDENTITY_Q, [4.0, 5.0, 6.0], frame);
+        let reference = Entry::seen(0x0B, IDENTITY_Q, [1.0, 1.0, 1.0], frame);
         let entries = match k % 4 {
             0 => [tool_ok, reference],
             1 => [
@@ -594,7 +609,7 @@ fn missing_out_of_volume_or_reference_disabled_frames_are_gaps_not_samples() {
                     handle: 0x0A,
                     quat: IDENTITY_Q,
                     pos: [999.0, 999.0, 999.0],
-                    port: 0x31 | 0x40,
+                    port: PORT_OK | 0x40,
                     frame,
                 },
                 reference,
@@ -603,7 +618,7 @@ fn missing_out_of_volume_or_reference_disabled_frames_are_gaps_not_samples() {
         };
         bx_frame(&bx_body(&entries))
     }));
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut a = open(&fake).expect("open");
     a.start().unwrap();
     let s = collect(&mut a, 4, Duration::from_secs(3));
     a.stop().unwrap();
@@ -640,14 +655,8 @@ fn no_valid_sample_for_timeout_s_is_a_timeout_naming_the_tool() {
     let mut a = Aurora::open_with_clock(cfg, test_clock()).expect("open");
     a.start().unwrap();
     let t0 = Instant::now();
-    let err = loop {
-        match a.drain() {
-            Ok(s) => assert!(s.is_empty(), "a missing tool gave a sample"),
-            Err(e) => break e,
-        }
-        assert!(t0.elapsed() < Duration::from_secs(3), "no timeout");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let (samples, err) = drain_until_error(&mut a, Duration::from_millis(20));
+    assert_eq!(samples, 0, "a missing tool gave a sample");
     assert!(t0.elapsed() >= Duration::from_millis(250));
     let msg = err.to_string();
     assert!(matches!(err, DeviceError::Timeout { .. }), "{msg}");
@@ -657,15 +666,7 @@ fn no_valid_sample_for_timeout_s_is_a_timeout_naming_the_tool() {
 
 #[test]
 fn error_reply_to_pinit_is_refused_with_its_ndi_meaning() {
-    let mut inner = tracker(|_| Vec::new());
-    let fake = Fake::spawn(move |cmd| {
-        if cmd == "PINIT:0B" {
-            text_reply("ERROR13")
-        } else {
-            inner(cmd)
-        }
-    });
-    let err = Aurora::open_with_clock(config(&fake), test_clock()).unwrap_err();
+    let err = setup_error("PINIT:0B", text_reply("ERROR13"));
     match &err {
         DeviceError::Refused {
             command, reason, ..
@@ -690,18 +691,9 @@ fn error_reply_to_bx_while_streaming_ends_the_stream_with_refused() {
             text_reply("ERROR0C")
         }
     }));
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut a = open(&fake).expect("open");
     a.start().unwrap();
-    let t0 = Instant::now();
-    let mut samples = 0;
-    let err = loop {
-        match a.drain() {
-            Ok(s) => samples += s.len(),
-            Err(e) => break e,
-        }
-        assert!(t0.elapsed() < Duration::from_secs(3), "no error");
-        std::thread::sleep(Duration::from_millis(10));
-    };
+    let (samples, err) = drain_until_error(&mut a, Duration::from_millis(10));
     assert_eq!(samples, 3, "samples before the failure are delivered");
     assert!(err.to_string().contains("current mode"), "{err}");
     assert!(matches!(err, DeviceError::Refused { .. }));
@@ -711,15 +703,7 @@ fn error_reply_to_bx_while_streaming_ends_the_stream_with_refused() {
 #[test]
 fn garbage_or_silence_in_setup_are_protocol_and_timeout_errors() {
     // A reply whose CRC does not match is garbage, not a version string.
-    let mut inner = tracker(|_| Vec::new());
-    let fake = Fake::spawn(move |cmd| {
-        if cmd == "VER:4" {
-            b"Fake Aurora0000\r".to_vec()
-        } else {
-            inner(cmd)
-        }
-    });
-    let err = Aurora::open_with_clock(config(&fake), test_clock()).unwrap_err();
+    let err = setup_error("VER:4", b"Fake Aurora0000\r".to_vec());
     assert!(
         matches!(err, DeviceError::Protocol { ref command, .. } if command == "VER:4"),
         "{err}"
@@ -737,7 +721,7 @@ fn garbage_or_silence_in_setup_are_protocol_and_timeout_errors() {
 #[test]
 fn stop_sends_tstop_and_joins_the_poll_thread() {
     let fake = Fake::spawn(tracker(|k| good_reply(k as u32)));
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut a = open(&fake).expect("open");
     a.start().unwrap();
     assert!(!collect(&mut a, 2, Duration::from_secs(3)).is_empty());
     a.stop().unwrap();
@@ -798,17 +782,14 @@ fn config_reads_the_bench_toml_sensor_table() {
 fn a_late_binary_reply_before_a_text_reply_is_skipped() {
     // A BX reply still in flight when streaming stops reaches the host before
     // TSTOP's "OKAY": no text reply starts with C4 A5, so it is skipped.
-    let mut inner = tracker(|k| good_reply(k as u32));
-    let fake = Fake::spawn(move |cmd| {
-        if cmd == "TSTOP:" {
-            let mut v = good_reply(9);
-            v.extend(text_reply("OKAY"));
-            v
-        } else {
-            inner(cmd)
-        }
-    });
-    let mut a = Aurora::open_with_clock(config(&fake), test_clock()).expect("open");
+    let mut late_then_okay = good_reply(9);
+    late_then_okay.extend(text_reply("OKAY"));
+    let fake = Fake::spawn(tracker_except(
+        |k| good_reply(k as u32),
+        "TSTOP:",
+        late_then_okay,
+    ));
+    let mut a = open(&fake).expect("open");
     a.start().unwrap();
     assert!(!collect(&mut a, 1, Duration::from_secs(3)).is_empty());
     a.stop()
