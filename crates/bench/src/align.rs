@@ -181,20 +181,38 @@ pub fn analyse(
     })
 }
 
-/// Brings tube `tube` to its S-6 pose (after the S-5 retraction) and
-/// sweeps it ±`half_range_deg` about the preliminary home until `next`
-/// accepts or quits; returns the last report and the decision.
-#[allow(clippy::too_many_arguments)]
+/// Which tube an alignment sweeps, how far, and within which limits.
+#[derive(Debug, Clone, Copy)]
+pub struct AlignSweep<'a> {
+    /// The session's plan (S-5 retraction, S-6 poses, planned sweeps).
+    pub plan: &'a Plan,
+    /// The tube to sweep (1-based).
+    pub tube: usize,
+    /// Half the sweep about the preliminary home (deg), kept inside the
+    /// planned sweep.
+    pub half_range_deg: f64,
+    /// The joint limits every move is checked against.
+    pub limits: &'a JointLimits,
+    /// Speeds, polling and the encoder stream's period.
+    pub motion: &'a MotionSettings,
+}
+
+/// Brings tube `sweep.tube` to its S-6 pose (after the S-5 retraction) and
+/// sweeps it ±`sweep.half_range_deg` about the preliminary home until
+/// `next` accepts or quits; returns the last report and the decision.
 pub fn align(
     bench: &mut Bench<'_>,
-    plan: &Plan,
-    tube: usize,
-    half_range_deg: f64,
-    limits: &JointLimits,
-    motion: &MotionSettings,
+    sweep: &AlignSweep<'_>,
     stop: &AtomicBool,
     next: &mut dyn FnMut(&AlignReport) -> AlignNext,
 ) -> Result<(AlignReport, AlignNext), WorkflowError> {
+    let AlignSweep {
+        plan,
+        tube,
+        half_range_deg,
+        limits,
+        motion,
+    } = *sweep;
     let tp = plan
         .tubes
         .iter()

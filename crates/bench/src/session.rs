@@ -237,69 +237,7 @@ pub fn aligned_sensor_pose(
 /// poses of `session.level2` (if any) into `DIR/level2/`, with the homes
 /// of `result`; the simulated bench also writes the true robot there
 /// (`true_robot.toml`, what the simulation knows and a real bench does not).
-fn record_level2(
-    session: &Session,
-    result: &SessionResult,
-    plan: &Plan,
-    bench: &mut Bench<'_>,
-    stop: &AtomicBool,
-    progress: &mut dyn FnMut(&Step),
-    truth: Option<&Robot>,
-) -> Result<(), WorkflowError> {
-    let Some(req) = &session.level2 else {
-        return Ok(());
-    };
-    let n = session.robot.len();
-    let homes: Vec<f64> = (1..=n)
-        .map(|tube| {
-            result
-                .tubes
-                .iter()
-                .find(|t| t.tube == tube)
-                .map(|t| t.alpha_c_deg)
-                .ok_or_else(|| {
-                    WorkflowError::Plan(format!(
-                        "Level 2 needs every rotational home; tube {tube} has none"
-                    ))
-                })
-        })
-        .collect::<Result<_, _>>()?;
-    let layout = SessionLayout::new(&session.dir, n);
-    if let Some(t) = truth {
-        let dir = layout.level2_dir();
-        std::fs::create_dir_all(&dir).map_err(|e| WorkflowError::Io {
-            path: dir.clone(),
-            source: e,
-        })?;
-        let path = dir.join(TRUE_ROBOT_FILE);
-        std::fs::write(&path, t.to_toml_string())
-            .map_err(|e| WorkflowError::Io { path, source: e })?;
-    }
-    // The simulated tracker reports the tip relative to its reference
-    // origin (the plan's EM sensor pose); the Aurora driver maps it into
-    // the base frame itself (`reference_to_base`).
-    let reference_mm = match session.bench.sensor {
-        crate::SensorChoice::Sim => plan
-            .tubes
-            .first()
-            .map_or([0.0; 3], |t| t.sensor_pose.position_mm),
-        _ => [0.0; 3],
-    };
-    let run = PoseRun {
-        robot: &session.robot,
-        configs: &req.configs,
-        homes_deg: &homes,
-        limits: &limits(&session.bench.sim),
-        motion: &motion(&session.bench),
-        reference_mm,
-        settle_s: req.settle_s,
-        samples_per_pose: req.samples_per_pose,
-        dir: &session.dir,
-    };
-    record_poses(&run, bench, stop, progress).map(|_| ())
-}
-
-/// [`record_level2`] with its failure marked as Level 2's.
+/// A failure is marked as Level 2's ([`WorkflowError::Level2`]).
 pub(crate) fn level2_phase(
     session: &Session,
     result: &SessionResult,
@@ -309,8 +247,60 @@ pub(crate) fn level2_phase(
     progress: &mut dyn FnMut(&Step),
     truth: Option<&Robot>,
 ) -> Result<(), WorkflowError> {
-    record_level2(session, result, plan, bench, stop, progress, truth)
-        .map_err(|e| WorkflowError::Level2(Box::new(e)))
+    let mut record = || -> Result<(), WorkflowError> {
+        let Some(req) = &session.level2 else {
+            return Ok(());
+        };
+        let n = session.robot.len();
+        let homes: Vec<f64> = (1..=n)
+            .map(|tube| {
+                result
+                    .tubes
+                    .iter()
+                    .find(|t| t.tube == tube)
+                    .map(|t| t.alpha_c_deg)
+                    .ok_or_else(|| {
+                        WorkflowError::Plan(format!(
+                            "Level 2 needs every rotational home; tube {tube} has none"
+                        ))
+                    })
+            })
+            .collect::<Result<_, _>>()?;
+        let layout = SessionLayout::new(&session.dir, n);
+        if let Some(t) = truth {
+            let dir = layout.level2_dir();
+            std::fs::create_dir_all(&dir).map_err(|e| WorkflowError::Io {
+                path: dir.clone(),
+                source: e,
+            })?;
+            let path = dir.join(TRUE_ROBOT_FILE);
+            std::fs::write(&path, t.to_toml_string())
+                .map_err(|e| WorkflowError::Io { path, source: e })?;
+        }
+        // The simulated tracker reports the tip relative to its reference
+        // origin (the plan's EM sensor pose); the Aurora driver maps it into
+        // the base frame itself (`reference_to_base`).
+        let reference_mm = match session.bench.sensor {
+            crate::SensorChoice::Sim => plan
+                .tubes
+                .first()
+                .map_or([0.0; 3], |t| t.sensor_pose.position_mm),
+            _ => [0.0; 3],
+        };
+        let run = PoseRun {
+            robot: &session.robot,
+            configs: &req.configs,
+            homes_deg: &homes,
+            limits: &limits(&session.bench.sim),
+            motion: &motion(&session.bench),
+            reference_mm,
+            settle_s: req.settle_s,
+            samples_per_pose: req.samples_per_pose,
+            dir: &session.dir,
+        };
+        record_poses(&run, bench, stop, progress).map(|_| ())
+    };
+    record().map_err(|e| WorkflowError::Level2(Box::new(e)))
 }
 
 /// `DIR/level2/true_robot.toml` on the simulated bench.

@@ -6,7 +6,7 @@ use std::io::{BufRead, IsTerminal, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use ctcr_bench::align::{align, AlignNext, AlignReport};
+use ctcr_bench::align::{align, AlignNext, AlignReport, AlignSweep};
 use ctcr_bench::hardware::{connect, operator_for};
 use ctcr_bench::session::{limits, motion};
 use ctcr_bench::simulated::SimulatedDevices;
@@ -167,18 +167,16 @@ pub fn run(a: Args) -> Result<(), Failure> {
         }
     };
     let (lim, mot) = (limits(&session.bench.sim), motion(&session.bench));
+    let sweep = AlignSweep {
+        plan: &the_plan,
+        tube: a.tube,
+        half_range_deg: a.half_range_deg,
+        limits: &lim,
+        motion: &mot,
+    };
     let outcome = if session.bench.is_simulated() {
         let mut devices = SimulatedDevices::new(&session, &the_plan).map_err(Failure::failed)?;
-        align(
-            &mut devices.bench(),
-            &the_plan,
-            a.tube,
-            a.half_range_deg,
-            &lim,
-            &mot,
-            &stop,
-            &mut next,
-        )
+        align(&mut devices.bench(), &sweep, &stop, &mut next)
     } else {
         if !a.yes {
             if !interactive {
@@ -197,11 +195,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
         let clock = WallClock;
         align(
             &mut devices.bench(&clock, operator),
-            &the_plan,
-            a.tube,
-            a.half_range_deg,
-            &lim,
-            &mot,
+            &sweep,
             &stop,
             &mut next,
         )
