@@ -3,7 +3,7 @@
 //! outputs asked for), `sensitivity.csv` (one row per configuration, output
 //! and parameter) and the figure's panels.
 
-use ctcr_sensitivity::study::{parameter_names, ConfigResult, StudySettings};
+use ctcr_sensitivity::study::{parameter_names, ConfigResult, ConfigSummary, StudySettings};
 use ctcr_sensitivity::Indices;
 use serde::Serialize;
 
@@ -21,18 +21,9 @@ pub struct Outputs {
 /// One configuration of `sensitivity.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ConfigReport {
-    /// Configuration number (1-based).
-    pub config: usize,
-    /// Nominal rotations (deg).
-    pub alpha_deg: Vec<f64>,
-    /// Nominal translations (mm).
-    pub beta_mm: Vec<f64>,
-    /// Nominal tip (mm).
-    pub tip_mm: [f64; 3],
-    /// Mean tip position error over the design (mm).
-    pub mean_position_error_mm: f64,
-    /// Mean tip orientation error (deg).
-    pub mean_orientation_error_deg: f64,
+    /// The configuration and its mean errors (the study's own).
+    #[serde(flatten)]
+    pub summary: ConfigSummary,
     /// Indices for the tip position error, when asked for.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub position: Option<Indices>,
@@ -110,12 +101,7 @@ impl SensitivityReport {
             configurations: results
                 .iter()
                 .map(|c| ConfigReport {
-                    config: c.config,
-                    alpha_deg: c.alpha_deg.clone(),
-                    beta_mm: c.beta_mm.clone(),
-                    tip_mm: c.tip_mm,
-                    mean_position_error_mm: c.mean_position_error_mm,
-                    mean_orientation_error_deg: c.mean_orientation_error_deg,
+                    summary: c.summary.clone(),
                     position: outputs.position.then(|| c.position.clone()),
                     orientation: outputs.orientation.then(|| c.orientation.clone()),
                 })
@@ -141,16 +127,16 @@ impl SensitivityReport {
             for (output, ix) in Self::outputs_of(c) {
                 for (k, parameter) in self.parameters.iter().enumerate() {
                     rows.push(SensitivityRow {
-                        config: c.config,
+                        config: c.summary.config,
                         output,
                         parameter,
                         s1: ix.s1[k],
                         s1_conf: ix.s1_conf[k],
                         st: ix.st[k],
                         st_conf: ix.st_conf[k],
-                        tip_x_mm: c.tip_mm[0],
-                        tip_y_mm: c.tip_mm[1],
-                        tip_z_mm: c.tip_mm[2],
+                        tip_x_mm: c.summary.tip_mm[0],
+                        tip_y_mm: c.summary.tip_mm[1],
+                        tip_z_mm: c.summary.tip_mm[2],
                     });
                 }
             }
@@ -184,7 +170,10 @@ impl SensitivityReport {
 
     /// The nominal tips (mm), per configuration.
     pub fn tips_mm(&self) -> Vec<[f64; 3]> {
-        self.configurations.iter().map(|c| c.tip_mm).collect()
+        self.configurations
+            .iter()
+            .map(|c| c.summary.tip_mm)
+            .collect()
     }
 }
 
@@ -200,14 +189,16 @@ mod tests {
             st_conf: vec![0.03, 0.04],
         };
         ConfigResult {
-            config,
-            alpha_deg: vec![10.0],
-            beta_mm: vec![-100.0],
-            tip_mm: [1.0, -2.5, 1.0 / 3.0],
+            summary: ConfigSummary {
+                config,
+                alpha_deg: vec![10.0],
+                beta_mm: vec![-100.0],
+                tip_mm: [1.0, -2.5, 1.0 / 3.0],
+                mean_position_error_mm: 1.5,
+                mean_orientation_error_deg: 0.75,
+            },
             position: ix(0.25),
             orientation: ix(0.125),
-            mean_position_error_mm: 1.5,
-            mean_orientation_error_deg: 0.75,
         }
     }
 
@@ -257,5 +248,29 @@ mod tests {
         assert_eq!(panels.len(), 1);
         assert_eq!(panels[0].0, "tip position error");
         assert_eq!(panels[0].1, vec![vec![0.35, 0.85]; 2]);
+    }
+
+    /// sensitivity.json's configurations: the study's summary keys first,
+    /// in their order, then only the indices asked for.
+    #[test]
+    fn a_configuration_in_the_json_keeps_its_keys_and_order() {
+        let position = Outputs {
+            position: true,
+            orientation: false,
+        };
+        let report = SensitivityReport::new(1, &StudySettings::default(), &[result(1)], position);
+        let json = serde_json::to_string(&report.configurations[0]).unwrap();
+        let keys = [
+            "\"config\"",
+            "\"alpha_deg\"",
+            "\"beta_mm\"",
+            "\"tip_mm\"",
+            "\"mean_position_error_mm\"",
+            "\"mean_orientation_error_deg\"",
+            "\"position\"",
+        ];
+        let at: Vec<usize> = keys.iter().map(|k| json.find(k).unwrap()).collect();
+        assert!(at.windows(2).all(|w| w[0] < w[1]), "{json}");
+        assert!(!json.contains("\"orientation\""), "{json}");
     }
 }

@@ -63,9 +63,10 @@ pub enum StudyError {
     Setting(String),
 }
 
-/// One configuration's result.
-#[derive(Debug, Clone, Serialize)]
-pub struct ConfigResult {
+/// One configuration and the mean tip errors its perturbations caused:
+/// what every report of a configuration states, whichever indices it holds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ConfigSummary {
     /// Configuration number (1-based).
     pub config: usize,
     /// Nominal rotations (deg).
@@ -74,14 +75,22 @@ pub struct ConfigResult {
     pub beta_mm: Vec<f64>,
     /// Nominal tip (mm).
     pub tip_mm: [f64; 3],
-    /// Indices for the tip position error.
-    pub position: Indices,
-    /// Indices for the tip orientation error.
-    pub orientation: Indices,
     /// Mean tip position error over the design (mm).
     pub mean_position_error_mm: f64,
     /// Mean tip orientation error (deg).
     pub mean_orientation_error_deg: f64,
+}
+
+/// One configuration's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConfigResult {
+    /// The configuration and its mean errors.
+    #[serde(flatten)]
+    pub summary: ConfigSummary,
+    /// Indices for the tip position error.
+    pub position: Indices,
+    /// Indices for the tip orientation error.
+    pub orientation: Indices,
 }
 
 /// Parameter names in design order: Δα_1..Δα_n, Δβ_1..Δβ_n.
@@ -200,14 +209,16 @@ pub fn run(
         let seed = s.seed.wrapping_add(1000 + c as u64);
         let tip = nominal.tip_m * 1e3;
         results.push(ConfigResult {
-            config: c + 1,
-            alpha_deg: q.alpha_rad.iter().map(|a| a.to_degrees()).collect(),
-            beta_mm: q.beta_m.iter().map(|b| b * 1e3).collect(),
-            tip_mm: [tip.x, tip.y, tip.z],
+            summary: ConfigSummary {
+                config: c + 1,
+                alpha_deg: q.alpha_rad.iter().map(|a| a.to_degrees()).collect(),
+                beta_mm: q.beta_m.iter().map(|b| b * 1e3).collect(),
+                tip_mm: [tip.x, tip.y, tip.z],
+                mean_position_error_mm: pos.iter().sum::<f64>() / pos.len() as f64,
+                mean_orientation_error_deg: ori.iter().sum::<f64>() / ori.len() as f64,
+            },
             position: indices(&design, &pos, s.resamples, seed)?,
             orientation: indices(&design, &ori, s.resamples, seed + 1)?,
-            mean_position_error_mm: pos.iter().sum::<f64>() / pos.len() as f64,
-            mean_orientation_error_deg: ori.iter().sum::<f64>() / ori.len() as f64,
         });
     }
     progress(done.load(Ordering::Relaxed));

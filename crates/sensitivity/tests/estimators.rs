@@ -171,7 +171,7 @@ fn the_paper_robot_position_error_is_dominated_by_dbeta1() {
         assert_eq!(
             names[top], "dbeta1",
             "config {}: ST = {:?}",
-            c.config, c.position.st
+            c.summary.config, c.position.st
         );
     }
 }
