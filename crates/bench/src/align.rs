@@ -217,15 +217,13 @@ pub fn align(
         .tubes
         .iter()
         .find(|t| t.tube == tube)
-        .ok_or_else(|| WorkflowError::Plan(format!("the robot has no tube {tube}")))?;
+        .ok_or(WorkflowError::NoSuchTube { tube })?;
     let half = half_range_deg
         .abs()
         .min(tp.alpha_end_deg)
         .min(-tp.alpha_start_deg);
     if !(half.is_finite() && half > 1.0) {
-        return Err(WorkflowError::Plan(format!(
-            "tube {tube}: an alignment sweep needs more than ±1° inside the planned sweep"
-        )));
+        return Err(WorkflowError::AlignSweepTooSmall { tube });
     }
     let n = plan.tubes.len();
     let mv = |alpha: Vec<f64>, beta: Option<&[f64]>, speed: f64| Move {

@@ -259,11 +259,7 @@ pub(crate) fn level2_phase(
                     .iter()
                     .find(|t| t.tube == tube)
                     .map(|t| t.alpha_c_deg)
-                    .ok_or_else(|| {
-                        WorkflowError::Plan(format!(
-                            "Level 2 needs every rotational home; tube {tube} has none"
-                        ))
-                    })
+                    .ok_or(WorkflowError::Level2MissingHome { tube })
             })
             .collect::<Result<_, _>>()?;
         let layout = SessionLayout::new(&session.dir, n);

@@ -82,7 +82,7 @@ impl SimulatedDevices {
 pub(crate) fn plan_of(session: &Session) -> Result<ctcr_workflow::Plan, WorkflowError> {
     session.plan().map_err(|e| match e {
         crate::BenchError::Workflow(w) => w,
-        other => WorkflowError::Plan(other.to_string()),
+        other => WorkflowError::PlanSettings(Box::new(other)),
     })
 }
 

@@ -11,7 +11,7 @@ use ctcr_model::{Robot, PAPER_ROBOT_TOML};
 use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::BenchConfig;
 use ctcr_workflow::session::read_result;
-use ctcr_workflow::{reprocess, Approach, SessionResult, Step, WorkflowError};
+use ctcr_workflow::{reprocess, Approach, ResumeError, SessionResult, Step, WorkflowError};
 
 fn session(dir: &Path, seed: u64) -> Session {
     let cfg = BenchConfig {
@@ -210,4 +210,31 @@ fn result_json_is_current_after_every_tube() {
     })
     .unwrap();
     assert_eq!(*seen.borrow(), vec![(2, 1), (3, 2)]);
+}
+
+/// The refusals before anything moves say what failed as their own
+/// variants: zero rounds; resuming a session that is already complete
+/// (the library names no CLI command; the CLI adds that hint).
+#[test]
+fn zero_rounds_and_resuming_a_complete_session_are_typed_refusals() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut none = session(&tmp.path().join("none"), 12);
+    none.bench.workflow.max_rounds = Some(0);
+    let e = run_until(&none, &|_| false).unwrap_err();
+    assert!(matches!(e, WorkflowError::NoRounds), "{e}");
+
+    let s = session(&tmp.path().join("s"), 12);
+    run_until(&s, &|_| false).unwrap();
+    let e = run_until(&Session { resume: true, ..s }, &|_| false).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            WorkflowError::Resume {
+                problem: ResumeError::Complete,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(!e.to_string().contains("ctcr "), "{e}");
 }

@@ -384,6 +384,14 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
             }
         }
         // A session that cannot be resumed as asked: nothing moved.
+        Err(
+            e @ ctcr_workflow::WorkflowError::Resume {
+                problem: ctcr_workflow::ResumeError::Complete,
+                ..
+            },
+        ) => Err(Failure::input(format!(
+            "{e} (`ctcr calibrate --session` reprocesses it)"
+        ))),
         Err(e @ ctcr_workflow::WorkflowError::Resume { .. }) => Err(Failure::input(e)),
         // The homes are complete and written; only Level 2 is missing.
         Err(e @ ctcr_workflow::WorkflowError::Level2(_)) => Err(Failure::failed(format!(

@@ -86,26 +86,24 @@ fn io_err(path: &Path, e: impl Into<std::io::Error>) -> WorkflowError {
 fn check_configs(run: &PoseRun<'_>) -> Result<(), WorkflowError> {
     let n = run.robot.len();
     if run.homes_deg.len() != n {
-        return Err(WorkflowError::Plan(format!(
-            "Level 2 needs a home for each of the {n} tubes, got {}",
-            run.homes_deg.len()
-        )));
+        return Err(WorkflowError::Level2Homes {
+            tubes: n,
+            homes: run.homes_deg.len(),
+        });
     }
     if run.samples_per_pose == 0 || !(run.settle_s >= 0.0 && run.settle_s.is_finite()) {
-        return Err(WorkflowError::Plan(
-            "Level 2 needs at least one tracker sample per pose and a settling time ≥ 0 s".into(),
-        ));
+        return Err(WorkflowError::Level2Sampling);
     }
     for (k, q) in run.configs.iter().enumerate() {
         if q.alpha_rad.len() != n || q.beta_m.len() != n {
-            return Err(WorkflowError::Plan(format!(
-                "Level-2 pose {}: it has not one rotation and one translation per tube",
-                k + 1
-            )));
+            return Err(WorkflowError::Level2PoseShape { pose: k + 1 });
         }
-        run.robot.check_joints(q).map_err(|e| {
-            WorkflowError::Plan(format!("Level-2 pose {} is infeasible: {e}", k + 1))
-        })?;
+        run.robot
+            .check_joints(q)
+            .map_err(|source| WorkflowError::InfeasiblePose {
+                pose: format!("Level-2 pose {}", k + 1),
+                source,
+            })?;
         for (i, (a, h)) in q.alpha_rad.iter().zip(run.homes_deg).enumerate() {
             let cmd = a.to_degrees() + h;
             if !cmd.is_finite() || cmd.abs() + APPROACH_OVERSHOOT_DEG > run.limits.alpha_limit_deg {
@@ -135,10 +133,9 @@ pub fn record_poses(
     progress: &mut dyn FnMut(&Step),
 ) -> Result<Vec<Pose>, WorkflowError> {
     if bench.sensor.kind() != SensorKind::Em {
-        return Err(WorkflowError::Plan(format!(
-            "Level 2 needs the tip tracked in 3D by an EM tracker; the bench has a {} sensor",
-            bench.sensor.kind()
-        )));
+        return Err(WorkflowError::Level2NeedsTracker {
+            sensor: bench.sensor.kind(),
+        });
     }
     check_configs(run)?;
     let n = run.robot.len();
@@ -282,10 +279,9 @@ fn sample_tip(
     let columns = bench.sensor.columns();
     let col = |name: &str| columns.iter().position(|c| *c == name);
     let (Some(ix), Some(iy), Some(iz)) = (col("x_mm"), col("y_mm"), col("z_mm")) else {
-        return Err(WorkflowError::Plan(format!(
-            "Level 2 needs x_mm, y_mm and z_mm from the tracker; it gives {}",
-            columns.join(", ")
-        )));
+        return Err(WorkflowError::Level2TrackerColumns {
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+        });
     };
     let started = bench.clock.now_s();
     bench.sensor.start()?;

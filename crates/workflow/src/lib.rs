@@ -15,6 +15,7 @@ use std::sync::atomic::AtomicBool;
 use ctcr_calib::CalibError;
 use ctcr_devices::{Actuators, Clock, DeviceError, Move, Sensor};
 use ctcr_model::{ModelError, Robot};
+use ctcr_sensors::SensorKind;
 use serde::{Deserialize, Serialize};
 
 pub mod layout;
@@ -31,9 +32,87 @@ pub use session::{reprocess, SessionInfo, SessionResult, TubeResult};
 /// Errors of the workflow.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkflowError {
-    /// The plan cannot serve this robot, bench or sweep.
+    /// The planner cannot make a plan for this robot, sensor and limits,
+    /// or a plan given to run does not fit them.
     #[error("plan: {0}")]
     Plan(String),
+    /// The planner's settings cannot be derived from the bench.
+    #[error("plan: {0}")]
+    PlanSettings(#[source] Box<dyn std::error::Error + Send + Sync>),
+    /// The plan was made for another kind of sensor than the bench has.
+    #[error("plan: the plan is for a {planned} sensor, the bench has a {bench} sensor")]
+    SensorMismatch {
+        /// The plan's sensor.
+        planned: SensorKind,
+        /// The bench's sensor.
+        bench: SensorKind,
+    },
+    /// A run of zero rounds.
+    #[error("plan: at least one round is needed")]
+    NoRounds,
+    /// A tube number the robot does not have (1-based).
+    #[error("plan: the robot has no tube {tube}")]
+    NoSuchTube {
+        /// The tube asked for.
+        tube: usize,
+    },
+    /// A calibrated home outside the planned sweep: the tube is not moved
+    /// there (S-11).
+    #[error("plan: tube {tube}: the calibrated home {home_deg:.3}° lies outside the planned sweep; not moving there")]
+    HomeOutsideSweep {
+        /// The tube.
+        tube: usize,
+        /// The calibrated home (deg).
+        home_deg: f64,
+    },
+    /// A sweep's rotation command outside the planned sweep, refused.
+    #[error("plan: tube {tube}: refusing a rotation outside the planned sweep")]
+    RotationOutsideSweep {
+        /// The tube.
+        tube: usize,
+    },
+    /// An alignment sweep (S-3) without room inside the planned sweep.
+    #[error("plan: tube {tube}: an alignment sweep needs more than ±1° inside the planned sweep")]
+    AlignSweepTooSmall {
+        /// The tube.
+        tube: usize,
+    },
+    /// Level 2 given homes for another number of tubes than the robot has.
+    #[error("plan: Level 2 needs a home for each of the {tubes} tubes, got {homes}")]
+    Level2Homes {
+        /// The robot's tubes.
+        tubes: usize,
+        /// Homes given.
+        homes: usize,
+    },
+    /// Level 2 after a rotational session without a home for this tube.
+    #[error("plan: Level 2 needs every rotational home; tube {tube} has none")]
+    Level2MissingHome {
+        /// The tube without a home.
+        tube: usize,
+    },
+    /// Level 2 without a tracker sample per pose or with a negative or
+    /// non-finite settling time.
+    #[error("plan: Level 2 needs at least one tracker sample per pose and a settling time ≥ 0 s")]
+    Level2Sampling,
+    /// A Level-2 pose without one rotation and one translation per tube.
+    #[error("plan: Level-2 pose {pose}: it has not one rotation and one translation per tube")]
+    Level2PoseShape {
+        /// The pose (1-based).
+        pose: usize,
+    },
+    /// Level 2 on a bench whose sensor does not track the tip in 3D.
+    #[error("plan: Level 2 needs the tip tracked in 3D by an EM tracker; the bench has a {sensor} sensor")]
+    Level2NeedsTracker {
+        /// The bench's sensor.
+        sensor: SensorKind,
+    },
+    /// A tracker without the x_mm, y_mm and z_mm columns Level 2 reads.
+    #[error("plan: Level 2 needs x_mm, y_mm and z_mm from the tracker; it gives {}", columns.join(", "))]
+    Level2TrackerColumns {
+        /// The columns it gives.
+        columns: Vec<String>,
+    },
     /// A pose the plan needs violates the robot's joint constraints.
     #[error("plan: {pose} is infeasible: {source}")]
     InfeasiblePose {
@@ -114,11 +193,35 @@ pub enum WorkflowError {
     },
     #[error("stopped by the user (Ctrl-C or SIGTERM); motion halted, the recorded data is in the session folder")]
     Interrupted,
-    #[error("cannot resume {path}: {detail}")]
-    Resume { path: PathBuf, detail: String },
+    /// A session that cannot be resumed as asked; nothing moved.
+    #[error("cannot resume {path}: {problem}")]
+    Resume {
+        /// The session folder.
+        path: PathBuf,
+        /// Why not.
+        #[source]
+        problem: ResumeError,
+    },
     /// Level 2 failed after the rotational homes were found and written.
     #[error("Level 2: {0}")]
     Level2(Box<WorkflowError>),
+}
+
+/// Why a session cannot be resumed.
+#[derive(Debug, thiserror::Error)]
+pub enum ResumeError {
+    /// Its `session.toml` cannot be read.
+    #[error(transparent)]
+    Unreadable(Box<WorkflowError>),
+    /// It was recorded with another robot, bench or settings.
+    #[error("{why}; resume with the same robot, bench and settings, or start a new session")]
+    Mismatch {
+        /// What differs.
+        why: String,
+    },
+    /// Every tube's final round is complete.
+    #[error("the session is complete; nothing to resume")]
+    Complete,
 }
 
 /// Timing of the S-7 motion.

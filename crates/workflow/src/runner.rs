@@ -10,7 +10,7 @@ use crate::layout::{approaches, RecordingDir, SessionLayout};
 use crate::plan::TubePlan;
 use crate::recorder::Recorder;
 use crate::session::{self, combine, process_recording, scan_tube, SessionResult, TubeResult};
-use crate::{Approach, Bench, RunSpec, Step, WorkflowError, CONVERGED_SIGMA};
+use crate::{Approach, Bench, ResumeError, RunSpec, Step, WorkflowError, CONVERGED_SIGMA};
 
 /// Other tubes overshoot their home by this much before settling on it, so
 /// that their backlash is taken up from a known side.
@@ -48,14 +48,13 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
         let n = spec.robot.len();
         spec.plan.check(spec.robot, spec.limits)?;
         if bench.sensor.kind() != spec.plan.sensor {
-            return Err(WorkflowError::Plan(format!(
-                "the plan is for a {} sensor, the bench has a {} sensor",
-                spec.plan.sensor,
-                bench.sensor.kind()
-            )));
+            return Err(WorkflowError::SensorMismatch {
+                planned: spec.plan.sensor,
+                bench: bench.sensor.kind(),
+            });
         }
         if spec.max_rounds == 0 {
-            return Err(WorkflowError::Plan("at least one round is needed".into()));
+            return Err(WorkflowError::NoRounds);
         }
         let layout = SessionLayout::new(spec.dir, n);
         let settings = spec.info.settings();
@@ -83,15 +82,14 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
     /// `--resume`: the rounds complete on disk become the history.
     fn load_completed(&mut self) -> Result<(), WorkflowError> {
         let dir = self.spec.dir;
-        let resume_err = |detail: String| WorkflowError::Resume {
+        let resume_err = |problem: ResumeError| WorkflowError::Resume {
             path: dir.to_path_buf(),
-            detail,
+            problem,
         };
-        let recorded = session::read_info(dir).map_err(|e| resume_err(e.to_string()))?;
+        let recorded = session::read_info(dir)
+            .map_err(|e| resume_err(ResumeError::Unreadable(Box::new(e))))?;
         if let Some(why) = recorded.resume_mismatch(self.spec.info) {
-            return Err(resume_err(format!(
-                "{why}; resume with the same robot, bench and settings, or start a new session"
-            )));
+            return Err(resume_err(ResumeError::Mismatch { why }));
         }
         for tp in &self.spec.plan.tubes {
             let h = scan_tube(&self.layout, tp.tube, &self.settings);
@@ -110,9 +108,7 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
             .iter()
             .all(|t| self.layout.final_complete(t.tube))
         {
-            return Err(resume_err(
-                "the session is complete; nothing to resume (`ctcr calibrate --session` reprocesses it)".into(),
-            ));
+            return Err(resume_err(ResumeError::Complete));
         }
         Ok(())
     }
@@ -308,10 +304,10 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
         let (ac, se) = (combined.alpha_c_deg, combined.alpha_c_std_err_deg);
         // S-11: tube i to its home; S-12: next tube.
         if ac < tp.alpha_start_deg || ac > tp.alpha_end_deg {
-            return Err(WorkflowError::Plan(format!(
-                "tube {}: the calibrated home {ac:.3}° lies outside the planned sweep; not moving there",
-                tp.tube
-            )));
+            return Err(WorkflowError::HomeOutsideSweep {
+                tube: tp.tube,
+                home_deg: ac,
+            });
         }
         self.alpha_cmd[i] = ac;
         let cmd = self.alpha_cmd.clone();
@@ -388,10 +384,7 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
         let i = tp.tube - 1;
         let a = self.alpha_cmd[i];
         if a < tp.alpha_start_deg - 1e-9 || a > tp.alpha_end_deg + 1e-9 {
-            return Err(WorkflowError::Plan(format!(
-                "tube {}: refusing a rotation outside the planned sweep",
-                tp.tube
-            )));
+            return Err(WorkflowError::RotationOutsideSweep { tube: tp.tube });
         }
         let m = Move {
             alpha_deg: self.alpha_cmd.iter().map(|&a| Some(a)).collect(),
