@@ -64,7 +64,7 @@ pub enum BagError {
         detail: String,
     },
     /// No channel of that topic.
-    #[error("topic {topic} is not in {path} (found: {found}); see `ctcr inspect {path}`")]
+    #[error("topic {topic} is not in {path} (found: {found})")]
     NoTopic {
         /// The file.
         path: PathBuf,
@@ -84,7 +84,7 @@ pub enum BagError {
         message_type: String,
     },
     /// The joint name is in no message of the topic.
-    #[error("joint '{joint}' is not in topic {topic} (its JointState names: {found}); give one of them with --joint-name")]
+    #[error("joint '{joint}' is not in topic {topic} (its JointState names: {found})")]
     NoJoint {
         /// The topic.
         topic: String,
@@ -134,7 +134,7 @@ pub enum BagError {
         source: Box<cdr::CdrError>,
     },
     /// A field path that is not in the message, or not of a usable kind.
-    #[error("topic {topic} ({message_type}) has no {what} field '{field}' (its fields: {found}); name one with --signal-field")]
+    #[error("topic {topic} ({message_type}) has no {what} field '{field}' (its fields: {found})")]
     NoField {
         /// The topic.
         topic: String,

@@ -522,16 +522,14 @@ impl Bag {
                 topic: topic.into(),
                 found: t.message_type,
                 what: format!("{} signal", req.sensor),
-                expected: format!(
-                    "{} (or name a field with --signal-field)",
-                    match req.sensor {
-                        SensorKind::Inductive =>
-                            "an inductive signal is std_msgs/msg/Float64 or std_msgs/msg/Float32",
-                        SensorKind::Hall => "a Hall signal is sensor_msgs/msg/MagneticField",
-                        SensorKind::Em =>
-                            "an EM signal is geometry_msgs/msg/PointStamped, PoseStamped or TransformStamped",
-                    }
-                ),
+                expected: match req.sensor {
+                    SensorKind::Inductive =>
+                        "an inductive signal is std_msgs/msg/Float64 or std_msgs/msg/Float32",
+                    SensorKind::Hall => "a Hall signal is sensor_msgs/msg/MagneticField",
+                    SensorKind::Em =>
+                        "an EM signal is geometry_msgs/msg/PointStamped, PoseStamped or TransformStamped",
+                }
+                .to_string(),
             });
         };
         let stamp = self.stamp_of(&t, topic, req.stamp)?;

@@ -285,7 +285,7 @@ fn read_bag(
     let stamp = a.stamp.map(ctcr_bag::Stamp::from);
     let joint = bag
         .joint(joint_topic, joint_name, stamp)
-        .map_err(Failure::input)?;
+        .map_err(bag_failure)?;
     gathered
         .warnings
         .extend(joint.loaded.warnings.iter().cloned());
@@ -297,7 +297,7 @@ fn read_bag(
             stamp,
             hall_background_mt: background,
         })
-        .map_err(Failure::input)?;
+        .map_err(bag_failure)?;
     // Header stamps and log times are different clocks, unless the
     // header-stamped stream was logged at its stamps.
     if joint.stamp != signal.stamp && !(joint.on_log_clock && signal.on_log_clock) {
@@ -310,6 +310,26 @@ fn read_bag(
         .warnings
         .extend(signal.loaded.warnings.iter().cloned());
     Ok((joint.loaded, signal.loaded))
+}
+
+/// A stream that cannot be read from the bag, with the flag or command
+/// that helps (the library names none): a signal topic of another type
+/// can still be read through a field named with `--signal-field`.
+fn bag_failure(e: ctcr_bag::BagError) -> Failure {
+    use ctcr_bag::BagError;
+    match &e {
+        BagError::NoTopic { path, .. } => {
+            Failure::input(format!("{e}; see `ctcr inspect {}`", path.display()))
+        }
+        BagError::NoJoint { .. } => {
+            Failure::input(format!("{e}; give one of them with --joint-name"))
+        }
+        BagError::NoField { .. } => Failure::input(format!("{e}; name one with --signal-field")),
+        BagError::WrongType { what, .. } if what.ends_with(" signal") => {
+            Failure::input(format!("{e} (or name a field with --signal-field)"))
+        }
+        _ => Failure::input(e),
+    }
 }
 
 /// Both streams from CSV files (`--signal`, `--joint`).

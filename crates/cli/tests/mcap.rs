@@ -453,3 +453,39 @@ fn streams_on_different_clocks_are_warned_about() {
         "{warnings}"
     );
 }
+
+/// The bag library's errors name no flag; the CLI adds the one that helps:
+/// `ctcr inspect` for a missing topic, `--joint-name` for a missing joint,
+/// `--signal-field` for a signal topic of another type.
+#[test]
+fn the_cli_adds_the_flag_that_helps_to_bag_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bag = simulate(tmp.path(), "inductive", "6");
+    let run = |joint_topic: &str, joint: &str, signal_topic: &str| {
+        ctcr(&[
+            "calibrate",
+            "--sensor",
+            "hall",
+            "--mcap",
+            s(&bag),
+            "--joint-topic",
+            joint_topic,
+            "--joint-name",
+            joint,
+            "--signal-topic",
+            signal_topic,
+        ])
+    };
+    refused(
+        &run("/nowhere", "tube1", "/rec/signal"),
+        &["/nowhere", "see `ctcr inspect"],
+    );
+    refused(
+        &run("/rec/joint_states", "tube9", "/rec/signal"),
+        &["tube9", "give one of them with --joint-name"],
+    );
+    refused(
+        &run("/rec/joint_states", "tube1", "/rec/signal"),
+        &["sensor_msgs/msg/MagneticField", "--signal-field"],
+    );
+}
