@@ -4,7 +4,7 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
 use crate::bounds::{cl_scaling_vector, make_strictly_feasible};
 use crate::report::covariance;
-use crate::step::{select_step, solve_trust_region, update_radius, Model};
+use crate::step::{select_step, solve_trust_region, update_radius, HatModel, Model, Region};
 use crate::termination::check_termination;
 use crate::{Loss, LsqError, Problem, Report, TerminationReason, EPS};
 
@@ -251,9 +251,19 @@ impl TrustRegionReflective {
                 let (p_h, a) = solve_trust_region(m, &suf, &s, &vmat, delta, alpha);
                 alpha = a;
                 let p = d.component_mul(&p_h);
-                let (step, step_h, predicted) = select_step(
-                    &x, &model, &diag_h, &g_h, p, p_h, &d, delta, &lb, &ub, theta,
-                );
+                let region = Region {
+                    x: &x,
+                    lb: &lb,
+                    ub: &ub,
+                    delta,
+                };
+                let hat = HatModel {
+                    model: &model,
+                    d: &d,
+                    diag_h: &diag_h,
+                    g_h: &g_h,
+                };
+                let (step, step_h, predicted) = select_step(&region, &hat, p, p_h, theta);
                 x_new = make_strictly_feasible(&(&x + &step), &lb, &ub, 0.0);
                 problem.residuals(&x_new, &mut f_new);
                 nfev += 1;

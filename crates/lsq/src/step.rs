@@ -65,17 +65,41 @@ fn minimize_quadratic_1d(a: f64, b: f64, lb: f64, ub: f64, c: f64) -> (f64, f64)
     best
 }
 
-/// ½ ‖J_h s‖² + ½ sᵀ diag s + g_hᵀ s for a hat-space step (J_h = J D).
-fn evaluate_quadratic(
-    model: &Model,
-    d: &DVector<f64>,
-    diag_h: &DVector<f64>,
-    g_h: &DVector<f64>,
-    s_h: &DVector<f64>,
-) -> f64 {
-    let s = d.component_mul(s_h);
-    let q = model.jnorm2(&s) + s_h.component_mul(diag_h).dot(s_h);
-    0.5 * q + s_h.dot(g_h)
+/// The model in the "hat" variables of one iteration: x = x_k + d ∘ x̂,
+/// with the Coleman–Li diagonal term and the scaled gradient.
+#[derive(Clone, Copy)]
+pub(crate) struct HatModel<'a> {
+    /// The Gauss–Newton model in the original variables.
+    pub(crate) model: &'a Model,
+    /// The scaling d.
+    pub(crate) d: &'a DVector<f64>,
+    /// The diagonal term (gradient × derivative of the scaling).
+    pub(crate) diag_h: &'a DVector<f64>,
+    /// The gradient in hat variables, d ∘ g.
+    pub(crate) g_h: &'a DVector<f64>,
+}
+
+impl HatModel<'_> {
+    /// ½ ‖J_h s‖² + ½ sᵀ diag s + g_hᵀ s for a hat-space step (J_h = J D).
+    fn quadratic(&self, s_h: &DVector<f64>) -> f64 {
+        let s = self.d.component_mul(s_h);
+        let q = self.model.jnorm2(&s) + s_h.component_mul(self.diag_h).dot(s_h);
+        0.5 * q + s_h.dot(self.g_h)
+    }
+}
+
+/// Where a step starts and what confines it: the iterate, its bounds and
+/// the trust-region radius (hat variables).
+#[derive(Clone, Copy)]
+pub(crate) struct Region<'a> {
+    /// The iterate.
+    pub(crate) x: &'a DVector<f64>,
+    /// Lower bounds.
+    pub(crate) lb: &'a DVector<f64>,
+    /// Upper bounds.
+    pub(crate) ub: &'a DVector<f64>,
+    /// Trust-region radius Δ.
+    pub(crate) delta: f64,
 }
 
 /// Trust-region subproblem by Moré's method on the SVD (SciPy
@@ -164,24 +188,26 @@ pub(crate) fn solve_trust_region(
 
 /// Choose among the trust-region step, its reflection at the first bound hit,
 /// and the scaled gradient step (SciPy `select_step`). Returns the step in
-/// original and hat variables and the predicted reduction.
-#[allow(clippy::too_many_arguments)]
+/// original and hat variables and the predicted reduction. `p` and `p_h`
+/// are the trust-region step in original and hat variables; steps stop
+/// short of a bound by the factor `theta`.
 pub(crate) fn select_step(
-    x: &DVector<f64>,
-    model: &Model,
-    diag_h: &DVector<f64>,
-    g_h: &DVector<f64>,
+    region: &Region<'_>,
+    hat: &HatModel<'_>,
     mut p: DVector<f64>,
     mut p_h: DVector<f64>,
-    d: &DVector<f64>,
-    delta: f64,
-    lb: &DVector<f64>,
-    ub: &DVector<f64>,
     theta: f64,
 ) -> (DVector<f64>, DVector<f64>, f64) {
+    let Region { x, lb, ub, delta } = *region;
+    let HatModel {
+        model,
+        d,
+        diag_h,
+        g_h,
+    } = *hat;
     let xp = x + &p;
     if (0..x.len()).all(|k| xp[k] >= lb[k] && xp[k] <= ub[k]) {
-        let val = evaluate_quadratic(model, d, diag_h, g_h, &p_h);
+        let val = hat.quadratic(&p_h);
         return (p, p_h, -val);
     }
     let (p_stride, hits) = step_size_to_bound(x, &p, lb, ub);
@@ -224,7 +250,7 @@ pub(crate) fn select_step(
     }
     p *= theta;
     p_h *= theta;
-    let p_value = evaluate_quadratic(model, d, diag_h, g_h, &p_h);
+    let p_value = hat.quadratic(&p_h);
 
     let ag_h = -g_h;
     let ag = d.component_mul(&ag_h);
