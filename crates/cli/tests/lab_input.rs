@@ -206,19 +206,7 @@ fn quiet_leaves_only_errors_and_the_outputs_asked_for() {
     let cut = d.join("cut.csv");
     std::fs::write(&cut, text).unwrap();
     let joint = d.join("joint.csv");
-    let args = |extra: &[&str]| {
-        let mut a = vec![
-            "calibrate",
-            "--sensor",
-            "hall",
-            "--signal",
-            cut.to_str().unwrap(),
-            "--joint",
-            joint.to_str().unwrap(),
-        ];
-        a.extend_from_slice(extra);
-        ctcr(&a)
-    };
+    let args = |extra: &[&str]| calibrate_csv("hall", &cut, &joint, extra);
     let loud = args(&[]);
     assert!(String::from_utf8_lossy(&loud.stderr).contains("warning: "));
     assert!(!loud.stdout.is_empty());

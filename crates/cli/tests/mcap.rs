@@ -462,19 +462,7 @@ fn the_cli_adds_the_flag_that_helps_to_bag_errors() {
     let tmp = tempfile::tempdir().unwrap();
     let bag = simulate(tmp.path(), "inductive", "6");
     let run = |joint_topic: &str, joint: &str, signal_topic: &str| {
-        ctcr(&[
-            "calibrate",
-            "--sensor",
-            "hall",
-            "--mcap",
-            s(&bag),
-            "--joint-topic",
-            joint_topic,
-            "--joint-name",
-            joint,
-            "--signal-topic",
-            signal_topic,
-        ])
+        calibrate(&bag, "hall", joint_topic, joint, signal_topic)
     };
     refused(
         &run("/nowhere", "tube1", "/rec/signal"),
