@@ -149,29 +149,32 @@ impl Setup {
         spacing: Option<f64>,
         out: &mut Vec<BackbonePoint>,
     ) -> (Vector3<f64>, Matrix3<f64>, State) {
-        let (mut x, _) = self.initial(u0);
+        let (x, _) = self.initial(u0);
         let d = self.dim();
         let psi0 = self.alpha[0] - self.beta[0] * u0[0];
-        let mut r = rot_z(psi0);
-        let mut p = Vector3::zeros();
+        let mut body = Body {
+            x,
+            r: rot_z(psi0),
+            p: Vector3::zeros(),
+        };
         let mut s_now = 0.0;
-        let sample = |s_m: f64, x: &State, p: Vector3<f64>, r: Matrix3<f64>| {
+        let sample = |s_m: f64, b: &Body| {
             let mut uz = [0.0; MAX_TUBES];
             let mut tw = [0.0; MAX_TUBES];
             for i in 0..self.n {
-                uz[i] = x[i];
-                tw[i] = self.theta(x, i);
+                uz[i] = b.x[i];
+                tw[i] = self.theta(&b.x, i);
             }
             BackbonePoint {
                 s_m,
-                position_m: p,
-                frame: r,
+                position_m: b.p,
+                frame: b.r,
                 uz_per_m: uz,
                 twist_rad: tw,
             }
         };
         if spacing.is_some() {
-            out.push(sample(0.0, &x, p, r));
+            out.push(sample(0.0, &body));
         }
         let mut next_sample = spacing.unwrap_or(f64::INFINITY);
         let n = self.n;
@@ -192,15 +195,15 @@ impl Setup {
                         seg.start + (step + 1) as f64 * h
                     };
                     while next_sample < step_end - 1e-12 {
-                        let (mut xs, mut rs, mut ps) = (x, r, p);
+                        let mut side = body;
                         let hs = next_sample - s_now;
                         if hs > 0.0 {
-                            full_rk4_step(self, &seg, iks, &mut xs, &mut rs, &mut ps, hs, d);
+                            full_rk4_step(self, &seg, iks, &mut side, hs, d);
                         }
-                        out.push(sample(next_sample, &xs, ps, rs));
+                        out.push(sample(next_sample, &side));
                         next_sample += spacing.unwrap_or(f64::INFINITY);
                     }
-                    full_rk4_step(self, &seg, iks, &mut x, &mut r, &mut p, step_end - s_now, d);
+                    full_rk4_step(self, &seg, iks, &mut body, step_end - s_now, d);
                     s_now = step_end;
                 }
             } else {
@@ -210,8 +213,9 @@ impl Setup {
                     let at_sample = next_sample < seg_end - 1e-12;
                     let piece_end = if at_sample { next_sample } else { seg_end };
                     let len = piece_end - s_now;
-                    p += r.column(2) * len;
-                    r *= rot_z(x[0] * len);
+                    let Body { x, r, p } = &mut body;
+                    *p += r.column(2) * len;
+                    *r *= rot_z(x[0] * len);
                     for i in 1..n {
                         if seg.present[i] {
                             x[n + i - 1] += len * (x[i] - x[0]);
@@ -219,19 +223,25 @@ impl Setup {
                     }
                     s_now = piece_end;
                     if at_sample {
-                        out.push(sample(s_now, &x, p, r));
+                        out.push(sample(s_now, &body));
                         next_sample += spacing.unwrap_or(f64::INFINITY);
                     }
                 }
             }
             // A sample at the segment's end.
             if (next_sample - s_now).abs() <= 1e-12 {
-                out.push(sample(s_now, &x, p, r));
+                out.push(sample(s_now, &body));
                 next_sample += spacing.unwrap_or(f64::INFINITY);
             }
         }
+        let Body { x, r, p } = body;
         if spacing.is_some() && out.last().is_some_and(|b| b.s_m < s_now - 1e-12) {
-            out.push(sample(s_now, &x, p, orthonormalize(&r)));
+            let end = Body {
+                x,
+                r: orthonormalize(&r),
+                p,
+            };
+            out.push(sample(s_now, &end));
         }
         (p, orthonormalize(&r), x)
     }
@@ -278,19 +288,23 @@ fn orthonormalize(r: &Matrix3<f64>) -> Matrix3<f64> {
     Matrix3::from_columns(&[x, y, z])
 }
 
-/// One RK4 step of torsion + frame + position.
-#[allow(clippy::too_many_arguments)]
+/// What the full integration carries along the backbone: the torsion
+/// state, the material frame and the position.
+#[derive(Clone, Copy)]
+struct Body {
+    /// Torsion state (u_z and twist angles).
+    x: State,
+    /// Frame R(s).
+    r: Matrix3<f64>,
+    /// Position p(s) (m).
+    p: Vector3<f64>,
+}
+
+/// One RK4 step of length `h` of torsion + frame + position of `body`, in
+/// segment `seg` (1 / Σ stiffness `iks`, state dimension `d`).
 #[inline]
-fn full_rk4_step(
-    st: &Setup,
-    seg: &Segment,
-    iks: f64,
-    x: &mut State,
-    r: &mut Matrix3<f64>,
-    p: &mut Vector3<f64>,
-    h: f64,
-    d: usize,
-) {
+fn full_rk4_step(st: &Setup, seg: &Segment, iks: f64, body: &mut Body, h: f64, d: usize) {
+    let Body { x, r, p } = body;
     let deriv = |x: &State, r: &Matrix3<f64>| {
         let dx = st.rhs(seg, iks, x, None);
         let (ux, uy, _, _) = st.bending(seg, iks, x);
