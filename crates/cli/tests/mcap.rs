@@ -43,22 +43,44 @@ fn simulate(dir: &Path, sensor: &str, seed: &str) -> std::path::PathBuf {
     bag
 }
 
+/// `ctcr calibrate --mcap` on [`simulate`]'s bag, then `extra`.
 fn calibrate_bag(sensor: &str, bag: &Path, extra: &[&str]) -> Output {
+    calibrate_with(
+        bag,
+        sensor,
+        ["/rec/joint_states", "tube1", "/rec/signal"],
+        extra,
+    )
+}
+
+/// `ctcr calibrate --mcap file` of `sensor` from the joint topic, joint
+/// name and signal topic in `streams`, then `extra`.
+fn calibrate_with(file: &Path, sensor: &str, streams: [&str; 3], extra: &[&str]) -> Output {
+    let [joint_topic, joint, signal] = streams;
     let mut args = vec![
         "calibrate",
         "--sensor",
         sensor,
         "--mcap",
-        s(bag),
+        s(file),
         "--joint-topic",
-        "/rec/joint_states",
+        joint_topic,
         "--joint-name",
-        "tube1",
+        joint,
         "--signal-topic",
-        "/rec/signal",
+        signal,
     ];
     args.extend_from_slice(extra);
     ctcr(&args)
+}
+
+/// The bag's home is the CSV's: they differ only by the bag's stamps in
+/// whole nanoseconds and SI units, ≪ the standard error.
+fn assert_same_home(from_bag: &serde_json::Value, from_csv: &serde_json::Value, what: &str) {
+    let a = from_bag["alpha_c_deg"].as_f64().unwrap();
+    let b = from_csv["alpha_c_deg"].as_f64().unwrap();
+    let sigma = from_csv["alpha_c_std_err_deg"].as_f64().unwrap();
+    assert!((a - b).abs() < 1e-3 * sigma, "{what}: bag {a}, csv {b}");
 }
 
 fn truth(dir: &Path) -> f64 {
@@ -84,10 +106,8 @@ fn calibrate_from_a_bag_matches_the_csv_and_the_truth_for_every_sensor() {
             &dir.join("joint.csv"),
             &["--json", "-"],
         ));
+        assert_same_home(&from_bag, &from_csv, sensor);
         let a = from_bag["alpha_c_deg"].as_f64().unwrap();
-        let b = from_csv["alpha_c_deg"].as_f64().unwrap();
-        let sigma = from_csv["alpha_c_std_err_deg"].as_f64().unwrap();
-        assert!((a - b).abs() < 1e-3 * sigma, "{sensor}: bag {a}, csv {b}");
         assert!((a - truth(&dir)).abs() < 0.05, "{sensor}: {a} vs truth");
         for key in ["alpha_cl_deg", "alpha_cr_deg", "segments_s", "passes"] {
             assert!(from_bag.get(key).is_some(), "{sensor}: no {key}");
@@ -211,19 +231,7 @@ fn awkward(path: &Path) {
 }
 
 fn calibrate(file: &Path, sensor: &str, joint_topic: &str, joint: &str, signal: &str) -> Output {
-    ctcr(&[
-        "calibrate",
-        "--sensor",
-        sensor,
-        "--mcap",
-        s(file),
-        "--joint-topic",
-        joint_topic,
-        "--joint-name",
-        joint,
-        "--signal-topic",
-        signal,
-    ])
+    calibrate_with(file, sensor, [joint_topic, joint, signal], &[])
 }
 
 /// Each bad input of the issue: one `error:` line naming the topic and
@@ -315,16 +323,19 @@ fn bad_bag_inputs_exit_2_with_one_line_naming_the_topic() {
 fn run_writes_a_session_mcap_that_reads_back() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("s");
-    ok(&ctcr(&[
-        "run",
-        "--sensor",
-        "hall",
-        "--out",
-        s(&dir),
-        "--mcap",
-        "--no-report",
-        "--quiet",
-    ]));
+    let run = |flag: &str| {
+        ok(&ctcr(&[
+            "run",
+            "--sensor",
+            "hall",
+            "--out",
+            s(&dir),
+            flag,
+            "--no-report",
+            "--quiet",
+        ]))
+    };
+    run("--mcap");
     let bag = dir.join("session.mcap");
     let j = json(&ctcr(&["inspect", s(&bag), "--json", "-"]));
     let topics: Vec<&str> = j["topics"]
@@ -346,44 +357,27 @@ fn run_writes_a_session_mcap_that_reads_back() {
         .unwrap();
     assert_eq!(field["message_type"], "sensor_msgs/msg/MagneticField");
     let rec = dir.join("tube2").join("round1");
-    let from_bag = json(&ctcr(&[
-        "calibrate",
-        "--sensor",
+    let from_bag = json(&calibrate_with(
+        &bag,
         "hall",
-        "--mcap",
-        s(&bag),
-        "--joint-topic",
-        "/tube2/round1/joint_states",
-        "--joint-name",
-        "tube2",
-        "--signal-topic",
-        "/tube2/round1/signal",
-        "--json",
-        "-",
-    ]));
+        [
+            "/tube2/round1/joint_states",
+            "tube2",
+            "/tube2/round1/signal",
+        ],
+        &["--json", "-"],
+    ));
     let from_csv = json(&calibrate_csv(
         "hall",
         &rec.join("signal.csv"),
         &rec.join("joint.csv"),
         &["--json", "-"],
     ));
-    let a = from_bag["alpha_c_deg"].as_f64().unwrap();
-    let b = from_csv["alpha_c_deg"].as_f64().unwrap();
-    let sigma = from_csv["alpha_c_std_err_deg"].as_f64().unwrap();
-    assert!((a - b).abs() < 1e-3 * sigma, "bag {a}, csv {b}");
+    assert_same_home(&from_bag, &from_csv, "tube 2");
     // Header stamps are the log times: no clock warning, like the CSV.
     assert_eq!(from_bag["warnings"], from_csv["warnings"]);
     // --overwrite replaces a session holding a session.mcap.
-    ok(&ctcr(&[
-        "run",
-        "--sensor",
-        "hall",
-        "--out",
-        s(&dir),
-        "--overwrite",
-        "--no-report",
-        "--quiet",
-    ]));
+    run("--overwrite");
     assert!(
         !bag.exists(),
         "--overwrite without --mcap leaves no stale bag"
