@@ -1,7 +1,23 @@
 //! `ctcr fk`: the JSON contract, backbone output, batch mode and bad input.
 
+use std::path::Path;
+use std::process::Output;
+
 mod common;
-use common::{ctcr, ok};
+use common::{ctcr, error_line, ok};
+
+/// `ctcr fk` of the one-tube robot file `robot` at α = 0°, β = −1 mm.
+fn fk_one_tube(robot: &Path) -> Output {
+    ctcr(&[
+        "fk",
+        "--robot",
+        robot.to_str().unwrap(),
+        "--alpha-deg",
+        "0",
+        "--beta-mm",
+        "-1",
+    ])
+}
 
 const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
 
@@ -136,27 +152,12 @@ fn bad_fk_input_exits_2_with_one_error_line() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "[[tube]]\nod_mm = 1.0\nid_mm = 1.2\nstraight_mm = 1\ncurved_mm = 1\nkappa_per_m = 1\nyoungs_gpa = 50\npoisson = 0.3\n").unwrap();
-    for args in [
-        vec![
-            "fk",
-            "--robot",
-            bad.to_str().unwrap(),
-            "--alpha-deg",
-            "0",
-            "--beta-mm",
-            "-1",
-        ],
-        vec!["fk", "--alpha-deg", "0,0", "--beta-mm", "-1,-1"],
-        vec!["fk", "--alpha-deg", "0,0,0", "--beta-mm", "-300,-350,-100"],
+    for out in [
+        fk_one_tube(&bad),
+        ctcr(&["fk", "--alpha-deg", "0,0", "--beta-mm", "-1,-1"]),
+        ctcr(&["fk", "--alpha-deg", "0,0,0", "--beta-mm", "-300,-350,-100"]),
     ] {
-        let out = ctcr(&args);
-        assert_eq!(out.status.code(), Some(2), "{args:?}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(
-            err.lines().filter(|l| l.starts_with("error:")).count(),
-            1,
-            "{err}"
-        );
+        error_line(&out, 2);
     }
 }
 
@@ -217,15 +218,7 @@ fn robot_file_syntax_errors_give_the_line_and_column() {
         "name = \"x\"\n[[tube]]\nod_mm = 1.0\nid_mm = \"thin\"\n",
     )
     .unwrap();
-    let out = ctcr(&[
-        "fk",
-        "--robot",
-        bad.to_str().unwrap(),
-        "--alpha-deg",
-        "0",
-        "--beta-mm",
-        "-1",
-    ]);
+    let out = fk_one_tube(&bad);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 4, column 9"), "{err}");
