@@ -36,18 +36,15 @@ fn json_output_follows_the_contract_and_matches_the_library() {
     ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["converged"], true);
-    let tip: Vec<f64> = v["tip_mm"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let tangent: Vec<f64> = v["tangent"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let numbers = |key: &str| -> Vec<f64> {
+        v[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (tip, tangent) = (numbers("tip_mm"), numbers("tangent"));
     assert_eq!(v["uz0_per_m"].as_array().unwrap().len(), 3);
     assert!(v["iterations"].is_u64());
     let robot = ctcr_model::Robot::paper();

@@ -315,6 +315,15 @@ fn collect(a: &mut Aurora, n: usize, within: Duration) -> Vec<SensorSample> {
     out
 }
 
+/// Starts the stream, collects at least `n` samples (or what comes within
+/// `within`) and stops it.
+fn stream(a: &mut Aurora, n: usize, within: Duration) -> Vec<SensorSample> {
+    a.start().unwrap();
+    let s = collect(a, n, within);
+    a.stop().unwrap();
+    s
+}
+
 fn assert_close(got: &[f64], want: [f64; 3], tol: f64) {
     for k in 0..3 {
         assert!(
@@ -494,9 +503,7 @@ fn stream_maps_the_tool_through_the_reference_inverse_and_reference_to_base() {
     };
     let mut a = Aurora::open_with_clock(cfg, test_clock()).expect("open");
     assert_eq!(a.columns(), ["x_mm", "y_mm", "z_mm"]);
-    a.start().unwrap();
-    let s = collect(&mut a, 5, Duration::from_secs(3));
-    a.stop().unwrap();
+    let s = stream(&mut a, 5, Duration::from_secs(3));
     assert!(s.len() >= 5, "got {} samples", s.len());
     for x in &s {
         assert_close(&x.values, [105.0, 197.0, 300.0], 1e-4);
@@ -522,9 +529,7 @@ fn without_reference_positions_are_field_generator_coordinates_mapped_to_base() 
     cfg.reference_to_base.rotation = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
     cfg.reference_to_base.translation_mm = [100.0, 200.0, 300.0];
     let mut a = Aurora::open_with_clock(cfg, test_clock()).expect("open");
-    a.start().unwrap();
-    let s = collect(&mut a, 3, Duration::from_secs(3));
-    a.stop().unwrap();
+    let s = stream(&mut a, 3, Duration::from_secs(3));
     assert!(s.len() >= 3);
     for x in &s {
         assert_close(&x.values, [110.0, 167.0, 325.0], 1e-4);
@@ -556,9 +561,7 @@ fn corrupt_crc_replies_are_dropped_counted_and_the_next_reply_parsed() {
         f
     }));
     let mut a = open(&fake).expect("open");
-    a.start().unwrap();
-    let s = collect(&mut a, 10, Duration::from_secs(4));
-    a.stop().unwrap();
+    let s = stream(&mut a, 10, Duration::from_secs(4));
     let st = a.stats();
     assert!(s.len() >= 10);
     assert_eq!(st.corrupt_replies, 2, "{st:?}");
@@ -578,9 +581,7 @@ fn repeated_frame_numbers_are_dropped() {
     // 40 Hz sees each frame several times; only the first counts.
     let fake = Fake::spawn(tracker(|k| good_reply((k / 3) as u32)));
     let mut a = open(&fake).expect("open");
-    a.start().unwrap();
-    let s = collect(&mut a, 4, Duration::from_secs(3));
-    a.stop().unwrap();
+    let s = stream(&mut a, 4, Duration::from_secs(3));
     let st = a.stats();
     assert!(s.len() >= 4);
     assert!(st.duplicate_frames >= 2 * (st.samples - 1), "{st:?}");
@@ -619,9 +620,7 @@ fn missing_out_of_volume_or_reference_disabled_frames_are_gaps_not_samples() {
         bx_frame(&bx_body(&entries))
     }));
     let mut a = open(&fake).expect("open");
-    a.start().unwrap();
-    let s = collect(&mut a, 4, Duration::from_secs(3));
-    a.stop().unwrap();
+    let s = stream(&mut a, 4, Duration::from_secs(3));
     let st = a.stats();
     assert!(s.len() >= 4);
     for x in &s {
