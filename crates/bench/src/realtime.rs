@@ -10,7 +10,7 @@
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 
-use ctcr_emulate::plant::{AxisPlant, LinePlant, TrackerFrame, TrackerPlant};
+use ctcr_emulate::plant::{AxisMove, AxisPlant, LinePlant, TrackerFrame, TrackerPlant};
 use ctcr_sensors::SensorKind;
 use ctcr_sim::bench::{Axis, World};
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion};
@@ -201,14 +201,13 @@ impl AxisPlant for GalilPlant {
         }
     }
 
-    fn start_move(
-        &mut self,
-        axis: usize,
-        target_counts: i64,
-        speed_counts_s: f64,
-        accel_counts_s2: f64,
-        decel_counts_s2: f64,
-    ) {
+    fn start_move(&mut self, axis: usize, m: AxisMove) {
+        let AxisMove {
+            target_counts,
+            speed_counts_s,
+            accel_counts_s2,
+            decel_counts_s2,
+        } = m;
         match self.joints.get(axis).copied().flatten() {
             Some(j) => {
                 let (k, z) = (self.counts_per_unit(j), self.zero(j));
@@ -466,7 +465,15 @@ mod tests {
         // B is tube 1's translation: β = -400 mm.
         assert_eq!(g.position_counts(1), -400 * 8960);
         // A 1.5° move of tube 2's rotation (axis C) at 150 deg/s.
-        g.start_move(2, 225, 22_500.0, 300_000.0, 300_000.0);
+        g.start_move(
+            2,
+            AxisMove {
+                target_counts: 225,
+                speed_counts_s: 22_500.0,
+                accel_counts_s2: 300_000.0,
+                decel_counts_s2: 300_000.0,
+            },
+        );
         assert!(g.is_moving(2));
         std::thread::sleep(std::time::Duration::from_millis(100));
         assert!(!g.is_moving(2));
@@ -475,7 +482,15 @@ mod tests {
         g.define_position(2, 0);
         assert_eq!(g.position_counts(2), 0);
         // An unconnected axis (H) holds what it was told.
-        g.start_move(7, 42, 1.0, 1024.0, 1024.0);
+        g.start_move(
+            7,
+            AxisMove {
+                target_counts: 42,
+                speed_counts_s: 1.0,
+                accel_counts_s2: 1024.0,
+                decel_counts_s2: 1024.0,
+            },
+        );
         assert_eq!(g.position_counts(7), 42);
         assert!(GalilPlant::new(
             rt,

@@ -44,7 +44,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::plant::{AxisPlant, Faults};
+use crate::plant::{AxisMove, AxisPlant, Faults};
 
 /// Why the server could not start.
 #[derive(Debug, thiserror::Error)]
@@ -483,7 +483,15 @@ impl Controller {
             ax.stop_code = SC_RUNNING;
             // At zero speed the profile would never progress: no motion.
             if ax.speed > 0 {
-                plant.start_move(a, target, ax.speed as f64, ax.accel as f64, ax.decel as f64);
+                plant.start_move(
+                    a,
+                    AxisMove {
+                        target_counts: target,
+                        speed_counts_s: ax.speed as f64,
+                        accel_counts_s2: ax.accel as f64,
+                        decel_counts_s2: ax.decel as f64,
+                    },
+                );
             }
         }
         Ok(Reply::Accepted)

@@ -30,6 +30,20 @@ pub struct Faults {
     pub garbage_lines_every: Option<usize>,
 }
 
+/// One axis' trapezoidal move as the controller profiles it (`PA`/`PR`,
+/// `SP`, `AC`, `DC`, then `BG`), in encoder counts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxisMove {
+    /// Where the move ends (counts).
+    pub target_counts: i64,
+    /// Slew speed (counts/s, positive).
+    pub speed_counts_s: f64,
+    /// Acceleration (counts/s², positive).
+    pub accel_counts_s2: f64,
+    /// Deceleration (counts/s², positive).
+    pub decel_counts_s2: f64,
+}
+
 /// The motion controller's axes (Galil: A, B, C, … in that order), in
 /// encoder counts.
 pub trait AxisPlant: Send {
@@ -42,18 +56,9 @@ pub trait AxisPlant: Send {
     fn position_counts(&mut self, axis: usize) -> i64;
     /// Whether `axis` is moving (profiling).
     fn is_moving(&mut self, axis: usize) -> bool;
-    /// Starts a trapezoidal move of `axis` to `target_counts` at
-    /// `speed_counts_s`, accelerating at `accel_counts_s2` and decelerating
-    /// at `decel_counts_s2` (all positive). The caller has checked the
-    /// software limits.
-    fn start_move(
-        &mut self,
-        axis: usize,
-        target_counts: i64,
-        speed_counts_s: f64,
-        accel_counts_s2: f64,
-        decel_counts_s2: f64,
-    );
+    /// Starts the trapezoidal move `m` of `axis`. The caller has checked
+    /// the software limits.
+    fn start_move(&mut self, axis: usize, m: AxisMove);
     /// Decelerates `axis` to a stop (`ST`; `AB` aborts, which this models
     /// the same way).
     fn stop(&mut self, axis: usize);

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use ctcr_devices::{Actuators, DeviceError, JointRanges, Move};
 use ctcr_drivers::galil::{parse_data_record, Galil, GalilConfig};
 use ctcr_emulate::galil::{GalilServer, ServerError};
-use ctcr_emulate::plant::{AxisPlant, Faults};
+use ctcr_emulate::plant::{AxisMove, AxisPlant, Faults};
 
 /// One axis' motion: at rest, a trapezoid (triangle when short), or the
 /// deceleration after a stop.
@@ -109,18 +109,18 @@ impl AxisPlant for TrapezoidPlant {
     fn is_moving(&mut self, axis: usize) -> bool {
         self.axes[axis].at(Instant::now()).2
     }
-    fn start_move(&mut self, axis: usize, target: i64, v: f64, a: f64, d: f64) {
+    fn start_move(&mut self, axis: usize, m: AxisMove) {
         let now = Instant::now();
         let p0 = self.axes[axis].at(now).0;
-        let delta = target as f64 - p0;
+        let delta = m.target_counts as f64 - p0;
         self.axes[axis] = Profile::Move {
             t0: now,
             p0,
             dir: delta.signum(),
             dist: delta.abs(),
-            v,
-            a,
-            d,
+            v: m.speed_counts_s,
+            a: m.accel_counts_s2,
+            d: m.decel_counts_s2,
         };
     }
     fn stop(&mut self, axis: usize) {
