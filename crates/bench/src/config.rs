@@ -279,11 +279,7 @@ impl BenchFile {
                     ("sim", None) if simulated => OperatorChoice::Sim,
                     ("terminal", None) => OperatorChoice::Terminal,
                     ("emulator", Some(address)) => OperatorChoice::Emulator { address },
-                    ("emulator", None) => {
-                        return Err(BenchError::Config(
-                            "[operator] driver = \"emulator\" needs address = \"127.0.0.1:PORT\" (printed by ctcr emulate)".into(),
-                        ))
-                    }
+                    ("emulator", None) => return Err(BenchError::EmulatorAddressMissing),
                     (d, _) => {
                         return Err(BenchError::Config(format!(
                             "[operator] driver = \"{d}\" does not fit this bench; use \"terminal\" or \"emulator\" (\"sim\" on the simulated bench)"

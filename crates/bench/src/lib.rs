@@ -22,6 +22,9 @@ pub enum BenchError {
     /// `bench.toml` is not usable.
     #[error("bench file: {0}")]
     Config(String),
+    /// `[operator] driver = "emulator"` without the emulator's address.
+    #[error("bench file: [operator] driver = \"emulator\" needs address = \"127.0.0.1:PORT\"")]
+    EmulatorAddressMissing,
     /// A device failed while connecting.
     #[error(transparent)]
     Device(#[from] ctcr_devices::DeviceError),

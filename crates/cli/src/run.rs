@@ -94,8 +94,13 @@ pub(crate) fn bench_file(
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))?;
-            let bench = BenchFile::from_toml_str(&text)
-                .map_err(|e| Failure::input(format!("{}: {e}", p.display())))?;
+            let bench = BenchFile::from_toml_str(&text).map_err(|e| {
+                let hint = match e {
+                    ctcr_bench::BenchError::EmulatorAddressMissing => " (printed by ctcr emulate)",
+                    _ => "",
+                };
+                Failure::input(format!("{}: {e}{hint}", p.display()))
+            })?;
             (bench, Some(text))
         }
         None => (BenchFile::default(), None),

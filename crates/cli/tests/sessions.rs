@@ -94,3 +94,18 @@ fn bench_file_errors_give_line_and_column() {
         "line 3, column",
     );
 }
+
+/// An emulator operator without its address is a typed bench-file error;
+/// the CLI adds where the address comes from.
+#[test]
+fn an_emulator_operator_without_an_address_says_where_it_comes_from() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bench = tmp.path().join("bench.toml");
+    std::fs::write(&bench, "[operator]\ndriver = \"emulator\"\n").unwrap();
+    let o = ctcr(&["run", "--bench", bench.to_str().unwrap()]);
+    one_error_line(
+        &o,
+        2,
+        "needs address = \"127.0.0.1:PORT\" (printed by ctcr emulate)",
+    );
+}
