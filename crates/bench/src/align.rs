@@ -181,33 +181,49 @@ pub fn analyse(
     })
 }
 
-/// Brings tube `tube` to its S-6 pose (after the S-5 retraction) and
-/// sweeps it ±`half_range_deg` about the preliminary home until `next`
-/// accepts or quits; returns the last report and the decision.
-#[allow(clippy::too_many_arguments)]
+/// Which tube an alignment sweeps, how far, and within which limits.
+#[derive(Debug, Clone, Copy)]
+pub struct AlignSweep<'a> {
+    /// The session's plan (S-5 retraction, S-6 poses, planned sweeps).
+    pub plan: &'a Plan,
+    /// The tube to sweep (1-based).
+    pub tube: usize,
+    /// Half the sweep about the preliminary home (deg), kept inside the
+    /// planned sweep.
+    pub half_range_deg: f64,
+    /// The joint limits every move is checked against.
+    pub limits: &'a JointLimits,
+    /// Speeds, polling and the encoder stream's period.
+    pub motion: &'a MotionSettings,
+}
+
+/// Brings tube `sweep.tube` to its S-6 pose (after the S-5 retraction) and
+/// sweeps it ±`sweep.half_range_deg` about the preliminary home until
+/// `next` accepts or quits; returns the last report and the decision.
 pub fn align(
     bench: &mut Bench<'_>,
-    plan: &Plan,
-    tube: usize,
-    half_range_deg: f64,
-    limits: &JointLimits,
-    motion: &MotionSettings,
+    sweep: &AlignSweep<'_>,
     stop: &AtomicBool,
     next: &mut dyn FnMut(&AlignReport) -> AlignNext,
 ) -> Result<(AlignReport, AlignNext), WorkflowError> {
+    let AlignSweep {
+        plan,
+        tube,
+        half_range_deg,
+        limits,
+        motion,
+    } = *sweep;
     let tp = plan
         .tubes
         .iter()
         .find(|t| t.tube == tube)
-        .ok_or_else(|| WorkflowError::Plan(format!("the robot has no tube {tube}")))?;
+        .ok_or(WorkflowError::NoSuchTube { tube })?;
     let half = half_range_deg
         .abs()
         .min(tp.alpha_end_deg)
         .min(-tp.alpha_start_deg);
     if !(half.is_finite() && half > 1.0) {
-        return Err(WorkflowError::Plan(format!(
-            "tube {tube}: an alignment sweep needs more than ±1° inside the planned sweep"
-        )));
+        return Err(WorkflowError::AlignSweepTooSmall { tube });
     }
     let n = plan.tubes.len();
     let mv = |alpha: Vec<f64>, beta: Option<&[f64]>, speed: f64| Move {

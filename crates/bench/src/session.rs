@@ -277,11 +277,7 @@ fn record_level2(
                 .iter()
                 .find(|t| t.tube == tube)
                 .map(|t| t.alpha_c_deg)
-                .ok_or_else(|| {
-                    WorkflowError::Plan(format!(
-                        "Level 2 needs every rotational home; tube {tube} has none"
-                    ))
-                })
+                .ok_or(WorkflowError::Level2MissingHome { tube })
         })
         .collect::<Result<_, _>>()?;
     let layout = SessionLayout::new(&session.dir, n);
@@ -370,9 +366,7 @@ pub(crate) fn completed_rounds(
     if let Some(why) = recorded.resume_mismatch(info) {
         return Err(WorkflowError::Resume {
             path: session.dir.clone(),
-            detail: format!(
-                "{why}; resume with the same robot, bench and settings, or start a new session"
-            ),
+            problem: ctcr_workflow::ResumeError::Mismatch { why },
         });
     }
     Ok(Some(result))

@@ -94,8 +94,13 @@ pub(crate) fn bench_file(
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .map_err(|e| Failure::input(format!("cannot read {}: {e}", p.display())))?;
-            let bench = BenchFile::from_toml_str(&text)
-                .map_err(|e| Failure::input(format!("{}: {e}", p.display())))?;
+            let bench = BenchFile::from_toml_str(&text).map_err(|e| {
+                let hint = match e {
+                    ctcr_bench::BenchError::EmulatorAddressMissing => " (printed by ctcr emulate)",
+                    _ => "",
+                };
+                Failure::input(format!("{}: {e}{hint}", p.display()))
+            })?;
             (bench, Some(text))
         }
         None => (BenchFile::default(), None),
@@ -386,6 +391,14 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
             }
         }
         // A session that cannot be resumed as asked: nothing moved.
+        Err(
+            e @ ctcr_workflow::WorkflowError::Resume {
+                problem: ctcr_workflow::ResumeError::Complete,
+                ..
+            },
+        ) => Err(Failure::input(format!(
+            "{e} (`ctcr calibrate --session` reprocesses it)"
+        ))),
         Err(e @ ctcr_workflow::WorkflowError::Resume { .. }) => Err(Failure::input(e)),
         // The homes are complete and written; only Level 2 is missing.
         Err(e @ ctcr_workflow::WorkflowError::Level2(_)) => Err(Failure::failed(format!(

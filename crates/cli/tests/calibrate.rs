@@ -4,41 +4,16 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod common;
-use common::ctcr;
+use common::{calibrate_csv, ctcr, one_error_line, read_json, simulate_recording};
 
+/// A simulated recording in `dir`; its true home (deg).
 fn simulate(dir: &Path, sensor: &str, seed: &str) -> f64 {
-    let out = ctcr(&[
-        "simulate-recording",
-        "--sensor",
-        sensor,
-        "--out",
-        dir.to_str().unwrap(),
-        "--seed",
-        seed,
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
-    truth["alpha_true_deg"].as_f64().unwrap()
+    simulate_recording(dir, sensor, seed, &[])
 }
 
+/// `ctcr calibrate` of `signal` against the recording's joint.csv in `dir`.
 fn calibrate(dir: &Path, sensor: &str, signal: &Path, extra: &[&str]) -> Output {
-    let joint = dir.join("joint.csv");
-    let mut args = vec![
-        "calibrate",
-        "--sensor",
-        sensor,
-        "--signal",
-        signal.to_str().unwrap(),
-        "--joint",
-        joint.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    ctcr(&args)
+    calibrate_csv(sensor, signal, &dir.join("joint.csv"), extra)
 }
 
 #[test]
@@ -66,8 +41,7 @@ fn every_sensor_round_trips_through_the_cli_with_the_json_contract() {
             String::from_utf8_lossy(&out.stderr)
         );
         assert!(String::from_utf8_lossy(&out.stdout).contains("alpha_c"));
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let v: serde_json::Value = read_json(&json);
         for key in [
             "alpha_c_deg",
             "alpha_cl_deg",
@@ -119,19 +93,6 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
     p
 }
 
-fn assert_one_error_line(out: &Output, code: i32, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(code), "stderr: {err}");
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(
-        lines[0].contains(needle),
-        "expected '{needle}' in: {}",
-        lines[0]
-    );
-    assert!(!err.contains("panicked"), "{err}");
-}
-
 #[test]
 fn unusable_files_exit_2_with_one_error_line() {
     let tmp = tempfile::tempdir().unwrap();
@@ -163,10 +124,10 @@ fn unusable_files_exit_2_with_one_error_line() {
     for (name, bytes, needle) in cases {
         let p = write(dir, name, &bytes);
         let out = calibrate(dir, "inductive", &p, &[]);
-        assert_one_error_line(&out, 2, needle);
+        one_error_line(&out, 2, needle);
     }
     let out = calibrate(dir, "inductive", &dir.join("does-not-exist.csv"), &[]);
-    assert_one_error_line(&out, 2, "cannot read");
+    one_error_line(&out, 2, "cannot read");
 }
 
 #[test]
@@ -188,7 +149,7 @@ fn data_that_allows_no_calibration_exits_1() {
         .collect::<Vec<_>>()
         .join("\n");
     let p = write(dir, "flat.csv", flat.as_bytes());
-    assert_one_error_line(&calibrate(dir, "inductive", &p, &[]), 1, "constant");
+    one_error_line(&calibrate(dir, "inductive", &p, &[]), 1, "constant");
 }
 
 #[test]

@@ -1,7 +1,23 @@
 //! `ctcr fk`: the JSON contract, backbone output, batch mode and bad input.
 
+use std::path::Path;
+use std::process::Output;
+
 mod common;
-use common::ctcr;
+use common::{ctcr, error_line, ok};
+
+/// `ctcr fk` of the one-tube robot file `robot` at α = 0°, β = −1 mm.
+fn fk_one_tube(robot: &Path) -> Output {
+    ctcr(&[
+        "fk",
+        "--robot",
+        robot.to_str().unwrap(),
+        "--alpha-deg",
+        "0",
+        "--beta-mm",
+        "-1",
+    ])
+}
 
 const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
 
@@ -17,25 +33,18 @@ fn json_output_follows_the_contract_and_matches_the_library() {
         "-300,-200,-100",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["converged"], true);
-    let tip: Vec<f64> = v["tip_mm"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
-    let tangent: Vec<f64> = v["tangent"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let numbers = |key: &str| -> Vec<f64> {
+        v[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (tip, tangent) = (numbers("tip_mm"), numbers("tangent"));
     assert_eq!(v["uz0_per_m"].as_array().unwrap().len(), 3);
     assert!(v["iterations"].is_u64());
     let robot = ctcr_model::Robot::paper();
@@ -104,11 +113,7 @@ fn batch_mode_solves_every_feasible_row_and_reports_the_others() {
         "--out",
         output.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("row 2") && err.contains("row 3"), "{err}");
     let mut r = csv::Reader::from_path(&output).unwrap();
@@ -144,27 +149,12 @@ fn bad_fk_input_exits_2_with_one_error_line() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "[[tube]]\nod_mm = 1.0\nid_mm = 1.2\nstraight_mm = 1\ncurved_mm = 1\nkappa_per_m = 1\nyoungs_gpa = 50\npoisson = 0.3\n").unwrap();
-    for args in [
-        vec![
-            "fk",
-            "--robot",
-            bad.to_str().unwrap(),
-            "--alpha-deg",
-            "0",
-            "--beta-mm",
-            "-1",
-        ],
-        vec!["fk", "--alpha-deg", "0,0", "--beta-mm", "-1,-1"],
-        vec!["fk", "--alpha-deg", "0,0,0", "--beta-mm", "-300,-350,-100"],
+    for out in [
+        fk_one_tube(&bad),
+        ctcr(&["fk", "--alpha-deg", "0,0", "--beta-mm", "-1,-1"]),
+        ctcr(&["fk", "--alpha-deg", "0,0,0", "--beta-mm", "-300,-350,-100"]),
     ] {
-        let out = ctcr(&args);
-        assert_eq!(out.status.code(), Some(2), "{args:?}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(
-            err.lines().filter(|l| l.starts_with("error:")).count(),
-            1,
-            "{err}"
-        );
+        error_line(&out, 2);
     }
 }
 
@@ -208,11 +198,7 @@ fn a_batch_in_which_no_row_solves_exits_1_and_one_without_rows_exits_2() {
         "0,0,0,-300,-100,-200\n30,-40,10,-300,-200,-100\n",
         "-",
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.starts_with("alpha1_deg,") && stdout.lines().count() == 3,
@@ -229,15 +215,7 @@ fn robot_file_syntax_errors_give_the_line_and_column() {
         "name = \"x\"\n[[tube]]\nod_mm = 1.0\nid_mm = \"thin\"\n",
     )
     .unwrap();
-    let out = ctcr(&[
-        "fk",
-        "--robot",
-        bad.to_str().unwrap(),
-        "--alpha-deg",
-        "0",
-        "--beta-mm",
-        "-1",
-    ]);
+    let out = fk_one_tube(&bad);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 4, column 9"), "{err}");
@@ -276,11 +254,7 @@ fn the_tip_tolerance_chooses_the_steps_and_must_be_a_positive_length() {
             tol,
             "--json",
         ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        ok(&out);
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         (0..3)
             .map(|k| v["tip_mm"][k].as_f64().unwrap())

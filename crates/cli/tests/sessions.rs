@@ -5,16 +5,12 @@
 use std::process::Output;
 
 mod common;
-use common::ctcr;
+use common::{ctcr, read_json, sole_error_line};
 
+/// Exit `code` and standard error one `error:` line mentioning `needle`.
 fn one_error_line(o: &Output, code: i32, needle: &str) {
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(code), "{stderr}");
-    assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(
-        stderr.starts_with("error: ") && stderr.contains(needle),
-        "{stderr}"
-    );
+    let line = sole_error_line(o, code);
+    assert!(line.contains(needle), "{line}");
 }
 
 #[test]
@@ -41,8 +37,7 @@ fn out_into_a_session_is_refused_unless_resume_or_overwrite() {
         !dir.join("tube1/round9").exists(),
         "nothing of the old run is left"
     );
-    let second: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let second: serde_json::Value = read_json(&dir.join("result.json"));
     assert_eq!(second["seed"], 2);
     // --overwrite only replaces session folders.
     std::fs::write(dir.join("notes.txt"), "mine").unwrap();
@@ -97,5 +92,20 @@ fn bench_file_errors_give_line_and_column() {
         &ctcr(&["plan", "--bench", bench.to_str().unwrap()]),
         2,
         "line 3, column",
+    );
+}
+
+/// An emulator operator without its address is a typed bench-file error;
+/// the CLI adds where the address comes from.
+#[test]
+fn an_emulator_operator_without_an_address_says_where_it_comes_from() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bench = tmp.path().join("bench.toml");
+    std::fs::write(&bench, "[operator]\ndriver = \"emulator\"\n").unwrap();
+    let o = ctcr(&["run", "--bench", bench.to_str().unwrap()]);
+    one_error_line(
+        &o,
+        2,
+        "needs address = \"127.0.0.1:PORT\" (printed by ctcr emulate)",
     );
 }

@@ -110,15 +110,13 @@ fn io_err(path: &Path, e: impl Into<std::io::Error>) -> WorkflowError {
 fn check_configs(run: &PoseRun<'_>) -> Result<Vec<Option<String>>, WorkflowError> {
     let n = run.robot.len();
     if run.homes_deg.len() != n {
-        return Err(WorkflowError::Plan(format!(
-            "Level 2 needs a home for each of the {n} tubes, got {}",
-            run.homes_deg.len()
-        )));
+        return Err(WorkflowError::Level2Homes {
+            tubes: n,
+            homes: run.homes_deg.len(),
+        });
     }
     if run.samples_per_pose == 0 || !(run.settle_s >= 0.0 && run.settle_s.is_finite()) {
-        return Err(WorkflowError::Plan(
-            "Level 2 needs at least one tracker sample per pose and a settling time ≥ 0 s".into(),
-        ));
+        return Err(WorkflowError::Level2Sampling);
     }
     let why = |q: &Joints| -> Option<String> {
         if q.alpha_rad.len() != n || q.beta_m.len() != n {
@@ -211,10 +209,9 @@ pub fn record_poses(
     progress: &mut dyn FnMut(&Step),
 ) -> Result<PoseRecord, WorkflowError> {
     if bench.sensor.kind() != SensorKind::Em {
-        return Err(WorkflowError::Plan(format!(
-            "Level 2 needs the tip tracked in 3D by an EM tracker; the bench has a {} sensor",
-            bench.sensor.kind()
-        )));
+        return Err(WorkflowError::Level2NeedsTracker {
+            sensor: bench.sensor.kind(),
+        });
     }
     check_stop(bench, stop)?;
     let reasons = check_configs(run)?;
@@ -387,10 +384,9 @@ fn sample_tip(
     let columns = bench.sensor.columns();
     let col = |name: &str| columns.iter().position(|c| *c == name);
     let (Some(ix), Some(iy), Some(iz)) = (col("x_mm"), col("y_mm"), col("z_mm")) else {
-        return Err(WorkflowError::Plan(format!(
-            "Level 2 needs x_mm, y_mm and z_mm from the tracker; it gives {}",
-            columns.join(", ")
-        )));
+        return Err(WorkflowError::Level2TrackerColumns {
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+        });
     };
     let started = bench.clock.now_s();
     bench.sensor.start()?;
