@@ -251,82 +251,16 @@ pub fn level2_design_options(bench: &BenchFile) -> ctcr_level2::DesignOptions {
     }
 }
 
+/// How `result.json`'s note on a Level 2 that failed or stopped begins.
+const LEVEL2_UNFINISHED: &str = "Level 2 did not finish";
+
 /// Level 2 after a complete rotational session on `bench`: records the
 /// poses of `session.level2` (if any) into `DIR/level2/`, with the homes
 /// of `result`, and adds the configurations it had to skip to the
 /// session's notes (`result.json` is written again). The simulated bench
 /// also writes the true robot there (`true_robot.toml`, what the
-/// simulation knows and a real bench does not).
-fn record_level2(
-    session: &Session,
-    result: &mut SessionResult,
-    plan: &Plan,
-    bench: &mut Bench<'_>,
-    stop: &AtomicBool,
-    progress: &mut dyn FnMut(&Step),
-    truth: Option<&Robot>,
-) -> Result<(), WorkflowError> {
-    let Some(req) = &session.level2 else {
-        return Ok(());
-    };
-    let n = session.robot.len();
-    let homes: Vec<f64> = (1..=n)
-        .map(|tube| {
-            result
-                .tubes
-                .iter()
-                .find(|t| t.tube == tube)
-                .map(|t| t.alpha_c_deg)
-                .ok_or(WorkflowError::Level2MissingHome { tube })
-        })
-        .collect::<Result<_, _>>()?;
-    let layout = SessionLayout::new(&session.dir, n);
-    if let Some(t) = truth {
-        let dir = layout.level2_dir();
-        std::fs::create_dir_all(&dir).map_err(|e| WorkflowError::Io {
-            path: dir.clone(),
-            source: e,
-        })?;
-        let path = dir.join(TRUE_ROBOT_FILE);
-        std::fs::write(&path, t.to_toml_string())
-            .map_err(|e| WorkflowError::Io { path, source: e })?;
-    }
-    // The simulated tracker reports the tip relative to its reference
-    // origin (the plan's EM sensor pose); the Aurora driver maps it into
-    // the base frame itself (`reference_to_base`).
-    let reference_mm = match session.bench.sensor {
-        crate::SensorChoice::Sim => plan.first_sensor_pose().position_mm,
-        _ => [0.0; 3],
-    };
-    let run = PoseRun {
-        robot: &session.robot,
-        configs: &req.configs,
-        homes_deg: &homes,
-        limits: &limits(&session.bench.sim),
-        motion: &motion(&session.bench),
-        reference_mm,
-        settle_s: req.settle_s,
-        samples_per_pose: req.samples_per_pose,
-        margin_mm: level2_design_options(&session.bench).margin_mm,
-        resume: session.resume,
-        dir: &session.dir,
-    };
-    let record = record_poses(&run, bench, stop, progress)?;
-    // A resumed Level 2 that finished is no longer unfinished.
-    let before = result.notes.len();
-    result.notes.retain(|n| !n.starts_with(LEVEL2_UNFINISHED));
-    if !record.skipped.is_empty() || result.notes.len() != before {
-        result.notes.extend(record.skipped);
-        ctcr_workflow::session::write_result(&session.dir, result)?;
-    }
-    Ok(())
-}
-
-/// How `result.json`'s note on a Level 2 that failed or stopped begins.
-const LEVEL2_UNFINISHED: &str = "Level 2 did not finish";
-
-/// [`record_level2`] with its failure marked as Level 2's (and noted in
-/// `result.json`).
+/// simulation knows and a real bench does not). A failure is marked as
+/// Level 2's ([`WorkflowError::Level2`]) and noted in `result.json`.
 pub(crate) fn level2_phase(
     session: &Session,
     result: &mut SessionResult,
@@ -336,7 +270,63 @@ pub(crate) fn level2_phase(
     progress: &mut dyn FnMut(&Step),
     truth: Option<&Robot>,
 ) -> Result<(), WorkflowError> {
-    record_level2(session, result, plan, bench, stop, progress, truth).map_err(|e| {
+    let outcome = (|| -> Result<(), WorkflowError> {
+        let Some(req) = &session.level2 else {
+            return Ok(());
+        };
+        let n = session.robot.len();
+        let homes: Vec<f64> = (1..=n)
+            .map(|tube| {
+                result
+                    .tubes
+                    .iter()
+                    .find(|t| t.tube == tube)
+                    .map(|t| t.alpha_c_deg)
+                    .ok_or(WorkflowError::Level2MissingHome { tube })
+            })
+            .collect::<Result<_, _>>()?;
+        let layout = SessionLayout::new(&session.dir, n);
+        if let Some(t) = truth {
+            let dir = layout.level2_dir();
+            std::fs::create_dir_all(&dir).map_err(|e| WorkflowError::Io {
+                path: dir.clone(),
+                source: e,
+            })?;
+            let path = dir.join(TRUE_ROBOT_FILE);
+            std::fs::write(&path, t.to_toml_string())
+                .map_err(|e| WorkflowError::Io { path, source: e })?;
+        }
+        // The simulated tracker reports the tip relative to its reference
+        // origin (the plan's EM sensor pose); the Aurora driver maps it into
+        // the base frame itself (`reference_to_base`).
+        let reference_mm = match session.bench.sensor {
+            crate::SensorChoice::Sim => plan.first_sensor_pose().position_mm,
+            _ => [0.0; 3],
+        };
+        let run = PoseRun {
+            robot: &session.robot,
+            configs: &req.configs,
+            homes_deg: &homes,
+            limits: &limits(&session.bench.sim),
+            motion: &motion(&session.bench),
+            reference_mm,
+            settle_s: req.settle_s,
+            samples_per_pose: req.samples_per_pose,
+            margin_mm: level2_design_options(&session.bench).margin_mm,
+            resume: session.resume,
+            dir: &session.dir,
+        };
+        let record = record_poses(&run, bench, stop, progress)?;
+        // A resumed Level 2 that finished is no longer unfinished.
+        let before = result.notes.len();
+        result.notes.retain(|n| !n.starts_with(LEVEL2_UNFINISHED));
+        if !record.skipped.is_empty() || result.notes.len() != before {
+            result.notes.extend(record.skipped);
+            ctcr_workflow::session::write_result(&session.dir, result)?;
+        }
+        Ok(())
+    })();
+    outcome.map_err(|e| {
         // On disk too: the rounds are complete, Level 2 is not.
         result.notes.push(format!(
             "{LEVEL2_UNFINISHED}: {e}; the poses recorded are in level2/poses.csv"
