@@ -58,6 +58,22 @@ impl From<ctcr_model::RobotFileError> for Failure {
     }
 }
 
+/// The CLI's advice for a device that was lost during a workflow run:
+/// check it with `ctcr devices check` before resuming.
+pub fn device_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
+    use ctcr_devices::DeviceError;
+    use ctcr_workflow::WorkflowError;
+    let lost = |d: &DeviceError| matches!(d, DeviceError::Disconnected { .. });
+    match e {
+        WorkflowError::Device(d) if lost(d) => "; run ctcr devices check first",
+        WorkflowError::Level2(inner) => match inner.as_ref() {
+            WorkflowError::Device(d) if lost(d) => "; run ctcr devices check first",
+            _ => "",
+        },
+        _ => "",
+    }
+}
+
 /// Whether a path names standard output (`-`).
 pub fn is_stdout(path: &std::path::Path) -> bool {
     path == std::path::Path::new("-")
@@ -76,4 +92,32 @@ pub fn write_output(path: &std::path::Path, bytes: &[u8]) -> Result<(), Failure>
     }
     std::fs::write(path, bytes)
         .map_err(|e| Failure::input(format!("cannot write {}: {e}", path.display())))
+}
+
+#[cfg(test)]
+mod device_hint_tests {
+    use super::device_hint;
+    use ctcr_devices::DeviceError;
+    use ctcr_workflow::WorkflowError;
+
+    /// A lost device gets the CLI's `ctcr devices check` advice, also when
+    /// it was lost during Level 2; other failures get none (the library's
+    /// message no longer names the command).
+    #[test]
+    fn a_lost_device_is_sent_to_devices_check() {
+        let lost = || DeviceError::Disconnected {
+            device: "Galil".into(),
+            detail: "connection reset".into(),
+        };
+        assert!(device_hint(&WorkflowError::Device(lost())).contains("ctcr devices check"));
+        let in_level2 = WorkflowError::Level2(Box::new(WorkflowError::Device(lost())));
+        assert!(device_hint(&in_level2).contains("ctcr devices check"));
+        let timeout = WorkflowError::Device(DeviceError::Timeout {
+            device: "Aurora".into(),
+            what: "frames".into(),
+            waited_s: 1.0,
+        });
+        assert_eq!(device_hint(&timeout), "");
+        assert!(!lost().to_string().contains("ctcr"));
+    }
 }

@@ -413,9 +413,10 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
                 .map(|r| crate::calibrate::kept(&r))
                 .unwrap_or_else(|_| "nothing calibrated".into());
             Err(Failure::failed(format!(
-                "{e} ({kept}; recorded data kept in {}; continue with ctcr run --resume {})",
+                "{e} ({kept}; recorded data kept in {}; continue with ctcr run --resume {}{})",
                 dir.display(),
-                dir.display()
+                dir.display(),
+                crate::failure::device_hint(&e)
             )))
         }
     }

@@ -51,7 +51,7 @@ pub enum DeviceError {
         detail: String,
     },
     /// The connection is gone.
-    #[error("{device} disconnected: {detail} (check the cable and the power, then run `ctcr devices check`)")]
+    #[error("{device} disconnected: {detail} (check the cable and the power)")]
     Disconnected { device: String, detail: String },
     /// Any other device failure.
     #[error("{device}: {detail}")]
