@@ -27,6 +27,8 @@ pub enum CalibError {
         column: String,
         found: String,
         hint: String,
+        /// What the column is for (the CLI names the flag that renames it).
+        role: ColumnRole,
     },
     #[error("{path} line {line}: {detail}")]
     BadRow {
@@ -91,4 +93,15 @@ impl CalibError {
                 | CalibError::Setting(_)
         )
     }
+}
+
+/// What a column of a recording is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColumnRole {
+    /// The timestamps of either stream.
+    Time,
+    /// The joint reading.
+    Alpha,
+    /// The signal's values.
+    Values,
 }

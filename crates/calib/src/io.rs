@@ -6,6 +6,7 @@ use std::path::Path;
 
 use ctcr_sensors::SensorKind;
 
+use crate::error::ColumnRole;
 use crate::{CalibError, TimeSeries};
 
 /// Streams one recording file: the header `time_s,<columns>`, then one row
@@ -227,12 +228,9 @@ pub fn read_joint_bytes_as(
     let alpha = layout
         .values("the joint stream", &[1])?
         .map_or("alpha_deg", |v| v[0].as_str());
-    let hint = format!(
-        "the joint stream needs `{},{alpha}` (other names: --time-column, --alpha-column)",
-        layout.time()
-    );
-    let t = table.column(&[layout.time()], &hint)?;
-    let a = table.column(&[alpha], &hint)?;
+    let hint = format!("the joint stream needs `{},{alpha}`", layout.time());
+    let t = table.column(&[layout.time()], &hint, ColumnRole::Time)?;
+    let a = table.column(&[alpha], &hint, ColumnRole::Alpha)?;
     table.series("joint", layout.time_unit, &[], |row| Ok((row[t], row[a])))
 }
 
@@ -288,10 +286,10 @@ pub fn read_signal_bytes_as(
     let time = layout.time();
     let t = table.column(
         &[time],
-        &format!("every signal file needs a `{time}` column (another name: --time-column)"),
+        &format!("every signal file needs a `{time}` column"),
+        ColumnRole::Time,
     )?;
     let unit = layout.time_unit;
-    let mapped = " (other names: --value-columns)";
     match kind {
         SensorKind::Inductive => {
             let name = layout
@@ -299,7 +297,8 @@ pub fn read_signal_bytes_as(
                 .map_or("value", |v| v[0].as_str());
             let v = table.column(
                 &[name],
-                &format!("an inductive signal is `{time},{name}`{mapped}"),
+                &format!("an inductive signal is `{time},{name}`"),
+                ColumnRole::Values,
             )?;
             table.series("signal", unit, &[], |row| Ok((row[t], row[v])))
         }
@@ -311,7 +310,11 @@ pub fn read_signal_bytes_as(
                 None => table.find("b_mT").map(|_| "b_mT"),
             };
             if let Some(b) = magnitude {
-                let b = table.column(&[b], &format!("a Hall signal is `{time},{b}`{mapped}"))?;
+                let b = table.column(
+                    &[b],
+                    &format!("a Hall signal is `{time},{b}`"),
+                    ColumnRole::Values,
+                )?;
                 return table.series("signal", unit, &[], |row| Ok((row[t], row[b])));
             }
             let axes: Vec<&str> = match names {
@@ -319,12 +322,12 @@ pub fn read_signal_bytes_as(
                 None => vec!["bx_mT", "by_mT", "bz_mT"],
             };
             let hint = format!(
-                "a Hall signal is `{time},{}` or `{time},b_mT`{mapped}",
+                "a Hall signal is `{time},{}` or `{time},b_mT`",
                 axes.join(",")
             );
-            let bx = table.column(&[axes[0]], &hint)?;
-            let by = table.column(&[axes[1]], &hint)?;
-            let bz = table.column(&[axes[2]], &hint)?;
+            let bx = table.column(&[axes[0]], &hint, ColumnRole::Values)?;
+            let by = table.column(&[axes[1]], &hint, ColumnRole::Values)?;
+            let bz = table.column(&[axes[2]], &hint, ColumnRole::Values)?;
             let [gx, gy, gz] = hall_background_mt;
             table.series("signal", unit, &[bx, by, bz], |row| {
                 let b = ((row[bx] - gx).powi(2) + (row[by] - gy).powi(2) + (row[bz] - gz).powi(2))
@@ -340,7 +343,8 @@ pub fn read_signal_bytes_as(
             };
             let y = table.column(
                 &[y_name],
-                &format!("an EM signal is `{time},x_mm,{y_name},z_mm` (y is used){mapped}"),
+                &format!("an EM signal is `{time},x_mm,{y_name},z_mm` (y is used)"),
+                ColumnRole::Values,
             )?;
             table.series("signal", unit, &[], |row| Ok((row[t], row[y])))
         }
@@ -564,7 +568,7 @@ impl<'a> Table<'a> {
         self.header.iter().position(|h| h == name)
     }
 
-    fn column(&self, names: &[&str], hint: &str) -> Result<usize, CalibError> {
+    fn column(&self, names: &[&str], hint: &str, role: ColumnRole) -> Result<usize, CalibError> {
         names
             .iter()
             .find_map(|n| self.find(n))
@@ -577,6 +581,7 @@ impl<'a> Table<'a> {
                     self.header.join(",")
                 },
                 hint: hint.to_string(),
+                role,
             })
     }
 

@@ -25,7 +25,7 @@ pub mod stats;
 pub mod sync;
 
 pub use ctcr_sensors::{RingMagnet, SensorKind};
-pub use error::CalibError;
+pub use error::{CalibError, ColumnRole};
 pub use saturation::{Place, Saturation};
 pub use segment::{FitDiagnostics, Segmentation};
 pub use series::TimeSeries;

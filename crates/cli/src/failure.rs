@@ -1,6 +1,6 @@
 //! A failed command: the one-line message and the exit status.
 
-use ctcr_calib::CalibError;
+use ctcr_calib::{CalibError, ColumnRole};
 
 /// What went wrong, as the user will read it, and the exit status.
 #[derive(Debug)]
@@ -40,6 +40,11 @@ impl From<CalibError> for Failure {
                 " (ctcr calibrate --columns for the signal, --joint-columns for the joint)"
             }
             CalibError::NoOverlap { .. } => " (check --signal-delay-s)",
+            CalibError::MissingColumn { role, .. } => match role {
+                ColumnRole::Time => " (another name: --time-column)",
+                ColumnRole::Alpha => " (another name: --alpha-column)",
+                ColumnRole::Values => " (other names: --value-columns)",
+            },
             _ => "",
         };
         let message = format!("{e}{hint}");
