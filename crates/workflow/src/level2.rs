@@ -255,9 +255,11 @@ pub fn record_poses(
     };
     let fresh = out.is_empty();
     let mut poses_csv = csv::Writer::from_writer(open(&poses_path, fresh)?);
+    // A stopped run may have written its poses' header but no sample yet.
+    let samples_fresh = fresh || !samples_path.is_file();
     let mut samples_csv = csv::WriterBuilder::new()
-        .has_headers(fresh || !samples_path.is_file())
-        .from_writer(open(&samples_path, fresh || !samples_path.is_file())?);
+        .has_headers(samples_fresh)
+        .from_writer(open(&samples_path, samples_fresh)?);
     if fresh {
         poses_csv
             .write_record(ctcr_level2::header(n, false))
@@ -293,7 +295,13 @@ pub fn record_poses(
                 move_to(run, bench, stop, pre, vec![None; n])?;
                 let at: Vec<Option<f64>> = target.iter().map(|&a| Some(a)).collect();
                 move_to(run, bench, stop, at, vec![None; n])?;
-                rest(run, bench, stop)?;
+                crate::rest(
+                    bench,
+                    run.settle_s,
+                    run.motion.poll_s,
+                    stop,
+                    &mut |_| Ok(()),
+                )?;
                 let samples = sample_tip(run, bench, stop)?;
                 readings.push(bench.actuators.read()?);
                 for (t, p) in &samples {
@@ -363,15 +371,6 @@ fn move_to(
     execute_move(bench, &m, run.limits, run.motion.poll_s, stop, &mut |_| {
         Ok(())
     })
-}
-
-fn rest(run: &PoseRun<'_>, bench: &mut Bench<'_>, stop: &AtomicBool) -> Result<(), WorkflowError> {
-    let steps = (run.settle_s / run.motion.poll_s).ceil() as usize;
-    for _ in 0..steps {
-        check_stop(bench, stop)?;
-        bench.clock.sleep_s(run.motion.poll_s);
-    }
-    Ok(())
 }
 
 /// `samples_per_pose` tracker samples (bench time, position in the

@@ -391,6 +391,25 @@ pub fn execute_move(
     Ok(())
 }
 
+/// Waits `duration_s` of bench time at rest in steps of `poll_s`, calling
+/// `on_poll` after each (to drain streams); `stop` ends it at the next
+/// step.
+pub(crate) fn rest(
+    bench: &mut Bench<'_>,
+    duration_s: f64,
+    poll_s: f64,
+    stop: &AtomicBool,
+    on_poll: &mut dyn FnMut(&mut Bench<'_>) -> Result<(), WorkflowError>,
+) -> Result<(), WorkflowError> {
+    let steps = (duration_s / poll_s).ceil() as usize;
+    for _ in 0..steps {
+        check_stop(bench, stop)?;
+        bench.clock.sleep_s(poll_s);
+        on_poll(bench)?;
+    }
+    Ok(())
+}
+
 /// Stops the motion and reports [`WorkflowError::Interrupted`] once `stop`
 /// is set.
 pub fn check_stop(bench: &mut Bench<'_>, stop: &AtomicBool) -> Result<(), WorkflowError> {

@@ -365,19 +365,15 @@ impl<'a, 's, 'b> Runner<'a, 's, 'b> {
         recorded.and(tail)
     }
 
-    fn check_stop(&mut self) -> Result<(), WorkflowError> {
-        crate::check_stop(self.bench, self.stop)
-    }
-
     fn rest(&mut self, rec: &mut Recorder) -> Result<(), WorkflowError> {
         let motion = self.spec.motion;
-        let steps = (motion.rest_s / motion.poll_s).ceil() as usize;
-        for _ in 0..steps {
-            self.check_stop()?;
-            self.bench.clock.sleep_s(motion.poll_s);
-            rec.drain(self.bench)?;
-        }
-        Ok(())
+        crate::rest(
+            self.bench,
+            motion.rest_s,
+            motion.poll_s,
+            self.stop,
+            &mut |b| rec.drain(b),
+        )
     }
 
     fn sweep(&mut self, tp: &TubePlan, rec: &mut Recorder) -> Result<(), WorkflowError> {
