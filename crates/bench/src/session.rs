@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use ctcr_devices::{JointRanges, SensorPose};
-use ctcr_model::{FkSolver, Joints, Robot};
+use ctcr_model::{Joints, Robot};
 use ctcr_sensors::{RingMagnet, SensorKind};
 use ctcr_sim::bench::BenchConfig;
 use std::sync::atomic::AtomicBool;
@@ -214,11 +214,8 @@ pub fn aligned_sensor_pose(
         return tp.sensor_pose;
     }
     let q = Joints::from_deg_mm(&vec![0.0; truth.len()], &tp.beta_mm);
-    let solver = FkSolver {
-        tolerance_mm: 1e-5,
-        ..FkSolver::default()
-    };
-    match solver.solve(truth, &q) {
+    // The tolerance the worlds simulate the truth with.
+    match ctcr_level2::model_solver().solve(truth, &q) {
         Ok(s) => {
             let tip = [s.tip_m.x * 1e3, s.tip_m.y * 1e3, s.tip_m.z * 1e3];
             let mut p = tp.sensor_pose.position_mm;
