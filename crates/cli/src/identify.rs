@@ -51,11 +51,42 @@ fn failure(e: Level2Error) -> Failure {
     }
 }
 
+/// How many of `n` poses a hold-out `fraction` keeps out of the fit.
+pub(crate) fn held_out_count(n: usize, fraction: f64) -> usize {
+    (fraction * n as f64).round() as usize
+}
+
+/// Refuses a hold-out fraction (given by `flag`) outside [0, 0.9).
+pub(crate) fn check_holdout(flag: &str, fraction: f64) -> Result<(), Failure> {
+    if (0.0..0.9).contains(&fraction) {
+        return Ok(());
+    }
+    Err(Failure::input(format!(
+        "{flag} {fraction} must be a fraction in [0, 0.9): the share of poses kept out of the fit"
+    )))
+}
+
+/// A failed experiment design: too few usable candidates is no result
+/// (exit 1), anything else unusable settings (exit 2, after `context`).
+pub(crate) fn design_failure(e: Level2Error, context: &str) -> Failure {
+    match e {
+        Level2Error::TooFewCandidates { .. } => Failure::failed(e),
+        other => Failure::input(format!("{context}{other}")),
+    }
+}
+
+/// Reads a poses file for an n-tube robot; the message names the file.
+pub(crate) fn load_poses(path: &Path, n: usize) -> Result<Vec<Pose>, String> {
+    let file =
+        std::fs::File::open(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    read_poses(std::io::BufReader::new(file), n).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// Splits the poses into (fit, held out) by a seeded draw of
 /// round(fraction × N) poses, keeping file order within each; returns the
 /// 1-based numbers of the held-out ones too.
 fn split(poses: &[Pose], fraction: f64, seed: u64) -> (Vec<Pose>, Vec<Pose>, Vec<usize>) {
-    let k = (fraction * poses.len() as f64).round() as usize;
+    let k = held_out_count(poses.len(), fraction);
     let mut idx: Vec<usize> = (0..poses.len()).collect();
     idx.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
     let mut held: Vec<usize> = idx[..k].to_vec();
@@ -70,12 +101,7 @@ fn split(poses: &[Pose], fraction: f64, seed: u64) -> (Vec<Pose>, Vec<Pose>, Vec
 
 /// `ctcr identify`: reads the robot and poses, then [`identify_and_write`].
 pub fn run(a: Args) -> Result<(), Failure> {
-    if !(0.0..0.9).contains(&a.holdout) {
-        return Err(Failure::input(format!(
-            "--holdout {} must be a fraction in [0, 0.9): the share of poses kept out of the fit",
-            a.holdout
-        )));
-    }
+    check_holdout("--holdout", a.holdout)?;
     if crate::failure::is_stdout(&a.out) {
         return Err(Failure::input(
             "--out must be a folder (it receives identified.toml, identify.json and tip_errors.svg), not -",
@@ -84,10 +110,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     let (nominal, _) = ctcr_model::Robot::load(a.robot.as_deref())?;
     let set = ParamSet::parse(&a.params, &nominal)
         .map_err(|e| Failure::input(format!("--params: {e}")))?;
-    let file = std::fs::File::open(&a.poses)
-        .map_err(|e| Failure::input(format!("cannot read {}: {e}", a.poses.display())))?;
-    let poses = read_poses(std::io::BufReader::new(file), nominal.len())
-        .map_err(|e| Failure::input(format!("{}: {e}", a.poses.display())))?;
+    let poses = load_poses(&a.poses, nominal.len()).map_err(Failure::input)?;
     identify_and_write(&Level2Job {
         label: "ctcr identify",
         nominal: &nominal,
@@ -270,10 +293,7 @@ pub fn plan_level2(
 ) -> Result<(), Failure> {
     let set = ParamSet::parse(params, robot)
         .map_err(|e| Failure::input(format!("--level2-params: {e}")))?;
-    let d = ctcr_level2::design(robot, &set, count, options).map_err(|e| match e {
-        Level2Error::TooFewCandidates { .. } => Failure::failed(e),
-        other => Failure::input(other),
-    })?;
+    let d = ctcr_level2::design(robot, &set, count, options).map_err(|e| design_failure(e, ""))?;
     let names = set.names();
     let configs: Vec<(Vec<f64>, Vec<f64>)> = d
         .configs

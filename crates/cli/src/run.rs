@@ -437,17 +437,12 @@ fn design_level2(
             "--level2 needs the tip tracked in 3D by an EM tracker, and this bench has a {kind} sensor; add --sensor em or use a bench with an Aurora"
         )));
     }
-    if !(0.0..0.9).contains(&a.level2_holdout) {
-        return Err(Failure::input(format!(
-            "--level2-holdout {} must be a fraction in [0, 0.9): the share of poses kept out of the fit",
-            a.level2_holdout
-        )));
-    }
+    crate::identify::check_holdout("--level2-holdout", a.level2_holdout)?;
     let set = ctcr_level2::ParamSet::parse(&a.level2_params, robot)
         .map_err(|e| Failure::input(format!("--level2-params: {e}")))?;
     // Found out now, not after an hour of motion: the fit needs a pose per
     // parameter at the least, after the hold-out.
-    let fitted = count - (a.level2_holdout * count as f64).round() as usize;
+    let fitted = count - crate::identify::held_out_count(count, a.level2_holdout);
     if fitted < set.len() {
         return Err(Failure::input(format!(
             "--level2 {count}: {fitted} poses would be fitted for {} parameters; ask for at least {} poses (3 per parameter is better) or fewer parameters",
@@ -476,10 +471,7 @@ fn design_level2(
     spinner.set_message(format!("designing {count} Level-2 configurations"));
     let d = ctcr_level2::design(robot, &set, count, &options);
     spinner.finish_and_clear();
-    let d = d.map_err(|e| match e {
-        ctcr_level2::Level2Error::TooFewCandidates { .. } => Failure::failed(e),
-        other => Failure::input(format!("--level2: {other}")),
-    })?;
+    let d = d.map_err(|e| crate::identify::design_failure(e, "--level2: "))?;
     crate::outln!(
         "Level 2: {count} configurations designed for {} ({} usable candidates)",
         set.names().join(", "),
@@ -497,10 +489,7 @@ fn identify_level2(
 ) -> Result<(), Failure> {
     let layout = ctcr_workflow::layout::SessionLayout::new(dir, robot.len());
     let path = layout.level2_poses();
-    let file = std::fs::File::open(&path)
-        .map_err(|e| Failure::failed(format!("cannot read {}: {e}", path.display())))?;
-    let poses = ctcr_level2::read_poses(std::io::BufReader::new(file), robot.len())
-        .map_err(|e| Failure::failed(format!("{}: {e}", path.display())))?;
+    let poses = crate::identify::load_poses(&path, robot.len()).map_err(Failure::failed)?;
     crate::outln!();
     crate::identify::identify_and_write(&crate::identify::Level2Job {
         label: "Level 2",
