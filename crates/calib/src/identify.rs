@@ -199,6 +199,9 @@ struct Projected<'p, 'a> {
     /// θ of the last residual evaluation and its (c, k): the solver asks for
     /// the Jacobian where it last evaluated the residuals.
     last: RefCell<Option<LinearAt>>,
+    /// φ₁ per sample, a buffer every residual and Jacobian evaluation
+    /// reuses (no allocation inside the fit).
+    phi1: RefCell<Vec<f64>>,
 }
 
 impl<'p, 'a> Projected<'p, 'a> {
@@ -212,6 +215,7 @@ impl<'p, 'a> Projected<'p, 'a> {
             free,
             linear,
             last: RefCell::new(None),
+            phi1: RefCell::new(vec![0.0; pass.alpha.len()]),
         }
     }
 
@@ -239,7 +243,7 @@ impl<'p, 'a> Projected<'p, 'a> {
         let p = self.full_of(theta, (0.0, 0.0));
         let n = p.len();
         let mut g = [0.0; 8];
-        let mut phi1 = vec![0.0; m];
+        let mut phi1 = self.phi1.borrow_mut();
         for (i, h) in pass.halves(theta[0]).enumerate() {
             // The target of the regression, v − φ₀, into r for now.
             r[i] = pass.v[i] - pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
@@ -247,7 +251,7 @@ impl<'p, 'a> Projected<'p, 'a> {
         }
         let (c, k) =
             offset_gain(&phi1, r).unwrap_or_else(|| (r.iter().sum::<f64>() / m as f64, 0.0));
-        for (ri, x) in r.iter_mut().zip(&phi1) {
+        for (ri, x) in r.iter_mut().zip(phi1.iter()) {
             *ri = c + k * x - *ri;
         }
         *self.last.borrow_mut() = Some((theta.clone(), (c, k)));
@@ -282,7 +286,7 @@ impl Problem for Projected<'_, '_> {
         let p = self.full_of(theta, self.linear_at(theta));
         let n = p.len();
         let mut g = [0.0; 8];
-        let mut phi1 = vec![0.0; m];
+        let mut phi1 = self.phi1.borrow_mut();
         let cols = j.as_mut_slice();
         for (i, h) in pass.halves(theta[0]).enumerate() {
             pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
@@ -300,11 +304,11 @@ impl Problem for Projected<'_, '_> {
         for col in cols.chunks_exact_mut(m) {
             let mean = col.iter().sum::<f64>() / m as f64;
             let b = if spp > 0.0 {
-                col.iter().zip(&phi1).map(|(g, x)| g * x).sum::<f64>() / spp
+                col.iter().zip(phi1.iter()).map(|(g, x)| g * x).sum::<f64>() / spp
             } else {
                 0.0
             };
-            for (g, x) in col.iter_mut().zip(&phi1) {
+            for (g, x) in col.iter_mut().zip(phi1.iter()) {
                 *g -= mean + b * x;
             }
         }
