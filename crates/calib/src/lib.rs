@@ -435,29 +435,75 @@ fn run(
     d.saturation_min_run = (rests.min_run != usize::MAX).then_some(rests.min_run);
     let model = settings.model();
     let levels = seg.params.levels;
+    let need = model.num_params() + 3;
+    // Each pass's samples: the window, its saturated samples and what is
+    // left after trimming. The passes do not depend on each other.
+    let preps: Vec<PassSamples> = (0..2)
+        .map(|pass| {
+            // Window: the fitted section, widened by the blending half-width
+            // and kept inside the pass's motion.
+            let (ta, tb) = (
+                (tc[2 * pass] - t_r).max(m[2 * pass]),
+                (tc[2 * pass + 1] + t_r).min(m[2 * pass + 1]),
+            );
+            let window: Vec<usize> = (0..n).filter(|&i| tn[i] >= ta && tn[i] <= tb).collect();
+            // Saturated samples nearer the pass's extremum than its rest
+            // level are at the extremum; the others lie on a flank.
+            let base = 0.5 * (levels[pass] + levels[pass + 1]);
+            let ext = window
+                .iter()
+                .map(|&i| vn[i])
+                .max_by(|a, b| (a - base).abs().total_cmp(&(b - base).abs()))
+                .unwrap_or(base);
+            let (at_ext, on_flank): (Vec<usize>, Vec<usize>) = window
+                .iter()
+                .copied()
+                .filter(|&i| rests.marked[i])
+                .partition(|&i| (vn[i] - ext).abs() < (vn[i] - base).abs());
+            let idx = trim_constant(&window, &vn, levels[pass], levels[pass + 1], sigma_n);
+            let idx: Vec<usize> = idx.into_iter().filter(|i| !on_flank.contains(i)).collect();
+            PassSamples {
+                base,
+                ext,
+                at_ext,
+                on_flank,
+                idx,
+            }
+        })
+        .collect();
+    // The two pass fits (S-10), the bulk of the work, run on two cores; the
+    // checks below take them in pass order, so the outcome and its messages
+    // are those of one pass after the other.
+    let fit_of = |p: &PassSamples| {
+        (p.idx.len() >= need).then(|| {
+            let alpha: Vec<f64> = p
+                .idx
+                .iter()
+                .map(|&i| synced.alpha_deg[i].to_radians())
+                .collect();
+            let vals: Vec<f64> = p.idx.iter().map(|&i| v[i]).collect();
+            identify::fit_pass(model.as_ref(), &alpha, &vals, None)
+        })
+    };
+    let mut fits = std::thread::scope(|s| {
+        let second = s.spawn(|| fit_of(&preps[1]));
+        let first = fit_of(&preps[0]);
+        let second = second
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        [first, second]
+    });
     // Each pass's samples after trimming (before the symmetric window).
     let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
-    for pass in 0..2 {
-        // Window: the fitted section, widened by the blending half-width and
-        // kept inside the pass's motion.
-        let (ta, tb) = (
-            (tc[2 * pass] - t_r).max(m[2 * pass]),
-            (tc[2 * pass + 1] + t_r).min(m[2 * pass + 1]),
-        );
-        let window: Vec<usize> = (0..n).filter(|&i| tn[i] >= ta && tn[i] <= tb).collect();
-        // Saturated samples nearer the pass's extremum than its rest level
-        // are at the extremum; the others lie on a flank.
-        let base = 0.5 * (levels[pass] + levels[pass + 1]);
-        let ext = window
-            .iter()
-            .map(|&i| vn[i])
-            .max_by(|a, b| (a - base).abs().total_cmp(&(b - base).abs()))
-            .unwrap_or(base);
-        let (at_ext, on_flank): (Vec<usize>, Vec<usize>) = window
-            .iter()
-            .copied()
-            .filter(|&i| rests.marked[i])
-            .partition(|&i| (vn[i] - ext).abs() < (vn[i] - base).abs());
+    for (pass, prep) in preps.iter().enumerate() {
+        let PassSamples {
+            base,
+            ext,
+            at_ext,
+            on_flank,
+            idx,
+        } = prep;
+        let (base, ext) = (*base, *ext);
         if !on_flank.is_empty() {
             let level = median(&on_flank.iter().map(|&i| v[i]).collect::<Vec<_>>()).unwrap_or(0.0);
             d.saturation.push(Saturation {
@@ -472,27 +518,17 @@ fn run(
                 on_flank.len()
             ));
         }
-        let idx = trim_constant(&window, &vn, levels[pass], levels[pass + 1], sigma_n);
-        let idx: Vec<usize> = idx.into_iter().filter(|i| !on_flank.contains(i)).collect();
-        let need = model.num_params() + 3;
         // The pass's fit, kept until the clipping check below has had its
         // say (a clipped pass is refused as such, whatever its fit did); the
         // check starts from it.
-        let fitted = (idx.len() >= need).then(|| {
-            let alpha: Vec<f64> = idx
-                .iter()
-                .map(|&i| synced.alpha_deg[i].to_radians())
-                .collect();
-            let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
-            identify::fit_pass(model.as_ref(), &alpha, &vals, None)
-        });
+        let fitted = fits[pass].take();
         if at_ext.len() >= 2 {
             let ctx = ClipCheck {
                 model: model.as_ref(),
                 settings,
                 synced: &synced,
-                idx: &idx,
-                at_ext: &at_ext,
+                idx,
+                at_ext,
                 side: (ext - base).signum(),
                 noise: rests.noise,
                 quantum: rests.quantum,
@@ -867,6 +903,20 @@ impl Rests {
 }
 
 /// Whether saturated samples at a pass's extremum hide the extremum.
+/// One pass's samples (indices into the synchronised recording).
+struct PassSamples {
+    /// Normalised value halfway between the pass's two rest levels.
+    base: f64,
+    /// Normalised value farthest from `base` in the window: the extremum.
+    ext: f64,
+    /// Saturated samples at the extremum.
+    at_ext: Vec<usize>,
+    /// Saturated samples on a flank (left out of the fit).
+    on_flank: Vec<usize>,
+    /// The samples the pass is fitted to.
+    idx: Vec<usize>,
+}
+
 struct ClipCheck<'a> {
     model: &'a dyn ctcr_sensors::PassModel,
     settings: &'a Settings,

@@ -364,17 +364,21 @@ fn read_csv(
         time_unit: a.time_unit.into(),
         value_columns: values,
     };
-    let joint = io::read_joint_as(
-        joint_path,
-        &layout(&a.joint_columns, a.alpha_column.clone().map(|c| vec![c])),
-    )?;
+    let joint_layout = layout(&a.joint_columns, a.alpha_column.clone().map(|c| vec![c]));
+    let signal_layout = layout(&a.columns, a.value_columns.clone());
+    // The two files are independent: read them on two cores (reading is
+    // about half of a whole `ctcr calibrate`). Errors are reported in the
+    // order a sequential read would meet them: the joint file's first.
+    let (joint, signal) = std::thread::scope(|s| {
+        let signal =
+            s.spawn(|| io::read_signal_as(signal_path, sensor, background, &signal_layout));
+        let joint = io::read_joint_as(joint_path, &joint_layout);
+        (joint, signal.join())
+    });
+    let joint = joint?;
     gathered.warnings.extend(joint.warnings.iter().cloned());
-    let signal = io::read_signal_as(
-        signal_path,
-        sensor,
-        background,
-        &layout(&a.columns, a.value_columns.clone()),
-    )?;
+    let signal =
+        signal.map_err(|_| Failure::failed("reading the signal file failed unexpectedly"))??;
     gathered.warnings.extend(signal.warnings.iter().cloned());
     Ok((joint, signal))
 }
