@@ -7,6 +7,8 @@ use std::path::Path;
 use ctcr_sensors::SensorKind;
 
 use crate::error::ColumnRole;
+
+mod decimal;
 use crate::{CalibError, TimeSeries};
 
 /// Streams one recording file: the header `time_s,<columns>`, then one row
@@ -363,11 +365,21 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>, CalibError> {
 /// Semicolons are refused: files that use them usually write decimal commas,
 /// which would be misread.
 pub fn delimiter(path: &Path, text: &str) -> Result<u8, CalibError> {
-    let first = text
-        .lines()
-        .map(str::trim)
+    delimiter_of(path, first_line(text.as_bytes()))
+}
+
+/// The first line of a text that is neither blank nor a comment, trimmed
+/// (`""` when there is none).
+fn first_line(bytes: &[u8]) -> &str {
+    bytes
+        .split(|&b| b == b'\n')
+        .map(|l| std::str::from_utf8(l).unwrap_or("").trim())
         .find(|l| !l.is_empty() && !l.starts_with('#'))
-        .unwrap_or("");
+        .unwrap_or("")
+}
+
+/// [`delimiter`] of a text whose first line is `first`.
+fn delimiter_of(path: &Path, first: &str) -> Result<u8, CalibError> {
     if first.contains('\t') {
         Ok(b'\t')
     } else if first.contains(',') || !first.contains(';') {
@@ -409,8 +421,231 @@ fn field(bytes: &[u8]) -> &str {
     std::str::from_utf8(bytes.trim_ascii()).unwrap_or("")
 }
 
-fn fields(rec: &csv::ByteRecord) -> impl Iterator<Item = &str> {
-    rec.iter().map(field)
+/// Which tokenizer [`Table::parse_with`] may use (the tests compare them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tokenizer {
+    /// Plain lines split by hand when the file allows it, else `csv`.
+    Fastest,
+    /// Always the `csv` reader.
+    #[cfg_attr(not(test), allow(dead_code))]
+    Csv,
+}
+
+/// Whether every line of an ASCII text is one record: no quotes (which
+/// may hold delimiters or line breaks) and no carriage return but before a
+/// line feed (a lone one ends a record for `csv`).
+fn plain_lines(bytes: &[u8]) -> bool {
+    !bytes.contains(&b'"')
+        && (!bytes.contains(&b'\r')
+            || bytes
+                .iter()
+                .enumerate()
+                .filter(|(_, &b)| b == b'\r')
+                .all(|(i, _)| bytes.get(i + 1) == Some(&b'\n')))
+}
+
+/// Where the record that `csv` places at byte `at` starts: after the
+/// blank and comment lines it skipped.
+fn record_start(bytes: &[u8], mut at: usize) -> usize {
+    loop {
+        while at < bytes.len() && matches!(bytes[at], b'\r' | b'\n') {
+            at += 1;
+        }
+        if bytes.get(at) != Some(&b'#') {
+            return at;
+        }
+        at += bytes[at..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len() - at, |k| k + 1);
+    }
+}
+
+/// The records of a table as they are read: the header decided by the
+/// first, data rows parsed into one buffer.
+struct Rows<'a, 'n> {
+    path: &'a Path,
+    names: Option<&'n [String]>,
+    ends_with_newline: bool,
+    header: Option<Vec<String>>,
+    lines: Vec<u64>,
+    values: Vec<f64>,
+    warnings: Vec<String>,
+    /// A row that did not parse: an error unless it is the last one of a
+    /// file without a final newline (a recorder killed mid-write), which
+    /// is known once the next record comes or the file ends.
+    bad: Option<(u64, String)>,
+}
+
+impl<'a, 'n> Rows<'a, 'n> {
+    fn new(path: &'a Path, names: Option<&'n [String]>, ends_with_newline: bool) -> Self {
+        Self {
+            path,
+            names,
+            ends_with_newline,
+            header: None,
+            lines: Vec::new(),
+            values: Vec::new(),
+            warnings: Vec::new(),
+            bad: None,
+        }
+    }
+
+    fn record(&mut self, line: u64, fields: &[&[u8]]) -> Result<(), CalibError> {
+        let header = match &self.header {
+            Some(h) => h,
+            None => {
+                // The first record: a header, or (with names given) data or
+                // a header to replace.
+                let is_header = fields.iter().all(|f| field(f).parse::<f64>().is_err());
+                let Some(names) = self.names else {
+                    let header: Vec<String> = fields.iter().map(|f| field(f).to_string()).collect();
+                    // A first row that is all numbers is data: the header is missing.
+                    if header.iter().all(|f| f.parse::<f64>().is_ok()) {
+                        return Err(CalibError::NoHeader {
+                            path: self.path.to_path_buf(),
+                            first: header.join(","),
+                        });
+                    }
+                    self.header = Some(header);
+                    return Ok(());
+                };
+                self.header = Some(names.to_vec());
+                if is_header {
+                    self.warnings.push(format!(
+                        "{}: replaced its header row ({}) by the given column names ({})",
+                        self.path.display(),
+                        fields
+                            .iter()
+                            .map(|f| field(f))
+                            .collect::<Vec<_>>()
+                            .join(","),
+                        names.join(",")
+                    ));
+                    return Ok(());
+                }
+                self.header.as_ref().expect("just set")
+            }
+        };
+        if let Some((line, detail)) = self.bad.take() {
+            return Err(CalibError::BadRow {
+                path: self.path.to_path_buf(),
+                line,
+                detail,
+            });
+        }
+        let width = header.len();
+        if fields.len() < width {
+            let whose = if self.names.is_some() {
+                format!("{} fields, {width} column names were given", fields.len())
+            } else {
+                format!("{} fields, the header has {width}", fields.len())
+            };
+            self.bad = Some((line, whose));
+            return Ok(());
+        }
+        let start = self.values.len();
+        for f in &fields[..width] {
+            let f = field(f);
+            match f.parse::<f64>() {
+                Ok(x) => self.values.push(x),
+                Err(_) => {
+                    self.values.truncate(start);
+                    self.bad = Some((line, not_a_number(f)));
+                    return Ok(());
+                }
+            }
+        }
+        self.lines.push(line);
+        Ok(())
+    }
+
+    /// A data row of plain numbers at the start of `text` (the rest of the
+    /// file), parsed without splitting it first; returns the bytes it took,
+    /// its line break included. `None` (nothing taken) when the header is
+    /// not known yet, a row before was bad, or the line is not `width`
+    /// numbers each followed by the delimiter or the end of the line:
+    /// [`Rows::record`] then reads it (and words what is wrong with it).
+    fn plain_row(&mut self, line: u64, text: &[u8], delim: u8) -> Option<usize> {
+        let (Some(header), None) = (&self.header, &self.bad) else {
+            return None;
+        };
+        let width = header.len();
+        let start = self.values.len();
+        let refuse = |values: &mut Vec<f64>| {
+            values.truncate(start);
+            None
+        };
+        let mut at = 0;
+        for column in 0..width {
+            let rest = &text[at..];
+            let (x, len) = match decimal::parse_prefix(rest) {
+                Some(parsed) => parsed,
+                None => {
+                    // Not a plain decimal (inf, many digits, spaces): the
+                    // field as a whole, parsed as everywhere else.
+                    let len = rest
+                        .iter()
+                        .position(|&b| b == delim || b == b'\n')
+                        .unwrap_or(rest.len());
+                    match field(&rest[..len]).parse::<f64>() {
+                        Ok(x) => (x, len),
+                        Err(_) => return refuse(&mut self.values),
+                    }
+                }
+            };
+            self.values.push(x);
+            at += len;
+            let last = column + 1 == width;
+            match text.get(at) {
+                Some(&b) if b == delim && !last => at += 1,
+                Some(&b) if b == delim => {
+                    // Extra columns: not read.
+                    at += text[at..]
+                        .iter()
+                        .position(|&b| b == b'\n')
+                        .map_or(text.len() - at, |k| k + 1);
+                }
+                Some(b'\n') if last => at += 1,
+                Some(b'\r') if last && text.get(at + 1) == Some(&b'\n') => at += 2,
+                None if last => {}
+                _ => return refuse(&mut self.values),
+            }
+        }
+        self.lines.push(line);
+        Some(at)
+    }
+
+    fn finish(mut self) -> Result<Table<'a>, CalibError> {
+        // Given names stand even for a file without records (its columns
+        // are then checked before its emptiness, as for any other file).
+        let Some(header) = self.header.or_else(|| self.names.map(<[String]>::to_vec)) else {
+            return Err(CalibError::Empty {
+                path: self.path.to_path_buf(),
+            });
+        };
+        if let Some((line, detail)) = self.bad {
+            if self.ends_with_newline {
+                return Err(CalibError::BadRow {
+                    path: self.path.to_path_buf(),
+                    line,
+                    detail,
+                });
+            }
+            self.warnings.push(format!(
+                "{}: dropped the truncated last line {line} ({detail})",
+                self.path.display()
+            ));
+        }
+        Ok(Table {
+            path: self.path,
+            header,
+            names_given: self.names.is_some(),
+            lines: self.lines,
+            values: self.values,
+            warnings: self.warnings,
+        })
+    }
 }
 
 impl<'a> Table<'a> {
@@ -420,6 +655,15 @@ impl<'a> Table<'a> {
     }
 
     fn parse(path: &'a Path, bytes: &[u8], names: Option<&[String]>) -> Result<Self, CalibError> {
+        Self::parse_with(path, bytes, names, Tokenizer::Fastest)
+    }
+
+    fn parse_with(
+        path: &'a Path,
+        bytes: &[u8],
+        names: Option<&[String]>,
+        tokenizer: Tokenizer,
+    ) -> Result<Self, CalibError> {
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Err(CalibError::Empty {
                 path: path.to_path_buf(),
@@ -431,137 +675,75 @@ impl<'a> Table<'a> {
                 detail: "it contains NUL bytes".into(),
             });
         }
-        let text = std::str::from_utf8(bytes).map_err(|e| CalibError::NotText {
-            path: path.to_path_buf(),
-            detail: format!("invalid UTF-8 at byte {}", e.valid_up_to()),
-        })?;
-        let delim = delimiter(path, text)?;
-        let ends_with_newline = text.ends_with('\n');
-        let mut reader = csv::ReaderBuilder::new()
-            .comment(Some(b'#'))
-            .delimiter(delim)
-            .has_headers(false)
-            .flexible(true)
-            .from_reader(text.as_bytes());
-        let not_text = |e: csv::Error| CalibError::NotText {
-            path: path.to_path_buf(),
-            detail: e.to_string(),
-        };
-        let mut rec = csv::ByteRecord::new();
-        let mut warnings = Vec::new();
-        // The first record: a header, or (with names given) data or a
-        // header to replace.
-        let mut pending = None;
-        if reader.read_byte_record(&mut rec).map_err(not_text)? {
-            pending = Some(rec.clone());
+        let ascii = bytes.is_ascii();
+        if !ascii {
+            std::str::from_utf8(bytes).map_err(|e| CalibError::NotText {
+                path: path.to_path_buf(),
+                detail: format!("invalid UTF-8 at byte {}", e.valid_up_to()),
+            })?;
         }
-        let first_is_header = pending
-            .as_ref()
-            .is_some_and(|r| fields(r).all(|f| f.parse::<f64>().is_err()));
-        let header: Vec<String> = match names {
-            Some(names) => {
-                if first_is_header {
-                    if let Some(r) = pending.take() {
-                        warnings.push(format!(
-                            "{}: replaced its header row ({}) by the given column names ({})",
-                            path.display(),
-                            fields(&r).collect::<Vec<_>>().join(","),
-                            names.join(",")
-                        ));
-                    }
+        let delim = delimiter_of(path, first_line(bytes))?;
+        let mut rows = Rows::new(path, names, bytes.ends_with(b"\n"));
+        if tokenizer == Tokenizer::Fastest && ascii && plain_lines(bytes) {
+            // No quoting, no lone carriage returns: every line is a record
+            // and every delimiter separates fields, as the csv reader would
+            // split them, without its state machine (reading was half of a
+            // whole `ctcr calibrate`).
+            let mut fields: Vec<&[u8]> = Vec::new();
+            let (mut at, mut line) = (0, 0u64);
+            while at < bytes.len() {
+                line += 1;
+                if let Some(taken) = rows.plain_row(line, &bytes[at..], delim) {
+                    at += taken;
+                    continue;
                 }
-                names.to_vec()
-            }
-            None => {
-                let Some(r) = pending.take() else {
-                    return Err(CalibError::Empty {
-                        path: path.to_path_buf(),
-                    });
-                };
-                let header: Vec<String> = fields(&r).map(str::to_string).collect();
-                // A first row that is all numbers is data: the header is missing.
-                if header.iter().all(|f| f.parse::<f64>().is_ok()) {
-                    return Err(CalibError::NoHeader {
-                        path: path.to_path_buf(),
-                        first: header.join(","),
-                    });
+                let end = bytes[at..]
+                    .iter()
+                    .position(|&b| b == b'\n')
+                    .map_or(bytes.len(), |k| at + k);
+                let text = &bytes[at..end];
+                at = end + 1;
+                let text = text.strip_suffix(b"\r").unwrap_or(text);
+                if text.is_empty() || text[0] == b'#' {
+                    continue;
                 }
-                header
+                fields.clear();
+                fields.extend(text.split(|&b| b == delim));
+                rows.record(line, &fields)?;
             }
-        };
-        let width = header.len();
-        let whose = if names.is_some() {
-            "column names were given"
         } else {
-            "the header has"
-        };
-        let mut lines = Vec::with_capacity(text.len() / 16);
-        let mut values = Vec::with_capacity(text.len() / 8);
-        // A row that does not parse is an error unless it is the last one
-        // of a file without a final newline (a recorder killed mid-write):
-        // decided once the next record is known.
-        let mut bad: Option<(u64, String)> = None;
-        loop {
-            let r = match pending.take() {
-                Some(r) => r,
-                None => {
-                    if !reader.read_byte_record(&mut rec).map_err(not_text)? {
-                        break;
-                    }
-                    std::mem::take(&mut rec)
-                }
-            };
-            if let Some((line, detail)) = bad.take() {
-                return Err(CalibError::BadRow {
+            let mut reader = csv::ReaderBuilder::new()
+                .comment(Some(b'#'))
+                .delimiter(delim)
+                .has_headers(false)
+                .flexible(true)
+                .from_reader(bytes);
+            let mut rec = csv::ByteRecord::new();
+            // Line numbers from the records' byte offsets: the reader's own
+            // (like its offsets) counts from the end of the previous record,
+            // before the blank and comment lines it skipped.
+            let (mut counted_to, mut line) = (0usize, 1u64);
+            while reader
+                .read_byte_record(&mut rec)
+                .map_err(|e| CalibError::NotText {
                     path: path.to_path_buf(),
-                    line,
-                    detail,
-                });
+                    detail: e.to_string(),
+                })?
+            {
+                let at = record_start(
+                    bytes,
+                    rec.position().map_or(counted_to, |p| p.byte() as usize),
+                );
+                line += bytes[counted_to..at]
+                    .iter()
+                    .filter(|&&b| b == b'\n')
+                    .count() as u64;
+                counted_to = at;
+                let fields: Vec<&[u8]> = rec.iter().collect();
+                rows.record(line, &fields)?;
             }
-            let line = r.position().map(|p| p.line()).unwrap_or(0);
-            let start = values.len();
-            let parsed: Result<(), String> = if r.len() < width {
-                Err(if names.is_some() {
-                    format!("{} fields, {width} {whose}", r.len())
-                } else {
-                    format!("{} fields, {whose} {width}", r.len())
-                })
-            } else {
-                fields(&r).take(width).try_for_each(|f| {
-                    values.push(f.parse::<f64>().map_err(|_| not_a_number(f))?);
-                    Ok(())
-                })
-            };
-            match parsed {
-                Ok(()) => lines.push(line),
-                Err(detail) => {
-                    values.truncate(start);
-                    bad = Some((line, detail));
-                }
-            }
-            rec = r;
         }
-        if let Some((line, detail)) = bad {
-            if ends_with_newline {
-                return Err(CalibError::BadRow {
-                    path: path.to_path_buf(),
-                    line,
-                    detail,
-                });
-            }
-            warnings.push(format!(
-                "{}: dropped the truncated last line {line} ({detail})",
-                path.display()
-            ));
-        }
-        Ok(Self {
-            path,
-            header,
-            names_given: names.is_some(),
-            lines,
-            values,
-            warnings,
-        })
+        rows.finish()
     }
 
     fn find(&self, name: &str) -> Option<usize> {
@@ -652,6 +834,57 @@ mod tests {
         let l = read_joint_bytes(p(), csv).unwrap();
         assert_eq!(l.series.len(), 2);
         assert_eq!(l.warnings.len(), 1);
+    }
+
+    /// The hand split of plain lines reads every file exactly as the
+    /// `csv` reader does: the same header, rows, line numbers, warnings
+    /// and errors, on files with comments, blank and whitespace lines,
+    /// CRLF endings, tabs, ragged rows, a truncated last line, given names
+    /// and quoted fields (which take the `csv` path).
+    #[test]
+    fn the_fast_tokenizer_reads_files_as_the_csv_reader_does() {
+        let files: &[&[u8]] = &[
+            b"time_s,alpha_deg\n0,1\n1,2\n",
+            b"# bench 1\ntime_s,alpha_deg\n0,1\n1,2\n",
+            b"\ntime_s,alpha_deg\n0,1\n\n1,2\n\n",
+            b"time_s,alpha_deg\n# mid\n0,1\n1,2\n",
+            b"time_s,alpha_deg\r\n0,1\r\n1,2\r\n",
+            b"time_s\talpha_deg\n 0 \t 1 \n1\t2\n",
+            b"time_s,alpha_deg,extra\n0,1,x\n1,2,3,4\n",
+            b"time_s,alpha_deg\n0,1\n1\n2,3\n",
+            b"time_s,alpha_deg\n0,1\n1,2\n2,",
+            b"time_s,alpha_deg\n0,1\n1,2\n   \n",
+            b"time_s,alpha_deg\n0,1\n1,2,\n",
+            b"0,1\n1,2\n",
+            b"t,a\n0,1\n1,2\n",
+            b"# only a comment\n",
+            b"\"time_s\",\"alpha_deg\"\n0,1\n\"1\",2\n",
+            b"time_s,alpha_deg\r0,1\r1,2\r",
+            b"time_s,alpha_deg\n\n# c\n\n0,1\n\n#d\n\"1\",2\nx,3\n",
+            b"time_s,alpha_deg\n1e-3,-0.5\n2E+2,inf\n",
+            b"time_s,alpha_deg\n 1 ,2 \n1.00000000000000000000001,-3\n4,5x\n",
+            b"time_s,alpha_deg\n1,2\n3,1e\n",
+        ];
+        let names = vec!["time_s".to_string(), "alpha_deg".to_string()];
+        for bytes in files {
+            for names in [None, Some(names.as_slice())] {
+                let fast = Table::parse_with(p(), bytes, names, Tokenizer::Fastest);
+                let csv = Table::parse_with(p(), bytes, names, Tokenizer::Csv);
+                let what = String::from_utf8_lossy(bytes);
+                match (fast, csv) {
+                    (Ok(a), Ok(b)) => {
+                        assert_eq!(a.header, b.header, "{what}");
+                        assert_eq!(a.lines, b.lines, "{what}");
+                        let bits =
+                            |t: &Table| t.values.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&a), bits(&b), "{what}");
+                        assert_eq!(a.warnings, b.warnings, "{what}");
+                    }
+                    (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{what}"),
+                    (a, b) => panic!("{what}: fast {:?}, csv {:?}", a.err(), b.err()),
+                }
+            }
+        }
     }
 
     #[test]

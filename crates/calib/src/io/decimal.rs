@@ -1,0 +1,281 @@
+//! Decimal numbers read straight from bytes, correctly rounded by integer
+//! arithmetic: the fast path of the recording reader. Every number ryu or
+//! `printf` writes with up to 19 significant digits and a small exponent
+//! takes it; anything else (more digits, `inf`, `nan`, large exponents)
+//! is left to `str::parse::<f64>`, which gives the same value for every
+//! string this accepts (the tests compare them on a million numbers).
+
+/// 10^k for k in 0..=22 (10^22 < 2^74, so a quotient of a 128-bit
+/// numerator keeps at least 54 bits).
+const POW10: [u128; 23] = {
+    let mut p = [1u128; 23];
+    let mut k = 1;
+    while k < 23 {
+        p[k] = p[k - 1] * 10;
+        k += 1;
+    }
+    p
+};
+
+/// A number at the start of `b`: `[+-]digits[.digits][(e|E)[+-]digits]`
+/// with at least one digit. Returns the value and the bytes it took, or
+/// `None` when the text is not of that form or is outside the exact range
+/// (then `str::parse` decides).
+pub(crate) fn parse_prefix(b: &[u8]) -> Option<(f64, usize)> {
+    let mut i = 0;
+    let negative = match b.first() {
+        Some(b'-') => {
+            i = 1;
+            true
+        }
+        Some(b'+') => {
+            i = 1;
+            false
+        }
+        _ => false,
+    };
+    let mut mantissa: u64 = 0;
+    let mut exp10: i32 = 0;
+    let int_start = i;
+    i = digits(b, i, &mut mantissa);
+    let mut digit_count = i - int_start;
+    if b.get(i) == Some(&b'.') {
+        i += 1;
+        let frac_start = i;
+        i = digits(b, i, &mut mantissa);
+        exp10 -= (i - frac_start) as i32;
+        digit_count += i - frac_start;
+    }
+    if digit_count == 0 {
+        return None;
+    }
+    // More than 19 significant digits may have wrapped the u64 (leading
+    // zeros do not count: they left the mantissa at zero).
+    if digit_count > 19 {
+        let leading_zeros = b[int_start..i]
+            .iter()
+            .take_while(|&&c| c == b'0' || c == b'.')
+            .filter(|&&c| c == b'0')
+            .count();
+        if digit_count - leading_zeros > 19 {
+            return None;
+        }
+    }
+    if matches!(b.get(i), Some(b'e' | b'E')) {
+        i += 1;
+        let exp_negative = match b.get(i) {
+            Some(b'-') => {
+                i += 1;
+                true
+            }
+            Some(b'+') => {
+                i += 1;
+                false
+            }
+            _ => false,
+        };
+        let (mut exp, start) = (0i32, i);
+        while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
+            if i - start >= 4 {
+                return None;
+            }
+            exp = exp * 10 + i32::from(d);
+            i += 1;
+        }
+        if i == start {
+            return None;
+        }
+        exp10 += if exp_negative { -exp } else { exp };
+    }
+    let magnitude = if mantissa == 0 {
+        0.0
+    } else {
+        exact(mantissa, exp10)?
+    };
+    Some((if negative { -magnitude } else { magnitude }, i))
+}
+
+/// Reads the decimal digits of `b` from `i` into `mantissa` (wrapping: the
+/// caller counts them), eight at a time where it can; returns where they
+/// end.
+fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
+    while let Some(chunk) = b.get(i..i + 8) {
+        let v = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
+        // Every byte a digit: b - '0' does not borrow and b + 0x46 does not
+        // carry into the top bit (the SWAR test of fast_float).
+        let low = v.wrapping_sub(0x3030_3030_3030_3030);
+        if (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080 != 0 {
+            break;
+        }
+        // Pairs, then quads, then all eight digits, by multiply-and-shift.
+        let pairs = low.wrapping_mul(10).wrapping_add(low >> 8);
+        let eight = ((pairs & 0x0000_00ff_0000_00ff)
+            .wrapping_mul(100 + (1_000_000 << 32))
+            .wrapping_add(
+                ((pairs >> 16) & 0x0000_00ff_0000_00ff).wrapping_mul(1 + (10_000 << 32)),
+            ))
+            >> 32;
+        *mantissa = mantissa.wrapping_mul(100_000_000).wrapping_add(eight);
+        i += 8;
+    }
+    while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
+        *mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
+        i += 1;
+    }
+    i
+}
+
+/// mantissa · 10^exp10, correctly rounded (half to even), when
+/// 10^|exp10| ≤ 10^22 (or 10^19 for a positive exponent).
+fn exact(mantissa: u64, exp10: i32) -> Option<f64> {
+    if exp10 >= 0 {
+        // The product fits: 10^19 < 2^64.
+        let p = *POW10.get(exp10 as usize).filter(|_| exp10 <= 19)?;
+        return round(u128::from(mantissa) * p, false, 0);
+    }
+    let divisor = *POW10.get((-exp10) as usize)?;
+    // Numerator with its top bit at 127: the quotient has at least 54 bits
+    // (the divisor has at most 74), the remainder says whether any is left.
+    let shift = mantissa.leading_zeros() + 64;
+    let numerator = u128::from(mantissa) << shift;
+    let q = numerator / divisor;
+    let r = numerator - q * divisor;
+    round(q, r != 0, -(shift as i32))
+}
+
+/// (m + a fraction that is non-zero when `sticky`) · 2^exp2 to the nearest
+/// double, ties to even; `None` outside the normal range.
+fn round(m: u128, sticky: bool, exp2: i32) -> Option<f64> {
+    let bits = 128 - m.leading_zeros() as i32;
+    let (mut top, mut exp2) = if bits <= 53 {
+        if sticky {
+            return None;
+        }
+        (m as u64, exp2)
+    } else {
+        let drop = (bits - 53) as u32;
+        let top = (m >> drop) as u64;
+        let rest = m & ((1u128 << drop) - 1);
+        let half = 1u128 << (drop - 1);
+        let up = rest > half || (rest == half && (sticky || top & 1 == 1));
+        (top + u64::from(up), exp2 + drop as i32)
+    };
+    if top == 1 << 53 {
+        top >>= 1;
+        exp2 += 1;
+    }
+    // top < 2^53 is exact as a double; scaling by 2^exp2 is exact while the
+    // result stays normal.
+    let scale_exp = exp2 + 1023;
+    if !(1..=2046).contains(&scale_exp) || exp2 + 52 > 1023 {
+        return None;
+    }
+    Some(top as f64 * f64::from_bits((scale_exp as u64) << 52))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Option<f64> {
+        parse_prefix(s.as_bytes())
+            .filter(|&(_, n)| n == s.len())
+            .map(|(x, _)| x)
+    }
+
+    /// Where the fast path gives a value it is the one `str::parse` gives,
+    /// bit for bit, including halfway cases and signed zeros.
+    fn agrees(s: &str) {
+        if let Some(x) = parse(s) {
+            let y: f64 = s.parse().unwrap_or_else(|_| panic!("{s}: std refuses it"));
+            assert_eq!(x.to_bits(), y.to_bits(), "{s}: {x:e} vs {y:e}");
+        }
+    }
+
+    #[test]
+    fn halfway_and_edge_cases_round_as_std_does() {
+        for s in [
+            "0",
+            "-0",
+            "-0.0",
+            "+1",
+            "1.",
+            ".5",
+            "0.1",
+            "0.3",
+            "1e-22",
+            "1e22",
+            "1e19",
+            "9007199254740992",
+            "9007199254740993",
+            "9007199254740995",
+            "9007199254740994.5",
+            "18446744073709551615",
+            "1844674407370955161.5",
+            "0.000000000000000000001",
+            "1700000000.9724767",
+            "3.2484374999999996",
+            "-60.00000000000001",
+            "2.2250738585072014e-308",
+            "1.7976931348623157e308",
+            "4.9e-324",
+            "123.456e-3",
+            "5e-1",
+            "1E+2",
+            "0.000123",
+            "1234567890123456789",
+        ] {
+            agrees(s);
+        }
+        for s in ["", "-", ".", "e5", "1e", "1e+", "inf", "nan", "1x"] {
+            assert!(parse(s).is_none(), "{s}");
+        }
+        // The common cases do take the fast path.
+        for s in [
+            "1700000000.9724767",
+            "3.2484374999999996",
+            "-0.04",
+            "1e-3",
+            "0.1",
+        ] {
+            assert!(parse(s).is_some(), "{s}");
+        }
+    }
+
+    #[test]
+    fn a_million_numbers_read_as_std_reads_them() {
+        // A fixed-seed xorshift: the test is the same on every run.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut ryu = ryu::Buffer::new();
+        let mut fast = 0;
+        for k in 0..1_000_000u32 {
+            let r = next();
+            let x = match k % 4 {
+                // Any finite double.
+                0 => f64::from_bits(r),
+                // Recording-like magnitudes: times, angles, millimetres.
+                1 => (r >> 11) as f64 / (1u64 << 53) as f64 * 10f64.powi((r % 24) as i32 - 12),
+                2 => 1.7e9 + (r >> 11) as f64 / (1u64 << 53) as f64 * 3600.0,
+                _ => ((r >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 360.0,
+            };
+            if !x.is_finite() {
+                continue;
+            }
+            let shortest = ryu.format(x).to_string();
+            let fixed = format!("{x:.6}");
+            let digits = format!("{}e{}", r % 100_000_000_000, (r >> 40) as i32 % 40 - 20);
+            for s in [&shortest, &fixed, &digits] {
+                agrees(s);
+                fast += usize::from(parse(s).is_some());
+            }
+        }
+        // Most of them are in the exact range.
+        assert!(fast > 2_000_000, "{fast}");
+    }
+}
