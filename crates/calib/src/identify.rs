@@ -451,23 +451,41 @@ fn fit_window(
 /// so α0_k and c_k are per pass. Parameters: `[α0_1, α0_2, c_1, c_2, A, A₂]`,
 /// or without A₂ when `second_harmonic` is off.
 pub struct EmBothPasses<'a> {
-    /// Joint angles (rad) of each pass's samples.
-    pub alpha: [&'a [f64]; 2],
+    /// (sin α, cos α) of each pass's samples: the model needs φ = α − α0_k
+    /// only through its sine and cosine, which angle subtraction gives at
+    /// every α0 without a trigonometric call per sample.
+    sin_cos_alpha: [Vec<(f64, f64)>; 2],
     /// y (mm) of each pass's samples.
-    pub y: [&'a [f64]; 2],
+    y: [&'a [f64]; 2],
     /// Whether the cos 2φ term is fitted.
     pub second_harmonic: bool,
     /// Bounds of α0_1 and α0_2 (rad): each pass's swept range.
     pub alpha0_bounds: [(f64, f64); 2],
 }
 
-impl EmBothPasses<'_> {
-    fn rows(&self) -> impl Iterator<Item = (usize, f64, f64)> + '_ {
+impl<'a> EmBothPasses<'a> {
+    /// Both passes' joint angles `alpha` (rad) and tip y (mm), with the
+    /// cos 2φ term; α0_k bounded by pass k's swept range.
+    pub fn new(alpha: [&[f64]; 2], y: [&'a [f64]; 2]) -> Self {
+        Self {
+            sin_cos_alpha: alpha.map(|a| a.iter().map(|x| x.sin_cos()).collect()),
+            y,
+            second_harmonic: true,
+            alpha0_bounds: alpha.map(min_max),
+        }
+    }
+
+    /// (k, cos φ, sin φ, y) of every sample, pass by pass, at `x`.
+    fn rows<'s>(
+        &'s self,
+        x: &'s DVector<f64>,
+    ) -> impl Iterator<Item = (usize, f64, f64, f64)> + 's {
         (0..2).flat_map(move |k| {
-            self.alpha[k]
+            let (s0, c0) = x[k].sin_cos();
+            self.sin_cos_alpha[k]
                 .iter()
                 .zip(self.y[k])
-                .map(move |(&a, &y)| (k, a, y))
+                .map(move |(&(sa, ca), &y)| (k, ca * c0 + sa * s0, sa * c0 - ca * s0, y))
         })
     }
 }
@@ -481,21 +499,18 @@ impl Problem for EmBothPasses<'_> {
         }
     }
     fn num_residuals(&self) -> usize {
-        self.alpha[0].len() + self.alpha[1].len()
+        self.y[0].len() + self.y[1].len()
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
         let a2 = if self.second_harmonic { x[5] } else { 0.0 };
-        for (i, (k, a, y)) in self.rows().enumerate() {
-            let phi = a - x[k];
-            r[i] = x[2 + k] + x[4] * phi.cos() + a2 * (2.0 * phi).cos() - y;
+        for (i, (k, c, s, y)) in self.rows(x).enumerate() {
+            r[i] = x[2 + k] + x[4] * c + a2 * (c * c - s * s) - y;
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let a2 = if self.second_harmonic { x[5] } else { 0.0 };
         j.fill(0.0);
-        for (i, (k, a, _)) in self.rows().enumerate() {
-            let phi = a - x[k];
-            let (s, c) = phi.sin_cos();
+        for (i, (k, c, s, _)) in self.rows(x).enumerate() {
             let (s2, c2) = (2.0 * s * c, c * c - s * s);
             j[(i, k)] = x[4] * s + 2.0 * a2 * s2;
             j[(i, 2 + k)] = 1.0;

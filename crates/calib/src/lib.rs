@@ -691,12 +691,7 @@ fn em_both_passes(
         .iter()
         .map(|idx| idx.iter().map(|&i| synced.value[i]).collect())
         .collect();
-    let mut problem = identify::EmBothPasses {
-        alpha: [&alpha[0], &alpha[1]],
-        y: [&y[0], &y[1]],
-        second_harmonic: true,
-        alpha0_bounds: [identify::min_max(&alpha[0]), identify::min_max(&alpha[1])],
-    };
+    let mut problem = identify::EmBothPasses::new([&alpha[0], &alpha[1]], [&y[0], &y[1]]);
     let (p1, p2) = (&passes[0].p, &passes[1].p);
     let start = [
         p1[0],

@@ -17,6 +17,12 @@ const POW10: [u128; 23] = {
     p
 };
 
+/// 10^k as doubles (exact up to 10^22).
+const POW10_F64: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
 /// A number at the start of `b`: `[+-]digits[.digits][(e|E)[+-]digits]`
 /// with at least one digit. Returns the value and the bytes it took, or
 /// `None` when the text is not of that form or is outside the exact range
@@ -133,7 +139,13 @@ fn exact(mantissa: u64, exp10: i32) -> Option<f64> {
         let p = *POW10.get(exp10 as usize).filter(|_| exp10 <= 19)?;
         return round(u128::from(mantissa) * p, false, 0);
     }
-    let divisor = *POW10.get((-exp10) as usize)?;
+    let k = (-exp10) as usize;
+    let divisor = *POW10.get(k)?;
+    if mantissa < 1 << 53 {
+        // Both exact as doubles: one correctly rounded division (Clinger's
+        // fast path).
+        return Some(mantissa as f64 / POW10_F64[k]);
+    }
     // Numerator with its top bit at 127: the quotient has at least 54 bits
     // (the divisor has at most 74), the remainder says whether any is left.
     let shift = mantissa.leading_zeros() + 64;
