@@ -132,6 +132,9 @@ pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
     Some((v_mean - k * phi_mean, k))
 }
 
+/// Samples of a pass the start grid of [`start_values`] looks at.
+const START_GRID_SAMPLES: usize = 128;
+
 /// Start values: for each point of the model's shape grid, the offset and
 /// gain are solved linearly (they enter as c + k·φ); the best grid point wins.
 pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64) -> Vec<f64> {
@@ -139,6 +142,12 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
     let (ic, ik) = model.linear_params();
     let mut g = vec![0.0; n];
     let mut best: Option<(f64, Vec<f64>)> = None;
+    // The grid only picks the basin the fit starts in: every stride-th
+    // sample, at most START_GRID_SAMPLES of them, judge it as well as all.
+    let stride = alpha.len().div_ceil(START_GRID_SAMPLES).max(1);
+    let alpha: Vec<f64> = alpha.iter().step_by(stride).copied().collect();
+    let v: Vec<f64> = v.iter().step_by(stride).copied().collect();
+    let (alpha, v) = (&alpha[..], &v[..]);
     // α0 is the same at every grid point: the half angles once.
     let halves: Vec<HalfAngle> = alpha.iter().map(|&a| HalfAngle::of(a - alpha0)).collect();
     let mut phi = vec![0.0; alpha.len()];

@@ -414,7 +414,19 @@ fn run(
     } else {
         sine
     };
-    let (seg, _report) = segment::fit(bt, bv, bw, t_r, &p0)?;
+    // The rests' noise and saturation marks do not depend on S-9: they are
+    // found on a second core while it runs.
+    let axis_full_scale = (settings.sensor == SensorKind::Hall).then_some(HALL_FULL_SCALE_MT);
+    let (seg, rests) = std::thread::scope(|s| {
+        let rests =
+            s.spawn(|| Rests::new(&synced, &motion, columns, signal.len(), axis_full_scale));
+        let seg = segment::fit(bt, bv, bw, t_r, &p0);
+        let rests = rests
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (seg, rests)
+    });
+    let (seg, _report) = seg?;
     d.segmentation = Some(seg.fit.clone());
     let tc = seg.params.t_c;
     if !(tc[0] < tc[1] && tc[1] <= tc[2] && tc[2] < tc[3]) {
@@ -429,8 +441,6 @@ fn run(
     if seg.fit.termination == ctcr_lsq::TerminationReason::MaxEvaluations {
         d.warnings.push("segmentation (eq. 5) used its whole evaluation budget; its section boundaries were used as found".into());
     }
-    let axis_full_scale = (settings.sensor == SensorKind::Hall).then_some(HALL_FULL_SCALE_MT);
-    let rests = Rests::new(&synced, &motion, columns, signal.len(), axis_full_scale);
     d.rest_noise = rests.noise;
     d.saturation_min_run = (rests.min_run != usize::MAX).then_some(rests.min_run);
     let model = settings.model();
