@@ -28,7 +28,16 @@ fn input_err(e: impl std::fmt::Display) -> PyErr {
 /// (Hall bx,by,bz as N×3, else None) — with the reader's `warnings`.
 #[pyfunction]
 pub fn read_session<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let info = read_info(&path).map_err(input_err)?;
+    // The library's message names no command; as the CLI, say which one
+    // writes session folders.
+    let info = read_info(&path).map_err(|e| {
+        let hint = if e.is_not_a_session() {
+            " (is this a session folder written by `ctcr run`?)"
+        } else {
+            ""
+        };
+        input_err(format!("{e}{hint}"))
+    })?;
     let robot = ctcr_model::Robot::from_toml_str(&info.robot_toml).map_err(|e| {
         input_err(format!(
             "session {}: its robot does not parse ({e})",

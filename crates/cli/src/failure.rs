@@ -79,6 +79,16 @@ pub fn device_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
     }
 }
 
+/// The CLI's advice for a folder that holds no readable `session.toml`
+/// (the library's message names no command).
+pub fn session_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
+    if e.is_not_a_session() {
+        " (is this a session folder written by `ctcr run`?)"
+    } else {
+        ""
+    }
+}
+
 /// Whether a path names standard output (`-`).
 pub fn is_stdout(path: &std::path::Path) -> bool {
     path == std::path::Path::new("-")
@@ -124,5 +134,27 @@ mod device_hint_tests {
         });
         assert_eq!(device_hint(&timeout), "");
         assert!(!lost().to_string().contains("ctcr"));
+    }
+}
+
+#[cfg(test)]
+mod session_hint_tests {
+    use super::session_hint;
+    use ctcr_workflow::{ResumeError, WorkflowError};
+
+    /// A folder without session.toml is sent to `ctcr run`, also when it
+    /// stopped a resume; the library's own message names no command.
+    #[test]
+    fn a_folder_without_a_session_names_ctcr_run() {
+        let tmp = tempfile::tempdir().unwrap();
+        let e = ctcr_workflow::session::read_info(tmp.path()).unwrap_err();
+        assert!(!e.to_string().contains("ctcr"), "{e}");
+        assert!(session_hint(&e).contains("written by `ctcr run`"));
+        let resume = WorkflowError::Resume {
+            path: tmp.path().into(),
+            problem: ResumeError::Unreadable(Box::new(e)),
+        };
+        assert!(session_hint(&resume).contains("`ctcr run`"));
+        assert_eq!(session_hint(&WorkflowError::Interrupted), "");
     }
 }

@@ -399,7 +399,10 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         ) => Err(Failure::input(format!(
             "{e} (`ctcr calibrate --session` reprocesses it)"
         ))),
-        Err(e @ ctcr_workflow::WorkflowError::Resume { .. }) => Err(Failure::input(e)),
+        Err(e @ ctcr_workflow::WorkflowError::Resume { .. }) => Err(Failure::input(format!(
+            "{e}{}",
+            crate::failure::session_hint(&e)
+        ))),
         // The homes are complete and written; only Level 2 is missing.
         Err(e @ ctcr_workflow::WorkflowError::Level2(_)) => Err(Failure::failed(format!(
             "{e} (the rotational homes are complete in {}; the poses recorded so far are in {}; run ctcr identify on them or record Level 2 again)",
@@ -413,7 +416,8 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
                 .map(|r| crate::calibrate::kept(&r))
                 .unwrap_or_else(|_| "nothing calibrated".into());
             Err(Failure::failed(format!(
-                "{e} ({kept}; recorded data kept in {}; continue with ctcr run --resume {}{})",
+                "{e}{} ({kept}; recorded data kept in {}; continue with ctcr run --resume {}{})",
+                crate::failure::session_hint(&e),
                 dir.display(),
                 dir.display(),
                 crate::failure::device_hint(&e)

@@ -158,8 +158,9 @@ pub enum WorkflowError {
         #[source]
         source: std::io::Error,
     },
-    /// A folder without `session.toml`, or one that cannot be read.
-    #[error("session {path}: {source} (is this a session folder written by `ctcr run`?)")]
+    /// A folder without `session.toml`, or one that cannot be read (the
+    /// CLI and the Python package add which command writes sessions).
+    #[error("session {path}: {source}")]
     NotASession {
         /// Its `session.toml`.
         path: PathBuf,
@@ -205,6 +206,23 @@ pub enum WorkflowError {
     /// Level 2 failed after the rotational homes were found and written.
     #[error("Level 2: {0}")]
     Level2(Box<WorkflowError>),
+}
+
+impl WorkflowError {
+    /// Whether the folder given holds no readable `session.toml` (also when
+    /// that stopped a resume or Level 2), so that a front end can say what
+    /// writes session folders.
+    pub fn is_not_a_session(&self) -> bool {
+        match self {
+            WorkflowError::NotASession { .. } => true,
+            WorkflowError::Resume {
+                problem: ResumeError::Unreadable(e),
+                ..
+            }
+            | WorkflowError::Level2(e) => e.is_not_a_session(),
+            _ => false,
+        }
+    }
 }
 
 /// Why a session cannot be resumed.
