@@ -2,6 +2,11 @@
 
 use std::path::PathBuf;
 
+/// How the warning ends that a recording's passes are implausibly slow or
+/// fast by its clock; a front end recognises the warning by it and adds
+/// how to give the unit (the library names no flag).
+pub const TIME_UNIT_REMARK: &str = "if the time column is not in seconds, give its unit";
+
 /// Everything that can go wrong between a recording and a home angle.
 ///
 /// [`CalibError::is_input_error`] separates unusable input (the CLI's exit 2)

@@ -364,7 +364,8 @@ fn run(
     );
     if slow < PLAUSIBLE_SPEED_DEG_S.0 || fast > PLAUSIBLE_SPEED_DEG_S.1 {
         d.warnings.push(format!(
-            "by the recording's clock the passes run at {slow:.3}..{fast:.3}°/s: if the time column is not in seconds, give its unit (--time-unit ms, us or ns)"
+            "by the recording's clock the passes run at {slow:.3}..{fast:.3}°/s: {}",
+            error::TIME_UNIT_REMARK
         ));
     }
     let (t, v) = (&synced.time_s, &synced.value);

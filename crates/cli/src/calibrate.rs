@@ -157,7 +157,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     match calibrate_files(&a, &mut gathered) {
         Ok((cal, settings, joint, signal)) => {
             for w in &cal.warnings {
-                crate::warn(w);
+                warn(w);
             }
             let to_stderr = a.json.as_deref().is_some_and(is_stdout);
             print_summary(&cal, signal.series.len(), joint.series.len(), to_stderr);
@@ -193,11 +193,11 @@ pub fn run(a: Args) -> Result<(), Failure> {
             if let Some(d) = &gathered.diagnostics {
                 // Warnings found before the stop may explain it.
                 for w in &d.warnings {
-                    crate::warn(w);
+                    warn(w);
                 }
             } else {
                 for w in &gathered.warnings {
-                    crate::warn(w);
+                    warn(w);
                 }
             }
             if let Some(path) = &a.json {
@@ -218,6 +218,17 @@ pub fn run(a: Args) -> Result<(), Failure> {
             Err(f)
         }
     }
+}
+
+/// Prints a warning of the reader or the pipeline, with the flag that acts
+/// on it (the library names none).
+fn warn(w: &str) {
+    let flag = if w.ends_with(ctcr_calib::error::TIME_UNIT_REMARK) {
+        " (--time-unit ms, us or ns)"
+    } else {
+        ""
+    };
+    crate::warn(format!("{w}{flag}"));
 }
 
 /// Reads both recordings and calibrates; whatever was learnt before a
