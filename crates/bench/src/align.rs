@@ -35,7 +35,57 @@ pub struct AlignReport {
     /// Signal span / noise σ (noise from the second differences).
     pub snr: f64,
     /// What to change, if anything.
-    pub advice: Vec<String>,
+    pub advice: Vec<Advice>,
+}
+
+/// One change an alignment sweep advises: what to change, and the text
+/// the operator reads (it names no flag; the CLI adds the one that makes
+/// the change). It reads as its text.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Advice {
+    /// The change.
+    pub change: Change,
+    text: String,
+}
+
+/// What an [`Advice`] asks the operator to change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Change {
+    /// Move the sensor along x: the extremum lies at the sweep's edge.
+    MoveAlong,
+    /// Move the sensor away from the target: the signal nears its range.
+    MoveAway,
+    /// Move the sensor closer: the signal spans too little of its noise.
+    MoveCloser,
+    /// Sweep wider: the tracked tip moves too little against the tracker's
+    /// noise.
+    SweepWider,
+}
+
+impl Advice {
+    fn new(change: Change, text: String) -> Self {
+        Self { change, text }
+    }
+}
+
+impl std::ops::Deref for Advice {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.text
+    }
+}
+
+impl std::fmt::Display for Advice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.text)
+    }
+}
+
+/// The advice is written (as JSON) as its text.
+impl Serialize for Advice {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.text)
+    }
 }
 
 /// What the operator decides after a sweep.
@@ -143,24 +193,28 @@ pub fn analyse(
     };
     let mut advice = Vec::new();
     if !inside {
-        advice.push(format!(
+        advice.push(Advice::new(Change::MoveAlong, format!(
             "the extremum lies at {extremum:+.1}°, at the edge of the {lo:+.0}..{hi:+.0}° sweep: the home is not in front of the sensor; move the sensor along x (or check the preliminary home)"
-        ));
+        )));
     }
     if let (Some(m), Some((l, h))) = (margin, limit) {
         if m < 0.05 * (h - l) || flat > 0 {
-            advice.push(format!(
+            advice.push(Advice::new(Change::MoveAway, format!(
                 "the signal comes within {m:.3} of the sensor's range ({flat} samples flat): move the sensor away from the target"
-            ));
+            )));
         }
     }
     if snr < 30.0 {
         advice.push(match kind {
-            SensorKind::Em => format!(
-                "the tip moves only {snr:.0}× the tracker's noise: sweep wider (--half-range-deg)"
+            SensorKind::Em => Advice::new(
+                Change::SweepWider,
+                format!("the tip moves only {snr:.0}× the tracker's noise: sweep wider"),
             ),
-            _ => format!(
-                "the signal spans only {snr:.0}× its noise: move the sensor closer to the target"
+            _ => Advice::new(
+                Change::MoveCloser,
+                format!(
+                    "the signal spans only {snr:.0}× its noise: move the sensor closer to the target"
+                ),
             ),
         });
     }

@@ -6,7 +6,7 @@ use std::io::{BufRead, IsTerminal, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use ctcr_bench::align::{align, AlignNext, AlignReport, AlignSweep};
+use ctcr_bench::align::{align, AlignNext, AlignReport, AlignSweep, Change};
 use ctcr_bench::hardware::{connect, operator_for};
 use ctcr_bench::session::{limits, motion};
 use ctcr_bench::simulated::SimulatedDevices;
@@ -116,7 +116,12 @@ fn show(r: &AlignReport) {
         crate::outln!("placement looks good");
     }
     for a in &r.advice {
-        crate::outln!("advice: {a}");
+        // The flag that makes the change (the library names none).
+        let flag = match a.change {
+            Change::SweepWider => " (--half-range-deg)",
+            _ => "",
+        };
+        crate::outln!("advice: {a}{flag}");
     }
 }
 
