@@ -147,10 +147,8 @@ pub enum BagError {
         /// Fields found.
         found: String,
     },
-    /// `--stamp header` on a type without a header.
-    #[error(
-        "topic {topic} ({message_type}) has no header.stamp; use the bag's log time (--stamp log)"
-    )]
+    /// Header stamps asked for on a type without a header.
+    #[error("topic {topic} ({message_type}) has no header.stamp; use the bag's log time")]
     NoHeader {
         /// The topic.
         topic: String,
@@ -158,7 +156,7 @@ pub enum BagError {
         message_type: String,
     },
     /// Header stamps left at zero.
-    #[error("topic {topic}: header.stamp is zero in {zero} of {total} messages (the publisher does not stamp them); use the bag's log time (--stamp log)")]
+    #[error("topic {topic}: header.stamp is zero in {zero} of {total} messages (the publisher does not stamp them); use the bag's log time")]
     ZeroStamps {
         /// The topic.
         topic: String,

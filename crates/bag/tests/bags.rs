@@ -465,7 +465,8 @@ fn truncated_and_foreign_files_are_refused() {
 }
 
 /// Header stamps a publisher never filled in (all zero) are refused with
-/// the way out, `--stamp log`, which then reads the log times.
+/// the way out, the log time (the CLI names its flag, `--stamp log`),
+/// which then reads the log times.
 #[test]
 fn unset_header_stamps_are_refused_and_log_time_reads_them() {
     let mut w = writer(WriteOptions::default());
@@ -493,7 +494,8 @@ fn unset_header_stamps_are_refused_and_log_time_reads_them() {
         ),
         "{e}"
     );
-    assert!(e.to_string().contains("--stamp log"), "{e}");
+    assert!(e.to_string().contains("use the bag's log time"), "{e}");
+    assert!(!e.to_string().contains("--stamp"), "{e}");
     let log = bag.joint("/js", "j", Some(Stamp::Log)).unwrap();
     assert_eq!(log.loaded.series.time_s, vec![3.0, 4.0, 5.0, 6.0]);
     assert!((log.loaded.series.value[0] - 0.5f64.to_degrees()).abs() < 1e-12);

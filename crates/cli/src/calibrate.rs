@@ -325,7 +325,8 @@ fn read_bag(
 
 /// A stream that cannot be read from the bag, with the flag or command
 /// that helps (the library names none): a signal topic of another type
-/// can still be read through a field named with `--signal-field`.
+/// can still be read through a field named with `--signal-field`, and
+/// missing header stamps through the log time (`--stamp log`).
 fn bag_failure(e: ctcr_bag::BagError) -> Failure {
     use ctcr_bag::BagError;
     match &e {
@@ -336,6 +337,9 @@ fn bag_failure(e: ctcr_bag::BagError) -> Failure {
             Failure::input(format!("{e}; give one of them with --joint-name"))
         }
         BagError::NoField { .. } => Failure::input(format!("{e}; name one with --signal-field")),
+        BagError::NoHeader { .. } | BagError::ZeroStamps { .. } => {
+            Failure::input(format!("{e} (--stamp log)"))
+        }
         BagError::WrongType { what, .. } if what.ends_with(" signal") => {
             Failure::input(format!("{e} (or name a field with --signal-field)"))
         }

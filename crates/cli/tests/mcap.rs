@@ -450,7 +450,8 @@ fn streams_on_different_clocks_are_warned_about() {
 
 /// The bag library's errors name no flag; the CLI adds the one that helps:
 /// `ctcr inspect` for a missing topic, `--joint-name` for a missing joint,
-/// `--signal-field` for a signal topic of another type.
+/// `--signal-field` for a signal topic of another type, `--stamp log` for
+/// header stamps a topic does not have.
 #[test]
 fn the_cli_adds_the_flag_that_helps_to_bag_errors() {
     let tmp = tempfile::tempdir().unwrap();
@@ -469,5 +470,12 @@ fn the_cli_adds_the_flag_that_helps_to_bag_errors() {
     refused(
         &run("/rec/joint_states", "tube1", "/rec/signal"),
         &["sensor_msgs/msg/MagneticField", "--signal-field"],
+    );
+    refused(
+        &calibrate_bag("inductive", &bag, &["--stamp", "header"]),
+        &[
+            "/rec/signal",
+            "no header.stamp; use the bag's log time (--stamp log)",
+        ],
     );
 }
