@@ -15,6 +15,7 @@ Bad input raises ``ValueError`` and data that allows no calibration
 """
 
 from ._ctcr import (
+    PAPER_MAGNET_MM,
     Calibration,
     CalibrationError,
     Robot,
@@ -29,6 +30,7 @@ from ._ctcr import (
 )
 
 __all__ = [
+    "PAPER_MAGNET_MM",
     "Calibration",
     "CalibrationError",
     "Robot",

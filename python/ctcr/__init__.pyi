@@ -8,6 +8,10 @@ import numpy.typing as npt
 
 __version__: str
 
+PAPER_MAGNET_MM: Tuple[float, float, float]
+"""The paper's ring magnet (outer diameter, inner diameter, height in mm):
+the defaults of calibrate's magnet_od_mm, magnet_id_mm and magnet_height_mm."""
+
 ArrayLike = npt.ArrayLike
 FloatArray = npt.NDArray[np.float64]
 
@@ -72,9 +76,9 @@ def calibrate(
     *,
     signal_delay_s: float = 0.0,
     time_unit: str = "s",
-    magnet_od_mm: float = 5.0,
-    magnet_id_mm: float = 1.5,
-    magnet_height_mm: float = 4.0,
+    magnet_od_mm: float = ...,
+    magnet_id_mm: float = ...,
+    magnet_height_mm: float = ...,
     hall_background_mt: Optional[ArrayLike] = None,
 ) -> Calibration:
     """Calibrates one tube from its joint and signal streams (S-8..S-10).
@@ -83,7 +87,7 @@ def calibrate(
     number be finite. `signal` is 1-D (inductive value, Hall magnitude, EM y)
     or N x 3 (Hall bx,by,bz; EM x,y,z). The keyword arguments are the options
     of `ctcr calibrate` (`time_unit`: 's', 'ms', 'us' or 'ns' for both time
-    arrays). Raises ValueError for unusable input and CalibrationError when
+    arrays; the magnet defaults to PAPER_MAGNET_MM). Raises ValueError for unusable input and CalibrationError when
     the data allows no calibration.
     """
 

@@ -158,12 +158,14 @@ impl Calibration {
     }
 }
 
-/// Calibrates one tube from its joint and signal streams (S-8..S-10).
+/// Calibrates one tube from its joint and signal streams (S-8..S-10); the
+/// magnet geometry defaults to the paper's ring magnet, as `ctcr calibrate`.
 #[pyfunction]
 #[pyo3(signature = (
     joint_time_s, joint_alpha_deg, signal_time_s, signal, sensor = "inductive", *,
-    signal_delay_s = 0.0, time_unit = "s", magnet_od_mm = 5.0, magnet_id_mm = 1.5,
-    magnet_height_mm = 4.0, hall_background_mt = None
+    signal_delay_s = 0.0, time_unit = "s", magnet_od_mm = RingMagnet::PAPER_MM[0],
+    magnet_id_mm = RingMagnet::PAPER_MM[1], magnet_height_mm = RingMagnet::PAPER_MM[2],
+    hall_background_mt = None
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(

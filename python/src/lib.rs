@@ -57,6 +57,9 @@ fn _ctcr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add("CalibrationError", py.get_type::<CalibrationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // calibrate's magnet defaults, from their one definition.
+    let [od, id, height] = ctcr_sensors::RingMagnet::PAPER_MM;
+    m.add("PAPER_MAGNET_MM", (od, id, height))?;
     m.add_class::<calibrate::Calibration>()?;
     m.add_class::<model::Robot>()?;
     m.add_function(wrap_pyfunction!(calibrate::calibrate, m)?)?;

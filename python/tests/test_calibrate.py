@@ -77,6 +77,20 @@ def test_options_map_to_the_cli_flags(cli, tmp_path):
     assert got.signal_delay_s == 0.004
 
 
+def test_the_magnet_defaults_to_the_papers_ring():
+    # The defaults come from the Rust definition the CLI's flags use.
+    od, id_, height = ctcr.PAPER_MAGNET_MM
+    assert od > id_ >= 0 and height > 0
+    r = ctcr.simulate_recording("hall", 3)
+    args = (r["joint_time_s"], r["joint_alpha_deg"], r["signal_time_s"], r["signal"])
+    default = ctcr.calibrate(*args, sensor="hall")
+    given = ctcr.calibrate(*args, sensor="hall", magnet_od_mm=od, magnet_id_mm=id_,
+                           magnet_height_mm=height)
+    assert given.to_dict() == default.to_dict()
+    other = ctcr.calibrate(*args, sensor="hall", magnet_od_mm=od + 1.0)
+    assert other.to_dict() != default.to_dict()
+
+
 def test_uncalibratable_data_raises_calibration_error_with_the_cli_message(cli, tmp_path):
     # A signal that never changes: read fine, but no home (CLI exit 1).
     r = ctcr.simulate_recording("inductive", 2)
