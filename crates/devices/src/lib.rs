@@ -107,6 +107,37 @@ pub struct Move {
     pub translation_speed_mm_s: f64,
 }
 
+/// The reference bench's motion, as the paper runs it: the one definition
+/// the simulated bench's, a simulated recording's and the workflow's
+/// defaults take.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionDefaults {
+    /// Rotation speed during S-7 (deg/s).
+    pub rotation_speed_deg_s: f64,
+    /// Rotation acceleration (deg/s²).
+    pub rotation_accel_deg_s2: f64,
+    /// Translation speed (mm/s).
+    pub translation_speed_mm_s: f64,
+    /// Rest before, between and after the passes (s).
+    pub rest_s: f64,
+    /// Rotation encoder resolution (counts/deg).
+    pub counts_per_deg: f64,
+    /// Encoder stream period (s).
+    pub encoder_period_s: f64,
+}
+
+impl MotionDefaults {
+    /// The reference bench's.
+    pub const REFERENCE: Self = Self {
+        rotation_speed_deg_s: 16.7,
+        rotation_accel_deg_s2: 200.0,
+        translation_speed_mm_s: 20.0,
+        rest_s: 1.0,
+        counts_per_deg: 150.0,
+        encoder_period_s: 0.002,
+    };
+}
+
 /// One encoder reading of all axes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EncoderSample {

@@ -3,8 +3,10 @@
 use std::io::Write;
 use std::path::Path;
 
+use ctcr_devices::MotionDefaults;
 use ctcr_sensors::{SensorDefaults, SensorKind};
 
+use crate::bench::BenchConfig;
 use crate::readout::{Jitter, Readout, SampleClock, MIN_PERIOD_S};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -100,23 +102,26 @@ pub struct RecordingConfig {
 }
 
 impl Default for RecordingConfig {
+    /// One S-7 recording on the simulated reference bench: its motion and
+    /// truths are [`BenchConfig::default`]'s.
     fn default() -> Self {
+        let bench = BenchConfig::default();
         Self {
             sensor: SensorKind::Inductive,
             seed: 1,
             radius_mm: 20.0,
             gap_mm: 0.0,
-            em_reference_y_mm: -30.0,
+            em_reference_y_mm: bench.em_reference_y_mm,
             half_range_deg: None,
-            speed_deg_s: 16.7,
-            accel_deg_s2: 200.0,
-            rest_s: 1.0,
+            speed_deg_s: bench.rotation_speed_deg_s,
+            accel_deg_s2: bench.rotation_accel_deg_s2,
+            rest_s: MotionDefaults::REFERENCE.rest_s,
             true_home_deg: None,
-            home_spread_deg: 5.0,
-            backlash_deg: 0.5,
-            latency_s: 0.01,
-            encoder_counts_per_deg: 150.0,
-            joint_period_s: 0.002,
+            home_spread_deg: bench.home_spread_deg,
+            backlash_deg: bench.backlash_deg,
+            latency_s: bench.sensor_latency_s,
+            encoder_counts_per_deg: bench.counts_per_deg,
+            joint_period_s: bench.encoder_period_s,
             sensor_period_s: None,
             noise: None,
             hall_background_mt: [0.0; 3],

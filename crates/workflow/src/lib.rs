@@ -260,13 +260,15 @@ pub struct MotionSettings {
 }
 
 impl Default for MotionSettings {
+    /// The reference bench's ([`ctcr_devices::MotionDefaults`]).
     fn default() -> Self {
+        let m = ctcr_devices::MotionDefaults::REFERENCE;
         Self {
-            rotation_speed_deg_s: 16.7,
+            rotation_speed_deg_s: m.rotation_speed_deg_s,
             positioning_speed_deg_s: 30.0,
-            translation_speed_mm_s: 20.0,
-            rest_s: 1.0,
-            encoder_period_s: 0.002,
+            translation_speed_mm_s: m.translation_speed_mm_s,
+            rest_s: m.rest_s,
+            encoder_period_s: m.encoder_period_s,
             poll_s: 0.02,
         }
     }

@@ -1,6 +1,7 @@
 //! `bench.toml`'s top-level keys: the simulated world's settings, their
 //! defaults (the paper's bench) and their validation.
 
+use ctcr_devices::MotionDefaults;
 use ctcr_sensors::{SensorDefaults, SensorKind};
 use serde::{Deserialize, Serialize};
 
@@ -78,21 +79,24 @@ pub struct BenchConfig {
 }
 
 impl Default for BenchConfig {
+    /// The reference bench: its motion from [`MotionDefaults::REFERENCE`];
+    /// the simulated truths here (a simulated recording takes them too).
     fn default() -> Self {
+        let m = MotionDefaults::REFERENCE;
         Self {
             seed: 1,
             home_seed: None,
             sensor: SensorKind::Inductive,
             home_spread_deg: 5.0,
             backlash_deg: 0.5,
-            rotation_speed_deg_s: 16.7,
-            rotation_accel_deg_s2: 200.0,
-            translation_speed_mm_s: 20.0,
+            rotation_speed_deg_s: m.rotation_speed_deg_s,
+            rotation_accel_deg_s2: m.rotation_accel_deg_s2,
+            translation_speed_mm_s: m.translation_speed_mm_s,
             translation_accel_mm_s2: 100.0,
-            counts_per_deg: 150.0,
+            counts_per_deg: m.counts_per_deg,
             counts_per_mm: 8960.0,
             alpha_limit_deg: 180.0,
-            encoder_period_s: 0.002,
+            encoder_period_s: m.encoder_period_s,
             physics_period_s: 0.001,
             sensor_period_s: None,
             sensor_latency_s: 0.01,
