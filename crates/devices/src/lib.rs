@@ -108,8 +108,8 @@ pub struct Move {
 }
 
 /// The reference bench's motion, as the paper runs it: the one definition
-/// the simulated bench's, a simulated recording's and the workflow's
-/// defaults take.
+/// the Galil driver's, the simulated bench's, a simulated recording's and
+/// the workflow's defaults take.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotionDefaults {
     /// Rotation speed during S-7 (deg/s).
@@ -118,10 +118,14 @@ pub struct MotionDefaults {
     pub rotation_accel_deg_s2: f64,
     /// Translation speed (mm/s).
     pub translation_speed_mm_s: f64,
+    /// Translation acceleration (mm/s²).
+    pub translation_accel_mm_s2: f64,
     /// Rest before, between and after the passes (s).
     pub rest_s: f64,
     /// Rotation encoder resolution (counts/deg).
     pub counts_per_deg: f64,
+    /// Translation encoder resolution (counts/mm).
+    pub counts_per_mm: f64,
     /// Encoder stream period (s).
     pub encoder_period_s: f64,
 }
@@ -132,8 +136,10 @@ impl MotionDefaults {
         rotation_speed_deg_s: 16.7,
         rotation_accel_deg_s2: 200.0,
         translation_speed_mm_s: 20.0,
+        translation_accel_mm_s2: 100.0,
         rest_s: 1.0,
         counts_per_deg: 150.0,
+        counts_per_mm: 8960.0,
         encoder_period_s: 0.002,
     };
 }

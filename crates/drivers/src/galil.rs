@@ -44,7 +44,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use ctcr_devices::{
-    Actuators, ClockSync, CounterUnwrap, DeviceError, EncoderSample, JointRanges, Move,
+    Actuators, ClockSync, CounterUnwrap, DeviceError, EncoderSample, JointRanges, MotionDefaults,
+    Move,
 };
 use serde::{Deserialize, Serialize};
 
@@ -95,19 +96,19 @@ fn default_translation_axes() -> String {
     "BDF".to_string()
 }
 fn default_counts_per_deg() -> f64 {
-    150.0
+    MotionDefaults::REFERENCE.counts_per_deg
 }
 fn default_counts_per_mm() -> f64 {
-    8960.0
+    MotionDefaults::REFERENCE.counts_per_mm
 }
 fn default_timeout_s() -> f64 {
     1.0
 }
 fn default_accel_deg_s2() -> f64 {
-    200.0
+    MotionDefaults::REFERENCE.rotation_accel_deg_s2
 }
 fn default_translation_accel_mm_s2() -> f64 {
-    100.0
+    MotionDefaults::REFERENCE.translation_accel_mm_s2
 }
 
 /// The `[actuators]` table of `bench.toml` for a Galil controller.

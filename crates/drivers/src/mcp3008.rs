@@ -14,7 +14,7 @@
 //! 1023. A line stuck low is indistinguishable from 0 V.
 
 use ctcr_devices::{DeviceError, SensorSample};
-use ctcr_sensors::SensorKind;
+use ctcr_sensors::{SensorDefaults, SensorKind};
 use embedded_hal::spi::SpiDevice;
 use linux_embedded_hal::spidev::{SpiModeFlags, SpidevOptions};
 use linux_embedded_hal::SpidevDevice;
@@ -26,7 +26,7 @@ use crate::polled::{unix_clock, HostClock, Poll, PollTiming, PolledDevice, Polle
 pub const DRIVER: &str = "mcp3008";
 
 /// Full-scale code count of the 10-bit converter: volts = code · Vref / 1024.
-pub const CODES: f64 = 1024.0;
+pub const CODES: f64 = ctcr_sensors::MCP3008_CODES;
 
 /// The null bit in the second reply byte (must read 0).
 const NULL_BIT: u8 = 0x04;
@@ -62,13 +62,13 @@ fn default_spi() -> String {
     "/dev/spidev0.0".to_string()
 }
 fn default_vref_v() -> f64 {
-    3.3
+    ctcr_sensors::MCP3008_FULL_SCALE_V
 }
 fn default_spi_hz() -> u32 {
     1_000_000
 }
 fn default_period_s() -> f64 {
-    0.004
+    SensorDefaults::for_kind(SensorKind::Inductive).period_s
 }
 fn default_timeout_s() -> f64 {
     0.5

@@ -42,7 +42,7 @@
 //!   register are unchanged.
 
 use ctcr_devices::{DeviceError, SensorSample};
-use ctcr_sensors::SensorKind;
+use ctcr_sensors::{SensorDefaults, SensorKind};
 use embedded_hal::i2c::{ErrorKind, I2c};
 use linux_embedded_hal::I2cdev;
 use serde::{Deserialize, Serialize};
@@ -99,7 +99,7 @@ pub mod diag {
 }
 
 /// Full-range sensitivity (LSB per mT).
-pub const LSB_PER_MT: f64 = 7.7;
+pub const LSB_PER_MT: f64 = ctcr_sensors::TLE493D_LSB_PER_MT;
 
 /// Valid 7-bit addresses and their IICadr code in MOD1.
 pub const ADDRESSES: [(u8, u8); 4] = [(0x35, 0b00), (0x22, 0b01), (0x78, 0b10), (0x44, 0b11)];
@@ -158,7 +158,7 @@ fn default_address() -> u8 {
     0x35
 }
 fn default_period_s() -> f64 {
-    0.032
+    SensorDefaults::for_kind(SensorKind::Hall).period_s
 }
 fn default_timeout_s() -> f64 {
     0.5

@@ -770,7 +770,7 @@ mod tests {
             software_version: "0".into(),
             sensor: ctcr_calib::SensorKind::Inductive,
             signal_delay_s: 0.0,
-            magnet_mm: [5.0, 1.5, 4.0],
+            magnet_mm: ctcr_calib::RingMagnet::PAPER_MM,
             robot_toml: "name = \"<b>r</b>\"\n".into(),
             bench_toml: bench.map(str::to_string),
             command_line: None,
