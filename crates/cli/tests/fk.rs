@@ -19,6 +19,20 @@ fn fk_one_tube(robot: &Path) -> Output {
     ])
 }
 
+/// `ctcr fk` of the paper robot at α = 10, 20, 30°, β = −250, −150,
+/// −50 mm, then `extra`.
+fn fk_at_a_pose(extra: &[&str]) -> Output {
+    let mut args = vec![
+        "fk",
+        "--alpha-deg",
+        "10,20,30",
+        "--beta-mm",
+        "-250,-150,-50",
+    ];
+    args.extend_from_slice(extra);
+    ctcr(&args)
+}
+
 const ROBOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../model/src/paper-3tube.toml");
 
 #[test]
@@ -62,16 +76,7 @@ fn json_output_follows_the_contract_and_matches_the_library() {
 fn backbone_runs_from_the_base_plate_to_the_tip() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bb.csv");
-    let out = ctcr(&[
-        "fk",
-        "--alpha-deg",
-        "10,20,30",
-        "--beta-mm",
-        "-250,-150,-50",
-        "--backbone",
-        path.to_str().unwrap(),
-        "--json",
-    ]);
+    let out = fk_at_a_pose(&["--backbone", path.to_str().unwrap(), "--json"]);
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
@@ -223,20 +228,10 @@ fn robot_file_syntax_errors_give_the_line_and_column() {
 
 #[test]
 fn quiet_prints_nothing_but_json_asked_for_still_comes() {
-    let args = [
-        "fk",
-        "--alpha-deg",
-        "10,20,30",
-        "--beta-mm",
-        "-250,-150,-50",
-        "--quiet",
-    ];
-    let out = ctcr(&args);
+    let out = fk_at_a_pose(&["--quiet"]);
     assert!(out.status.success());
     assert!(out.stdout.is_empty() && out.stderr.is_empty());
-    let mut with_json = args.to_vec();
-    with_json.push("--json");
-    let out = ctcr(&with_json);
+    let out = fk_at_a_pose(&["--quiet", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["converged"], true);
 }
@@ -244,16 +239,7 @@ fn quiet_prints_nothing_but_json_asked_for_still_comes() {
 #[test]
 fn the_tip_tolerance_chooses_the_steps_and_must_be_a_positive_length() {
     let tip = |tol: &str| {
-        let out = ctcr(&[
-            "fk",
-            "--alpha-deg",
-            "10,20,30",
-            "--beta-mm",
-            "-250,-150,-50",
-            "--tolerance-mm",
-            tol,
-            "--json",
-        ]);
+        let out = fk_at_a_pose(&["--tolerance-mm", tol, "--json"]);
         ok(&out);
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         (0..3)

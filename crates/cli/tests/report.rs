@@ -9,6 +9,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
 /// What a bounded child process left behind.
 struct Ran {
     success: bool,
@@ -333,22 +335,10 @@ fn study_reports_hold_their_figures_and_tables_and_render_in_a_browser() {
     check_in_browser(&repro.join("report.html"), &sections, 2, tmp.path());
 
     let sens = tmp.path().join("sens");
-    ctcr(
-        &[
-            "--quiet",
-            "sensitivity",
-            "--configs",
-            "2",
-            "--samples",
-            "64",
-            "--resamples",
-            "10",
-            "--out",
-            sens.to_str().unwrap(),
-        ],
-        tmp.path(),
-        Duration::from_secs(300),
-    );
+    let mut study = vec!["--quiet"];
+    study.extend(common::SMALL_SENSITIVITY);
+    study.extend(["--out", sens.to_str().unwrap()]);
+    ctcr(&study, tmp.path(), Duration::from_secs(300));
     ctcr(
         &["report", sens.to_str().unwrap()],
         tmp.path(),

@@ -115,26 +115,21 @@ fn settings_that_would_never_finish_are_refused_at_once() {
             .output()
             .unwrap()
     };
+    let recording = |setting: &'static str, value: &'static str| {
+        vec![
+            "simulate-recording",
+            "--sensor",
+            "em",
+            "--out",
+            "x",
+            setting,
+            value,
+        ]
+    };
     let cases: Vec<Vec<&str>> = vec![
         vec!["run", "--bench", bench.to_str().unwrap()],
-        vec![
-            "simulate-recording",
-            "--sensor",
-            "em",
-            "--out",
-            "x",
-            "--sensor-period-s",
-            "1e-9",
-        ],
-        vec![
-            "simulate-recording",
-            "--sensor",
-            "em",
-            "--out",
-            "x",
-            "--half-range-deg",
-            "1e9",
-        ],
+        recording("--sensor-period-s", "1e-9"),
+        recording("--half-range-deg", "1e9"),
         vec![
             "fk",
             "--alpha-deg",

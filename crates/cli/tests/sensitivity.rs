@@ -3,26 +3,15 @@
 use std::process::Command;
 
 mod common;
-use common::read_json;
+use common::{read_json, SMALL_SENSITIVITY};
 
 #[test]
 fn a_small_study_writes_json_csv_and_the_figure() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("s");
     let o = Command::new(env!("CARGO_BIN_EXE_ctcr"))
-        .args([
-            "sensitivity",
-            "--configs",
-            "2",
-            "--samples",
-            "64",
-            "--resamples",
-            "10",
-            "--outputs",
-            "position",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+        .args(SMALL_SENSITIVITY)
+        .args(["--outputs", "position", "--out", out.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

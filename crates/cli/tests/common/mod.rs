@@ -8,6 +8,18 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+/// The small `ctcr sensitivity` study the tests run: 2 configurations, 64
+/// samples, 10 resamples (seconds, not the paper's minutes).
+pub const SMALL_SENSITIVITY: [&str; 7] = [
+    "sensitivity",
+    "--configs",
+    "2",
+    "--samples",
+    "64",
+    "--resamples",
+    "10",
+];
+
 /// Runs the `ctcr` binary built for these tests with `args`, to completion.
 pub fn ctcr(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_ctcr"))
