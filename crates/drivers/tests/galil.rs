@@ -212,6 +212,20 @@ fn stepping_clock() -> (HostClock, Arc<AtomicU64>) {
     (clock, calls)
 }
 
+/// Streams `g`'s data records every `period_s` until `n` samples came
+/// (or 5 s passed), then stops the stream.
+fn stream(g: &mut Galil, period_s: f64, n: usize) -> Vec<ctcr_devices::EncoderSample> {
+    g.start_stream(period_s).unwrap();
+    let mut samples = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while samples.len() < n && Instant::now() < deadline {
+        samples.extend(g.drain_stream().unwrap());
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    g.stop_stream().unwrap();
+    samples
+}
+
 fn index_of(cmds: &[String], pred: impl Fn(&str) -> bool) -> Option<usize> {
     cmds.iter().position(|c| pred(c))
 }
@@ -560,14 +574,7 @@ fn stream_unwraps_the_u16_sample_number_drops_duplicates_and_stamps_on_the_clock
     });
     let (clock, _) = stepping_clock();
     let mut g = Galil::connect_with_clock(&fake.config(), &ranges(), clock).unwrap();
-    g.start_stream(0.001).unwrap();
-    let mut samples = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while samples.len() < 8 && Instant::now() < deadline {
-        samples.extend(g.drain_stream().unwrap());
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    g.stop_stream().unwrap();
+    let samples = stream(&mut g, 0.001, 8);
     assert!(samples.len() >= 8, "{} samples", samples.len());
     for (j, s) in samples.iter().take(8).enumerate() {
         // k = j: α = 150 j counts / 150 = j degrees.
@@ -594,14 +601,7 @@ fn a_rejected_qr_falls_back_to_tp_stamped_at_the_round_trip_midpoint() {
     });
     let (clock, calls) = stepping_clock();
     let mut g = Galil::connect_with_clock(&fake.config(), &ranges(), clock).unwrap();
-    g.start_stream(0.002).unwrap();
-    let mut samples = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while samples.len() < 3 && Instant::now() < deadline {
-        samples.extend(g.drain_stream().unwrap());
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    g.stop_stream().unwrap();
+    let samples = stream(&mut g, 0.002, 3);
     assert!(samples.len() >= 3);
     // Clock calls: 1 after the rejected QR, then two per TP (before and
     // after): TP j is stamped at call 1 + 2j + 0.5.

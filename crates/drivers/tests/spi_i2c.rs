@@ -37,6 +37,15 @@ fn drain_for(sensor: &mut impl Sensor, d: Duration) -> (Vec<SensorSample>, Optio
     (all, None)
 }
 
+/// Starts `sensor` and returns the error that ends its stream within 2 s,
+/// before any sample.
+fn stream_failure(sensor: &mut impl Sensor) -> DeviceError {
+    sensor.start().unwrap();
+    let (samples, err) = drain_for(sensor, Duration::from_secs(2));
+    assert!(samples.is_empty());
+    err.expect("an error")
+}
+
 // ---------------------------------------------------------------- MCP3008
 
 /// MCP3008 datasheet framing: start bit, SGL/DIFF = 1 and D2..D0 = the
@@ -217,10 +226,7 @@ fn counting_clock_wall() -> HostClock {
 fn mcp3008_failing_bus_ends_the_stream_with_the_bus_error() {
     let mut sensor =
         mcp3008::sensor_on(FakeAdc::Failing, &adc_config(0.004), counting_clock_wall()).unwrap();
-    sensor.start().unwrap();
-    let (samples, err) = drain_for(&mut sensor, Duration::from_secs(2));
-    assert!(samples.is_empty());
-    let err = err.expect("an error");
+    let err = stream_failure(&mut sensor);
     assert!(matches!(err, DeviceError::Other { .. }), "{err}");
     assert!(err.to_string().contains("SPI transfer failed"), "{err}");
 }
@@ -231,10 +237,7 @@ fn mcp3008_failing_bus_ends_the_stream_with_the_bus_error() {
 fn mcp3008_floating_miso_times_out_naming_the_null_bit() {
     let mut sensor =
         mcp3008::sensor_on(FakeAdc::Floating, &adc_config(0.004), counting_clock_wall()).unwrap();
-    sensor.start().unwrap();
-    let (samples, err) = drain_for(&mut sensor, Duration::from_secs(2));
-    assert!(samples.is_empty());
-    let err = err.expect("an error");
+    let err = stream_failure(&mut sensor);
     assert!(matches!(err, DeviceError::Timeout { .. }), "{err}");
     assert!(err.to_string().contains("null bit"), "{err}");
 }
@@ -611,10 +614,7 @@ fn tle493d_stuck_frame_counter_times_out_as_stale() {
         reads: 0,
     };
     let mut sensor = tle493d::sensor_on(fake, &tle_config(), counting_clock_wall()).unwrap();
-    sensor.start().unwrap();
-    let (samples, err) = drain_for(&mut sensor, Duration::from_secs(2));
-    assert!(samples.is_empty());
-    let err = err.expect("an error");
+    let err = stream_failure(&mut sensor);
     assert!(matches!(err, DeviceError::Timeout { .. }), "{err}");
     assert!(err.to_string().contains("stale"), "{err}");
 }
