@@ -2,11 +2,11 @@
 //! units, tabs, no header row, JSON to standard output, failures that still
 //! write their JSON, PNG figures and `--quiet`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Output;
 
 mod common;
-use common::{calibrate_csv, ctcr, ok, one_error_line, read_json, simulate_recording};
+use common::{calibrate_csv, ctcr, ok, one_error_line, read_json, rewrite, simulate_recording};
 
 /// A simulated inductive recording in `dir` (signal.csv, joint.csv).
 fn simulate(dir: &Path, sensor: &str) {
@@ -22,18 +22,6 @@ fn calibrate(sensor: &str, signal: &Path, joint: &Path, extra: &[&str]) -> Outpu
 fn result(out: &Output) -> serde_json::Value {
     ok(out);
     serde_json::from_slice(&out.stdout).expect("standard output is the JSON alone")
-}
-
-/// Rewrites a CSV file line by line.
-fn rewrite(src: &Path, dst: PathBuf, f: impl Fn(usize, &str) -> Option<String>) -> PathBuf {
-    let text = std::fs::read_to_string(src).unwrap();
-    let lines: Vec<String> = text
-        .lines()
-        .enumerate()
-        .filter_map(|(i, l)| f(i, l))
-        .collect();
-    std::fs::write(&dst, lines.join("\n") + "\n").unwrap();
-    dst
 }
 
 #[test]

@@ -4,7 +4,7 @@ use std::path::Path;
 use std::process::Output;
 
 mod common;
-use common::{calibrate_csv, error_line, ok, read_json, simulate_recording};
+use common::{calibrate_csv, error_line, ok, read_json, rewrite, simulate_recording};
 
 fn simulate(dir: &Path, sensor: &str, extra: &[&str]) -> f64 {
     simulate_recording(dir, sensor, "4", extra)
@@ -89,19 +89,13 @@ fn a_sweep_in_radians_is_warned_about() {
     let tmp = tempfile::tempdir().unwrap();
     simulate(tmp.path(), "hall", &["--half-range-deg", "25"]);
     let joint = tmp.path().join("joint.csv");
-    let text = std::fs::read_to_string(&joint).unwrap();
-    let radians: Vec<String> = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| {
-            if i == 0 {
-                return l.to_string();
-            }
-            let (t, a) = l.split_once(',').unwrap();
-            format!("{t},{}", a.parse::<f64>().unwrap().to_radians())
-        })
-        .collect();
-    std::fs::write(&joint, radians.join("\n") + "\n").unwrap();
+    rewrite(&joint, joint.clone(), |i, l| {
+        if i == 0 {
+            return Some(l.to_string());
+        }
+        let (t, a) = l.split_once(',').unwrap();
+        Some(format!("{t},{}", a.parse::<f64>().unwrap().to_radians()))
+    });
     let (out, v) = calibrate(tmp.path(), "hall");
     assert!(String::from_utf8_lossy(&out.stderr).contains("radians"));
     assert!(v["warnings"]
@@ -130,30 +124,24 @@ fn residuals_far_above_the_rest_noise_are_warned_about() {
         })
         .collect();
     let signal = tmp.path().join("signal.csv");
-    let text = std::fs::read_to_string(&signal).unwrap();
-    let shaken: Vec<String> = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| {
-            if i == 0 {
-                return l.to_string();
-            }
-            let (t, v) = l.split_once(',').unwrap();
-            let tv: f64 = t.parse().unwrap();
-            let inside = windows.iter().any(|w| tv >= w[0] && tv <= w[1]);
-            let d = if inside {
-                if i % 2 == 0 {
-                    0.02
-                } else {
-                    -0.02
-                }
+    rewrite(&signal, signal.clone(), |i, l| {
+        if i == 0 {
+            return Some(l.to_string());
+        }
+        let (t, v) = l.split_once(',').unwrap();
+        let tv: f64 = t.parse().unwrap();
+        let inside = windows.iter().any(|w| tv >= w[0] && tv <= w[1]);
+        let d = if inside {
+            if i % 2 == 0 {
+                0.02
             } else {
-                0.0
-            };
-            format!("{t},{}", v.parse::<f64>().unwrap() + d)
-        })
-        .collect();
-    std::fs::write(&signal, shaken.join("\n") + "\n").unwrap();
+                -0.02
+            }
+        } else {
+            0.0
+        };
+        Some(format!("{t},{}", v.parse::<f64>().unwrap() + d))
+    });
     let (out, v) = calibrate(tmp.path(), "inductive");
     assert!(out.status.success());
     let misfits = v["warnings"]

@@ -20,6 +20,23 @@ pub const SMALL_SENSITIVITY: [&str; 7] = [
     "10",
 ];
 
+/// Rewrites a CSV file line by line into `dst` (`f` gets each line's index
+/// and text; `None` drops the line).
+pub fn rewrite(
+    src: &Path,
+    dst: std::path::PathBuf,
+    f: impl Fn(usize, &str) -> Option<String>,
+) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(src).unwrap();
+    let lines: Vec<String> = text
+        .lines()
+        .enumerate()
+        .filter_map(|(i, l)| f(i, l))
+        .collect();
+    std::fs::write(&dst, lines.join("\n") + "\n").unwrap();
+    dst
+}
+
 /// Runs the `ctcr` binary built for these tests with `args`, to completion.
 pub fn ctcr(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_ctcr"))
