@@ -230,6 +230,13 @@ impl CounterUnwrap {
 mod tests {
     use super::*;
 
+    /// The next of a reproducible sequence uniform in [0, 1) (a 64-bit LCG's
+    /// top 53 bits), advancing `state`.
+    fn uniform(state: &mut u64) -> f64 {
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
     #[test]
     fn fit_follows_a_drifting_device_clock_and_removes_transport_jitter() {
         // Device crystal 100 ppm off (either way), delays uniform in 1..5 ms,
@@ -239,8 +246,7 @@ mod tests {
             let mut worst: f64 = 0.0;
             let mut state = 12345u64;
             for k in 0..4000 {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
-                let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+                let u = uniform(&mut state);
                 let device_s = k as f64 * 0.04;
                 let true_host = 1.7e9 + device_s * (1.0 + drift);
                 let spike = if k % 50 == 0 { 0.040 } else { 0.0 };
@@ -272,8 +278,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         let mut state = 7u64;
         for k in 0..3000 {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
-            let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+            let u = uniform(&mut state);
             let device_s = k as f64 * 0.004;
             let true_host = 1.7e9 + device_s * (1.0 - 2e-5);
             let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u);
@@ -298,8 +303,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         let mut state = 99u64;
         for k in 0..2500 {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
-            let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+            let u = uniform(&mut state);
             let device_s = k as f64 * 0.004;
             let loaded = (4.0..7.0).contains(&device_s);
             let delay = 0.0005 + 0.0003 * u + if loaded { 0.002 } else { 0.0 };
