@@ -157,7 +157,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     match calibrate_files(&a, &mut gathered) {
         Ok((cal, settings, joint, signal)) => {
             for w in &cal.warnings {
-                crate::warn(w);
+                warn(w);
             }
             let to_stderr = a.json.as_deref().is_some_and(is_stdout);
             print_summary(&cal, signal.series.len(), joint.series.len(), to_stderr);
@@ -193,11 +193,11 @@ pub fn run(a: Args) -> Result<(), Failure> {
             if let Some(d) = &gathered.diagnostics {
                 // Warnings found before the stop may explain it.
                 for w in &d.warnings {
-                    crate::warn(w);
+                    warn(w);
                 }
             } else {
                 for w in &gathered.warnings {
-                    crate::warn(w);
+                    warn(w);
                 }
             }
             if let Some(path) = &a.json {
@@ -218,6 +218,17 @@ pub fn run(a: Args) -> Result<(), Failure> {
             Err(f)
         }
     }
+}
+
+/// Prints a warning of the reader or the pipeline, with the flag that acts
+/// on it (the library names none).
+fn warn(w: &str) {
+    let flag = if w.ends_with(ctcr_calib::error::TIME_UNIT_REMARK) {
+        " (--time-unit ms, us or ns)"
+    } else {
+        ""
+    };
+    crate::warn(format!("{w}{flag}"));
 }
 
 /// Reads both recordings and calibrates; whatever was learnt before a
@@ -314,7 +325,8 @@ fn read_bag(
 
 /// A stream that cannot be read from the bag, with the flag or command
 /// that helps (the library names none): a signal topic of another type
-/// can still be read through a field named with `--signal-field`.
+/// can still be read through a field named with `--signal-field`, and
+/// missing header stamps through the log time (`--stamp log`).
 fn bag_failure(e: ctcr_bag::BagError) -> Failure {
     use ctcr_bag::BagError;
     match &e {
@@ -325,6 +337,9 @@ fn bag_failure(e: ctcr_bag::BagError) -> Failure {
             Failure::input(format!("{e}; give one of them with --joint-name"))
         }
         BagError::NoField { .. } => Failure::input(format!("{e}; name one with --signal-field")),
+        BagError::NoHeader { .. } | BagError::ZeroStamps { .. } => {
+            Failure::input(format!("{e} (--stamp log)"))
+        }
         BagError::WrongType { what, .. } if what.ends_with(" signal") => {
             Failure::input(format!("{e} (or name a field with --signal-field)"))
         }
@@ -434,7 +449,7 @@ fn reprocess(dir: &Path, json: Option<&Path>) -> Result<(), Failure> {
         Err(e) => {
             let f = match e {
                 ctcr_workflow::WorkflowError::Calibration { .. } => Failure::failed(e),
-                other => Failure::input(other),
+                other => Failure::input(format!("{other}{}", crate::failure::session_hint(&other))),
             };
             // As for one recording: the JSON asked for says what went wrong.
             if let Some(path) = json {

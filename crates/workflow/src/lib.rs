@@ -158,8 +158,9 @@ pub enum WorkflowError {
         #[source]
         source: std::io::Error,
     },
-    /// A folder without `session.toml`, or one that cannot be read.
-    #[error("session {path}: {source} (is this a session folder written by `ctcr run`?)")]
+    /// A folder without `session.toml`, or one that cannot be read (the
+    /// CLI and the Python package add which command writes sessions).
+    #[error("session {path}: {source}")]
     NotASession {
         /// Its `session.toml`.
         path: PathBuf,
@@ -207,6 +208,23 @@ pub enum WorkflowError {
     Level2(Box<WorkflowError>),
 }
 
+impl WorkflowError {
+    /// Whether the folder given holds no readable `session.toml` (also when
+    /// that stopped a resume or Level 2), so that a front end can say what
+    /// writes session folders.
+    pub fn is_not_a_session(&self) -> bool {
+        match self {
+            WorkflowError::NotASession { .. } => true,
+            WorkflowError::Resume {
+                problem: ResumeError::Unreadable(e),
+                ..
+            }
+            | WorkflowError::Level2(e) => e.is_not_a_session(),
+            _ => false,
+        }
+    }
+}
+
 /// Why a session cannot be resumed.
 #[derive(Debug, thiserror::Error)]
 pub enum ResumeError {
@@ -242,13 +260,15 @@ pub struct MotionSettings {
 }
 
 impl Default for MotionSettings {
+    /// The reference bench's ([`ctcr_devices::MotionDefaults`]).
     fn default() -> Self {
+        let m = ctcr_devices::MotionDefaults::REFERENCE;
         Self {
-            rotation_speed_deg_s: 16.7,
+            rotation_speed_deg_s: m.rotation_speed_deg_s,
             positioning_speed_deg_s: 30.0,
-            translation_speed_mm_s: 20.0,
-            rest_s: 1.0,
-            encoder_period_s: 0.002,
+            translation_speed_mm_s: m.translation_speed_mm_s,
+            rest_s: m.rest_s,
+            encoder_period_s: m.encoder_period_s,
             poll_s: 0.02,
         }
     }

@@ -8,6 +8,35 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+/// The small `ctcr sensitivity` study the tests run: 2 configurations, 64
+/// samples, 10 resamples (seconds, not the paper's minutes).
+pub const SMALL_SENSITIVITY: [&str; 7] = [
+    "sensitivity",
+    "--configs",
+    "2",
+    "--samples",
+    "64",
+    "--resamples",
+    "10",
+];
+
+/// Rewrites a CSV file line by line into `dst` (`f` gets each line's index
+/// and text; `None` drops the line).
+pub fn rewrite(
+    src: &Path,
+    dst: std::path::PathBuf,
+    f: impl Fn(usize, &str) -> Option<String>,
+) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(src).unwrap();
+    let lines: Vec<String> = text
+        .lines()
+        .enumerate()
+        .filter_map(|(i, l)| f(i, l))
+        .collect();
+    std::fs::write(&dst, lines.join("\n") + "\n").unwrap();
+    dst
+}
+
 /// Runs the `ctcr` binary built for these tests with `args`, to completion.
 pub fn ctcr(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_ctcr"))
