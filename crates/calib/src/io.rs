@@ -684,6 +684,18 @@ impl<'a> Table<'a> {
         }
         let delim = delimiter_of(path, first_line(bytes))?;
         let mut rows = Rows::new(path, names, bytes.ends_with(b"\n"));
+        // One allocation each, of about the final size: a recording has
+        // thousands of rows, and growing buffers copy and touch fresh
+        // pages again and again (what a short process mostly pays for).
+        let lines_in_file = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
+        rows.lines.reserve(lines_in_file);
+        rows.values.reserve(
+            lines_in_file
+                * names.map_or(
+                    first_line(bytes).split(delim as char).count(),
+                    <[String]>::len,
+                ),
+        );
         if tokenizer == Tokenizer::Fastest && ascii && plain_lines(bytes) {
             // No quoting, no lone carriage returns: every line is a record
             // and every delimiter separates fields, as the csv reader would
