@@ -415,18 +415,23 @@ fn run(
     } else {
         sine
     };
-    // The rests' noise and saturation marks do not depend on S-9: they are
-    // found on a second core while it runs.
+    // The rests' noise and saturation marks do not depend on S-9: on a long
+    // recording they are found on a second thread while it runs (handing
+    // work over costs about 0.1 ms here).
     let axis_full_scale = (settings.sensor == SensorKind::Hall).then_some(HALL_FULL_SCALE_MT);
-    let (seg, rests) = std::thread::scope(|s| {
-        let rests =
-            s.spawn(|| Rests::new(&synced, &motion, columns, signal.len(), axis_full_scale));
-        let seg = segment::fit(bt, bv, bw, t_r, &p0);
-        let rests = rests
-            .join()
-            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-        (seg, rests)
-    });
+    let rests_of = || Rests::new(&synced, &motion, columns, signal.len(), axis_full_scale);
+    let (seg, rests) = if n >= PARALLEL_RESTS_SAMPLES {
+        std::thread::scope(|s| {
+            let rests = s.spawn(rests_of);
+            let seg = segment::fit(bt, bv, bw, t_r, &p0);
+            let rests = rests
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            (seg, rests)
+        })
+    } else {
+        (segment::fit(bt, bv, bw, t_r, &p0), rests_of())
+    };
     let (seg, _report) = seg?;
     d.segmentation = Some(seg.fit.clone());
     let tc = seg.params.t_c;
@@ -496,14 +501,26 @@ fn run(
             identify::fit_pass(model.as_ref(), &alpha, &vals, None)
         })
     };
-    let mut fits = std::thread::scope(|s| {
-        let second = s.spawn(|| fit_of(&preps[1]));
-        let first = fit_of(&preps[0]);
-        let second = second
-            .join()
-            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-        [first, second]
-    });
+    // Handing a fit to a second thread costs about 0.1 ms here: worth it
+    // only when both passes are long (Hall's model costs several times the
+    // others' per sample).
+    let parallel_from = if settings.sensor == SensorKind::Hall {
+        PARALLEL_PASS_SAMPLES / 4
+    } else {
+        PARALLEL_PASS_SAMPLES
+    };
+    let mut fits = if preps.iter().all(|p| p.idx.len() >= parallel_from) {
+        std::thread::scope(|s| {
+            let second = s.spawn(|| fit_of(&preps[1]));
+            let first = fit_of(&preps[0]);
+            let second = second
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            [first, second]
+        })
+    } else {
+        [fit_of(&preps[0]), fit_of(&preps[1])]
+    };
     // Each pass's samples after trimming (before the symmetric window).
     let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
     for (pass, prep) in preps.iter().enumerate() {
@@ -908,7 +925,13 @@ impl Rests {
     }
 }
 
-/// Whether saturated samples at a pass's extremum hide the extremum.
+/// Samples each pass needs before the two pass fits run on two threads
+/// (a quarter of it for Hall).
+const PARALLEL_PASS_SAMPLES: usize = 300;
+
+/// Synchronised samples from which the rests are measured beside S-9.
+const PARALLEL_RESTS_SAMPLES: usize = 2000;
+
 /// One pass's samples (indices into the synchronised recording).
 struct PassSamples {
     /// Normalised value halfway between the pass's two rest levels.
@@ -923,6 +946,7 @@ struct PassSamples {
     idx: Vec<usize>,
 }
 
+/// Whether saturated samples at a pass's extremum hide the extremum.
 struct ClipCheck<'a> {
     model: &'a dyn ctcr_sensors::PassModel,
     settings: &'a Settings,
