@@ -571,6 +571,10 @@ impl<'a, 'n> Rows<'a, 'n> {
             return None;
         };
         let width = header.len();
+        if width == 0 {
+            // No columns (given as none): nothing to take from the line.
+            return None;
+        }
         let start = self.values.len();
         let refuse = |values: &mut Vec<f64>| {
             values.truncate(start);
@@ -687,14 +691,18 @@ impl<'a> Table<'a> {
         // One allocation each, of about the final size: a recording has
         // thousands of rows, and growing buffers copy and touch fresh
         // pages again and again (what a short process mostly pays for).
+        // Bounded by the file's size (a value takes a digit and a delimiter
+        // at least), whatever its header claims.
         let lines_in_file = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
+        let width = names.map_or(
+            first_line(bytes).split(delim as char).count(),
+            <[String]>::len,
+        );
         rows.lines.reserve(lines_in_file);
         rows.values.reserve(
             lines_in_file
-                * names.map_or(
-                    first_line(bytes).split(delim as char).count(),
-                    <[String]>::len,
-                ),
+                .saturating_mul(width)
+                .min(bytes.len() / 2 + width),
         );
         if tokenizer == Tokenizer::Fastest && ascii && plain_lines(bytes) {
             // No quoting, no lone carriage returns: every line is a record
@@ -876,10 +884,21 @@ mod tests {
             b"time_s,alpha_deg\n1e-3,-0.5\n2E+2,inf\n",
             b"time_s,alpha_deg\n 1 ,2 \n1.00000000000000000000001,-3\n4,5x\n",
             b"time_s,alpha_deg\n1,2\n3,1e\n",
+            b"time_s,alpha_deg\n.5,+1\n1.,-0\n1e5,1E-3\n",
+            b"time_s,alpha_deg\n0,1\n1,2\r",
+            b"\xef\xbb\xbftime_s,alpha_deg\n0,1\n1,2\n",
+            b"# \xc2\xb0 degrees\ntime_s,alpha_deg\n0,1\n1,2\n",
+            b"time_s,alpha_deg,x\n0,1,2\n1,2,3\n",
+            b"time_s\n0\n1\n",
         ];
-        let names = vec!["time_s".to_string(), "alpha_deg".to_string()];
+        let two = ["time_s".to_string(), "alpha_deg".to_string()];
+        let three = [
+            "time_s".to_string(),
+            "alpha_deg".to_string(),
+            "x".to_string(),
+        ];
         for bytes in files {
-            for names in [None, Some(names.as_slice())] {
+            for names in [None, Some(&two[..]), Some(&three[..]), Some(&[][..])] {
                 let fast = Table::parse_with(p(), bytes, names, Tokenizer::Fastest);
                 let csv = Table::parse_with(p(), bytes, names, Tokenizer::Csv);
                 let what = String::from_utf8_lossy(bytes);

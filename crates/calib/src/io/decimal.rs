@@ -282,12 +282,15 @@ mod tests {
             let shortest = ryu.format(x).to_string();
             let fixed = format!("{x:.6}");
             let digits = format!("{}e{}", r % 100_000_000_000, (r >> 40) as i32 % 40 - 20);
-            for s in [&shortest, &fixed, &digits] {
+            // 18 and 19 significant digits with a negative exponent: the
+            // 128-bit quotient's path.
+            let long = format!("{}e-{}", r >> (1 + r % 8), r % 23);
+            for s in [&shortest, &fixed, &digits, &long] {
                 agrees(s);
                 fast += usize::from(parse(s).is_some());
             }
         }
         // Most of them are in the exact range.
-        assert!(fast > 2_000_000, "{fast}");
+        assert!(fast > 3_000_000, "{fast}");
     }
 }
