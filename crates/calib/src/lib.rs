@@ -420,18 +420,11 @@ fn run(
     // work over costs about 0.1 ms here).
     let axis_full_scale = (settings.sensor == SensorKind::Hall).then_some(HALL_FULL_SCALE_MT);
     let rests_of = || Rests::new(&synced, &motion, columns, signal.len(), axis_full_scale);
-    let (seg, rests) = if n >= PARALLEL_RESTS_SAMPLES {
-        std::thread::scope(|s| {
-            let rests = s.spawn(rests_of);
-            let seg = segment::fit(bt, bv, bw, t_r, &p0);
-            let rests = rests
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            (seg, rests)
-        })
-    } else {
-        (segment::fit(bt, bv, bw, t_r, &p0), rests_of())
-    };
+    let (seg, rests) = join(
+        || segment::fit(bt, bv, bw, t_r, &p0),
+        rests_of,
+        n >= PARALLEL_RESTS_SAMPLES,
+    );
     let (seg, _report) = seg?;
     d.segmentation = Some(seg.fit.clone());
     let tc = seg.params.t_c;
@@ -509,18 +502,12 @@ fn run(
     } else {
         PARALLEL_PASS_SAMPLES
     };
-    let mut fits = if preps.iter().all(|p| p.idx.len() >= parallel_from) {
-        std::thread::scope(|s| {
-            let second = s.spawn(|| fit_of(&preps[1]));
-            let first = fit_of(&preps[0]);
-            let second = second
-                .join()
-                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            [first, second]
-        })
-    } else {
-        [fit_of(&preps[0]), fit_of(&preps[1])]
-    };
+    let (first, second) = join(
+        || fit_of(&preps[0]),
+        || fit_of(&preps[1]),
+        preps.iter().all(|p| p.idx.len() >= parallel_from),
+    );
+    let mut fits = [first, second];
     // Each pass's samples after trimming (before the symmetric window).
     let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
     for (pass, prep) in preps.iter().enumerate() {
@@ -925,6 +912,34 @@ impl Rests {
     }
 }
 
+/// Runs `a` and `b`, `b` on a second (scoped) thread when `parallel` and
+/// the system gives one, else one after the other; a panic in either is
+/// propagated. The results are the same either way.
+pub fn join<A: Send, B: Send>(
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+    parallel: bool,
+) -> (A, B) {
+    if !parallel {
+        return (a(), b());
+    }
+    // `b` stays here until the thread takes it: when no thread can be
+    // started, it is run on this one.
+    let b = std::sync::Mutex::new(Some(b));
+    let take = || b.lock().unwrap_or_else(|e| e.into_inner()).take();
+    std::thread::scope(|s| {
+        let spawned = std::thread::Builder::new().spawn_scoped(s, || take().map(|b| b()));
+        let ra = a();
+        let rb = match spawned {
+            Ok(handle) => handle
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)),
+            Err(_) => take().map(|b| b()),
+        };
+        (ra, rb.expect("run once, on one thread or the other"))
+    })
+}
+
 /// Samples each pass needs before the two pass fits run on two threads
 /// (a quarter of it for Hall).
 const PARALLEL_PASS_SAMPLES: usize = 300;
@@ -1190,4 +1205,21 @@ fn segmentation_start(
     bump.levels = p.levels;
     bump.t_c = p.t_c;
     Ok(([p, bump], sigma))
+}
+
+#[cfg(test)]
+mod join_tests {
+    use super::join;
+
+    /// Both closures run, their results in order, on one thread or two; a
+    /// panic on the second thread reaches the caller.
+    #[test]
+    fn join_runs_both_closures_and_propagates_a_panic() {
+        for parallel in [false, true] {
+            let (a, b) = join(|| 1, || "two", parallel);
+            assert_eq!((a, b), (1, "two"));
+        }
+        let caught = std::panic::catch_unwind(|| join(|| 1, || -> i32 { panic!("second") }, true));
+        assert!(caught.is_err());
+    }
 }

@@ -384,16 +384,14 @@ fn read_csv(
     // The two files are independent: read them on two cores (reading is
     // about half of a whole `ctcr calibrate`). Errors are reported in the
     // order a sequential read would meet them: the joint file's first.
-    let (joint, signal) = std::thread::scope(|s| {
-        let signal =
-            s.spawn(|| io::read_signal_as(signal_path, sensor, background, &signal_layout));
-        let joint = io::read_joint_as(joint_path, &joint_layout);
-        (joint, signal.join())
-    });
+    let (joint, signal) = ctcr_calib::join(
+        || io::read_joint_as(joint_path, &joint_layout),
+        || io::read_signal_as(signal_path, sensor, background, &signal_layout),
+        true,
+    );
     let joint = joint?;
     gathered.warnings.extend(joint.warnings.iter().cloned());
-    let signal =
-        signal.map_err(|_| Failure::failed("reading the signal file failed unexpectedly"))??;
+    let signal = signal?;
     gathered.warnings.extend(signal.warnings.iter().cloned());
     Ok((joint, signal))
 }
