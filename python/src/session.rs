@@ -32,7 +32,7 @@ pub fn read_session<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, 
     // writes session folders.
     let info = read_info(&path).map_err(|e| {
         let hint = if e.is_not_a_session() {
-            " (is this a session folder written by `ctcr run`?)"
+            ctcr_workflow::NOT_A_SESSION_HINT
         } else {
             ""
         };

@@ -83,7 +83,7 @@ pub fn device_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
 /// (the library's message names no command).
 pub fn session_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
     if e.is_not_a_session() {
-        " (is this a session folder written by `ctcr run`?)"
+        ctcr_workflow::NOT_A_SESSION_HINT
     } else {
         ""
     }

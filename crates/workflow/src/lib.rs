@@ -210,20 +210,24 @@ pub enum WorkflowError {
 
 impl WorkflowError {
     /// Whether the folder given holds no readable `session.toml` (also when
-    /// that stopped a resume or Level 2), so that a front end can say what
-    /// writes session folders.
+    /// that stopped a resume), so that a front end can say what writes
+    /// session folders ([`NOT_A_SESSION_HINT`]).
     pub fn is_not_a_session(&self) -> bool {
         match self {
             WorkflowError::NotASession { .. } => true,
             WorkflowError::Resume {
                 problem: ResumeError::Unreadable(e),
                 ..
-            }
-            | WorkflowError::Level2(e) => e.is_not_a_session(),
+            } => e.is_not_a_session(),
             _ => false,
         }
     }
 }
+
+/// What the front ends (the CLI, the Python package) add to an error that
+/// [`WorkflowError::is_not_a_session`]: the library's own messages name no
+/// command.
+pub const NOT_A_SESSION_HINT: &str = " (is this a session folder written by `ctcr run`?)";
 
 /// Why a session cannot be resumed.
 #[derive(Debug, thiserror::Error)]
