@@ -7,6 +7,15 @@ use std::path::PathBuf;
 /// how to give the unit (the library names no flag).
 pub const TIME_UNIT_REMARK: &str = "if the time column is not in seconds, give its unit";
 
+/// How the warning ends that a pass's fit is much worse than the noise
+/// (a front end adds how to give the sensor kind).
+pub const MODEL_REMARK: &str =
+    "check the sensor kind, the target's geometry, or a disturbed or clipped signal";
+
+/// How the warning ends that the two streams seem to run on different
+/// clocks (a front end adds how to give the signal delay).
+pub const CLOCK_REMARK: &str = "check the signal delay and the recorders' clocks";
+
 /// Everything that can go wrong between a recording and a home angle.
 ///
 /// [`CalibError::is_input_error`] separates unusable input (the CLI's exit 2)

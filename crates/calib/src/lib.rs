@@ -612,10 +612,11 @@ fn run(
             let ratio = fit.residual_rms / floor;
             if ratio > MISFIT_RATIO {
                 d.warnings.push(format!(
-                    "pass {}: the fit's residuals (RMS {:.4} {unit}) are {ratio:.1}× the noise in the rests ({floor:.4} {unit}): the {} model does not describe this signal well (check --sensor, the target's geometry, or a disturbed or clipped signal); the home may be biased",
+                    "pass {}: the fit's residuals (RMS {:.4} {unit}) are {ratio:.1}× the noise in the rests ({floor:.4} {unit}): the {} model does not describe this signal well and the home may be biased; {}",
                     pass + 1,
                     fit.residual_rms,
-                    settings.sensor
+                    settings.sensor,
+                    error::MODEL_REMARK
                 ));
             }
         }
@@ -646,8 +647,9 @@ fn run(
     let half_hysteresis_deg = 0.5 * (al - ar);
     if half_hysteresis_deg.abs() > MAX_PLAUSIBLE_LAG_DEG {
         d.warnings.push(format!(
-            "the lag per direction is {:.3}° (over {MAX_PLAUSIBLE_LAG_DEG}°, more than backlash and latency explain): the two streams may not share one clock (check --signal-delay-s and the recorders' clocks)",
-            half_hysteresis_deg.abs()
+            "the lag per direction is {:.3}° (over {MAX_PLAUSIBLE_LAG_DEG}°, more than backlash and latency explain): the two streams may not share one clock; {}",
+            half_hysteresis_deg.abs(),
+            error::CLOCK_REMARK
         ));
     }
     Ok(Calibration {
