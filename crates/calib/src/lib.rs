@@ -464,13 +464,19 @@ fn run(
                 .map(|&i| vn[i])
                 .max_by(|a, b| (a - base).abs().total_cmp(&(b - base).abs()))
                 .unwrap_or(base);
+            let at_extremum = |i: usize| (vn[i] - ext).abs() < (vn[i] - base).abs();
             let (at_ext, on_flank): (Vec<usize>, Vec<usize>) = window
                 .iter()
                 .copied()
                 .filter(|&i| rests.marked[i])
-                .partition(|&i| (vn[i] - ext).abs() < (vn[i] - base).abs());
+                .partition(|&i| at_extremum(i));
             let idx = trim_constant(&window, &vn, levels[pass], levels[pass + 1], sigma_n);
-            let idx: Vec<usize> = idx.into_iter().filter(|i| !on_flank.contains(i)).collect();
+            // Without the flank's saturated samples (a test per sample, not
+            // a search of the list).
+            let idx: Vec<usize> = idx
+                .into_iter()
+                .filter(|&i| !rests.marked[i] || at_extremum(i))
+                .collect();
             PassSamples {
                 base,
                 ext,
