@@ -7,9 +7,9 @@ use std::path::Path;
 use ctcr_sensors::SensorKind;
 
 use crate::error::ColumnRole;
+use crate::{CalibError, TimeSeries};
 
 mod decimal;
-use crate::{CalibError, TimeSeries};
 
 /// Streams one recording file: the header `time_s,<columns>`, then one row
 /// per sample, every number in its shortest exact decimal form (nothing of
@@ -444,6 +444,15 @@ fn plain_lines(bytes: &[u8]) -> bool {
                 .all(|(i, _)| bytes.get(i + 1) == Some(&b'\n')))
 }
 
+/// Bytes of `bytes` up to and including its first line feed (all of them
+/// when there is none).
+fn line_len(bytes: &[u8]) -> usize {
+    bytes
+        .iter()
+        .position(|&b| b == b'\n')
+        .map_or(bytes.len(), |k| k + 1)
+}
+
 /// Where the record that `csv` places at byte `at` starts: after the
 /// blank and comment lines it skipped.
 fn record_start(bytes: &[u8], mut at: usize) -> usize {
@@ -454,10 +463,7 @@ fn record_start(bytes: &[u8], mut at: usize) -> usize {
         if bytes.get(at) != Some(&b'#') {
             return at;
         }
-        at += bytes[at..]
-            .iter()
-            .position(|&b| b == b'\n')
-            .map_or(bytes.len() - at, |k| k + 1);
+        at += line_len(&bytes[at..]);
     }
 }
 
@@ -497,7 +503,6 @@ impl<'a, 'n> Rows<'a, 'n> {
             None => {
                 // The first record: a header, or (with names given) data or
                 // a header to replace.
-                let is_header = fields.iter().all(|f| field(f).parse::<f64>().is_err());
                 let Some(names) = self.names else {
                     let header: Vec<String> = fields.iter().map(|f| field(f).to_string()).collect();
                     // A first row that is all numbers is data: the header is missing.
@@ -511,7 +516,7 @@ impl<'a, 'n> Rows<'a, 'n> {
                     return Ok(());
                 };
                 self.header = Some(names.to_vec());
-                if is_header {
+                if fields.iter().all(|f| field(f).parse::<f64>().is_err()) {
                     self.warnings.push(format!(
                         "{}: replaced its header row ({}) by the given column names ({})",
                         self.path.display(),
@@ -605,10 +610,7 @@ impl<'a, 'n> Rows<'a, 'n> {
                 Some(&b) if b == delim && !last => at += 1,
                 Some(&b) if b == delim => {
                     // Extra columns: not read.
-                    at += text[at..]
-                        .iter()
-                        .position(|&b| b == b'\n')
-                        .map_or(text.len() - at, |k| k + 1);
+                    at += line_len(&text[at..]);
                 }
                 Some(b'\n') if last => at += 1,
                 Some(b'\r') if last && text.get(at + 1) == Some(&b'\n') => at += 2,
@@ -686,7 +688,8 @@ impl<'a> Table<'a> {
                 detail: format!("invalid UTF-8 at byte {}", e.valid_up_to()),
             })?;
         }
-        let delim = delimiter_of(path, first_line(bytes))?;
+        let first = first_line(bytes);
+        let delim = delimiter_of(path, first)?;
         let mut rows = Rows::new(path, names, bytes.ends_with(b"\n"));
         // One allocation each, of about the final size: a recording has
         // thousands of rows, and growing buffers copy and touch fresh
@@ -694,10 +697,7 @@ impl<'a> Table<'a> {
         // Bounded by the file's size (a value takes a digit and a delimiter
         // at least), whatever its header claims.
         let lines_in_file = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
-        let width = names.map_or(
-            first_line(bytes).split(delim as char).count(),
-            <[String]>::len,
-        );
+        let width = names.map_or(first.split(delim as char).count(), <[String]>::len);
         rows.lines.reserve(lines_in_file);
         rows.values.reserve(
             lines_in_file
@@ -717,12 +717,9 @@ impl<'a> Table<'a> {
                     at += taken;
                     continue;
                 }
-                let end = bytes[at..]
-                    .iter()
-                    .position(|&b| b == b'\n')
-                    .map_or(bytes.len(), |k| at + k);
-                let text = &bytes[at..end];
-                at = end + 1;
+                let text = &bytes[at..at + line_len(&bytes[at..])];
+                at += text.len();
+                let text = text.strip_suffix(b"\n").unwrap_or(text);
                 let text = text.strip_suffix(b"\r").unwrap_or(text);
                 if text.is_empty() || text[0] == b'#' {
                     continue;
