@@ -513,10 +513,9 @@ fn run(
         || fit_of(&preps[1]),
         preps.iter().all(|p| p.idx.len() >= parallel_from),
     );
-    let mut fits = [first, second];
     // Each pass's samples after trimming (before the symmetric window).
     let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
-    for (pass, prep) in preps.iter().enumerate() {
+    for ((pass, prep), fitted) in preps.iter().enumerate().zip([first, second]) {
         let PassSamples {
             base,
             ext,
@@ -539,10 +538,9 @@ fn run(
                 on_flank.len()
             ));
         }
-        // The pass's fit, kept until the clipping check below has had its
-        // say (a clipped pass is refused as such, whatever its fit did); the
-        // check starts from it.
-        let fitted = fits[pass].take();
+        // The pass's fit (`fitted`) is kept until the clipping check below
+        // has had its say (a clipped pass is refused as such, whatever its
+        // fit did); the check starts from it.
         if at_ext.len() >= 2 {
             let ctx = ClipCheck {
                 model: model.as_ref(),
