@@ -223,21 +223,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
 /// Prints a warning of the reader or the pipeline, with the flag that acts
 /// on it (the library names none).
 fn warn(w: &str) {
-    crate::warn(flagged(w));
-}
-
-/// `w` with the flag its closing remark is about, if any.
-fn flagged(w: &str) -> String {
-    use ctcr_calib::error::{CLOCK_REMARK, MODEL_REMARK, TIME_UNIT_REMARK};
-    let flag = [
-        (TIME_UNIT_REMARK, " (--time-unit ms, us or ns)"),
-        (MODEL_REMARK, " (--sensor)"),
-        (CLOCK_REMARK, " (--signal-delay-s)"),
-    ]
-    .iter()
-    .find(|(remark, _)| w.ends_with(remark))
-    .map_or("", |(_, flag)| flag);
-    format!("{w}{flag}")
+    crate::warn(crate::failure::with_calib_flag(w));
 }
 
 /// Reads both recordings and calibrates; whatever was learnt before a
@@ -514,22 +500,4 @@ pub(crate) fn kept(result: &ctcr_workflow::SessionResult) -> String {
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), Failure> {
     let text = serde_json::to_string_pretty(value).map_err(Failure::failed)? + "\n";
     crate::write_output(path, text.as_bytes())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::flagged;
-    use ctcr_calib::error::{CLOCK_REMARK, MODEL_REMARK, TIME_UNIT_REMARK};
-
-    /// The library's remarks name no flag; the CLI adds the one that acts
-    /// on each, and leaves other warnings as they are.
-    #[test]
-    fn each_remark_gets_its_flag() {
-        assert!(
-            flagged(&format!("slow: {TIME_UNIT_REMARK}")).ends_with("(--time-unit ms, us or ns)")
-        );
-        assert!(flagged(&format!("misfit; {MODEL_REMARK}")).ends_with(" (--sensor)"));
-        assert!(flagged(&format!("lag; {CLOCK_REMARK}")).ends_with(" (--signal-delay-s)"));
-        assert_eq!(flagged("dropped a row"), "dropped a row");
-    }
 }

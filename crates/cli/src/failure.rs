@@ -56,6 +56,21 @@ impl From<CalibError> for Failure {
     }
 }
 
+/// A calibration warning with the flag its closing remark is about, if any
+/// (the library names none).
+pub fn with_calib_flag(w: &str) -> String {
+    use ctcr_calib::error::{CLOCK_REMARK, MODEL_REMARK, TIME_UNIT_REMARK};
+    let flag = [
+        (TIME_UNIT_REMARK, " (--time-unit ms, us or ns)"),
+        (MODEL_REMARK, " (--sensor)"),
+        (CLOCK_REMARK, " (--signal-delay-s)"),
+    ]
+    .iter()
+    .find(|(remark, _)| w.ends_with(remark))
+    .map_or("", |(_, flag)| flag);
+    format!("{w}{flag}")
+}
+
 impl From<ctcr_model::RobotFileError> for Failure {
     /// A robot file that cannot be read or is not a robot is unusable input.
     fn from(e: ctcr_model::RobotFileError) -> Self {
@@ -156,5 +171,22 @@ mod session_hint_tests {
         };
         assert!(session_hint(&resume).contains("`ctcr run`"));
         assert_eq!(session_hint(&WorkflowError::Interrupted), "");
+    }
+}
+
+#[cfg(test)]
+mod calib_flag_tests {
+    use super::with_calib_flag;
+    use ctcr_calib::error::{CLOCK_REMARK, MODEL_REMARK, TIME_UNIT_REMARK};
+
+    /// The library's remarks name no flag; the CLI adds the one that acts
+    /// on each, and leaves other warnings as they are.
+    #[test]
+    fn each_remark_gets_its_flag() {
+        assert!(with_calib_flag(&format!("slow: {TIME_UNIT_REMARK}"))
+            .ends_with("(--time-unit ms, us or ns)"));
+        assert!(with_calib_flag(&format!("misfit; {MODEL_REMARK}")).ends_with(" (--sensor)"));
+        assert!(with_calib_flag(&format!("lag; {CLOCK_REMARK}")).ends_with(" (--signal-delay-s)"));
+        assert_eq!(with_calib_flag("dropped a row"), "dropped a row");
     }
 }
