@@ -7,6 +7,7 @@
 use ctcr_lsq::{Problem, Report, TerminationReason, TrustRegionReflective};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
+use std::cell::RefCell;
 use std::f64::consts::PI;
 
 /// Names of the 15 coefficients, in the order of eq. 4: the order of
@@ -94,40 +95,89 @@ const TANH_SATURATES: f64 = 19.5;
 /// f_cp and its gradient with respect to the 15 coefficients (in the order
 /// of [`PARAM_NAMES`]) at normalised time t.
 pub fn f_cp(t: f64, params: &SegmentParams, t_r: f64, grad: Option<&mut [f64; 15]>) -> f64 {
-    let mut a = [0.0; 4]; // 0.5 + blf (rising 0 → 1)
-    let mut w = [0.0; 4]; // d a / d t_c  (negated)
-    for k in 0..4 {
-        let x = 5.0 * (t - params.t_c[k]) / t_r;
-        // tanh is exactly ±1 in f64 beyond |x| ≈ 19.06: skip the call
-        // (most samples are far from all but one boundary).
-        let th = if x.abs() > TANH_SATURATES {
-            x.signum()
-        } else {
-            x.tanh()
-        };
-        a[k] = 0.5 + 0.5 * th;
-        w[k] = 0.5 * (1.0 - th * th) * 5.0 / t_r;
-    }
-    let b = [1.0 - a[0], 1.0 - a[1], 1.0 - a[2], 1.0 - a[3]];
-    // A sinusoid whose blending weight is exactly zero (tanh saturated in
-    // floating point) contributes nothing to f or its gradient: skip it.
-    let sine = |s: &Sinusoid, weight: f64| {
-        if weight == 0.0 {
-            return (0.0, [0.0; 4]);
-        }
-        let (amp, off, c, per) = (s.amplitude, s.offset, s.phase, s.period);
-        let psi = (2.0 * PI * t - PI * c) / per;
-        let (s, co) = psi.sin_cos();
-        (
-            amp * s + off,
-            [s, 1.0, -amp * co * PI / per, -amp * co * psi / per],
-        )
-    };
-    let (s2, ds2) = sine(&params.pass1, a[0] * b[1]);
-    let (s4, ds4) = sine(&params.pass2, a[2] * b[3]);
-    let [y1, y3, y5] = params.levels;
-    let f = y1 * b[0] + a[0] * s2 * b[1] + a[1] * y3 * b[2] + a[2] * s4 * b[3] + a[3] * y5;
+    let blend = Blend::at(t, params, t_r);
     if let Some(g) = grad {
+        blend.gradient(params, g);
+    }
+    blend.value(params)
+}
+
+/// The parts of f_cp at one t that depend only on the coefficients it is
+/// nonlinear in (the boundaries, each sinusoid's phase and period): the
+/// blending weights and the sinusoids' sin ψ, cos ψ and ψ. Value and
+/// gradient follow from them by products alone.
+#[derive(Debug, Clone, Copy, Default)]
+struct Blend {
+    /// 0.5 + blf at each boundary (rising 0 → 1).
+    a: [f64; 4],
+    /// 1 − a.
+    b: [f64; 4],
+    /// −d a / d t_c.
+    w: [f64; 4],
+    /// (sin ψ, cos ψ, ψ) of sections 2 and 4; `None` where the section's
+    /// blending weight is exactly zero (tanh saturated in floating point):
+    /// it then contributes nothing to f or its gradient.
+    sine: [Option<(f64, f64, f64)>; 2],
+}
+
+impl Blend {
+    fn at(t: f64, params: &SegmentParams, t_r: f64) -> Self {
+        let mut a = [0.0; 4];
+        let mut w = [0.0; 4];
+        for k in 0..4 {
+            let x = 5.0 * (t - params.t_c[k]) / t_r;
+            // tanh is exactly ±1 in f64 beyond |x| ≈ 19.06: skip the call
+            // (most samples are far from all but one boundary).
+            let th = if x.abs() > TANH_SATURATES {
+                x.signum()
+            } else {
+                x.tanh()
+            };
+            a[k] = 0.5 + 0.5 * th;
+            w[k] = 0.5 * (1.0 - th * th) * 5.0 / t_r;
+        }
+        let b = [1.0 - a[0], 1.0 - a[1], 1.0 - a[2], 1.0 - a[3]];
+        let sine = |s: &Sinusoid, weight: f64| {
+            (weight != 0.0).then(|| {
+                let psi = (2.0 * PI * t - PI * s.phase) / s.period;
+                let (sin, cos) = psi.sin_cos();
+                (sin, cos, psi)
+            })
+        };
+        let sine = [
+            sine(&params.pass1, a[0] * b[1]),
+            sine(&params.pass2, a[2] * b[3]),
+        ];
+        Self { a, b, w, sine }
+    }
+
+    /// Section k's sinusoid A sin ψ + B and its gradient in (A, B, C, T).
+    fn sinusoid(&self, k: usize, s: &Sinusoid) -> (f64, [f64; 4]) {
+        match self.sine[k] {
+            None => (0.0, [0.0; 4]),
+            Some((sin, cos, psi)) => {
+                let (amp, per) = (s.amplitude, s.period);
+                (
+                    amp * sin + s.offset,
+                    [sin, 1.0, -amp * cos * PI / per, -amp * cos * psi / per],
+                )
+            }
+        }
+    }
+
+    fn value(&self, params: &SegmentParams) -> f64 {
+        let (a, b) = (&self.a, &self.b);
+        let s2 = self.sinusoid(0, &params.pass1).0;
+        let s4 = self.sinusoid(1, &params.pass2).0;
+        let [y1, y3, y5] = params.levels;
+        y1 * b[0] + a[0] * s2 * b[1] + a[1] * y3 * b[2] + a[2] * s4 * b[3] + a[3] * y5
+    }
+
+    fn gradient(&self, params: &SegmentParams, g: &mut [f64; 15]) {
+        let (a, b, w) = (&self.a, &self.b, &self.w);
+        let (s2, ds2) = self.sinusoid(0, &params.pass1);
+        let (s4, ds4) = self.sinusoid(1, &params.pass2);
+        let [y1, y3, y5] = params.levels;
         g[0] = w[0] * (y1 - s2 * b[1]);
         g[1] = w[1] * (a[0] * s2 - y3 * b[2]);
         g[2] = w[2] * (a[1] * y3 - s4 * b[3]);
@@ -140,7 +190,6 @@ pub fn f_cp(t: f64, params: &SegmentParams, t_r: f64, grad: Option<&mut [f64; 15
         g[13] = a[1] * b[2];
         g[14] = a[3];
     }
-    f
 }
 
 /// Least-squares problem of eq. 5 on normalised data.
@@ -154,9 +203,25 @@ pub struct SegmentationProblem<'a> {
     pub weight: Option<&'a [f64]>,
     /// Blending half-width t_R (normalised time).
     pub t_r: f64,
+    /// Each sample's [`Blend`] at the coefficients of the last residual
+    /// evaluation: the solver asks for the Jacobian where it last evaluated
+    /// the residuals, so tanh and sin_cos run once per point, not twice.
+    blends: RefCell<(DVector<f64>, Vec<Blend>)>,
 }
 
-impl SegmentationProblem<'_> {
+impl<'a> SegmentationProblem<'a> {
+    /// Eq. 5 on `(t, v)` with residual weights `weight` (`None`: all 1)
+    /// and blending half-width `t_r`.
+    pub fn new(t: &'a [f64], v: &'a [f64], weight: Option<&'a [f64]>, t_r: f64) -> Self {
+        Self {
+            t,
+            v,
+            weight,
+            t_r,
+            blends: RefCell::new((DVector::zeros(0), Vec::new())),
+        }
+    }
+
     fn weight(&self, i: usize) -> f64 {
         self.weight.map_or(1.0, |w| w[i])
     }
@@ -231,15 +296,27 @@ impl Problem for SegmentationProblem<'_> {
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
         let p = SegmentParams::from_solver(x);
-        for i in 0..self.t.len() {
-            r[i] = self.weight(i) * (f_cp(self.t[i], &p, self.t_r, None) - self.v[i]);
+        let mut cache = self.blends.borrow_mut();
+        let (at, blends) = &mut *cache;
+        blends.clear();
+        blends.extend(self.t.iter().map(|&t| Blend::at(t, &p, self.t_r)));
+        at.clone_from(x);
+        for (i, blend) in blends.iter().enumerate() {
+            r[i] = self.weight(i) * (blend.value(&p) - self.v[i]);
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let p = SegmentParams::from_solver(x);
+        let cache = self.blends.borrow();
+        let cached = cache.0 == *x && cache.1.len() == self.t.len();
         let mut g = [0.0; 15];
         for i in 0..self.t.len() {
-            f_cp(self.t[i], &p, self.t_r, Some(&mut g));
+            let blend = if cached {
+                cache.1[i]
+            } else {
+                Blend::at(self.t[i], &p, self.t_r)
+            };
+            blend.gradient(&p, &mut g);
             let w = self.weight(i);
             for k in 0..15 {
                 j[(i, k)] = w * g[k];
@@ -321,7 +398,7 @@ pub fn fit(
     t_r: f64,
     p0: &SegmentParams,
 ) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
-    let problem = SegmentationProblem { t, v, weight, t_r };
+    let problem = SegmentationProblem::new(t, v, weight, t_r);
     let solver = TrustRegionReflective {
         ftol: SEGMENT_TOL,
         xtol: SEGMENT_TOL,
