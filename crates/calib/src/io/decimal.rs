@@ -17,6 +17,55 @@ const POW10: [u128; 23] = {
     p
 };
 
+/// ⌊2^(128 + s) / 10^k⌋ with s = ⌊log2 10^k⌋, so that it lies in
+/// [2^127, 2^128): multiplying by it and shifting divides by 10^k to within
+/// one (see [`divide_by_pow10`]). Long division at compile time.
+const RECIPROCAL_POW10: [(u128, u32); 23] = {
+    let mut table = [(0u128, 0u32); 23];
+    let mut k = 1;
+    while k < 23 {
+        let d = POW10[k];
+        let s = 127 - d.leading_zeros();
+        // The dividend is a one followed by 128 + s zero bits.
+        let (mut q, mut rem) = (0u128, 1u128);
+        let mut bit = 0;
+        while bit < 128 + s {
+            rem <<= 1;
+            q <<= 1;
+            if rem >= d {
+                rem -= d;
+                q |= 1;
+            }
+            bit += 1;
+        }
+        table[k] = (q, s);
+        k += 1;
+    }
+    table
+};
+
+/// ⌊(w · 2^64) / 10^k⌋ and its remainder, for 1 ≤ k ≤ 22 and w ≥ 2^63, by
+/// multiplying with the reciprocal instead of a 128-bit division (which
+/// costs a library call): the quotient so found is the true one or one
+/// less, and one comparison of the remainder corrects it.
+fn divide_by_pow10(w: u64, k: usize) -> (u128, u128) {
+    let (reciprocal, s) = RECIPROCAL_POW10[k];
+    let d = POW10[k];
+    let (r_hi, r_lo) = ((reciprocal >> 64) as u64, reciprocal as u64);
+    // ⌊w · 2^64 · R / 2^128⌋ = ⌊w · R / 2^64⌋ = w·R_hi + ⌊w·R_lo / 2^64⌋
+    // (at most 2^128 − 2^64: no overflow).
+    let high = u128::from(w) * u128::from(r_hi) + ((u128::from(w) * u128::from(r_lo)) >> 64);
+    let mut q = high >> s;
+    let numerator = u128::from(w) << 64;
+    // q · d ≤ numerator < 2^128: the product does not wrap.
+    let mut r = numerator - q * d;
+    if r >= d {
+        q += 1;
+        r -= d;
+    }
+    (q, r)
+}
+
 /// 10^k as doubles (exact up to 10^22).
 const POW10_F64: [f64; 23] = [
     1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
@@ -113,16 +162,26 @@ fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
         if (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080 != 0 {
             break;
         }
-        // Pairs, then quads, then all eight digits, by multiply-and-shift.
-        let pairs = low.wrapping_mul(10).wrapping_add(low >> 8);
-        let eight = ((pairs & 0x0000_00ff_0000_00ff)
-            .wrapping_mul(100 + (1_000_000 << 32))
-            .wrapping_add(
-                ((pairs >> 16) & 0x0000_00ff_0000_00ff).wrapping_mul(1 + (10_000 << 32)),
-            ))
-            >> 32;
-        *mantissa = mantissa.wrapping_mul(100_000_000).wrapping_add(eight);
+        *mantissa = mantissa
+            .wrapping_mul(100_000_000)
+            .wrapping_add(eight_digits(low));
         i += 8;
+    }
+    // Fewer than eight digits before the next non-digit: the same
+    // conversion on the leading ones, shifted to the top of the word (the
+    // bytes below the first non-digit are exact: no borrow or carry reaches
+    // them from above).
+    if let Some(chunk) = b.get(i..i + 8) {
+        let v = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
+        let low = v.wrapping_sub(0x3030_3030_3030_3030);
+        let non_digits = (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080;
+        let n = (non_digits.trailing_zeros() / 8) as usize;
+        if n > 0 {
+            *mantissa = mantissa
+                .wrapping_mul(POW10_U64[n])
+                .wrapping_add(eight_digits(low << (8 * (8 - n))));
+            return i + n;
+        }
     }
     while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
         *mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
@@ -130,6 +189,19 @@ fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
     }
     i
 }
+
+/// The number eight digit values (one per byte, the first in the lowest
+/// byte) make: pairs, then quads, then all eight, by multiply-and-shift.
+fn eight_digits(low: u64) -> u64 {
+    let pairs = low.wrapping_mul(10).wrapping_add(low >> 8);
+    ((pairs & 0x0000_00ff_0000_00ff)
+        .wrapping_mul(100 + (1_000_000 << 32))
+        .wrapping_add(((pairs >> 16) & 0x0000_00ff_0000_00ff).wrapping_mul(1 + (10_000 << 32))))
+        >> 32
+}
+
+/// 10^k for k in 0..8.
+const POW10_U64: [u64; 8] = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000];
 
 /// mantissa · 10^exp10, correctly rounded (half to even), when
 /// 10^|exp10| ≤ 10^22 (or 10^19 for a positive exponent).
@@ -140,19 +212,20 @@ fn exact(mantissa: u64, exp10: i32) -> Option<f64> {
         return round(u128::from(mantissa) * p, false, 0);
     }
     let k = (-exp10) as usize;
-    let divisor = *POW10.get(k)?;
+    if k >= POW10.len() {
+        return None;
+    }
     if mantissa < 1 << 53 {
         // Both exact as doubles: one correctly rounded division (Clinger's
         // fast path).
         return Some(mantissa as f64 / POW10_F64[k]);
     }
-    // Numerator with its top bit at 127: the quotient has at least 54 bits
-    // (the divisor has at most 74), the remainder says whether any is left.
-    let shift = mantissa.leading_zeros() + 64;
-    let numerator = u128::from(mantissa) << shift;
-    let q = numerator / divisor;
-    let r = numerator - q * divisor;
-    round(q, r != 0, -(shift as i32))
+    // Numerator mantissa · 2^(64 + lz), its top bit at 127: the quotient
+    // has at least 54 bits (the divisor has at most 74), the remainder
+    // says whether any is left.
+    let lz = mantissa.leading_zeros();
+    let (q, r) = divide_by_pow10(mantissa << lz, k);
+    round(q, r != 0, -((lz + 64) as i32))
 }
 
 /// (m + a fraction that is non-zero when `sticky`) · 2^exp2 to the nearest
@@ -251,6 +324,35 @@ mod tests {
             "0.1",
         ] {
             assert!(parse(s).is_some(), "{s}");
+        }
+    }
+
+    #[test]
+    fn division_by_the_reciprocal_is_the_128_bit_division() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for k in 1..23 {
+            let d = POW10[k];
+            let check = |w: u64| {
+                let n = u128::from(w) << 64;
+                assert_eq!(divide_by_pow10(w, k), (n / d, n % d), "w = {w}, k = {k}");
+            };
+            check(1 << 63);
+            check(u64::MAX);
+            // Exact quotients (w · 2^64 is a multiple of 10^k when 5^k
+            // divides w) and their neighbours.
+            let five = (d >> k) as u64;
+            for j in 1..4 {
+                let w = five * ((1 << 63) / five + j);
+                for w in [w - 1, w, w + 1] {
+                    check(w);
+                }
+            }
+            for _ in 0..20_000 {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                check(state | 1 << 63);
+            }
         }
     }
 
