@@ -25,9 +25,9 @@ pub fn synchronize(
     signal_delay_s: f64,
 ) -> Result<Synced, CalibError> {
     if !signal_delay_s.is_finite() {
-        return Err(CalibError::Setting(
-            "--signal-delay-s must be a finite number of seconds".into(),
-        ));
+        return Err(CalibError::Setting(format!(
+            "the signal delay must be a finite number of seconds (got {signal_delay_s})"
+        )));
     }
     for (what, s, need) in [
         ("joint stream", joint, 4usize),

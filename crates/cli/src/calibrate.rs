@@ -153,6 +153,7 @@ pub fn run(a: Args) -> Result<(), Failure> {
     if let Some(p) = &a.plot {
         crate::figure::format_of(p, "--plot")?;
     }
+    crate::failure::finite_signal_delay(a.signal_delay_s)?;
     let mut gathered = Gathered::default();
     match calibrate_files(&a, &mut gathered) {
         Ok((cal, settings, joint, signal)) => {

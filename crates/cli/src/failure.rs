@@ -71,6 +71,18 @@ pub fn with_calib_flag(w: &str) -> String {
     format!("{w}{flag}")
 }
 
+/// `--signal-delay-s` (of `ctcr calibrate` and `ctcr report`) is a finite
+/// number; clap reads `nan` and `inf` as numbers too.
+pub fn finite_signal_delay(signal_delay_s: f64) -> Result<(), Failure> {
+    if signal_delay_s.is_finite() {
+        Ok(())
+    } else {
+        Err(Failure::input(format!(
+            "--signal-delay-s must be a finite number of seconds (got {signal_delay_s})"
+        )))
+    }
+}
+
 impl From<ctcr_model::RobotFileError> for Failure {
     /// A robot file that cannot be read or is not a robot is unusable input.
     fn from(e: ctcr_model::RobotFileError) -> Self {

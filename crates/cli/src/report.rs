@@ -26,9 +26,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<(), Failure> {
-    if !a.signal_delay_s.is_finite() {
-        return Err(Failure::input("--signal-delay-s must be a finite number"));
-    }
+    crate::failure::finite_signal_delay(a.signal_delay_s)?;
     let settings = a.sensor.map(|s| Settings {
         signal_delay_s: a.signal_delay_s,
         ..Settings::new(s)

@@ -178,3 +178,25 @@ fn bad_flags_exit_2() {
     ]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// clap reads `nan` and `inf` as numbers: a delay that is not finite is
+/// refused by name before any file is read (the library's own check names
+/// the quantity, not the flag).
+#[test]
+fn a_signal_delay_that_is_not_finite_is_refused_by_its_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate_recording(dir.path(), "inductive", "3", &[]);
+    let (signal, joint) = (dir.path().join("signal.csv"), dir.path().join("joint.csv"));
+    for delay in [
+        "--signal-delay-s=nan",
+        "--signal-delay-s=inf",
+        "--signal-delay-s=-inf",
+    ] {
+        let out = calibrate_csv("inductive", &signal, &joint, &[delay]);
+        one_error_line(
+            &out,
+            2,
+            "--signal-delay-s must be a finite number of seconds",
+        );
+    }
+}
