@@ -189,6 +189,13 @@ pub fn calibrate(
             "magnet geometry needs OD > ID ≥ 0 and height > 0 (mm)",
         ));
     }
+    // Checked here, as the magnet is, so that the message names this
+    // function's keyword rather than the CLI's flag.
+    if !signal_delay_s.is_finite() {
+        return Err(PyValueError::new_err(
+            "signal_delay_s must be a finite number of seconds",
+        ));
+    }
     let background = match hall_background_mt {
         None => None,
         Some(b) => {

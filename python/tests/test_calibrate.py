@@ -171,7 +171,7 @@ def test_bad_arrays_raise_value_error_saying_what_is_wrong(good, k, make, words)
         ({"magnet_od_mm": 1.0}, "OD > ID"),
         ({"sensor": "hall", "hall_background_mt": [1, 2]}, "takes three values"),
         ({"hall_background_mt": [0, 0, 0]}, "not to an inductive signal"),
-        ({"signal_delay_s": float("nan")}, "--signal-delay-s must be a finite number"),
+        ({"signal_delay_s": float("nan")}, "signal_delay_s must be a finite number"),
     ],
 )
 def test_bad_options_raise_value_error(good, kwargs, words):
