@@ -104,6 +104,17 @@ pub fn session_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
     }
 }
 
+/// The flags that ask for a Level-2 design, for a resumed Level 2 whose
+/// recorded poses are another design's (the library's message names none).
+pub fn design_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
+    use ctcr_workflow::WorkflowError;
+    match e {
+        WorkflowError::Level2(inner) => design_hint(inner),
+        WorkflowError::Level2OtherDesign { .. } => " (--level2 N and --level2-params)",
+        _ => "",
+    }
+}
+
 /// Whether a path names standard output (`-`).
 pub fn is_stdout(path: &std::path::Path) -> bool {
     path == std::path::Path::new("-")
@@ -188,5 +199,26 @@ mod calib_flag_tests {
         assert!(with_calib_flag(&format!("misfit; {MODEL_REMARK}")).ends_with(" (--sensor)"));
         assert!(with_calib_flag(&format!("lag; {CLOCK_REMARK}")).ends_with(" (--signal-delay-s)"));
         assert_eq!(with_calib_flag("dropped a row"), "dropped a row");
+    }
+}
+
+#[cfg(test)]
+mod design_hint_tests {
+    use super::design_hint;
+    use ctcr_workflow::WorkflowError;
+
+    /// Poses of another design get the flags that ask for a design, also
+    /// inside the Level-2 failure; the library's message names none.
+    #[test]
+    fn another_design_names_the_level2_flags() {
+        let e = WorkflowError::Level2OtherDesign {
+            pose: 3,
+            path: "s/level2/poses.csv".into(),
+        };
+        assert!(!e.to_string().contains("--"), "{e}");
+        assert_eq!(design_hint(&e), " (--level2 N and --level2-params)");
+        let in_level2 = WorkflowError::Level2(Box::new(e));
+        assert_eq!(design_hint(&in_level2), " (--level2 N and --level2-params)");
+        assert_eq!(design_hint(&WorkflowError::Interrupted), "");
     }
 }

@@ -405,7 +405,8 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         ))),
         // The homes are complete and written; only Level 2 is missing.
         Err(e @ ctcr_workflow::WorkflowError::Level2(_)) => Err(Failure::failed(format!(
-            "{e} (the rotational homes are complete in {}; the poses recorded so far are in {}; run ctcr identify on them or record Level 2 again)",
+            "{e}{} (the rotational homes are complete in {}; the poses recorded so far are in {}; run ctcr identify on them or record Level 2 again)",
+            crate::failure::design_hint(&e),
             dir.join("result.json").display(),
             ctcr_workflow::layout::SessionLayout::new(&dir, robot.len())
                 .level2_poses()

@@ -165,12 +165,9 @@ fn earlier_poses(
             path.display()
         ))
     })?;
-    let mismatch = |k: usize| {
-        WorkflowError::Plan(format!(
-            "cannot resume Level 2: pose {} in {} is not this design's; ask for the same --level2 count and parameters, or move the folder's level2/ aside",
-            k + 1,
-            path.display()
-        ))
+    let mismatch = |k: usize| WorkflowError::Level2OtherDesign {
+        pose: k + 1,
+        path: path.to_path_buf(),
     };
     if poses.len() > usable.len() {
         return Err(mismatch(usable.len()));

@@ -113,6 +113,15 @@ pub enum WorkflowError {
         /// The columns it gives.
         columns: Vec<String>,
     },
+    /// A resumed Level 2 whose recorded poses are not the first of this
+    /// design (the CLI adds the flags that ask for a design).
+    #[error("plan: cannot resume Level 2: pose {pose} in {} is not this design's; ask for the same number of poses and parameters, or move the folder's level2/ aside", path.display())]
+    Level2OtherDesign {
+        /// The first pose that differs (1-based).
+        pose: usize,
+        /// The `poses.csv` it is in.
+        path: PathBuf,
+    },
     /// A pose the plan needs violates the robot's joint constraints.
     #[error("plan: {pose} is infeasible: {source}")]
     InfeasiblePose {
