@@ -37,6 +37,15 @@ pub fn run(a: Args) -> Result<(), Failure> {
         ReportError::NoSensor { .. } => Failure::input(format!("{e} with --sensor")),
         ReportError::UnknownFolder { .. } | ReportError::Read { .. } => Failure::input(e),
         ReportError::Invalid { .. } => Failure::input(e),
+        // The library names no command; the CLI says which writes the file.
+        ReportError::NotItsKind { kind, .. } => Failure::input(format!(
+            "{e}; {} writes it",
+            match kind {
+                FolderKind::Repro => "ctcr repro",
+                FolderKind::Sensitivity => "ctcr sensitivity",
+                _ => "ctcr identify or ctcr run --level2",
+            }
+        )),
         other => Failure::failed(other),
     })?;
     let what = match kind {

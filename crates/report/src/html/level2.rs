@@ -19,11 +19,10 @@ pub(crate) const IDENTIFY_JSON: &str = "identify.json";
 pub(crate) fn load(dir: &Path) -> Result<IdentifyReport, ReportError> {
     let path = dir.join(IDENTIFY_JSON);
     let text = read_text(&path)?;
-    serde_json::from_str(&text).map_err(|e| ReportError::Invalid {
+    serde_json::from_str(&text).map_err(|source| ReportError::NotItsKind {
         path,
-        detail: format!(
-            "not an identification written by ctcr identify or ctcr run --level2 ({e})"
-        ),
+        kind: super::FolderKind::Identify,
+        source,
     })
 }
 

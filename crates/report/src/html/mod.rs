@@ -59,6 +59,19 @@ pub enum ReportError {
         /// What is wrong with it.
         detail: String,
     },
+    /// A folder's `repro.json`, `sensitivity.json` or `identify.json` that
+    /// does not hold what that kind of folder holds (the CLI adds which
+    /// command writes it).
+    #[error("{path}: not {} ({source})", kind.a_what())]
+    NotItsKind {
+        /// The file.
+        path: PathBuf,
+        /// The kind of folder it defines.
+        kind: FolderKind,
+        /// The parser's error.
+        #[source]
+        source: serde_json::Error,
+    },
     /// The folder is none of the kinds a report describes.
     #[error("{path} holds no session.toml, repro.json, sensitivity.json, identify.json or joint.csv + signal.csv: give a folder written by ctcr run, repro, sensitivity, identify or a recording folder")]
     UnknownFolder {
@@ -98,6 +111,18 @@ pub enum FolderKind {
     Identify,
     /// One recording (`joint.csv` and `signal.csv`).
     Recording,
+}
+
+impl FolderKind {
+    /// What its defining file holds, with its article.
+    fn a_what(self) -> &'static str {
+        match self {
+            FolderKind::Session => "a session",
+            FolderKind::Repro | FolderKind::Sensitivity => "a study",
+            FolderKind::Identify => "an identification",
+            FolderKind::Recording => "a recording",
+        }
+    }
 }
 
 /// Which kind of folder `dir` is, by the files that define each kind, in

@@ -62,9 +62,10 @@ fn default_confidence() -> f64 {
 pub fn repro_report(dir: &Path) -> Result<String, ReportError> {
     let path = dir.join(REPRO_JSON);
     let text = read_text(&path)?;
-    let r: Repro = serde_json::from_str(&text).map_err(|e| ReportError::Invalid {
+    let r: Repro = serde_json::from_str(&text).map_err(|source| ReportError::NotItsKind {
         path: path.clone(),
-        detail: format!("not a study written by ctcr repro ({e})"),
+        kind: super::FolderKind::Repro,
+        source,
     })?;
     let stats: Vec<SeriesStats> = r
         .series

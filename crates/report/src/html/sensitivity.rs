@@ -57,9 +57,10 @@ struct Study {
 pub fn sensitivity_report(dir: &Path) -> Result<String, ReportError> {
     let path = dir.join(SENSITIVITY_JSON);
     let text = read_text(&path)?;
-    let s: Study = serde_json::from_str(&text).map_err(|e| ReportError::Invalid {
+    let s: Study = serde_json::from_str(&text).map_err(|source| ReportError::NotItsKind {
         path: path.clone(),
-        detail: format!("not a study written by ctcr sensitivity ({e})"),
+        kind: super::FolderKind::Sensitivity,
+        source,
     })?;
     let np = s.parameters.len();
     for c in &s.configurations {
