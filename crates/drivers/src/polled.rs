@@ -19,10 +19,10 @@
 //!
 //! The thread stops and is joined on [`Sensor::stop`] and on drop.
 
-use crate::stream::Worker;
+use crate::stream::{lock, Shared, Worker};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
@@ -156,17 +156,7 @@ impl QualityWindow {
     }
 }
 
-#[derive(Default)]
-struct State {
-    samples: Vec<SensorSample>,
-    error: Option<DeviceError>,
-    stats: PolledStats,
-}
-
-fn lock(state: &Mutex<State>) -> MutexGuard<'_, State> {
-    // The state is plain data: a panic elsewhere cannot leave it torn.
-    state.lock().unwrap_or_else(|p| p.into_inner())
-}
+type State = Shared<PolledStats>;
 
 /// A [`Sensor`] that polls a [`PolledDevice`] from a background thread.
 pub struct PolledSensor<D: PolledDevice> {
@@ -266,7 +256,7 @@ impl<D: PolledDevice> Sensor for PolledSensor<D> {
             self.clock.clone(),
             self.state.clone(),
         );
-        let worker = Worker::spawn("ctcr-poll", move |stop| {
+        let worker = Worker::start(&self.name, "ctcr-poll", "poll", move |stop| {
             let ctx = PollContext {
                 name,
                 timing,
@@ -275,10 +265,6 @@ impl<D: PolledDevice> Sensor for PolledSensor<D> {
                 stop,
             };
             poll_loop(device, ctx)
-        })
-        .map_err(|e| DeviceError::Other {
-            device: self.name.clone(),
-            detail: format!("cannot start the poll thread: {e}"),
         })?;
         self.worker = Some(worker);
         Ok(())
@@ -288,22 +274,16 @@ impl<D: PolledDevice> Sensor for PolledSensor<D> {
     /// the samples taken before the failure come first; after them every
     /// call returns the error until the stream is restarted.
     fn drain(&mut self) -> Result<Vec<SensorSample>, DeviceError> {
-        let state = &mut *lock(&self.state);
-        crate::stream::drain(&mut state.samples, &state.error)
+        lock(&self.state).drain()
     }
 
     /// Stops polling and joins the thread; samples not yet drained stay
     /// available to [`Sensor::drain`].
     fn stop(&mut self) -> Result<(), DeviceError> {
-        let Some(worker) = self.worker.take() else {
-            return Ok(());
-        };
-        match worker.stop() {
-            Some(device) => {
-                self.device = Some(device);
-                Ok(())
-            }
-            None => Err(self.lost()),
+        if crate::stream::stop_into(&mut self.worker, &mut self.device) {
+            Ok(())
+        } else {
+            Err(self.lost())
         }
     }
 }

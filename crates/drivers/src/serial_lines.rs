@@ -38,11 +38,11 @@
 //!   [`DeviceError::Protocol`] (wrong baud rate? wrong device?).
 //! * End of file, hang-up or a read error: [`DeviceError::Disconnected`].
 
-use crate::stream::Worker;
+use crate::stream::{lock, Shared, Worker};
 use std::collections::HashSet;
 use std::io::Read;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use ctcr_devices::{ClockSync, CounterUnwrap, DeviceError, Sensor, SensorSample};
@@ -354,17 +354,7 @@ pub struct SerialLinesIdentity {
     pub values_per_line: usize,
 }
 
-#[derive(Default)]
-struct State {
-    samples: Vec<SensorSample>,
-    error: Option<DeviceError>,
-    stats: SerialLinesStats,
-}
-
-fn lock(state: &Mutex<State>) -> MutexGuard<'_, State> {
-    // Plain data: a panic elsewhere cannot leave it torn.
-    state.lock().unwrap_or_else(|p| p.into_inner())
-}
+type State = Shared<SerialLinesStats>;
 
 /// A `&'static str` for a configured column name; each distinct name is
 /// allocated once per process (the `Sensor` trait hands out `'static`
@@ -711,13 +701,9 @@ impl Sensor for SerialLines {
             stop: Arc::default(),
             at_boundary,
         };
-        let reader = Worker::spawn("ctcr-serial-lines", move |stop| {
+        let reader = Worker::start(&self.name, "ctcr-serial-lines", "reader", move |stop| {
             ctx.stop = stop;
             read_loop(port, ctx)
-        })
-        .map_err(|e| DeviceError::Other {
-            device: self.name.clone(),
-            detail: format!("cannot start the reader thread: {e}"),
         })?;
         self.reader = Some(reader);
         Ok(())
@@ -727,22 +713,16 @@ impl Sensor for SerialLines {
     /// samples read before the failure come first; after them every call
     /// returns the error until the stream is restarted.
     fn drain(&mut self) -> Result<Vec<SensorSample>, DeviceError> {
-        let state = &mut *lock(&self.state);
-        crate::stream::drain(&mut state.samples, &state.error)
+        lock(&self.state).drain()
     }
 
     /// Stops and joins the reader thread; samples not yet drained stay
     /// available to [`Sensor::drain`].
     fn stop(&mut self) -> Result<(), DeviceError> {
-        let Some(reader) = self.reader.take() else {
-            return Ok(());
-        };
-        match reader.stop() {
-            Some(port) => {
-                self.port = Some(port);
-                Ok(())
-            }
-            None => Err(self.port_gone()),
+        if crate::stream::stop_into(&mut self.reader, &mut self.port) {
+            Ok(())
+        } else {
+            Err(self.port_gone())
         }
     }
 }
