@@ -321,6 +321,15 @@ enum Report {
     },
 }
 
+impl Report {
+    /// The frame number it was measured in, valid or not.
+    fn frame(&self) -> u32 {
+        match self {
+            Report::Valid { frame, .. } | Report::Missing { frame } => *frame,
+        }
+    }
+}
+
 struct Emulator {
     plant: Arc<Mutex<dyn TrackerPlant>>,
     faults: Faults,
@@ -775,25 +784,17 @@ fn bx_reply(reports: &[(u8, Report)]) -> Vec<u8> {
     let mut body = vec![reports.len() as u8];
     for (handle, r) in reports {
         body.push(*handle);
-        let frame = match r {
-            Report::Valid {
-                quat,
-                pos_mm,
-                frame,
-            } => {
+        match r {
+            Report::Valid { quat, pos_mm, .. } => {
                 body.push(0x01);
                 for v in quat.iter().chain(pos_mm).chain(&[RMS_ERROR_MM]) {
                     body.extend((*v as f32).to_le_bytes());
                 }
-                *frame
             }
-            Report::Missing { frame } => {
-                body.push(0x02);
-                *frame
-            }
-        };
+            Report::Missing { .. } => body.push(0x02),
+        }
         body.extend(STATUS_ENABLED.to_le_bytes());
-        body.extend(frame.to_le_bytes());
+        body.extend(r.frame().to_le_bytes());
     }
     body.extend(0u16.to_le_bytes());
     let mut out = vec![0xC4, 0xA5];
@@ -821,12 +822,8 @@ fn tx_reply(reports: &[(u8, Report)]) -> Vec<u8> {
     let mut s = format!("{:02X}", reports.len());
     for (handle, r) in reports {
         s.push_str(&format!("{handle:02X}"));
-        let frame = match r {
-            Report::Valid {
-                quat,
-                pos_mm,
-                frame,
-            } => {
+        match r {
+            Report::Valid { quat, pos_mm, .. } => {
                 for q in quat {
                     s.push_str(&signed(*q, 1e4, 5));
                 }
@@ -834,14 +831,10 @@ fn tx_reply(reports: &[(u8, Report)]) -> Vec<u8> {
                     s.push_str(&signed(*p, 1e2, 6));
                 }
                 s.push_str(&signed(RMS_ERROR_MM, 1e4, 5));
-                *frame
             }
-            Report::Missing { frame } => {
-                s.push_str("MISSING");
-                *frame
-            }
-        };
-        s.push_str(&format!("{STATUS_ENABLED:08X}{frame:08X}\n"));
+            Report::Missing { .. } => s.push_str("MISSING"),
+        }
+        s.push_str(&format!("{STATUS_ENABLED:08X}{:08X}\n", r.frame()));
     }
     s.push_str("0000");
     text(&s)
