@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 
 pub mod clock_sync;
 pub use clock_sync::{ClockSync, CounterUnwrap};
+#[cfg(feature = "testing")]
+pub mod testing;
 
 /// Where the calibration sensor sits (mm, robot base frame, its axes along
 /// the base frame's): chosen by the planner (S-1..S-3) or fixed by the bench.

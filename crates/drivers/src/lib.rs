@@ -13,4 +13,6 @@ pub mod mcp3008;
 pub mod polled;
 pub mod serial_lines;
 mod stream;
+#[cfg(feature = "testing")]
+pub mod testing;
 pub mod tle493d;

@@ -6,6 +6,7 @@
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_drivers::aurora::protocol::{self, crc16, HandleStatus};
 use ctcr_drivers::aurora::{Aurora, AuroraConfig, HostClock, ReferenceToBase, ToolSelector};
+use ctcr_drivers::testing::aurora_startup;
 use serialport::{SerialPort, TTYPort};
 use std::io::{Read, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -423,24 +424,8 @@ fn startup_without_reset_reply_falls_back_to_init_and_sets_up_handles() {
     let mut a = open(&fake).expect("open");
     // It waited for a reset reply that a pty cannot deliver.
     assert!(t0.elapsed() >= Duration::from_millis(500));
-    let want = [
-        "INIT:",
-        "COMM:50000",
-        "VER:4",
-        "APIREV:",
-        "PHSR:01",
-        "PHSR:02",
-        "PINIT:0A",
-        "PHSR:02",
-        "PINIT:0B",
-        "PHSR:02",
-        "PHSR:03",
-        "PENA:0AD",
-        "PENA:0BD",
-        "PHSR:04",
-        "PHINF:0A0001",
-        "PHINF:0B0001",
-    ];
+    // Nothing to free: PHSR:01 lists no handles.
+    let want = aurora_startup(&[]);
     assert_eq!(
         fake.log(),
         want,

@@ -6,6 +6,7 @@ use std::io::Write;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use ctcr_devices::testing::drain_until;
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_drivers::polled::unix_clock;
 use ctcr_drivers::serial_lines::{Scale, SerialLines, SerialLinesConfig};
@@ -32,19 +33,7 @@ fn collect(
     max: Duration,
     enough: impl Fn(&[SensorSample]) -> bool,
 ) -> (Vec<SensorSample>, Option<DeviceError>) {
-    let start = Instant::now();
-    let mut all = Vec::new();
-    while start.elapsed() < max {
-        match sensor.drain() {
-            Ok(s) => all.extend(s),
-            Err(e) => return (all, Some(e)),
-        }
-        if enough(&all) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    (all, None)
+    drain_until(sensor, max, Duration::from_millis(5), enough)
 }
 
 fn values(samples: &[SensorSample]) -> Vec<Vec<f64>> {

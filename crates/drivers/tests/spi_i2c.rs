@@ -4,8 +4,9 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use ctcr_devices::testing::drain_until;
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_drivers::mcp3008::{self, Mcp3008, Mcp3008Config, Mcp3008Error};
 use ctcr_drivers::polled::{HostClock, Poll, PolledDevice};
@@ -24,17 +25,9 @@ fn counting_clock() -> HostClock {
     Arc::new(move || n.fetch_add(1, Ordering::SeqCst) as f64)
 }
 
+/// Drains `sensor` every 10 ms for `d` or until its stream fails.
 fn drain_for(sensor: &mut impl Sensor, d: Duration) -> (Vec<SensorSample>, Option<DeviceError>) {
-    let start = Instant::now();
-    let mut all = Vec::new();
-    while start.elapsed() < d {
-        match sensor.drain() {
-            Ok(s) => all.extend(s),
-            Err(e) => return (all, Some(e)),
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    (all, None)
+    drain_until(sensor, d, Duration::from_millis(10), |_| false)
 }
 
 /// Starts `sensor` and returns the error that ends its stream within 2 s,

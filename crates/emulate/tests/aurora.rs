@@ -5,6 +5,7 @@
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_drivers::aurora::protocol::{self, crc16};
 use ctcr_drivers::aurora::{Aurora, AuroraConfig, HostClock, ReferenceToBase, ToolSelector};
+use ctcr_drivers::testing::aurora_startup;
 use ctcr_emulate::aurora::AuroraServer;
 use ctcr_emulate::plant::{Faults, TrackerFrame, TrackerPlant};
 use serialport::SerialPort;
@@ -187,25 +188,8 @@ fn startup_sequence_completes_and_identify_reports_handles_and_frame_rate() {
     let rig = rig(Faults::default());
     let mut a = rig.open();
     let log = rig.server.log();
-    let want = [
-        "INIT:",
-        "COMM:50000",
-        "VER:4",
-        "APIREV:",
-        "PHSR:01",
-        "PHF:0C",
-        "PHSR:02",
-        "PINIT:0A",
-        "PHSR:02",
-        "PINIT:0B",
-        "PHSR:02",
-        "PHSR:03",
-        "PENA:0AD",
-        "PENA:0BD",
-        "PHSR:04",
-        "PHINF:0A0001",
-        "PHINF:0B0001",
-    ];
+    // The emulator lists handle 0C to free (PHSR:01 → "010C000").
+    let want = aurora_startup(&["PHF:0C"]);
     assert_eq!(log.commands, want);
     assert_eq!(log.bad_crc_requests, 0);
     assert_eq!(

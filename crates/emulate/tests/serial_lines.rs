@@ -5,6 +5,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use ctcr_devices::testing::drain_until;
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_drivers::serial_lines::{SerialLines, SerialLinesConfig};
 use ctcr_emulate::plant::{Faults, LinePlant};
@@ -87,16 +88,7 @@ fn rig(faults: Faults) -> Rig {
 }
 
 fn collect(driver: &mut SerialLines, max: Duration) -> (Vec<SensorSample>, Option<DeviceError>) {
-    let start = Instant::now();
-    let mut all = Vec::new();
-    while start.elapsed() < max {
-        match driver.drain() {
-            Ok(s) => all.extend(s),
-            Err(e) => return (all, Some(e)),
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    (all, None)
+    drain_until(driver, max, Duration::from_millis(10), |_| false)
 }
 
 /// End to end: every line the emulator writes after `start()` becomes one
