@@ -10,7 +10,7 @@ use ctcr_level2::IdentifyReport;
 
 use super::doc::{self, num, page, sci, signed, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_file, ReportError, REPORT_FILE};
+use super::{read_text, write_into, ReportError};
 
 /// The identification's record in its folder.
 pub(crate) const IDENTIFY_JSON: &str = "identify.json";
@@ -173,8 +173,5 @@ pub fn identify_report(dir: &Path) -> Result<String, ReportError> {
 
 /// Writes [`identify_report`] to `dir/report.html` and returns its path.
 pub fn write_identify_report(dir: &Path) -> Result<std::path::PathBuf, ReportError> {
-    let html = identify_report(dir)?;
-    let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok(path)
+    write_into(dir, &identify_report(dir)?)
 }

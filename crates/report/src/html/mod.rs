@@ -177,9 +177,14 @@ pub fn write_report(
     settings: Option<ctcr_calib::Settings>,
 ) -> Result<(FolderKind, PathBuf), ReportError> {
     let (kind, html) = report(dir, settings)?;
+    Ok((kind, write_into(dir, &html)?))
+}
+
+/// Writes `html` to `dir/report.html` and returns its path.
+fn write_into(dir: &Path, html: &str) -> Result<PathBuf, ReportError> {
     let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok((kind, path))
+    write_file(&path, html)?;
+    Ok(path)
 }
 
 /// Writes `html` to `path` through a temporary file beside it, so that a

@@ -9,7 +9,7 @@ use serde::Deserialize;
 
 use super::doc::{self, num, page, sci, signed, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_file, ReportError, REPORT_FILE};
+use super::{read_text, write_into, ReportError};
 use crate::{pvalue_svg, reproducibility_svg};
 
 /// The study's result file.
@@ -187,10 +187,7 @@ pub fn repro_report(dir: &Path) -> Result<String, ReportError> {
 
 /// Writes [`repro_report`] to `dir/report.html` and returns its path.
 pub fn write_repro_report(dir: &Path) -> Result<PathBuf, ReportError> {
-    let html = repro_report(dir)?;
-    let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok(path)
+    write_into(dir, &repro_report(dir)?)
 }
 
 #[cfg(test)]

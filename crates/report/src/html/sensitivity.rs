@@ -8,7 +8,7 @@ use serde::Deserialize;
 
 use super::doc::{self, num, page, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_file, ReportError, REPORT_FILE};
+use super::{read_text, write_into, ReportError};
 use crate::sensitivity_svg;
 
 /// The study's result file.
@@ -213,10 +213,7 @@ pub fn sensitivity_report(dir: &Path) -> Result<String, ReportError> {
 
 /// Writes [`sensitivity_report`] to `dir/report.html` and returns its path.
 pub fn write_sensitivity_report(dir: &Path) -> Result<PathBuf, ReportError> {
-    let html = sensitivity_report(dir)?;
-    let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok(path)
+    write_into(dir, &sensitivity_report(dir)?)
 }
 
 #[cfg(test)]

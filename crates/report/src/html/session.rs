@@ -13,7 +13,7 @@ use super::doc::{self, callout, num, page, pre, signed, Html, Level, Section, Ta
 use super::figures::{convergence_svg, TubeRounds};
 use super::provenance;
 use super::recording::{self, Outcome, Processed};
-use super::{write_file, ReportError, REPORT_FILE};
+use super::{write_into, ReportError};
 
 /// Most files listed in the provenance table (a session of five rounds of
 /// four tubes has about 150).
@@ -129,10 +129,7 @@ pub fn session_report(dir: &Path) -> Result<String, ReportError> {
 
 /// Writes [`session_report`] to `dir/report.html` and returns its path.
 pub fn write_session_report(dir: &Path) -> Result<PathBuf, ReportError> {
-    let html = session_report(dir)?;
-    let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok(path)
+    write_into(dir, &session_report(dir)?)
 }
 
 /// Reads the session and processes every recording on disk.
