@@ -6,7 +6,9 @@ use ctcr_calib::{segment, Calibration, Settings};
 use plotters::prelude::*;
 
 use crate::error::{non_empty, same_len};
-use crate::style::{caption_and_legend, render_svg, write_svg, Entry, Marker};
+use crate::style::{
+    caption_and_legend, model_curve, render_svg, vertical_line, write_svg, Entry, Marker,
+};
 use crate::PlotError;
 
 /// Colour of the fitted f_cp.
@@ -167,22 +169,16 @@ fn pass_panel(
         )
         .map_err(|e| e.to_string())?;
     let model = settings.model();
-    let mut g = vec![0.0; model.num_params()];
-    let curve = (0..=400).map(|i| {
-        let a = amin + (amax - amin) * i as f64 / 400.0;
-        (a, model.eval(a.to_radians(), &pass.p, &mut g))
-    });
+    let curve = model_curve(&*model, &pass.p, (amin, amax), 400);
     chart
         .draw_series(LineSeries::new(curve, RED.stroke_width(1)))
         .map_err(|e| e.to_string())?;
-    let a0 = pass.alpha_extremum_deg;
-    chart
-        .draw_series(LineSeries::new(
-            vec![(a0, v.start), (a0, v.end)],
-            MAGENTA.stroke_width(1),
-        ))
-        .map_err(|e| e.to_string())?;
-    Ok(())
+    vertical_line(
+        &mut chart,
+        pass.alpha_extremum_deg,
+        &v,
+        MAGENTA.stroke_width(1),
+    )
 }
 
 /// `lo..hi` widened by `pad` of its span on each side, and to at least a

@@ -4,6 +4,8 @@
 
 use std::path::Path;
 
+use ctcr_sensors::PassModel;
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -45,6 +47,34 @@ pub(crate) const PALETTE: [RGBColor; 6] = [
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
 ];
+
+/// A vertical line at `x` across `y` (an extremum, a boundary).
+pub(crate) fn vertical_line<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    x: f64,
+    y: &std::ops::Range<f64>,
+    style: ShapeStyle,
+) -> Result<(), String> {
+    chart
+        .draw_series(LineSeries::new(vec![(x, y.start), (x, y.end)], style))
+        .map(|_| ())
+        .map_err(|e| e.to_string())
+}
+
+/// The pass model with parameters `p` at `n + 1` angles evenly from
+/// `amin` to `amax` (deg), as (α, value).
+pub(crate) fn model_curve<'m>(
+    model: &'m dyn PassModel,
+    p: &'m [f64],
+    (amin, amax): (f64, f64),
+    n: usize,
+) -> impl Iterator<Item = (f64, f64)> + 'm {
+    let mut g = vec![0.0; model.num_params()];
+    (0..=n).map(move |i| {
+        let a = amin + (amax - amin) * i as f64 / n as f64;
+        (a, model.eval(a.to_radians(), p, &mut g))
+    })
+}
 
 /// Caption font.
 pub(crate) const CAPTION: (&str, u32) = ("sans-serif", 18);

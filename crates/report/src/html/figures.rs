@@ -16,7 +16,10 @@ use plotters::prelude::*;
 
 use crate::calibration::padded_range;
 use crate::error::non_empty;
-use crate::style::{caption_and_legend, category_tick, render_svg, Area, Entry, Marker, PALETTE};
+use crate::style::{
+    caption_and_legend, category_tick, model_curve, render_svg, vertical_line, Area, Entry, Marker,
+    PALETTE,
+};
 use crate::PlotError;
 
 /// Colour of fitted curves.
@@ -259,12 +262,7 @@ fn boundaries<DB: DrawingBackend>(
             continue;
         }
         let x = tc - t0;
-        chart
-            .draw_series(LineSeries::new(
-                vec![(x, y.start), (x, y.end)],
-                BOUNDARY.stroke_width(2),
-            ))
-            .map_err(|e| e.to_string())?;
+        vertical_line(chart, x, &y, BOUNDARY.stroke_width(2))?;
         if label {
             let top = y.end - 0.04 * (y.end - y.start);
             chart
@@ -390,12 +388,7 @@ fn fit_panel(
         )
         .map_err(|e| e.to_string())?;
     if p.p.len() == model.num_params() {
-        let mut g = vec![0.0; model.num_params()];
-        let curve: Vec<(f64, f64)> = (0..=300)
-            .map(|i| {
-                let a = amin + (amax - amin) * i as f64 / 300.0;
-                (a, model.eval(a.to_radians(), &p.p, &mut g))
-            })
+        let curve: Vec<(f64, f64)> = model_curve(model, &p.p, (amin, amax), 300)
             .filter(|(_, v)| v.is_finite())
             .collect();
         chart
@@ -404,12 +397,7 @@ fn fit_panel(
     }
     let a0 = p.alpha_extremum_deg;
     if a0.is_finite() {
-        chart
-            .draw_series(LineSeries::new(
-                vec![(a0, y.start), (a0, y.end)],
-                EXTREMUM.stroke_width(1),
-            ))
-            .map_err(|e| e.to_string())?;
+        vertical_line(&mut chart, a0, &y, EXTREMUM.stroke_width(1))?;
     }
     Ok(())
 }
