@@ -237,24 +237,47 @@ mod tests {
         (*state >> 11) as f64 / (1u64 << 53) as f64
     }
 
+    /// Maps `n` device times `period_s` apart through `sync`, the k-th
+    /// arriving at `arrival(k, device_s, u)` with `u` the next [`uniform`]
+    /// from `seed`, and returns the worst |stamp − `ideal(device_s)`| of
+    /// the samples after the first `settle`.
+    fn worst_stamp_error(
+        sync: &mut ClockSync,
+        (n, period_s, settle): (usize, f64, usize),
+        seed: u64,
+        arrival: impl Fn(usize, f64, f64) -> f64,
+        ideal: impl Fn(f64) -> f64,
+    ) -> f64 {
+        let mut worst: f64 = 0.0;
+        let mut state = seed;
+        for k in 0..n {
+            let u = uniform(&mut state);
+            let device_s = k as f64 * period_s;
+            let stamp = sync.map(device_s, arrival(k, device_s, u));
+            if k > settle {
+                worst = worst.max((stamp - ideal(device_s)).abs());
+            }
+        }
+        worst
+    }
+
     #[test]
     fn fit_follows_a_drifting_device_clock_and_removes_transport_jitter() {
         // Device crystal 100 ppm off (either way), delays uniform in 1..5 ms,
         // and every 50th reply 40 ms late (a loaded host); 25 Hz for 160 s.
         for drift in [1e-4, -1e-4] {
             let mut sync = ClockSync::new();
-            let mut worst: f64 = 0.0;
-            let mut state = 12345u64;
-            for k in 0..4000 {
-                let u = uniform(&mut state);
-                let device_s = k as f64 * 0.04;
-                let true_host = 1.7e9 + device_s * (1.0 + drift);
-                let spike = if k % 50 == 0 { 0.040 } else { 0.0 };
-                let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u + spike);
-                if k > 1000 {
-                    worst = worst.max((stamp - (true_host + 0.001)).abs());
-                }
-            }
+            let true_host = |device_s: f64| 1.7e9 + device_s * (1.0 + drift);
+            let worst = worst_stamp_error(
+                &mut sync,
+                (4000, 0.04, 1000),
+                12345,
+                |k, device_s, u| {
+                    let spike = if k % 50 == 0 { 0.040 } else { 0.0 };
+                    true_host(device_s) + 0.001 + 0.004 * u + spike
+                },
+                |device_s| true_host(device_s) + 0.001,
+            );
             // The lower envelope of 250 uniform delays per quarter-window
             // lies within a few of the 16 µs gaps between them of the 1 ms
             // minimum; the rate fitted between the quarters (≥ 20 s apart)
@@ -275,17 +298,14 @@ mod tests {
         // 12 s of 4 ms samples from a crystal 20 ppm slow, delays uniform in
         // 1..5 ms.
         let mut sync = ClockSync::new();
-        let mut worst: f64 = 0.0;
-        let mut state = 7u64;
-        for k in 0..3000 {
-            let u = uniform(&mut state);
-            let device_s = k as f64 * 0.004;
-            let true_host = 1.7e9 + device_s * (1.0 - 2e-5);
-            let stamp = sync.map(device_s, true_host + 0.001 + 0.004 * u);
-            if k > 500 {
-                worst = worst.max((stamp - (true_host + 0.001)).abs());
-            }
-        }
+        let true_host = |device_s: f64| 1.7e9 + device_s * (1.0 - 2e-5);
+        let worst = worst_stamp_error(
+            &mut sync,
+            (3000, 0.004, 500),
+            7,
+            |_, device_s, u| true_host(device_s) + 0.001 + 0.004 * u,
+            |device_s| true_host(device_s) + 0.001,
+        );
         // Raw arrivals scatter over 4 ms; the hull's pairs sit within a few
         // of the ~1.3 µs gaps between 3000 uniform delays of the minimum.
         assert!(worst < 5e-5, "worst stamp error {worst}");
@@ -300,18 +320,17 @@ mod tests {
         // two streams keep their relative timing (a shift between them
         // between a sweep's two passes would shift the home).
         let mut sync = ClockSync::new();
-        let mut worst: f64 = 0.0;
-        let mut state = 99u64;
-        for k in 0..2500 {
-            let u = uniform(&mut state);
-            let device_s = k as f64 * 0.004;
-            let loaded = (4.0..7.0).contains(&device_s);
-            let delay = 0.0005 + 0.0003 * u + if loaded { 0.002 } else { 0.0 };
-            let stamp = sync.map(device_s, 1.7e9 + device_s + delay);
-            if k > 250 {
-                worst = worst.max((stamp - (1.7e9 + device_s + 0.0005)).abs());
-            }
-        }
+        let worst = worst_stamp_error(
+            &mut sync,
+            (2500, 0.004, 250),
+            99,
+            |_, device_s, u| {
+                let loaded = (4.0..7.0).contains(&device_s);
+                let delay = 0.0005 + 0.0003 * u + if loaded { 0.002 } else { 0.0 };
+                1.7e9 + device_s + delay
+            },
+            |device_s| 1.7e9 + device_s + 0.0005,
+        );
         assert!(worst < 2e-5, "worst stamp error {worst}");
     }
 
