@@ -801,6 +801,29 @@ impl Link {
         }
     }
 
+    /// The error of `cmd` whose first try failed with `first` and which is
+    /// not tried again: a timeout's reply goes unanswered for
+    /// `timeout_why`, a lost connection's detail ends in `closed_why`.
+    fn unrecovered(
+        &self,
+        cmd: &str,
+        first: Failure,
+        timeout_why: &str,
+        closed_why: &str,
+    ) -> DeviceError {
+        match first {
+            Failure::Timeout => DeviceError::Timeout {
+                device: self.device.clone(),
+                what: format!("reply to '{cmd}' ({timeout_why})"),
+                waited_s: self.timeout.as_secs_f64(),
+            },
+            Failure::Closed(d) | Failure::Garbage(d) => DeviceError::Disconnected {
+                device: self.device.clone(),
+                detail: format!("{d} during '{cmd}'{closed_why}"),
+            },
+        }
+    }
+
     /// One command with the recovery discipline (see the module docs).
     fn transact(&mut self, cmd: &str, expect: Expect) -> Result<Raw, DeviceError> {
         let first = match self.exchange(cmd, expect) {
@@ -824,38 +847,22 @@ impl Link {
         };
         if !alive {
             if let Err(e) = self.reconnect() {
-                return Err(match first {
-                    Failure::Timeout => DeviceError::Timeout {
-                        device: self.device.clone(),
-                        what: format!(
-                            "reply to '{cmd}' (nor to the 'MG 1' probe; reconnecting failed: {e})"
-                        ),
-                        waited_s: self.timeout.as_secs_f64(),
-                    },
-                    Failure::Closed(d) | Failure::Garbage(d) => DeviceError::Disconnected {
-                        device: self.device.clone(),
-                        detail: format!("{d} during '{cmd}'; reconnecting failed: {e}"),
-                    },
-                });
+                return Err(self.unrecovered(
+                    cmd,
+                    first,
+                    &format!("nor to the 'MG 1' probe; reconnecting failed: {e}"),
+                    &format!("; reconnecting failed: {e}"),
+                ));
             }
         }
         if cmd.starts_with("BG") {
             // A lost BG may or may not have started the motion.
-            return Err(match first {
-                Failure::Timeout => DeviceError::Timeout {
-                    device: self.device.clone(),
-                    what: format!(
-                        "reply to '{cmd}' (the controller answers again, but whether the move began is unknown: check is_moving)"
-                    ),
-                    waited_s: self.timeout.as_secs_f64(),
-                },
-                Failure::Closed(d) | Failure::Garbage(d) => DeviceError::Disconnected {
-                    device: self.device.clone(),
-                    detail: format!(
-                        "{d} during '{cmd}' (reconnected, but whether the move began is unknown: check is_moving)"
-                    ),
-                },
-            });
+            return Err(self.unrecovered(
+                cmd,
+                first,
+                "the controller answers again, but whether the move began is unknown: check is_moving",
+                " (reconnected, but whether the move began is unknown: check is_moving)",
+            ));
         }
         match self.exchange(cmd, expect) {
             Ok(r) => Ok(r),
