@@ -41,18 +41,31 @@ fn stream_failure(sensor: &mut impl Sensor) -> DeviceError {
 
 // ---------------------------------------------------------------- MCP3008
 
+/// An MCP3008 on `channel` with `vref` over a mock bus that expects one
+/// transaction: `tx` out, `rx` back (`spi.done()` checks it took place).
+fn adc_with_one_transfer(
+    channel: u8,
+    vref: f64,
+    tx: [u8; 3],
+    rx: [u8; 3],
+) -> (SpiMock<u8>, Mcp3008<SpiMock<u8>>) {
+    let expected = [
+        SpiTx::transaction_start(),
+        SpiTx::transfer_in_place(tx.to_vec(), rx.to_vec()),
+        SpiTx::transaction_end(),
+    ];
+    let spi = SpiMock::new(&expected);
+    let adc = Mcp3008::new(spi.clone(), channel, vref, "mock").unwrap();
+    (spi, adc)
+}
+
 /// MCP3008 datasheet framing: start bit, SGL/DIFF = 1 and D2..D0 = the
 /// channel in the second byte's high nibble, one don't-care byte.
 #[test]
 fn mcp3008_frames_each_channel_as_start_bit_single_ended_and_channel_bits() {
     for ch in 0..8u8 {
-        let expected = [
-            SpiTx::transaction_start(),
-            SpiTx::transfer_in_place(vec![0x01, 0x80 | (ch << 4), 0x00], vec![0x00, 0x01, 0x23]),
-            SpiTx::transaction_end(),
-        ];
-        let mut spi = SpiMock::new(&expected);
-        let mut adc = Mcp3008::new(spi.clone(), ch, 3.3, "mock").unwrap();
+        let (mut spi, mut adc) =
+            adc_with_one_transfer(ch, 3.3, [0x01, 0x80 | (ch << 4), 0x00], [0x00, 0x01, 0x23]);
         assert_eq!(adc.read_code().unwrap(), 0x123);
         spi.done();
     }
@@ -75,13 +88,7 @@ fn mcp3008_code_and_volts_at_0_mid_and_1023() {
         ([0xFF, 0xFB, 0xFF], 1023),
     ];
     for (rx, code) in cases {
-        let expected = [
-            SpiTx::transaction_start(),
-            SpiTx::transfer_in_place(vec![0x01, 0x80, 0x00], rx.to_vec()),
-            SpiTx::transaction_end(),
-        ];
-        let mut spi = SpiMock::new(&expected);
-        let mut adc = Mcp3008::new(spi.clone(), 0, 3.3, "mock").unwrap();
+        let (mut spi, mut adc) = adc_with_one_transfer(0, 3.3, [0x01, 0x80, 0x00], rx);
         let volts = adc.read_volts().unwrap();
         assert_eq!(mcp3008::decode(rx).unwrap(), code);
         assert!((volts - f64::from(code) * 3.3 / 1024.0).abs() < 1e-12);
@@ -101,13 +108,7 @@ fn mcp3008_reply_with_the_null_bit_set_is_rejected() {
         mcp3008::decode([0xFF, 0xFF, 0xFF]),
         Err(Mcp3008Error::NullBit(_))
     ));
-    let expected = [
-        SpiTx::transaction_start(),
-        SpiTx::transfer_in_place(vec![0x01, 0x80, 0x00], vec![0xFF, 0xFF, 0xFF]),
-        SpiTx::transaction_end(),
-    ];
-    let mut spi = SpiMock::new(&expected);
-    let mut adc = Mcp3008::new(spi.clone(), 0, 3.3, "mock").unwrap();
+    let (mut spi, mut adc) = adc_with_one_transfer(0, 3.3, [0x01, 0x80, 0x00], [0xFF, 0xFF, 0xFF]);
     match adc.poll(&counting_clock()).unwrap() {
         Poll::Skipped(reason) => assert!(reason.contains("null bit"), "{reason}"),
         other => panic!("expected a skipped poll, got {other:?}"),
@@ -118,13 +119,8 @@ fn mcp3008_reply_with_the_null_bit_set_is_rejected() {
 /// A poll is stamped at the transfer's midpoint on the host clock.
 #[test]
 fn mcp3008_poll_is_stamped_at_the_transfer_midpoint() {
-    let expected = [
-        SpiTx::transaction_start(),
-        SpiTx::transfer_in_place(vec![0x01, 0xB0, 0x00], vec![0x00, 0x01, 0x00]),
-        SpiTx::transaction_end(),
-    ];
-    let mut spi = SpiMock::new(&expected);
-    let mut adc = Mcp3008::new(spi.clone(), 3, 2.048, "mock").unwrap();
+    let (mut spi, mut adc) =
+        adc_with_one_transfer(3, 2.048, [0x01, 0xB0, 0x00], [0x00, 0x01, 0x00]);
     // The counting clock reads 0 before and 1 after the transfer.
     match adc.poll(&counting_clock()).unwrap() {
         Poll::Sample(s) => {
