@@ -202,6 +202,13 @@ fn record(sample: u16, motor_positions: &[i32]) -> Vec<u8> {
     r
 }
 
+/// The reply to `QR`: a [`record`] and the `:` that ends it.
+fn qr_reply(sample: u16, motor_positions: &[i32]) -> Act {
+    let mut r = record(sample, motor_positions);
+    r.push(b':');
+    Act::Reply(r)
+}
+
 /// A host clock that advances 1.5 ms per call: the poll thread's stamps
 /// become exact functions of how often it asked.
 fn stepping_clock() -> (HostClock, Arc<AtomicU64>) {
@@ -566,9 +573,7 @@ fn stream_unwraps_the_u16_sample_number_drops_duplicates_and_stamps_on_the_clock
             let k = p.fetch_add(1, Ordering::SeqCst) / 2;
             let sample = ((65_530 + 3 * k) % 65_536) as u16;
             let pos = 150 * k as i32;
-            let mut r = record(sample, &[pos, 0, 0, 0, 0, 0]);
-            r.push(b':');
-            Act::Reply(r)
+            qr_reply(sample, &[pos, 0, 0, 0, 0, 0])
         }
         _ => basic(c),
     });
@@ -628,9 +633,7 @@ fn a_failed_stream_returns_its_samples_then_its_error_once() {
         "QR" => {
             let k = p.fetch_add(1, Ordering::SeqCst);
             if k < 3 {
-                let mut r = record(10 * k as u16, &[0; 6]);
-                r.push(b':');
-                Act::Reply(r)
+                qr_reply(10 * k as u16, &[0; 6])
             } else {
                 Act::Silent
             }
@@ -659,11 +662,7 @@ fn a_failed_stream_returns_its_samples_then_its_error_once() {
 #[test]
 fn stop_reaches_the_controller_while_the_poll_thread_runs() {
     let fake = Fake::start(|_, c| match c {
-        "QR" => {
-            let mut r = record(1, &[0; 6]);
-            r.push(b':');
-            Act::Reply(r)
-        }
+        "QR" => qr_reply(1, &[0; 6]),
         _ => basic(c),
     });
     let mut g = Galil::connect(&fake.config(), &ranges()).unwrap();
@@ -684,11 +683,7 @@ fn stop_reaches_the_controller_while_the_poll_thread_runs() {
 #[test]
 fn identify_reports_serial_positions_and_qr_round_trips() {
     let fake = Fake::start(|_, c| match c {
-        "QR" => {
-            let mut r = record(5, &[0; 4]);
-            r.push(b':');
-            Act::Reply(r)
-        }
+        "QR" => qr_reply(5, &[0; 4]),
         "TP" => text(" 1500, 8960, 0, 0\r\n:"),
         _ => basic(c),
     });
