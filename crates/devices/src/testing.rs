@@ -28,3 +28,19 @@ pub fn drain_until(
     }
     (all, None)
 }
+
+/// Asserts that `e` is the device refusing `command` for `reason`.
+#[track_caller]
+pub fn assert_refused(e: &DeviceError, command: &str, reason: &str) {
+    match e {
+        DeviceError::Refused {
+            command: c,
+            reason: r,
+            ..
+        } => {
+            assert_eq!(c, command);
+            assert_eq!(r, reason);
+        }
+        other => panic!("expected Refused, got {other:?}"),
+    }
+}

@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use ctcr_devices::testing::assert_refused;
 use ctcr_devices::{Actuators, DeviceError, JointRanges, Move};
 use ctcr_drivers::galil::{parse_data_record, Galil, GalilConfig, HostClock};
 
@@ -321,15 +322,7 @@ fn a_rejected_command_is_followed_by_tc1_whose_text_is_the_refusal_reason() {
             ..Move::default()
         })
         .unwrap_err();
-    match &e {
-        DeviceError::Refused {
-            command, reason, ..
-        } => {
-            assert_eq!(command, "SP 750");
-            assert_eq!(reason, "6 Number out of range");
-        }
-        other => panic!("expected Refused, got {other:?}"),
-    }
+    assert_refused(&e, "SP 750", "6 Number out of range");
     let cmds = fake.commands();
     let i_sp = index_of(&cmds, |c| c.starts_with("SP")).unwrap();
     assert_eq!(cmds[i_sp + 1], "TC1");

@@ -8,6 +8,7 @@ use std::net::{SocketAddr, TcpStream};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use ctcr_devices::testing::assert_refused;
 use ctcr_devices::{Actuators, DeviceError, JointRanges, Move};
 use ctcr_drivers::galil::{parse_data_record, Galil, GalilConfig};
 use ctcr_emulate::galil::{GalilServer, ServerError};
@@ -419,15 +420,7 @@ fn a_rejected_command_after_bg_is_refused_with_its_tc1_reason() {
     });
     g.start_move(&tube1_to(2.0, 50.0)).unwrap();
     let e = g.is_moving().unwrap_err();
-    match &e {
-        DeviceError::Refused {
-            command, reason, ..
-        } => {
-            assert_eq!(command, "MG _BGA");
-            assert_eq!(reason, "1 Unrecognized command");
-        }
-        other => panic!("expected Refused, got {other:?}"),
-    }
+    assert_refused(&e, "MG _BGA", "1 Unrecognized command");
     // Only that one command: the driver goes on.
     wait_until_still(&mut g, Duration::from_secs(2));
     assert_eq!(g.read().unwrap().alpha_deg[0], 2.0);
