@@ -387,3 +387,31 @@ fn unknown_folders_and_unnamed_sensors_are_refused() {
     assert_eq!(r.code, Some(2), "{}", r.stderr);
     assert!(r.stderr.contains("--sensor"), "{}", r.stderr);
 }
+
+/// A study or identification file that does not parse is refused with one
+/// `error:` line (exit 2) naming the file and the command that writes it;
+/// the library's part of the message names no command.
+#[test]
+fn unparsable_study_files_name_the_command_that_writes_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (file, writer) in [
+        ("repro.json", "ctcr repro"),
+        ("sensitivity.json", "ctcr sensitivity"),
+        ("identify.json", "ctcr identify or ctcr run --level2"),
+    ] {
+        let dir = tmp.path().join(file);
+        std::fs::create_dir(&dir).unwrap();
+        std::fs::write(dir.join(file), "{\"runs\": \"x\"}").unwrap();
+        let r = run_bounded(
+            Command::new(env!("CARGO_BIN_EXE_ctcr")).args(["report", dir.to_str().unwrap()]),
+            tmp.path(),
+            Duration::from_secs(30),
+        );
+        assert_eq!(r.code, Some(2), "{file}: {}", r.stderr);
+        assert_eq!(r.stderr.lines().count(), 1, "{file}: {}", r.stderr);
+        let (library, hint) = r.stderr.trim_end().split_once("; ").unwrap();
+        assert!(library.contains(file), "{file}: {library}");
+        assert!(!library.contains("ctcr"), "{file}: {library}");
+        assert_eq!(hint, format!("{writer} writes it"), "{file}");
+    }
+}

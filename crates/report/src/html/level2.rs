@@ -10,20 +10,14 @@ use ctcr_level2::IdentifyReport;
 
 use super::doc::{self, num, page, sci, signed, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_into, ReportError};
+use super::{read_json, write_into, FolderKind, ReportError};
 
 /// The identification's record in its folder.
 pub(crate) const IDENTIFY_JSON: &str = "identify.json";
 
 /// The identification in `dir/identify.json`.
 pub(crate) fn load(dir: &Path) -> Result<IdentifyReport, ReportError> {
-    let path = dir.join(IDENTIFY_JSON);
-    let text = read_text(&path)?;
-    serde_json::from_str(&text).map_err(|source| ReportError::NotItsKind {
-        path,
-        kind: super::FolderKind::Identify,
-        source,
-    })
+    read_json(&dir.join(IDENTIFY_JSON), FolderKind::Identify)
 }
 
 /// The body of the Level-2 section for `r`.

@@ -9,7 +9,7 @@ use serde::Deserialize;
 
 use super::doc::{self, num, page, sci, signed, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_into, ReportError};
+use super::{read_json, write_into, FolderKind, ReportError};
 use crate::{pvalue_svg, reproducibility_svg};
 
 /// The study's result file.
@@ -61,12 +61,7 @@ fn default_confidence() -> f64 {
 /// document. Refused when `repro.json` is missing or does not hold a study.
 pub fn repro_report(dir: &Path) -> Result<String, ReportError> {
     let path = dir.join(REPRO_JSON);
-    let text = read_text(&path)?;
-    let r: Repro = serde_json::from_str(&text).map_err(|source| ReportError::NotItsKind {
-        path: path.clone(),
-        kind: super::FolderKind::Repro,
-        source,
-    })?;
+    let r: Repro = read_json(&path, FolderKind::Repro)?;
     let stats: Vec<SeriesStats> = r
         .series
         .iter()

@@ -8,7 +8,7 @@ use serde::Deserialize;
 
 use super::doc::{self, num, page, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_into, ReportError};
+use super::{read_json, write_into, FolderKind, ReportError};
 use crate::sensitivity_svg;
 
 /// The study's result file.
@@ -56,12 +56,7 @@ struct Study {
 /// when an index row's length differs from the number of parameters.
 pub fn sensitivity_report(dir: &Path) -> Result<String, ReportError> {
     let path = dir.join(SENSITIVITY_JSON);
-    let text = read_text(&path)?;
-    let s: Study = serde_json::from_str(&text).map_err(|source| ReportError::NotItsKind {
-        path: path.clone(),
-        kind: super::FolderKind::Sensitivity,
-        source,
-    })?;
+    let s: Study = read_json(&path, FolderKind::Sensitivity)?;
     let np = s.parameters.len();
     for c in &s.configurations {
         for ix in [&c.position, &c.orientation].into_iter().flatten() {
