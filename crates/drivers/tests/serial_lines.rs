@@ -36,6 +36,14 @@ fn collect(
     drain_until(sensor, max, Duration::from_millis(5), enough)
 }
 
+/// A pty (master, slave) with a started driver of `kind` on its slave.
+fn started(kind: SensorKind) -> (TTYPort, TTYPort, SerialLines) {
+    let (master, slave, path) = pty();
+    let mut sensor = SerialLines::open(&config(&path, kind)).unwrap();
+    sensor.start().unwrap();
+    (master, slave, sensor)
+}
+
 fn values(samples: &[SensorSample]) -> Vec<Vec<f64>> {
     samples.iter().map(|s| s.values.clone()).collect()
 }
@@ -148,9 +156,7 @@ fn garbage_lines_are_counted_and_dropped() {
 /// protocol error (the symptom of a wrong baud rate).
 #[test]
 fn a_second_of_mostly_garbage_is_a_protocol_error() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Inductive);
     let writer = std::thread::spawn(move || {
         for k in 0..100u64 {
             let chunk = format!("{},{}\n~~\n#x\n%%\n", 1000 + k * 20_000, k);
@@ -172,9 +178,7 @@ fn a_second_of_mostly_garbage_is_a_protocol_error() {
 /// regular (no line dropped, no restart).
 #[test]
 fn t_us_wrapping_at_2_pow_32_is_unwrapped() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Inductive);
     let first: u64 = (1 << 32) - 20_000;
     for k in 0..20u64 {
         let t = (first + k * 4_000) % (1 << 32);
@@ -264,9 +268,7 @@ fn jittered_arrival_with_regular_t_us_gives_regular_stamps() {
 /// `Timeout` error, after the samples that did arrive.
 #[test]
 fn lines_stopping_is_a_timeout_after_the_samples_that_arrived() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Inductive);
     master.write_all(b"1000,1\n2000,2\n").unwrap();
     let t0 = Instant::now();
     let (samples, err) = collect(&mut sensor, Duration::from_secs(3), |_| false);
@@ -293,9 +295,7 @@ fn lines_stopping_is_a_timeout_after_the_samples_that_arrived() {
 /// "sensor not found" message).
 #[test]
 fn comments_only_time_out_with_the_devices_last_words() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Hall)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Hall);
     master.write_all(b"# TLE493D not found\n").unwrap();
     let (_, err) = collect(&mut sensor, Duration::from_secs(3), |_| false);
     let err = err.expect("an error");
@@ -307,9 +307,7 @@ fn comments_only_time_out_with_the_devices_last_words() {
 /// `Disconnected`.
 #[test]
 fn writer_closing_the_port_is_disconnected() {
-    let (mut master, slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, slave, mut sensor) = started(SensorKind::Inductive);
     master.write_all(b"1000,1\n").unwrap();
     let (samples, err) = collect(&mut sensor, Duration::from_secs(3), |s| !s.is_empty());
     assert!(err.is_none(), "{err:?}");
