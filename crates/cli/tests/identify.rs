@@ -350,35 +350,31 @@ fn run_level2_records_designed_poses_and_identifies_them() {
 fn run_level2_without_an_em_tracker_is_refused_before_motion() {
     let dir = tempfile::tempdir().unwrap();
     let session = dir.path().join("s");
-    let out = ctcr(&[
-        "run",
-        "--sensor",
-        "inductive",
-        "--out",
-        session.to_str().unwrap(),
-        "--level2",
-        "10",
-    ]);
-    let err = one_error_line(&out);
-    assert!(
-        err.contains("EM tracker") && err.contains("--sensor em"),
-        "{err}"
-    );
-    assert!(!session.join("session.toml").exists());
-    // Fewer poses than parameters cannot be identified: refused before the
-    // run, not after it.
-    let out = ctcr(&[
-        "run",
-        "--sensor",
-        "em",
-        "--out",
-        session.to_str().unwrap(),
-        "--level2",
-        "5",
-    ]);
-    let err = one_error_line(&out);
-    assert!(err.contains("6 parameters"), "{err}");
-    assert!(!session.join("session.toml").exists());
+    // Then fewer poses than parameters, which cannot be identified: refused
+    // before the run, not after it.
+    for (sensor, poses, needles) in [
+        ("inductive", "10", &["EM tracker", "--sensor em"][..]),
+        ("em", "5", &["6 parameters"][..]),
+    ] {
+        let out = ctcr(&[
+            "run",
+            "--sensor",
+            sensor,
+            "--out",
+            session.to_str().unwrap(),
+            "--level2",
+            poses,
+        ]);
+        let err = one_error_line(&out);
+        assert!(
+            needles.iter().all(|n| err.contains(n)),
+            "--sensor {sensor} --level2 {poses}: {err}"
+        );
+        assert!(
+            !session.join("session.toml").exists(),
+            "--sensor {sensor} --level2 {poses}"
+        );
+    }
 }
 
 /// `ctcr report` on a `ctcr identify` folder: one page with the estimates
