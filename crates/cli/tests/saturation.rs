@@ -22,13 +22,19 @@ fn calibrate(dir: &Path, sensor: &str) -> (Output, serde_json::Value) {
     (out, v)
 }
 
+/// A `sensor` recording simulated with `extra`, calibrated: the one error
+/// line of its exit status 1, and the JSON it wrote.
+fn failed_calibration(sensor: &str, extra: &[&str]) -> (String, serde_json::Value) {
+    let tmp = tempfile::tempdir().unwrap();
+    simulate(tmp.path(), sensor, extra);
+    let (out, v) = calibrate(tmp.path(), sensor);
+    (error_line(&out, 1), v)
+}
+
 #[test]
 fn a_clipped_extremum_exits_1_with_advice_and_the_json_says_where() {
-    let tmp = tempfile::tempdir().unwrap();
     // The inductive minimum (≈ 0.55 V) clipped at 0.7 V by the readout.
-    simulate(tmp.path(), "inductive", &["--clip", "0.7,3.3"]);
-    let (out, v) = calibrate(tmp.path(), "inductive");
-    let line = error_line(&out, 1);
+    let (line, v) = failed_calibration("inductive", &["--clip", "0.7,3.3"]);
     assert!(
         line.contains("saturates at the extremum") && line.contains("0.7000 V"),
         "{line}"
@@ -41,11 +47,8 @@ fn a_clipped_extremum_exits_1_with_advice_and_the_json_says_where() {
 
 #[test]
 fn a_hall_sensor_too_close_is_told_how_many_mm_to_move() {
-    let tmp = tempfile::tempdir().unwrap();
     // 1.5 mm: ≈ 199 mT at the home, beyond the TLE493D's ±160 mT.
-    simulate(tmp.path(), "hall", &["--gap-mm", "1.5"]);
-    let (out, _) = calibrate(tmp.path(), "hall");
-    let line = error_line(&out, 1);
+    let (line, _) = failed_calibration("hall", &["--gap-mm", "1.5"]);
     assert!(line.contains("mm farther from the target"), "{line}");
 }
 
