@@ -73,20 +73,24 @@ fn bad_series_files_exit_2_with_one_error_line() {
     }
 }
 
+/// `ctcr repro` of `runs` calibrations per sensor of `sensors` into `out`.
+fn repro(runs: &str, sensors: &str, out: &std::path::Path) -> Output {
+    ctcr(&[
+        "repro",
+        "--runs",
+        runs,
+        "--sensors",
+        sensors,
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn repro_writes_the_experiment_and_automated_beats_manual() {
     let tmp = tempfile::tempdir().unwrap();
     let out_dir = tmp.path().join("repro");
-    let out = ctcr(&[
-        "repro",
-        "--runs",
-        "3",
-        "--sensors",
-        "em",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]);
-    ok(&out);
+    ok(&repro("3", "em", &out_dir));
     let v: serde_json::Value = read_json(&out_dir.join("repro.json"));
     let series = v["series"].as_array().unwrap();
     assert_eq!(series.len(), 6, "em and manual for 3 tubes");
@@ -196,15 +200,7 @@ fn tab_separated_series_are_read_and_json_goes_to_standard_output() {
 fn repro_refuses_the_same_sensor_twice_with_one_line_and_exit_2() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("repro");
-    let out = ctcr(&[
-        "repro",
-        "--runs",
-        "2",
-        "--sensors",
-        "hall,hall",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let out = repro("2", "hall,hall", &dir);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
