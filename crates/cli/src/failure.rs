@@ -115,6 +115,23 @@ pub fn design_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
     }
 }
 
+/// Where column `name` is in the `header` of the CSV file `path`; missing,
+/// unusable input that names the columns found and what was `expected`.
+pub fn column(
+    header: &[String],
+    name: &str,
+    path: &std::path::Path,
+    expected: &str,
+) -> Result<usize, Failure> {
+    header.iter().position(|h| h == name).ok_or_else(|| {
+        Failure::input(format!(
+            "{} has no column '{name}' (found: {}); {expected}",
+            path.display(),
+            header.join(",")
+        ))
+    })
+}
+
 /// Whether a path names standard output (`-`).
 pub fn is_stdout(path: &std::path::Path) -> bool {
     path == std::path::Path::new("-")

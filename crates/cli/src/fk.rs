@@ -190,15 +190,8 @@ fn batch(robot: &Robot, solver: &FkSolver, configs: &Path, out: &Path) -> Result
         .iter()
         .map(str::to_string)
         .collect();
-    let find = |name: &str| {
-        header.iter().position(|h| h == name).ok_or_else(|| {
-            Failure::input(format!(
-                "{} has no column '{name}' (found: {}); a {n}-tube robot needs alpha1_deg..alpha{n}_deg,beta1_mm..beta{n}_mm",
-                configs.display(),
-                header.join(",")
-            ))
-        })
-    };
+    let needs = format!("a {n}-tube robot needs alpha1_deg..alpha{n}_deg,beta1_mm..beta{n}_mm");
+    let find = |name: &str| crate::failure::column(&header, name, configs, &needs);
     let alpha_cols: Vec<usize> = (1..=n)
         .map(|i| find(&format!("alpha{i}_deg")))
         .collect::<Result<_, _>>()?;

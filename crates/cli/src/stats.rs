@@ -71,13 +71,7 @@ fn read_rows(path: &Path) -> Result<Vec<(String, usize, f64)>, Failure> {
         .map(str::to_string)
         .collect();
     let col = |name: &str| {
-        header.iter().position(|h| h == name).ok_or_else(|| {
-            Failure::input(format!(
-                "{} has no column '{name}' (found: {}); expected series,tube,alpha_c_deg",
-                path.display(),
-                header.join(",")
-            ))
-        })
+        crate::failure::column(&header, name, path, "expected series,tube,alpha_c_deg")
     };
     let (cs, ct, ca) = (col("series")?, col("tube")?, col("alpha_c_deg")?);
     let mut rows = Vec::new();
