@@ -2,15 +2,16 @@
 //! units, tabs, no header row, JSON to standard output, failures that still
 //! write their JSON, PNG figures and `--quiet`.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod common;
 use common::{calibrate_csv, ctcr, ok, one_error_line, read_json, rewrite, simulate_recording};
 
-/// A simulated inductive recording in `dir` (signal.csv, joint.csv).
-fn simulate(dir: &Path, sensor: &str) {
+/// A simulated `sensor` recording in `dir`: its signal.csv and joint.csv.
+fn simulate(dir: &Path, sensor: &str) -> (PathBuf, PathBuf) {
     simulate_recording(dir, sensor, "8", &[]);
+    (dir.join("signal.csv"), dir.join("joint.csv"))
 }
 
 /// `ctcr calibrate` with the JSON result on standard output.
@@ -28,8 +29,7 @@ fn result(out: &Output) -> serde_json::Value {
 fn other_names_units_separators_and_no_header_give_the_same_home() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    simulate(d, "inductive");
-    let (signal, joint) = (d.join("signal.csv"), d.join("joint.csv"));
+    let (signal, joint) = simulate(d, "inductive");
     let reference = result(&calibrate("inductive", &signal, &joint, &[]));
     let home = reference["alpha_c_deg"].as_f64().unwrap();
     let same = |v: serde_json::Value, tol: f64, what: &str| {
@@ -117,9 +117,9 @@ fn other_names_units_separators_and_no_header_give_the_same_home() {
 fn a_failed_calibration_still_writes_its_json_with_the_error_and_diagnostics() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    simulate(d, "inductive");
+    let (signal, joint) = simulate(d, "inductive");
     // A constant signal: read fine, no calibration possible.
-    let flat = rewrite(&d.join("signal.csv"), d.join("flat.csv"), |i, l| {
+    let flat = rewrite(&signal, d.join("flat.csv"), |i, l| {
         Some(if i == 0 {
             l.to_string()
         } else {
@@ -134,7 +134,7 @@ fn a_failed_calibration_still_writes_its_json_with_the_error_and_diagnostics() {
         "--signal",
         flat.to_str().unwrap(),
         "--joint",
-        d.join("joint.csv").to_str().unwrap(),
+        joint.to_str().unwrap(),
         "--json",
         json.to_str().unwrap(),
     ]);
@@ -146,7 +146,7 @@ fn a_failed_calibration_still_writes_its_json_with_the_error_and_diagnostics() {
     assert!(v["diagnostics"]["synced_samples"].as_u64().unwrap() > 1000);
     assert!(v["diagnostics"]["motion"]["pass1_start_s"].is_f64());
     // Unusable input writes the error too (no diagnostics: nothing ran).
-    let out = calibrate("inductive", &d.join("nope.csv"), &d.join("joint.csv"), &[]);
+    let out = calibrate("inductive", &d.join("nope.csv"), &joint, &[]);
     assert_eq!(out.status.code(), Some(2));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["error"].as_str().unwrap().contains("cannot read"));
@@ -157,8 +157,7 @@ fn a_failed_calibration_still_writes_its_json_with_the_error_and_diagnostics() {
 fn plots_are_svg_or_png_with_text_and_other_extensions_are_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    simulate(d, "hall");
-    let (signal, joint) = (d.join("signal.csv"), d.join("joint.csv"));
+    let (signal, joint) = simulate(d, "hall");
     let png = d.join("fit.png");
     result(&calibrate(
         "hall",
@@ -187,13 +186,12 @@ fn plots_are_svg_or_png_with_text_and_other_extensions_are_refused() {
 fn quiet_leaves_only_errors_and_the_outputs_asked_for() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    simulate(d, "hall");
+    let (signal, joint) = simulate(d, "hall");
     // A truncated last line: a repair whose warning --quiet suppresses.
-    let mut text = std::fs::read_to_string(d.join("signal.csv")).unwrap();
+    let mut text = std::fs::read_to_string(signal).unwrap();
     text.push_str("1700000099.1,0.1");
     let cut = d.join("cut.csv");
     std::fs::write(&cut, text).unwrap();
-    let joint = d.join("joint.csv");
     let args = |extra: &[&str]| calibrate_csv("hall", &cut, &joint, extra);
     let loud = args(&[]);
     assert!(String::from_utf8_lossy(&loud.stderr).contains("warning: "));
@@ -229,8 +227,7 @@ fn a_recording_folder_cannot_be_standard_output() {
 fn a_hall_background_is_three_values_and_a_zero_one_changes_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    simulate(d, "hall");
-    let (signal, joint) = (d.join("signal.csv"), d.join("joint.csv"));
+    let (signal, joint) = simulate(d, "hall");
     let plain = result(&calibrate("hall", &signal, &joint, &[]));
     let zero = result(&calibrate(
         "hall",
