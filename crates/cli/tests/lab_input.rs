@@ -228,27 +228,14 @@ fn a_hall_background_is_three_values_and_a_zero_one_changes_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let (signal, joint) = simulate(d, "hall");
-    let plain = result(&calibrate("hall", &signal, &joint, &[]));
-    let zero = result(&calibrate(
-        "hall",
-        &signal,
-        &joint,
-        &["--hall-background-mt", "0,0,0"],
-    ));
+    let hall = |background: &[&str]| calibrate("hall", &signal, &joint, background);
+    let plain = result(&hall(&[]));
+    let zero = result(&hall(&["--hall-background-mt", "0,0,0"]));
     assert_eq!(plain["alpha_c_deg"], zero["alpha_c_deg"]);
     // A background along z shifts the magnitude, so the fit differs.
-    let shifted = result(&calibrate(
-        "hall",
-        &signal,
-        &joint,
-        &["--hall-background-mt", "0,0,-0.5"],
-    ));
+    let shifted = result(&hall(&["--hall-background-mt", "0,0,-0.5"]));
     assert_ne!(plain["alpha_c_deg"], shifted["alpha_c_deg"]);
-    one_error_line(
-        &calibrate("hall", &signal, &joint, &["--hall-background-mt", "0,0"]),
-        2,
-        "three values",
-    );
+    one_error_line(&hall(&["--hall-background-mt", "0,0"]), 2, "three values");
 }
 
 #[test]
