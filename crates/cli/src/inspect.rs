@@ -34,18 +34,15 @@ pub fn run(a: Args) -> Result<(), Failure> {
         span.map(|(s, e)| format!(", {:.3} s of log time ({s:.6} .. {e:.6} s)", e - s))
             .unwrap_or_default()
     ));
-    let width = topics
-        .iter()
-        .map(|t| t.topic.len())
-        .max()
-        .unwrap_or(5)
-        .max(5);
-    let type_width = topics
-        .iter()
-        .map(|t| t.message_type.len())
-        .max()
-        .unwrap_or(4)
-        .max(4);
+    // Each column as wide as its widest entry, and at least its heading.
+    let column_width = |heading: &str, of: fn(&ctcr_bag::TopicInfo) -> &str| {
+        topics
+            .iter()
+            .map(|t| of(t).len())
+            .fold(heading.len(), usize::max)
+    };
+    let width = column_width("topic", |t| &t.topic);
+    let type_width = column_width("type", |t| &t.message_type);
     say(format!(
         "{:<width$}  {:<type_width$}  {:>8}  {:>10}  {:>10}",
         "topic", "type", "messages", "span (s)", "rate (Hz)"
