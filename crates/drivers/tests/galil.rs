@@ -11,6 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use ctcr_devices::testing::assert_refused;
 use ctcr_devices::{Actuators, DeviceError, JointRanges, Move};
 use ctcr_drivers::galil::{parse_data_record, Galil, GalilConfig, HostClock};
 
@@ -202,6 +203,13 @@ fn record(sample: u16, motor_positions: &[i32]) -> Vec<u8> {
     r
 }
 
+/// The reply to `QR`: a [`record`] and the `:` that ends it.
+fn qr_reply(sample: u16, motor_positions: &[i32]) -> Act {
+    let mut r = record(sample, motor_positions);
+    r.push(b':');
+    Act::Reply(r)
+}
+
 /// A host clock that advances 1.5 ms per call: the poll thread's stamps
 /// become exact functions of how often it asked.
 fn stepping_clock() -> (HostClock, Arc<AtomicU64>) {
@@ -314,15 +322,7 @@ fn a_rejected_command_is_followed_by_tc1_whose_text_is_the_refusal_reason() {
             ..Move::default()
         })
         .unwrap_err();
-    match &e {
-        DeviceError::Refused {
-            command, reason, ..
-        } => {
-            assert_eq!(command, "SP 750");
-            assert_eq!(reason, "6 Number out of range");
-        }
-        other => panic!("expected Refused, got {other:?}"),
-    }
+    assert_refused(&e, "SP 750", "6 Number out of range");
     let cmds = fake.commands();
     let i_sp = index_of(&cmds, |c| c.starts_with("SP")).unwrap();
     assert_eq!(cmds[i_sp + 1], "TC1");
@@ -566,9 +566,7 @@ fn stream_unwraps_the_u16_sample_number_drops_duplicates_and_stamps_on_the_clock
             let k = p.fetch_add(1, Ordering::SeqCst) / 2;
             let sample = ((65_530 + 3 * k) % 65_536) as u16;
             let pos = 150 * k as i32;
-            let mut r = record(sample, &[pos, 0, 0, 0, 0, 0]);
-            r.push(b':');
-            Act::Reply(r)
+            qr_reply(sample, &[pos, 0, 0, 0, 0, 0])
         }
         _ => basic(c),
     });
@@ -628,9 +626,7 @@ fn a_failed_stream_returns_its_samples_then_its_error_once() {
         "QR" => {
             let k = p.fetch_add(1, Ordering::SeqCst);
             if k < 3 {
-                let mut r = record(10 * k as u16, &[0; 6]);
-                r.push(b':');
-                Act::Reply(r)
+                qr_reply(10 * k as u16, &[0; 6])
             } else {
                 Act::Silent
             }
@@ -659,11 +655,7 @@ fn a_failed_stream_returns_its_samples_then_its_error_once() {
 #[test]
 fn stop_reaches_the_controller_while_the_poll_thread_runs() {
     let fake = Fake::start(|_, c| match c {
-        "QR" => {
-            let mut r = record(1, &[0; 6]);
-            r.push(b':');
-            Act::Reply(r)
-        }
+        "QR" => qr_reply(1, &[0; 6]),
         _ => basic(c),
     });
     let mut g = Galil::connect(&fake.config(), &ranges()).unwrap();
@@ -684,11 +676,7 @@ fn stop_reaches_the_controller_while_the_poll_thread_runs() {
 #[test]
 fn identify_reports_serial_positions_and_qr_round_trips() {
     let fake = Fake::start(|_, c| match c {
-        "QR" => {
-            let mut r = record(5, &[0; 4]);
-            r.push(b':');
-            Act::Reply(r)
-        }
+        "QR" => qr_reply(5, &[0; 4]),
         "TP" => text(" 1500, 8960, 0, 0\r\n:"),
         _ => basic(c),
     });

@@ -6,6 +6,7 @@ use std::io::Write;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use ctcr_devices::testing::drain_until;
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_drivers::polled::unix_clock;
 use ctcr_drivers::serial_lines::{Scale, SerialLines, SerialLinesConfig};
@@ -32,19 +33,15 @@ fn collect(
     max: Duration,
     enough: impl Fn(&[SensorSample]) -> bool,
 ) -> (Vec<SensorSample>, Option<DeviceError>) {
-    let start = Instant::now();
-    let mut all = Vec::new();
-    while start.elapsed() < max {
-        match sensor.drain() {
-            Ok(s) => all.extend(s),
-            Err(e) => return (all, Some(e)),
-        }
-        if enough(&all) {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    (all, None)
+    drain_until(sensor, max, Duration::from_millis(5), enough)
+}
+
+/// A pty (master, slave) with a started driver of `kind` on its slave.
+fn started(kind: SensorKind) -> (TTYPort, TTYPort, SerialLines) {
+    let (master, slave, path) = pty();
+    let mut sensor = SerialLines::open(&config(&path, kind)).unwrap();
+    sensor.start().unwrap();
+    (master, slave, sensor)
 }
 
 fn values(samples: &[SensorSample]) -> Vec<Vec<f64>> {
@@ -159,9 +156,7 @@ fn garbage_lines_are_counted_and_dropped() {
 /// protocol error (the symptom of a wrong baud rate).
 #[test]
 fn a_second_of_mostly_garbage_is_a_protocol_error() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Inductive);
     let writer = std::thread::spawn(move || {
         for k in 0..100u64 {
             let chunk = format!("{},{}\n~~\n#x\n%%\n", 1000 + k * 20_000, k);
@@ -183,9 +178,7 @@ fn a_second_of_mostly_garbage_is_a_protocol_error() {
 /// regular (no line dropped, no restart).
 #[test]
 fn t_us_wrapping_at_2_pow_32_is_unwrapped() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Inductive);
     let first: u64 = (1 << 32) - 20_000;
     for k in 0..20u64 {
         let t = (first + k * 4_000) % (1 << 32);
@@ -275,9 +268,7 @@ fn jittered_arrival_with_regular_t_us_gives_regular_stamps() {
 /// `Timeout` error, after the samples that did arrive.
 #[test]
 fn lines_stopping_is_a_timeout_after_the_samples_that_arrived() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Inductive);
     master.write_all(b"1000,1\n2000,2\n").unwrap();
     let t0 = Instant::now();
     let (samples, err) = collect(&mut sensor, Duration::from_secs(3), |_| false);
@@ -304,9 +295,7 @@ fn lines_stopping_is_a_timeout_after_the_samples_that_arrived() {
 /// "sensor not found" message).
 #[test]
 fn comments_only_time_out_with_the_devices_last_words() {
-    let (mut master, _slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Hall)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, _slave, mut sensor) = started(SensorKind::Hall);
     master.write_all(b"# TLE493D not found\n").unwrap();
     let (_, err) = collect(&mut sensor, Duration::from_secs(3), |_| false);
     let err = err.expect("an error");
@@ -318,9 +307,7 @@ fn comments_only_time_out_with_the_devices_last_words() {
 /// `Disconnected`.
 #[test]
 fn writer_closing_the_port_is_disconnected() {
-    let (mut master, slave, path) = pty();
-    let mut sensor = SerialLines::open(&config(&path, SensorKind::Inductive)).unwrap();
-    sensor.start().unwrap();
+    let (mut master, slave, mut sensor) = started(SensorKind::Inductive);
     master.write_all(b"1000,1\n").unwrap();
     let (samples, err) = collect(&mut sensor, Duration::from_secs(3), |s| !s.is_empty());
     assert!(err.is_none(), "{err:?}");

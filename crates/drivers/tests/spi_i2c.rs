@@ -4,8 +4,9 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use ctcr_devices::testing::drain_until;
 use ctcr_devices::{DeviceError, Sensor, SensorSample};
 use ctcr_drivers::mcp3008::{self, Mcp3008, Mcp3008Config, Mcp3008Error};
 use ctcr_drivers::polled::{HostClock, Poll, PolledDevice};
@@ -24,17 +25,9 @@ fn counting_clock() -> HostClock {
     Arc::new(move || n.fetch_add(1, Ordering::SeqCst) as f64)
 }
 
+/// Drains `sensor` every 10 ms for `d` or until its stream fails.
 fn drain_for(sensor: &mut impl Sensor, d: Duration) -> (Vec<SensorSample>, Option<DeviceError>) {
-    let start = Instant::now();
-    let mut all = Vec::new();
-    while start.elapsed() < d {
-        match sensor.drain() {
-            Ok(s) => all.extend(s),
-            Err(e) => return (all, Some(e)),
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    (all, None)
+    drain_until(sensor, d, Duration::from_millis(10), |_| false)
 }
 
 /// Starts `sensor` and returns the error that ends its stream within 2 s,
@@ -48,18 +41,31 @@ fn stream_failure(sensor: &mut impl Sensor) -> DeviceError {
 
 // ---------------------------------------------------------------- MCP3008
 
+/// An MCP3008 on `channel` with `vref` over a mock bus that expects one
+/// transaction: `tx` out, `rx` back (`spi.done()` checks it took place).
+fn adc_with_one_transfer(
+    channel: u8,
+    vref: f64,
+    tx: [u8; 3],
+    rx: [u8; 3],
+) -> (SpiMock<u8>, Mcp3008<SpiMock<u8>>) {
+    let expected = [
+        SpiTx::transaction_start(),
+        SpiTx::transfer_in_place(tx.to_vec(), rx.to_vec()),
+        SpiTx::transaction_end(),
+    ];
+    let spi = SpiMock::new(&expected);
+    let adc = Mcp3008::new(spi.clone(), channel, vref, "mock").unwrap();
+    (spi, adc)
+}
+
 /// MCP3008 datasheet framing: start bit, SGL/DIFF = 1 and D2..D0 = the
 /// channel in the second byte's high nibble, one don't-care byte.
 #[test]
 fn mcp3008_frames_each_channel_as_start_bit_single_ended_and_channel_bits() {
     for ch in 0..8u8 {
-        let expected = [
-            SpiTx::transaction_start(),
-            SpiTx::transfer_in_place(vec![0x01, 0x80 | (ch << 4), 0x00], vec![0x00, 0x01, 0x23]),
-            SpiTx::transaction_end(),
-        ];
-        let mut spi = SpiMock::new(&expected);
-        let mut adc = Mcp3008::new(spi.clone(), ch, 3.3, "mock").unwrap();
+        let (mut spi, mut adc) =
+            adc_with_one_transfer(ch, 3.3, [0x01, 0x80 | (ch << 4), 0x00], [0x00, 0x01, 0x23]);
         assert_eq!(adc.read_code().unwrap(), 0x123);
         spi.done();
     }
@@ -82,13 +88,7 @@ fn mcp3008_code_and_volts_at_0_mid_and_1023() {
         ([0xFF, 0xFB, 0xFF], 1023),
     ];
     for (rx, code) in cases {
-        let expected = [
-            SpiTx::transaction_start(),
-            SpiTx::transfer_in_place(vec![0x01, 0x80, 0x00], rx.to_vec()),
-            SpiTx::transaction_end(),
-        ];
-        let mut spi = SpiMock::new(&expected);
-        let mut adc = Mcp3008::new(spi.clone(), 0, 3.3, "mock").unwrap();
+        let (mut spi, mut adc) = adc_with_one_transfer(0, 3.3, [0x01, 0x80, 0x00], rx);
         let volts = adc.read_volts().unwrap();
         assert_eq!(mcp3008::decode(rx).unwrap(), code);
         assert!((volts - f64::from(code) * 3.3 / 1024.0).abs() < 1e-12);
@@ -108,13 +108,7 @@ fn mcp3008_reply_with_the_null_bit_set_is_rejected() {
         mcp3008::decode([0xFF, 0xFF, 0xFF]),
         Err(Mcp3008Error::NullBit(_))
     ));
-    let expected = [
-        SpiTx::transaction_start(),
-        SpiTx::transfer_in_place(vec![0x01, 0x80, 0x00], vec![0xFF, 0xFF, 0xFF]),
-        SpiTx::transaction_end(),
-    ];
-    let mut spi = SpiMock::new(&expected);
-    let mut adc = Mcp3008::new(spi.clone(), 0, 3.3, "mock").unwrap();
+    let (mut spi, mut adc) = adc_with_one_transfer(0, 3.3, [0x01, 0x80, 0x00], [0xFF, 0xFF, 0xFF]);
     match adc.poll(&counting_clock()).unwrap() {
         Poll::Skipped(reason) => assert!(reason.contains("null bit"), "{reason}"),
         other => panic!("expected a skipped poll, got {other:?}"),
@@ -125,13 +119,8 @@ fn mcp3008_reply_with_the_null_bit_set_is_rejected() {
 /// A poll is stamped at the transfer's midpoint on the host clock.
 #[test]
 fn mcp3008_poll_is_stamped_at_the_transfer_midpoint() {
-    let expected = [
-        SpiTx::transaction_start(),
-        SpiTx::transfer_in_place(vec![0x01, 0xB0, 0x00], vec![0x00, 0x01, 0x00]),
-        SpiTx::transaction_end(),
-    ];
-    let mut spi = SpiMock::new(&expected);
-    let mut adc = Mcp3008::new(spi.clone(), 3, 2.048, "mock").unwrap();
+    let (mut spi, mut adc) =
+        adc_with_one_transfer(3, 2.048, [0x01, 0xB0, 0x00], [0x00, 0x01, 0x00]);
     // The counting clock reads 0 before and 1 after the transfer.
     match adc.poll(&counting_clock()).unwrap() {
         Poll::Sample(s) => {

@@ -10,21 +10,14 @@ use ctcr_level2::IdentifyReport;
 
 use super::doc::{self, num, page, sci, signed, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_file, ReportError, REPORT_FILE};
+use super::{read_json, write_into, FolderKind, ReportError};
 
 /// The identification's record in its folder.
 pub(crate) const IDENTIFY_JSON: &str = "identify.json";
 
 /// The identification in `dir/identify.json`.
 pub(crate) fn load(dir: &Path) -> Result<IdentifyReport, ReportError> {
-    let path = dir.join(IDENTIFY_JSON);
-    let text = read_text(&path)?;
-    serde_json::from_str(&text).map_err(|e| ReportError::Invalid {
-        path,
-        detail: format!(
-            "not an identification written by ctcr identify or ctcr run --level2 ({e})"
-        ),
-    })
+    read_json(&dir.join(IDENTIFY_JSON), FolderKind::Identify)
 }
 
 /// The body of the Level-2 section for `r`.
@@ -174,8 +167,5 @@ pub fn identify_report(dir: &Path) -> Result<String, ReportError> {
 
 /// Writes [`identify_report`] to `dir/report.html` and returns its path.
 pub fn write_identify_report(dir: &Path) -> Result<std::path::PathBuf, ReportError> {
-    let html = identify_report(dir)?;
-    let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok(path)
+    write_into(dir, &identify_report(dir)?)
 }

@@ -59,6 +59,19 @@ pub enum ReportError {
         /// What is wrong with it.
         detail: String,
     },
+    /// A folder's `repro.json`, `sensitivity.json` or `identify.json` that
+    /// does not hold what that kind of folder holds (the CLI adds which
+    /// command writes it).
+    #[error("{path}: not {} ({source})", kind.a_what())]
+    NotItsKind {
+        /// The file.
+        path: PathBuf,
+        /// The kind of folder it defines.
+        kind: FolderKind,
+        /// The parser's error.
+        #[source]
+        source: serde_json::Error,
+    },
     /// The folder is none of the kinds a report describes.
     #[error("{path} holds no session.toml, repro.json, sensitivity.json, identify.json or joint.csv + signal.csv: give a folder written by ctcr run, repro, sensitivity, identify or a recording folder")]
     UnknownFolder {
@@ -98,6 +111,18 @@ pub enum FolderKind {
     Identify,
     /// One recording (`joint.csv` and `signal.csv`).
     Recording,
+}
+
+impl FolderKind {
+    /// What its defining file holds, with its article.
+    fn a_what(self) -> &'static str {
+        match self {
+            FolderKind::Session => "a session",
+            FolderKind::Repro | FolderKind::Sensitivity => "a study",
+            FolderKind::Identify => "an identification",
+            FolderKind::Recording => "a recording",
+        }
+    }
 }
 
 /// Which kind of folder `dir` is, by the files that define each kind, in
@@ -152,9 +177,14 @@ pub fn write_report(
     settings: Option<ctcr_calib::Settings>,
 ) -> Result<(FolderKind, PathBuf), ReportError> {
     let (kind, html) = report(dir, settings)?;
+    Ok((kind, write_into(dir, &html)?))
+}
+
+/// Writes `html` to `dir/report.html` and returns its path.
+fn write_into(dir: &Path, html: &str) -> Result<PathBuf, ReportError> {
     let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok((kind, path))
+    write_file(&path, html)?;
+    Ok(path)
 }
 
 /// Writes `html` to `path` through a temporary file beside it, so that a
@@ -176,6 +206,19 @@ pub fn write_file(path: &Path, html: &str) -> Result<(), ReportError> {
 }
 
 /// A file read as UTF-8 text, or why not.
+/// The defining JSON file of a `kind` folder at `path`, read and parsed.
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    kind: FolderKind,
+) -> Result<T, ReportError> {
+    let text = read_text(path)?;
+    serde_json::from_str(&text).map_err(|source| ReportError::NotItsKind {
+        path: path.to_path_buf(),
+        kind,
+        source,
+    })
+}
+
 pub(crate) fn read_text(path: &Path) -> Result<String, ReportError> {
     let bytes = std::fs::read(path).map_err(|e| ReportError::Read {
         path: path.to_path_buf(),

@@ -9,7 +9,7 @@ use serde::Deserialize;
 
 use super::doc::{self, num, page, sci, signed, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_file, ReportError, REPORT_FILE};
+use super::{read_json, write_into, FolderKind, ReportError};
 use crate::{pvalue_svg, reproducibility_svg};
 
 /// The study's result file.
@@ -61,11 +61,7 @@ fn default_confidence() -> f64 {
 /// document. Refused when `repro.json` is missing or does not hold a study.
 pub fn repro_report(dir: &Path) -> Result<String, ReportError> {
     let path = dir.join(REPRO_JSON);
-    let text = read_text(&path)?;
-    let r: Repro = serde_json::from_str(&text).map_err(|e| ReportError::Invalid {
-        path: path.clone(),
-        detail: format!("not a study written by ctcr repro ({e})"),
-    })?;
+    let r: Repro = read_json(&path, FolderKind::Repro)?;
     let stats: Vec<SeriesStats> = r
         .series
         .iter()
@@ -186,10 +182,7 @@ pub fn repro_report(dir: &Path) -> Result<String, ReportError> {
 
 /// Writes [`repro_report`] to `dir/report.html` and returns its path.
 pub fn write_repro_report(dir: &Path) -> Result<PathBuf, ReportError> {
-    let html = repro_report(dir)?;
-    let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok(path)
+    write_into(dir, &repro_report(dir)?)
 }
 
 #[cfg(test)]

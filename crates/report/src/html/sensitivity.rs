@@ -8,7 +8,7 @@ use serde::Deserialize;
 
 use super::doc::{self, num, page, Html, Section, Table};
 use super::provenance;
-use super::{read_text, write_file, ReportError, REPORT_FILE};
+use super::{read_json, write_into, FolderKind, ReportError};
 use crate::sensitivity_svg;
 
 /// The study's result file.
@@ -56,11 +56,7 @@ struct Study {
 /// when an index row's length differs from the number of parameters.
 pub fn sensitivity_report(dir: &Path) -> Result<String, ReportError> {
     let path = dir.join(SENSITIVITY_JSON);
-    let text = read_text(&path)?;
-    let s: Study = serde_json::from_str(&text).map_err(|e| ReportError::Invalid {
-        path: path.clone(),
-        detail: format!("not a study written by ctcr sensitivity ({e})"),
-    })?;
+    let s: Study = read_json(&path, FolderKind::Sensitivity)?;
     let np = s.parameters.len();
     for c in &s.configurations {
         for ix in [&c.position, &c.orientation].into_iter().flatten() {
@@ -212,10 +208,7 @@ pub fn sensitivity_report(dir: &Path) -> Result<String, ReportError> {
 
 /// Writes [`sensitivity_report`] to `dir/report.html` and returns its path.
 pub fn write_sensitivity_report(dir: &Path) -> Result<PathBuf, ReportError> {
-    let html = sensitivity_report(dir)?;
-    let path = dir.join(REPORT_FILE);
-    write_file(&path, &html)?;
-    Ok(path)
+    write_into(dir, &sensitivity_report(dir)?)
 }
 
 #[cfg(test)]
