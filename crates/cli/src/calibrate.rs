@@ -153,7 +153,6 @@ pub fn run(a: Args) -> Result<(), Failure> {
     if let Some(p) = &a.plot {
         crate::figure::format_of(p, "--plot")?;
     }
-    crate::failure::finite_signal_delay(a.signal_delay_s)?;
     let mut gathered = Gathered::default();
     match calibrate_files(&a, &mut gathered) {
         Ok((cal, settings, joint, signal)) => {
@@ -238,6 +237,7 @@ fn calibrate_files(
             "give --sensor with --signal and --joint (or --mcap), or --session DIR",
         ));
     };
+    crate::failure::finite_signal_delay(a.signal_delay_s)?;
     if !(a.magnet_od_mm > a.magnet_id_mm && a.magnet_id_mm >= 0.0 && a.magnet_height_mm > 0.0) {
         return Err(Failure::input(
             "magnet geometry needs OD > ID ≥ 0 and height > 0 (mm)",

@@ -181,22 +181,32 @@ fn bad_flags_exit_2() {
 
 /// clap reads `nan` and `inf` as numbers: a delay that is not finite is
 /// refused by name before any file is read (the library's own check names
-/// the quantity, not the flag).
+/// the quantity, not the flag), and `--json` still records the failure.
 #[test]
 fn a_signal_delay_that_is_not_finite_is_refused_by_its_flag() {
     let dir = tempfile::tempdir().unwrap();
     simulate_recording(dir.path(), "inductive", "3", &[]);
     let (signal, joint) = (dir.path().join("signal.csv"), dir.path().join("joint.csv"));
+    let json = dir.path().join("failed.json");
     for delay in [
         "--signal-delay-s=nan",
         "--signal-delay-s=inf",
         "--signal-delay-s=-inf",
     ] {
-        let out = calibrate_csv("inductive", &signal, &joint, &[delay]);
-        one_error_line(
-            &out,
-            2,
-            "--signal-delay-s must be a finite number of seconds",
+        let out = calibrate_csv(
+            "inductive",
+            &signal,
+            &joint,
+            &[delay, "--json", json.to_str().unwrap()],
         );
+        let needle = "--signal-delay-s must be a finite number of seconds";
+        one_error_line(&out, 2, needle);
+        let written = read_json(&json);
+        assert_eq!(written["exit_status"], 2, "{delay}: {written}");
+        assert!(
+            written["error"].as_str().unwrap().contains(needle),
+            "{delay}: {written}"
+        );
+        std::fs::remove_file(&json).unwrap();
     }
 }
