@@ -41,7 +41,9 @@ pub fn run(a: Args) -> Result<(), Failure> {
             match kind {
                 FolderKind::Repro => "ctcr repro",
                 FolderKind::Sensitivity => "ctcr sensitivity",
-                _ => "ctcr identify or ctcr run --level2",
+                FolderKind::Identify => "ctcr identify or ctcr run --level2",
+                FolderKind::Session => "ctcr run",
+                FolderKind::Recording => "a recorder or ctcr simulate-recording",
             }
         )),
         other => Failure::failed(other),

@@ -411,7 +411,16 @@ fn unparsable_study_files_name_the_command_that_writes_them() {
         assert_eq!(r.stderr.lines().count(), 1, "{file}: {}", r.stderr);
         let (library, hint) = r.stderr.trim_end().split_once("; ").unwrap();
         assert!(library.contains(file), "{file}: {library}");
-        assert!(!library.contains("ctcr"), "{file}: {library}");
+        // The library's part names no command (the temporary path may
+        // hold "ctcr", so look for the commands themselves).
+        for command in [
+            "ctcr repro",
+            "ctcr sensitivity",
+            "ctcr identify",
+            "ctcr run",
+        ] {
+            assert!(!library.contains(command), "{file}: {library}");
+        }
         assert_eq!(hint, format!("{writer} writes it"), "{file}");
     }
 }
