@@ -115,7 +115,7 @@ pub enum WorkflowError {
     },
     /// A resumed Level 2 whose recorded poses are not the first of this
     /// design (the CLI adds the flags that ask for a design).
-    #[error("plan: cannot resume Level 2: pose {pose} in {} is not this design's; ask for the same number of poses and parameters, or move the folder's level2/ aside", path.display())]
+    #[error("plan: cannot resume Level 2: pose {pose} in {} is not this design's; move the folder's level2/ aside, or ask for the same number of poses and parameters", path.display())]
     Level2OtherDesign {
         /// The first pose that differs (1-based).
         pose: usize,
