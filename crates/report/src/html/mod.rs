@@ -205,7 +205,6 @@ pub fn write_file(path: &Path, html: &str) -> Result<(), ReportError> {
     })
 }
 
-/// A file read as UTF-8 text, or why not.
 /// The defining JSON file of a `kind` folder at `path`, read and parsed.
 pub(crate) fn read_json<T: serde::de::DeserializeOwned>(
     path: &Path,
@@ -219,6 +218,7 @@ pub(crate) fn read_json<T: serde::de::DeserializeOwned>(
     })
 }
 
+/// A file read as UTF-8 text, or why not.
 pub(crate) fn read_text(path: &Path) -> Result<String, ReportError> {
     let bytes = std::fs::read(path).map_err(|e| ReportError::Read {
         path: path.to_path_buf(),
