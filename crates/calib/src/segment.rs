@@ -192,17 +192,19 @@ impl Blend {
     }
 }
 
-/// Least-squares problem of eq. 5 on normalised data.
+/// Least-squares problem of eq. 5 on normalised data. Its data are fixed
+/// at construction ([`SegmentationProblem::new`]): the blends it keeps
+/// between a residual and a Jacobian evaluation belong to them.
 pub struct SegmentationProblem<'a> {
     /// Normalised times.
-    pub t: &'a [f64],
+    t: &'a [f64],
     /// Normalised values.
-    pub v: &'a [f64],
+    v: &'a [f64],
     /// Weight of each residual (√ of the samples a bin averages); `None`:
     /// all 1.
-    pub weight: Option<&'a [f64]>,
+    weight: Option<&'a [f64]>,
     /// Blending half-width t_R (normalised time).
-    pub t_r: f64,
+    t_r: f64,
     /// Each sample's [`Blend`] at the coefficients of the last residual
     /// evaluation: the solver asks for the Jacobian where it last evaluated
     /// the residuals, so tanh and sin_cos run once per point, not twice.

@@ -49,6 +49,10 @@ const RECIPROCAL_POW10: [(u128, u32); 23] = {
 /// costs a library call): the quotient so found is the true one or one
 /// less, and one comparison of the remainder corrects it.
 fn divide_by_pow10(w: u64, k: usize) -> (u128, u128) {
+    debug_assert!(
+        (1..POW10.len()).contains(&k),
+        "10^{k} has no reciprocal entry"
+    );
     let (reciprocal, s) = RECIPROCAL_POW10[k];
     let d = POW10[k];
     let (r_hi, r_lo) = ((reciprocal >> 64) as u64, reciprocal as u64);
@@ -168,14 +172,16 @@ fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
         i += 8;
     }
     // Fewer than eight digits before the next non-digit: the same
-    // conversion on the leading ones, shifted to the top of the word (the
-    // bytes below the first non-digit are exact: no borrow or carry reaches
-    // them from above).
+    // conversion on the leading ones, shifted to the top of the word. The
+    // bytes before the first non-digit are exact: borrows and carries move
+    // only towards later bytes, and the ones before it are all digits.
     if let Some(chunk) = b.get(i..i + 8) {
         let v = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
         let low = v.wrapping_sub(0x3030_3030_3030_3030);
         let non_digits = (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080;
         let n = (non_digits.trailing_zeros() / 8) as usize;
+        // Eight digits were taken by the loop above.
+        debug_assert!(n < 8);
         if n > 0 {
             *mantissa = mantissa
                 .wrapping_mul(POW10_U64[n])
