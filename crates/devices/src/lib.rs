@@ -109,6 +109,13 @@ pub struct Move {
     pub translation_speed_mm_s: f64,
 }
 
+/// How long a sensor stream (serial lines, SPI or I²C polling, the
+/// simulated sensor) may deliver nothing before it counts as lost, unless a
+/// bench says otherwise (s). Long against every sensor's period (4 to 128
+/// ms), short against a sweep. The tracker, which answers commands rather
+/// than streaming, has its own.
+pub const SENSOR_STREAM_TIMEOUT_S: f64 = 0.5;
+
 /// The reference bench's motion, as the paper runs it: the one definition
 /// the Galil driver's, the simulated bench's, a simulated recording's and
 /// the workflow's defaults take.

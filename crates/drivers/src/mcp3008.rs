@@ -71,7 +71,7 @@ fn default_period_s() -> f64 {
     SensorDefaults::for_kind(SensorKind::Inductive).period_s
 }
 fn default_timeout_s() -> f64 {
-    0.5
+    ctcr_devices::SENSOR_STREAM_TIMEOUT_S
 }
 
 impl Default for Mcp3008Config {

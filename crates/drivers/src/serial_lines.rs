@@ -115,7 +115,7 @@ fn default_baud() -> u32 {
     115_200
 }
 fn default_timeout_s() -> f64 {
-    0.5
+    ctcr_devices::SENSOR_STREAM_TIMEOUT_S
 }
 
 impl SerialLinesConfig {

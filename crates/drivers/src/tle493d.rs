@@ -161,7 +161,7 @@ fn default_period_s() -> f64 {
     SensorDefaults::for_kind(SensorKind::Hall).period_s
 }
 fn default_timeout_s() -> f64 {
-    0.5
+    ctcr_devices::SENSOR_STREAM_TIMEOUT_S
 }
 
 impl Default for Tle493dConfig {

@@ -102,7 +102,7 @@ impl Default for BenchConfig {
             sensor_latency_s: 0.01,
             sensor_jitter: 0.1,
             sensor_noise: None,
-            sensor_timeout_s: 0.5,
+            sensor_timeout_s: ctcr_devices::SENSOR_STREAM_TIMEOUT_S,
             gap_mm: None,
             sensor_pose_mm: None,
             em_reference_y_mm: -30.0,
