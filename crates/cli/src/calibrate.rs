@@ -8,7 +8,7 @@ use ctcr_calib::{
 };
 use serde_json::json;
 
-use crate::failure::is_stdout;
+use crate::failure::{is_stdout, StreamSource};
 use crate::Failure;
 
 /// Unit of the recordings' time columns.
@@ -154,10 +154,15 @@ pub fn run(a: Args) -> Result<(), Failure> {
         crate::figure::format_of(p, "--plot")?;
     }
     let mut gathered = Gathered::default();
+    let source = if a.mcap.is_some() {
+        StreamSource::Bag
+    } else {
+        StreamSource::Csv
+    };
     match calibrate_files(&a, &mut gathered) {
         Ok((cal, settings, joint, signal)) => {
             for w in &cal.warnings {
-                warn(w);
+                warn(w, source);
             }
             let to_stderr = a.json.as_deref().is_some_and(is_stdout);
             print_summary(&cal, signal.series.len(), joint.series.len(), to_stderr);
@@ -193,11 +198,11 @@ pub fn run(a: Args) -> Result<(), Failure> {
             if let Some(d) = &gathered.diagnostics {
                 // Warnings found before the stop may explain it.
                 for w in &d.warnings {
-                    warn(w);
+                    warn(w, source);
                 }
             } else {
                 for w in &gathered.warnings {
-                    warn(w);
+                    warn(w, source);
                 }
             }
             if let Some(path) = &a.json {
@@ -222,8 +227,8 @@ pub fn run(a: Args) -> Result<(), Failure> {
 
 /// Prints a warning of the reader or the pipeline, with the flag that acts
 /// on it (the library names none).
-fn warn(w: &str) {
-    crate::warn(crate::failure::with_calib_flag(w));
+fn warn(w: &str, source: StreamSource) {
+    crate::warn(crate::failure::with_calib_flag(w, source));
 }
 
 /// Reads both recordings and calibrates; whatever was learnt before a

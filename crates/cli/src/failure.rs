@@ -56,10 +56,28 @@ impl From<CalibError> for Failure {
     }
 }
 
+/// Where a calibration's two streams were read from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StreamSource {
+    /// `--signal` and `--joint` CSV files (or a session's).
+    Csv,
+    /// A ROS 2 bag (`--mcap`).
+    Bag,
+}
+
 /// A calibration warning with the flag its closing remark is about, if any
-/// (the library names none).
-pub fn with_calib_flag(w: &str) -> String {
+/// (the library names none). A bag's times are nanosecond stamps, never in
+/// another unit: there the time-unit remark becomes the bag's own question,
+/// whether its header stamps are the measurement times.
+pub fn with_calib_flag(w: &str, source: StreamSource) -> String {
     use ctcr_calib::error::{CLOCK_REMARK, MODEL_REMARK, TIME_UNIT_REMARK};
+    if source == StreamSource::Bag {
+        if let Some(head) = w.strip_suffix(TIME_UNIT_REMARK) {
+            return format!(
+                "{head}if the messages' header stamps are not when they were measured, read the bag's log time (--stamp log)"
+            );
+        }
+    }
     let flag = [
         (TIME_UNIT_REMARK, " (--time-unit ms, us or ns)"),
         (MODEL_REMARK, " (--sensor)"),
@@ -216,18 +234,35 @@ mod session_hint_tests {
 
 #[cfg(test)]
 mod calib_flag_tests {
-    use super::with_calib_flag;
+    use super::{with_calib_flag, StreamSource};
     use ctcr_calib::error::{CLOCK_REMARK, MODEL_REMARK, TIME_UNIT_REMARK};
 
     /// The library's remarks name no flag; the CLI adds the one that acts
     /// on each, and leaves other warnings as they are.
     #[test]
     fn each_remark_gets_its_flag() {
-        assert!(with_calib_flag(&format!("slow: {TIME_UNIT_REMARK}"))
-            .ends_with("(--time-unit ms, us or ns)"));
-        assert!(with_calib_flag(&format!("misfit; {MODEL_REMARK}")).ends_with(" (--sensor)"));
-        assert!(with_calib_flag(&format!("lag; {CLOCK_REMARK}")).ends_with(" (--signal-delay-s)"));
-        assert_eq!(with_calib_flag("dropped a row"), "dropped a row");
+        let csv = |w: String| with_calib_flag(&w, StreamSource::Csv);
+        assert!(csv(format!("slow: {TIME_UNIT_REMARK}")).ends_with("(--time-unit ms, us or ns)"));
+        assert!(csv(format!("misfit; {MODEL_REMARK}")).ends_with(" (--sensor)"));
+        assert!(csv(format!("lag; {CLOCK_REMARK}")).ends_with(" (--signal-delay-s)"));
+        assert_eq!(csv("dropped a row".into()), "dropped a row");
+    }
+
+    /// A bag has no time unit to give (its stamps are nanoseconds): the
+    /// remark asks about its header stamps instead; the others keep theirs.
+    #[test]
+    fn a_bag_is_not_told_to_give_a_time_unit() {
+        let bag = |w: String| with_calib_flag(&w, StreamSource::Bag);
+        let slow = bag(format!("slow: {TIME_UNIT_REMARK}"));
+        assert!(
+            !slow.contains("--time-unit") && !slow.contains(TIME_UNIT_REMARK),
+            "{slow}"
+        );
+        assert!(
+            slow.starts_with("slow: ") && slow.ends_with("(--stamp log)"),
+            "{slow}"
+        );
+        assert!(bag(format!("lag; {CLOCK_REMARK}")).ends_with(" (--signal-delay-s)"));
     }
 }
 
