@@ -30,14 +30,7 @@ fn input_err(e: impl std::fmt::Display) -> PyErr {
 pub fn read_session<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
     // The library's message names no command; as the CLI, say which one
     // writes session folders.
-    let info = read_info(&path).map_err(|e| {
-        let hint = if e.is_not_a_session() {
-            ctcr_workflow::NOT_A_SESSION_HINT
-        } else {
-            ""
-        };
-        input_err(format!("{e}{hint}"))
-    })?;
+    let info = read_info(&path).map_err(|e| input_err(format!("{e}{}", e.not_a_session_hint())))?;
     let robot = ctcr_model::Robot::from_toml_str(&info.robot_toml).map_err(|e| {
         input_err(format!(
             "session {}: its robot does not parse ({e})",

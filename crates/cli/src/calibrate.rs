@@ -448,7 +448,7 @@ fn reprocess(dir: &Path, json: Option<&Path>) -> Result<(), Failure> {
         Err(e) => {
             let f = match e {
                 ctcr_workflow::WorkflowError::Calibration { .. } => Failure::failed(e),
-                other => Failure::input(format!("{other}{}", crate::failure::session_hint(&other))),
+                other => Failure::input(format!("{other}{}", other.not_a_session_hint())),
             };
             // As for one recording: the JSON asked for says what went wrong.
             if let Some(path) = json {

@@ -124,16 +124,6 @@ pub fn device_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
     }
 }
 
-/// The CLI's advice for a folder that holds no readable `session.toml`
-/// (the library's message names no command).
-pub fn session_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
-    if e.is_not_a_session() {
-        ctcr_workflow::NOT_A_SESSION_HINT
-    } else {
-        ""
-    }
-}
-
 /// The flags that ask for a Level-2 design, for a resumed Level 2 whose
 /// recorded poses are another design's (the library's message names none).
 pub fn design_hint(e: &ctcr_workflow::WorkflowError) -> &'static str {
@@ -212,7 +202,6 @@ mod device_hint_tests {
 
 #[cfg(test)]
 mod session_hint_tests {
-    use super::session_hint;
     use ctcr_workflow::{ResumeError, WorkflowError};
 
     /// A folder without session.toml is sent to `ctcr run`, also when it
@@ -222,13 +211,13 @@ mod session_hint_tests {
         let tmp = tempfile::tempdir().unwrap();
         let e = ctcr_workflow::session::read_info(tmp.path()).unwrap_err();
         assert!(!e.to_string().contains("ctcr"), "{e}");
-        assert!(session_hint(&e).contains("written by `ctcr run`"));
+        assert!(e.not_a_session_hint().contains("written by `ctcr run`"));
         let resume = WorkflowError::Resume {
             path: tmp.path().into(),
             problem: ResumeError::Unreadable(Box::new(e)),
         };
-        assert!(session_hint(&resume).contains("`ctcr run`"));
-        assert_eq!(session_hint(&WorkflowError::Interrupted), "");
+        assert!(resume.not_a_session_hint().contains("`ctcr run`"));
+        assert_eq!(WorkflowError::Interrupted.not_a_session_hint(), "");
     }
 }
 

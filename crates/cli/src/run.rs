@@ -401,7 +401,7 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
         ))),
         Err(e @ ctcr_workflow::WorkflowError::Resume { .. }) => Err(Failure::input(format!(
             "{e}{}",
-            crate::failure::session_hint(&e)
+            e.not_a_session_hint()
         ))),
         // The homes are complete and written; only Level 2 is missing.
         Err(e @ ctcr_workflow::WorkflowError::Level2(_)) => Err(Failure::failed(format!(
@@ -418,7 +418,7 @@ pub fn run(a: RunArgs) -> Result<(), Failure> {
                 .unwrap_or_else(|_| "nothing calibrated".into());
             Err(Failure::failed(format!(
                 "{e}{} ({kept}; recorded data kept in {}; continue with ctcr run --resume {}{})",
-                crate::failure::session_hint(&e),
+                e.not_a_session_hint(),
                 dir.display(),
                 dir.display(),
                 crate::failure::device_hint(&e)

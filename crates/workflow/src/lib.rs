@@ -218,24 +218,24 @@ pub enum WorkflowError {
 }
 
 impl WorkflowError {
-    /// Whether the folder given holds no readable `session.toml` (also when
-    /// that stopped a resume), so that a front end can say what writes
-    /// session folders ([`NOT_A_SESSION_HINT`]).
-    pub fn is_not_a_session(&self) -> bool {
+    /// What a front end (the CLI, the Python package) adds to this error's
+    /// message: [`NOT_A_SESSION_HINT`] when the folder given holds no
+    /// readable `session.toml` (also when that stopped a resume), else
+    /// nothing. The library's own messages name no command.
+    pub fn not_a_session_hint(&self) -> &'static str {
         match self {
-            WorkflowError::NotASession { .. } => true,
+            WorkflowError::NotASession { .. } => NOT_A_SESSION_HINT,
             WorkflowError::Resume {
                 problem: ResumeError::Unreadable(e),
                 ..
-            } => e.is_not_a_session(),
-            _ => false,
+            } => e.not_a_session_hint(),
+            _ => "",
         }
     }
 }
 
-/// What the front ends (the CLI, the Python package) add to an error that
-/// [`WorkflowError::is_not_a_session`]: the library's own messages name no
-/// command.
+/// What [`WorkflowError::not_a_session_hint`] gives for a folder that is
+/// not a session: which command writes session folders.
 pub const NOT_A_SESSION_HINT: &str = " (is this a session folder written by `ctcr run`?)";
 
 /// Why a session cannot be resumed.
