@@ -184,7 +184,7 @@ fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
         debug_assert!(n < 8);
         if n > 0 {
             *mantissa = mantissa
-                .wrapping_mul(POW10_U64[n])
+                .wrapping_mul(POW10[n] as u64)
                 .wrapping_add(eight_digits(low << (8 * (8 - n))));
             return i + n;
         }
@@ -205,9 +205,6 @@ fn eight_digits(low: u64) -> u64 {
         .wrapping_add(((pairs >> 16) & 0x0000_00ff_0000_00ff).wrapping_mul(1 + (10_000 << 32))))
         >> 32
 }
-
-/// 10^k for k in 0..8.
-const POW10_U64: [u64; 8] = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000];
 
 /// mantissa · 10^exp10, correctly rounded (half to even), when
 /// 10^|exp10| ≤ 10^22 (or 10^19 for a positive exponent).
