@@ -380,19 +380,20 @@ fn read_csv(
         time_unit: a.time_unit.into(),
         value_columns: values,
     };
-    let joint_layout = layout(&a.joint_columns, a.alpha_column.clone().map(|c| vec![c]));
-    let signal_layout = layout(&a.columns, a.value_columns.clone());
-    // The two files are independent: read them on two cores (reading is
-    // about half of a whole `ctcr calibrate`). Errors are reported in the
-    // order a sequential read would meet them: the joint file's first.
-    let (joint, signal) = ctcr_calib::join(
-        || io::read_joint_as(joint_path, &joint_layout),
-        || io::read_signal_as(signal_path, sensor, background, &signal_layout),
-        true,
-    );
-    let joint = joint?;
+    let joint = io::read_joint_as(
+        joint_path,
+        &layout(&a.joint_columns, a.alpha_column.clone().map(|c| vec![c])),
+    )?;
     gathered.warnings.extend(joint.warnings.iter().cloned());
-    let signal = signal?;
+    // One file after the other: reading them on two threads was measured
+    // no faster (300 alternated runs on each 2k recording), and slower by
+    // a thread's start (0.15 ms) on a short one.
+    let signal = io::read_signal_as(
+        signal_path,
+        sensor,
+        background,
+        &layout(&a.columns, a.value_columns.clone()),
+    )?;
     gathered.warnings.extend(signal.warnings.iter().cloned());
     Ok((joint, signal))
 }
