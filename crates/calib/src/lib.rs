@@ -500,11 +500,10 @@ fn run(
             identify::fit_pass(model.as_ref(), &alpha, &vals, None)
         })
     };
-    // Handing a fit to a second thread costs about 0.1 ms here: worth it
-    // only when both passes are long (Hall's model costs several times the
-    // others' per sample).
+    // Handing a fit to a second thread is worth it only when both passes
+    // are long (Hall's model costs several times the others' per sample).
     let parallel_from = if settings.sensor == SensorKind::Hall {
-        PARALLEL_PASS_SAMPLES / 4
+        PARALLEL_HALL_PASS_SAMPLES
     } else {
         PARALLEL_PASS_SAMPLES
     };
@@ -946,12 +945,24 @@ pub fn join<A: Send, B: Send>(
     })
 }
 
-/// Samples each pass needs before the two pass fits run on two threads
-/// (a quarter of it for Hall).
-const PARALLEL_PASS_SAMPLES: usize = 300;
+// A second thread's start in a fresh `ctcr` process costs 0.1 ms or more
+// on a small VM, and its core is not always free: with the rests at 2000
+// samples and the inductive and EM passes at 300 the whole process of their
+// 2k recordings was 0.3 ms faster on one thread (alternated runs, calib
+// README). Work goes to a second thread when each side is several times
+// that: a pass fit costs about 3k instructions per sample (inductive, EM)
+// and 20-40k (Hall), the rests 200-700.
+
+/// Samples each pass needs before the two pass fits run on two threads.
+const PARALLEL_PASS_SAMPLES: usize = 2000;
+
+/// The same for Hall, whose model costs several times the others' per
+/// sample (a 2k Hall recording's passes, 150-300 samples, cost about 5M
+/// instructions each).
+const PARALLEL_HALL_PASS_SAMPLES: usize = 75;
 
 /// Synchronised samples from which the rests are measured beside S-9.
-const PARALLEL_RESTS_SAMPLES: usize = 2000;
+const PARALLEL_RESTS_SAMPLES: usize = 10000;
 
 /// One pass's samples (indices into the synchronised recording).
 struct PassSamples {
