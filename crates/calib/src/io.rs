@@ -431,17 +431,75 @@ enum Tokenizer {
     Csv,
 }
 
-/// Whether every line of an ASCII text is one record: no quotes (which
-/// may hold delimiters or line breaks) and no carriage return but before a
-/// line feed (a lone one ends a record for `csv`).
-fn plain_lines(bytes: &[u8]) -> bool {
-    !bytes.contains(&b'"')
-        && (!bytes.contains(&b'\r')
-            || bytes
-                .iter()
-                .enumerate()
-                .filter(|(_, &b)| b == b'\r')
-                .all(|(i, _)| bytes.get(i + 1) == Some(&b'\n')))
+/// What the reader needs to know of a file's bytes before it splits them,
+/// from one pass over them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct ByteScan {
+    /// Line feeds.
+    line_feeds: usize,
+    /// Whether any byte is NUL.
+    nul: bool,
+    /// Whether every byte is ASCII.
+    ascii: bool,
+    /// Whether any byte is a double quote.
+    quote: bool,
+    /// Whether any byte is a carriage return.
+    carriage_return: bool,
+}
+
+impl ByteScan {
+    /// One pass, 64 bytes at a time with byte-wide counters and flags: the
+    /// compiler turns each block into a few vector instructions (separate
+    /// `contains` and `count` passes cost about 8 instructions per byte of
+    /// a recording, a fifth of reading it).
+    fn of(bytes: &[u8]) -> Self {
+        const NUL: u8 = 1;
+        const QUOTE: u8 = 2;
+        const CR: u8 = 4;
+        let flags_of = |b: u8| {
+            (u8::from(b == 0) * NUL)
+                | (u8::from(b == b'"') * QUOTE)
+                | (u8::from(b == b'\r') * CR)
+                | (b & 0x80)
+        };
+        let (mut line_feeds, mut flags) = (0usize, 0u8);
+        let mut blocks = bytes.chunks_exact(64);
+        for block in &mut blocks {
+            let mut count = 0u8;
+            let mut block_flags = 0u8;
+            for &b in block {
+                count += u8::from(b == b'\n');
+                block_flags |= flags_of(b);
+            }
+            line_feeds += usize::from(count);
+            flags |= block_flags;
+        }
+        for &b in blocks.remainder() {
+            line_feeds += usize::from(b == b'\n');
+            flags |= flags_of(b);
+        }
+        Self {
+            line_feeds,
+            nul: flags & NUL != 0,
+            ascii: flags & 0x80 == 0,
+            quote: flags & QUOTE != 0,
+            carriage_return: flags & CR != 0,
+        }
+    }
+
+    /// Whether every line of an ASCII text is one record: no quotes (which
+    /// may hold delimiters or line breaks) and no carriage return but before
+    /// a line feed (a lone one ends a record for `csv`).
+    fn plain_lines(&self, bytes: &[u8]) -> bool {
+        self.ascii
+            && !self.quote
+            && (!self.carriage_return
+                || bytes
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &b)| b == b'\r')
+                    .all(|(i, _)| bytes.get(i + 1) == Some(&b'\n')))
+    }
 }
 
 /// Bytes of `bytes` up to and including its first line feed (all of them
@@ -675,14 +733,14 @@ impl<'a> Table<'a> {
                 path: path.to_path_buf(),
             });
         }
-        if bytes.contains(&0) {
+        let scan = ByteScan::of(bytes);
+        if scan.nul {
             return Err(CalibError::NotText {
                 path: path.to_path_buf(),
                 detail: "it contains NUL bytes".into(),
             });
         }
-        let ascii = bytes.is_ascii();
-        if !ascii {
+        if !scan.ascii {
             std::str::from_utf8(bytes).map_err(|e| CalibError::NotText {
                 path: path.to_path_buf(),
                 detail: format!("invalid UTF-8 at byte {}", e.valid_up_to()),
@@ -696,7 +754,7 @@ impl<'a> Table<'a> {
         // pages again and again (what a short process mostly pays for).
         // Bounded by the file's size (a value takes a digit and a delimiter
         // at least), whatever its header claims.
-        let lines_in_file = bytes.iter().filter(|&&b| b == b'\n').count() + 1;
+        let lines_in_file = scan.line_feeds + 1;
         let width = names.map_or(first.split(delim as char).count(), <[String]>::len);
         rows.lines.reserve(lines_in_file);
         rows.values.reserve(
@@ -704,7 +762,7 @@ impl<'a> Table<'a> {
                 .saturating_mul(width)
                 .min(bytes.len() / 2 + width),
         );
-        if tokenizer == Tokenizer::Fastest && ascii && plain_lines(bytes) {
+        if tokenizer == Tokenizer::Fastest && scan.plain_lines(bytes) {
             // No quoting, no lone carriage returns: every line is a record
             // and every delimiter separates fields, as the csv reader would
             // split them, without its state machine (reading was half of a
@@ -912,6 +970,44 @@ mod tests {
                     (a, b) => panic!("{what}: fast {:?}, csv {:?}", a.err(), b.err()),
                 }
             }
+        }
+    }
+
+    /// The one-pass scan says of every buffer what the separate passes
+    /// say (`count`, `contains`, `is_ascii`): buffers of every length
+    /// around the 64-byte blocks, with each special byte placed before,
+    /// inside and after a block boundary, and more than 255 line feeds in
+    /// a row (the per-block counter is one byte).
+    #[test]
+    fn the_byte_scan_agrees_with_separate_passes() {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut buffers: Vec<Vec<u8>> = vec![vec![b'\n'; 1000], Vec::new()];
+        for len in [1, 2, 63, 64, 65, 127, 128, 129, 200, 1000] {
+            for special in [0u8, b'"', b'\r', b'\n', 0x80, 0xff, b'7'] {
+                for at in [0, len / 2, len - 1] {
+                    let mut b: Vec<u8> = (0..len).map(|_| b'0' + (next() % 10) as u8).collect();
+                    b[at] = special;
+                    buffers.push(b);
+                }
+            }
+            buffers.push((0..len).map(|_| (next() % 256) as u8).collect());
+        }
+        for b in &buffers {
+            let scan = ByteScan::of(b);
+            let expected = ByteScan {
+                line_feeds: b.iter().filter(|&&c| c == b'\n').count(),
+                nul: b.contains(&0),
+                ascii: b.is_ascii(),
+                quote: b.contains(&b'"'),
+                carriage_return: b.contains(&b'\r'),
+            };
+            assert_eq!(scan, expected, "{b:?}");
         }
     }
 
