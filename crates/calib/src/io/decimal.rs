@@ -156,39 +156,37 @@ pub(crate) fn parse_prefix(b: &[u8]) -> Option<(f64, usize)> {
 
 /// Reads the decimal digits of `b` from `i` into `mantissa` (wrapping: the
 /// caller counts them), eight at a time where it can; returns where they
-/// end.
+/// end. Inlined: it runs twice per number, and a call costs about a
+/// fifth of what it does.
+#[inline(always)]
 fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
     while let Some(chunk) = b.get(i..i + 8) {
         let v = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
-        // Every byte a digit: b - '0' does not borrow and b + 0x46 does not
-        // carry into the top bit (the SWAR test of fast_float).
-        let low = v.wrapping_sub(0x3030_3030_3030_3030);
-        if (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080 != 0 {
-            break;
-        }
-        *mantissa = mantissa
-            .wrapping_mul(100_000_000)
-            .wrapping_add(eight_digits(low));
-        i += 8;
-    }
-    // Fewer than eight digits before the next non-digit: the same
-    // conversion on the leading ones, shifted to the top of the word. The
-    // bytes before the first non-digit are exact: borrows and carries move
-    // only towards later bytes, and the ones before it are all digits.
-    if let Some(chunk) = b.get(i..i + 8) {
-        let v = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
+        // A byte is a digit when b - '0' does not borrow and b + 0x46 does
+        // not carry into its top bit (the SWAR test of fast_float).
         let low = v.wrapping_sub(0x3030_3030_3030_3030);
         let non_digits = (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080;
+        if non_digits == 0 {
+            *mantissa = mantissa
+                .wrapping_mul(100_000_000)
+                .wrapping_add(eight_digits(low));
+            i += 8;
+            continue;
+        }
+        // Fewer than eight digits before the next non-digit: the same
+        // conversion on the leading ones, shifted to the top of the word.
+        // The bytes before the first non-digit are exact: borrows and
+        // carries move only towards later bytes, and the ones before it
+        // are all digits.
         let n = (non_digits.trailing_zeros() / 8) as usize;
-        // Eight digits were taken by the loop above.
-        debug_assert!(n < 8);
         if n > 0 {
             *mantissa = mantissa
                 .wrapping_mul(POW10[n] as u64)
                 .wrapping_add(eight_digits(low << (8 * (8 - n))));
-            return i + n;
         }
+        return i + n;
     }
+    // The last seven bytes of the buffer, one at a time.
     while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
         *mantissa = mantissa.wrapping_mul(10).wrapping_add(u64::from(d));
         i += 1;
@@ -198,6 +196,7 @@ fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
 
 /// The number eight digit values (one per byte, the first in the lowest
 /// byte) make: pairs, then quads, then all eight, by multiply-and-shift.
+#[inline(always)]
 fn eight_digits(low: u64) -> u64 {
     let pairs = low.wrapping_mul(10).wrapping_add(low >> 8);
     ((pairs & 0x0000_00ff_0000_00ff)
