@@ -79,7 +79,9 @@ const POW10_F64: [f64; 23] = [
 /// A number at the start of `b`: `[+-]digits[.digits][(e|E)[+-]digits]`
 /// with at least one digit. Returns the value and the bytes it took, or
 /// `None` when the text is not of that form or is outside the exact range
-/// (then `str::parse` decides).
+/// (then `str::parse` decides). Inlined into the reader's row loop, its
+/// one caller: a call costs about a tenth of a number.
+#[inline(always)]
 pub(crate) fn parse_prefix(b: &[u8]) -> Option<(f64, usize)> {
     let mut i = 0;
     let negative = match b.first() {
@@ -233,17 +235,32 @@ fn exact(mantissa: u64, exp10: i32) -> Option<f64> {
 /// (m + a fraction that is non-zero when `sticky`) · 2^exp2 to the nearest
 /// double, ties to even; `None` outside the normal range.
 fn round(m: u128, sticky: bool, exp2: i32) -> Option<f64> {
-    let bits = 128 - m.leading_zeros() as i32;
+    // Only the top 64 bits and whether any below them is set matter: the
+    // 53 kept bits, the first dropped one and the sticky rest all lie in
+    // or below them. Folding first keeps the rounding in 64-bit words.
+    let high = (m >> 64) as u64;
+    if high == 0 {
+        return round_u64(m as u64, sticky, exp2);
+    }
+    let shift = 64 - high.leading_zeros();
+    let top = (m >> shift) as u64;
+    let below = m & ((1u128 << shift) - 1) != 0;
+    round_u64(top, sticky || below, exp2 + shift as i32)
+}
+
+/// [`round`] of a mantissa that fits 64 bits.
+fn round_u64(m: u64, sticky: bool, exp2: i32) -> Option<f64> {
+    let bits = 64 - m.leading_zeros() as i32;
     let (mut top, mut exp2) = if bits <= 53 {
         if sticky {
             return None;
         }
-        (m as u64, exp2)
+        (m, exp2)
     } else {
         let drop = (bits - 53) as u32;
-        let top = (m >> drop) as u64;
-        let rest = m & ((1u128 << drop) - 1);
-        let half = 1u128 << (drop - 1);
+        let top = m >> drop;
+        let rest = m & ((1u64 << drop) - 1);
+        let half = 1u64 << (drop - 1);
         let up = rest > half || (rest == half && (sticky || top & 1 == 1));
         (top + u64::from(up), exp2 + drop as i32)
     };
