@@ -4,7 +4,7 @@ use std::path::Path;
 use std::process::Output;
 
 mod common;
-use common::{ctcr, error_line, ok};
+use common::{ctcr, error_line, ok, one_error_line};
 
 /// `ctcr fk` of the one-tube robot file `robot` at α = 0°, β = −1 mm.
 fn fk_one_tube(robot: &Path) -> Output {
@@ -180,14 +180,7 @@ fn a_batch_in_which_no_row_solves_exits_1_and_one_without_rows_exits_2() {
         "0,0,0,-300,-100,-200\n1,2,NaN,-300,-200,-100\n",
         out_csv.to_str().unwrap(),
     );
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(
-        err.lines().filter(|l| l.starts_with("error:")).count(),
-        1,
-        "{err}"
-    );
-    assert!(err.contains("no configuration"), "{err}");
+    one_error_line(&out, 1, "no configuration");
     let text = std::fs::read_to_string(&out_csv).unwrap();
     assert_eq!(
         text.lines().filter(|l| l.contains(",false,")).count(),

@@ -3,7 +3,7 @@
 use std::process::Output;
 
 mod common;
-use common::{ctcr, ok, read_json};
+use common::{ctcr, ok, one_error_line, read_json};
 
 #[test]
 fn stats_reproduces_sigma_interval_and_p_values_computed_by_hand() {
@@ -169,14 +169,7 @@ fn series_that_all_hold_one_calibration_exit_1_after_reporting_them() {
         "series,tube,alpha_c_deg\na,1,0.5\nb,1,0.1\n",
         &[],
     );
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(
-        err.lines().filter(|l| l.starts_with("error:")).count(),
-        1,
-        "{err}"
-    );
-    assert!(err.contains("N ≥ 2"), "{err}");
+    one_error_line(&out, 1, "N ≥ 2");
     assert!(String::from_utf8_lossy(&out.stdout).contains("note: series 'a'"));
 }
 
@@ -201,11 +194,7 @@ fn repro_refuses_the_same_sensor_twice_with_one_line_and_exit_2() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("repro");
     let out = repro("2", "hall,hall", &dir);
-    assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(lines[0].contains("hall twice"), "{}", lines[0]);
+    one_error_line(&out, 2, "hall twice");
     // Refused before anything was written.
     assert!(!dir.exists());
 }
