@@ -123,20 +123,12 @@ fn batch_mode_solves_every_feasible_row_and_reports_the_others() {
     assert!(err.contains("row 2") && err.contains("row 3"), "{err}");
     let mut r = csv::Reader::from_path(&output).unwrap();
     let h = r.headers().unwrap().clone();
-    for c in [
-        "alpha1_deg",
-        "beta3_mm",
-        "label",
-        "tip_x_mm",
-        "tip_y_mm",
-        "tip_z_mm",
-        "tangent_x",
-        "tangent_y",
-        "tangent_z",
-        "converged",
-    ] {
-        assert!(h.iter().any(|x| x == c), "missing {c}");
-    }
+    // The input's columns as they were, then the solution's.
+    assert_eq!(
+        h.iter().collect::<Vec<_>>().join(","),
+        "alpha1_deg,alpha2_deg,alpha3_deg,beta1_mm,beta2_mm,beta3_mm,label,\
+         tip_x_mm,tip_y_mm,tip_z_mm,tangent_x,tangent_y,tangent_z,converged,error"
+    );
     let rows: Vec<csv::StringRecord> = r.records().map(|x| x.unwrap()).collect();
     let conv: Vec<&str> = rows
         .iter()
