@@ -8,6 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::{read_json, sole_error_line};
+
 const CTCR: &str = env!("CARGO_BIN_EXE_ctcr");
 
 /// One emulated bench at a time: each runs in real time, and a machine
@@ -82,13 +85,10 @@ fn ctcr(args: &[&str], limit: Duration) -> Output {
 /// The CLI's failure contract: exit `code` and one `error: …` line on
 /// stderr that mentions `needle` (any case).
 fn one_error_line(o: &Output, code: i32, needle: &str) {
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(code), "{stderr}");
-    assert_eq!(stderr.lines().count(), 1, "one line: {stderr}");
-    assert!(stderr.starts_with("error: "), "{stderr}");
+    let line = sole_error_line(o, code);
     assert!(
-        stderr.to_lowercase().contains(&needle.to_lowercase()),
-        "'{needle}' in {stderr}"
+        line.to_lowercase().contains(&needle.to_lowercase()),
+        "'{needle}' in {line}"
     );
 }
 
@@ -168,8 +168,7 @@ fn emulate(dir: &Path, devices: &[&str], template: &str, faults: &[&str]) -> Emu
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    let t: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+    let t = read_json(&truth);
     let truth = t["true_home_deg"]
         .as_array()
         .unwrap()
@@ -210,7 +209,7 @@ fn emulated_bench(sensor: &str, seed: u64, devices: &[&str], faults: &[&str]) ->
 }
 
 fn result(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap()
+    read_json(&dir.join("result.json"))
 }
 
 fn homes(r: &serde_json::Value) -> Vec<(f64, f64)> {
@@ -379,8 +378,7 @@ fn end_to_end_then(
         ],
         Duration::from_secs(60),
     );
-    let again: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let again = read_json(&json);
     assert_eq!(
         homes(&again),
         homes(&r),
@@ -419,9 +417,7 @@ fn em_through_galil_and_the_aurora() {
     let (_tmp, out) = end_to_end_then("em", &["galil", "aurora"], 5, 180.0, &level2);
     let poses = std::fs::read_to_string(out.join("level2/poses.csv")).unwrap();
     assert_eq!(poses.lines().count(), 1 + 4, "{poses}");
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("level2/identify.json")).unwrap())
-            .unwrap();
+    let v = read_json(&out.join("level2/identify.json"));
     let before = v["tip_rms_before_mm"].as_f64().unwrap();
     assert!(
         before < 0.25,
