@@ -2,7 +2,7 @@
 //! `cargo run --release -p ctcr-calib --example accuracy -- 200`
 #[path = "../tests/common/mod.rs"]
 mod common;
-use ctcr_calib::{calibrate, crb, SensorKind, Settings};
+use ctcr_calib::{calibrate, SensorKind, Settings};
 
 fn main() {
     let n: u64 = std::env::args()
@@ -23,19 +23,7 @@ fn main() {
                     se += e * e;
                     sz += (e / c.alpha_c_std_err_deg).powi(2);
                     errs.push(e.abs());
-                    // Quantisation adds step²/12 to the white noise.
-                    let q = ctcr_sensors::SensorDefaults::for_kind(kind).quantum;
-                    let sigma = (rec.truth.noise_sigma.powi(2) + q * q / 12.0).sqrt();
-                    let model = settings.model();
-                    let b: f64 = c
-                        .passes
-                        .iter()
-                        .map(|p| {
-                            let a: Vec<f64> = p.alpha_deg.iter().map(|x| x.to_radians()).collect();
-                            crb::alpha0_bound(model.as_ref(), &p.p, &a, sigma, &[1, 2]).powi(2)
-                        })
-                        .sum();
-                    sb += 0.25 * b;
+                    sb += common::home_bound_var_rad2(&c, &rec, kind);
                 }
                 Err(e) => {
                     fails += 1;

@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use ctcr_calib::{crb, SensorKind, Settings};
+use ctcr_calib::{SensorKind, Settings};
 use ctcr_sim::{SimError, TipSource};
 
 struct Outcome {
@@ -16,14 +16,7 @@ struct Outcome {
     efficiency: f64,
 }
 
-/// Signal quantisation step per sensor in the simulator (ADC LSB, TLE493D LSB, EM 0.01 mm).
-fn quant_step(kind: SensorKind) -> f64 {
-    ctcr_sensors::SensorDefaults::for_kind(kind).quantum
-}
-
 fn sweep(kind: SensorKind, seeds: u64) -> Outcome {
-    let settings = Settings::new(kind);
-    let model = settings.model();
     let (mut z2, mut e2, mut b2) = (0.0, 0.0, 0.0);
     let mut abs_err = Vec::new();
     for seed in 0..seeds {
@@ -34,19 +27,9 @@ fn sweep(kind: SensorKind, seeds: u64) -> Outcome {
         abs_err.push(err.abs());
         e2 += err * err;
         z2 += (err / cal.alpha_c_std_err_deg).powi(2);
-        // CRB of α_c = ½(α_cl + α_cr) with offset and gain as nuisance
-        // parameters, white noise = sensor noise + quantisation.
-        let sigma = (rec.truth.noise_sigma.powi(2) + quant_step(kind).powi(2) / 12.0).sqrt();
-        let var: f64 = cal
-            .passes
-            .iter()
-            .map(|p| {
-                let a: Vec<f64> = p.alpha_deg.iter().map(|x| x.to_radians()).collect();
-                crb::alpha0_bound(model.as_ref(), &p.p, &a, sigma, &[1, 2]).powi(2)
-            })
-            .sum::<f64>()
-            * 0.25;
-        b2 += var.to_degrees().to_degrees();
+        b2 += home_bound_var_rad2(&cal, &rec, kind)
+            .to_degrees()
+            .to_degrees();
     }
     let n = seeds as f64;
     Outcome {

@@ -41,6 +41,25 @@ pub fn run(rec: &Recording, kind: SensorKind) -> Result<Calibration, CalibError>
     calibrate(&j, &s, &Settings::new(kind))
 }
 
+/// The Cramér–Rao variance (rad²) of `c`'s home ½(α0_1 + α0_2): ¼(b₁² + b₂²),
+/// b_k the bound on α0 of pass k at its fitted parameters with offset and
+/// gain as nuisance parameters, the white noise being `rec`'s sensor noise
+/// plus quantisation (step²/12).
+pub fn home_bound_var_rad2(c: &Calibration, rec: &Recording, kind: SensorKind) -> f64 {
+    let q = ctcr_sensors::SensorDefaults::for_kind(kind).quantum;
+    let sigma = (rec.truth.noise_sigma.powi(2) + q * q / 12.0).sqrt();
+    let model = Settings::new(kind).model();
+    let b: f64 = c
+        .passes
+        .iter()
+        .map(|p| {
+            let a: Vec<f64> = p.alpha_deg.iter().map(|x| x.to_radians()).collect();
+            ctcr_calib::crb::alpha0_bound(model.as_ref(), &p.p, &a, sigma, &[1, 2]).powi(2)
+        })
+        .sum();
+    0.25 * b
+}
+
 /// The Cramér–Rao bound (deg) on an EM home ½(α0_1 + α0_2): ½√(b₁² + b₂²),
 /// b_k the bound on α0 of pass k for every sample of its motion under the
 /// per-pass circle model y = c − r cos(α − α0) (offset, radius, home), at
