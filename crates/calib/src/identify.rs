@@ -385,6 +385,18 @@ const WINDOW_TOL: f64 = 1e-6;
 /// less than its standard error.
 const FINAL_TOL: f64 = 1e-10;
 
+/// The solver that stops at `tol` on cost, step and gradient alike, or after
+/// `max_nfev` evaluations.
+fn solver_to(tol: f64, max_nfev: usize) -> TrustRegionReflective {
+    TrustRegionReflective {
+        ftol: tol,
+        xtol: tol,
+        gtol: tol,
+        max_nfev: Some(max_nfev),
+        ..TrustRegionReflective::default()
+    }
+}
+
 /// One bounded fit to `tol` by variable projection ([`Projected`]); start
 /// values from `start` or found from the data.
 fn fit_window(
@@ -416,14 +428,7 @@ fn fit_window(
     }
     let problem = PassProblem::new(alpha, v, model, lb, ub);
     let projected = Projected::new(&problem);
-    let solver = TrustRegionReflective {
-        ftol: tol,
-        xtol: tol,
-        gtol: tol,
-        max_nfev: Some(5000),
-        ..TrustRegionReflective::default()
-    };
-    let reduced = solver.minimize(&projected, projected.theta_of(&p0))?;
+    let reduced = solver_to(tol, 5000).minimize(&projected, projected.theta_of(&p0))?;
     // The full model at the solution: its residuals and its covariance
     // (offset and gain included, as the fit of all parameters reports it).
     // The reduced residuals are the full model's at the best (c, k).
@@ -553,14 +558,7 @@ pub fn fit_em_both_passes(
         let (lo, hi) = problem.alpha0_bounds[k];
         p0[k] = p0[k].clamp(lo, hi);
     }
-    let solver = TrustRegionReflective {
-        ftol: FINAL_TOL,
-        xtol: FINAL_TOL,
-        gtol: FINAL_TOL,
-        max_nfev: Some(2000),
-        ..TrustRegionReflective::default()
-    };
-    solver.minimize(problem, p0)
+    solver_to(FINAL_TOL, 2000).minimize(problem, p0)
 }
 
 #[cfg(test)]
@@ -612,15 +610,9 @@ mod tests {
             let lb = DVector::from_iterator(n, std::iter::once(amin).chain(slb));
             let ub = DVector::from_iterator(n, std::iter::once(amax).chain(sub));
             let full_problem = PassProblem::new(&alpha, &v, model, lb, ub);
-            let full = TrustRegionReflective {
-                ftol: 1e-14,
-                xtol: 1e-14,
-                gtol: 1e-14,
-                max_nfev: Some(20_000),
-                ..TrustRegionReflective::default()
-            }
-            .minimize(&full_problem, DVector::from_vec(p0))
-            .unwrap();
+            let full = solver_to(1e-14, 20_000)
+                .minimize(&full_problem, DVector::from_vec(p0))
+                .unwrap();
             let se = full.std_err(0);
             assert!(
                 (vp.x[0] - full.x[0]).abs() < 1e-3 * se,
