@@ -292,17 +292,21 @@ pub fn read_signal_bytes_as(
         ColumnRole::Time,
     )?;
     let unit = layout.time_unit;
+    // A signal that is one column of the file, as it stands.
+    let one_column = |table: Table, name: &str, hint: String| {
+        let v = table.column(&[name], &hint, ColumnRole::Values)?;
+        table.series("signal", unit, &[], |row| Ok((row[t], row[v])))
+    };
     match kind {
         SensorKind::Inductive => {
             let name = layout
                 .values("an inductive signal", &[1])?
                 .map_or("value", |v| v[0].as_str());
-            let v = table.column(
-                &[name],
-                &format!("an inductive signal is `{time},{name}`"),
-                ColumnRole::Values,
-            )?;
-            table.series("signal", unit, &[], |row| Ok((row[t], row[v])))
+            one_column(
+                table,
+                name,
+                format!("an inductive signal is `{time},{name}`"),
+            )
         }
         SensorKind::Hall => {
             let names = layout.values("a Hall signal", &[1, 3])?;
@@ -312,12 +316,7 @@ pub fn read_signal_bytes_as(
                 None => table.find("b_mT").map(|_| "b_mT"),
             };
             if let Some(b) = magnitude {
-                let b = table.column(
-                    &[b],
-                    &format!("a Hall signal is `{time},{b}`"),
-                    ColumnRole::Values,
-                )?;
-                return table.series("signal", unit, &[], |row| Ok((row[t], row[b])));
+                return one_column(table, b, format!("a Hall signal is `{time},{b}`"));
             }
             let axes: Vec<&str> = match names {
                 Some(v) => v.iter().map(String::as_str).collect(),
@@ -343,12 +342,11 @@ pub fn read_signal_bytes_as(
                 Some(v) => v[1].as_str(),
                 None => "y_mm",
             };
-            let y = table.column(
-                &[y_name],
-                &format!("an EM signal is `{time},x_mm,{y_name},z_mm` (y is used)"),
-                ColumnRole::Values,
-            )?;
-            table.series("signal", unit, &[], |row| Ok((row[t], row[y])))
+            one_column(
+                table,
+                y_name,
+                format!("an EM signal is `{time},x_mm,{y_name},z_mm` (y is used)"),
+            )
         }
     }
 }
