@@ -191,14 +191,8 @@ impl AuroraServer {
         plant: Arc<Mutex<dyn TrackerPlant>>,
         faults: Faults,
     ) -> Result<AuroraServer, AuroraServerError> {
-        let (mut master, slave) =
-            TTYPort::pair().map_err(|e| AuroraServerError::Pty(e.to_string()))?;
-        let path = slave
-            .name()
-            .ok_or_else(|| AuroraServerError::Pty("the pty's slave side has no path".into()))?;
-        master
-            .set_timeout(Duration::from_millis(20))
-            .map_err(|e| AuroraServerError::Pty(e.to_string()))?;
+        let (master, slave, path) =
+            crate::pty::open_pair(Duration::from_millis(20)).map_err(AuroraServerError::Pty)?;
         Ok(AuroraServer {
             master: Some(master),
             slave,

@@ -4,4 +4,5 @@
 pub mod aurora;
 pub mod galil;
 pub mod plant;
+mod pty;
 pub mod serial_lines;

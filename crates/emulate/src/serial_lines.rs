@@ -19,7 +19,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use serialport::{SerialPort, TTYPort};
+use serialport::TTYPort;
 
 use crate::plant::{Faults, LinePlant};
 
@@ -81,15 +81,9 @@ impl LinesServer {
         plant: Arc<Mutex<dyn LinePlant>>,
         faults: Faults,
     ) -> Result<Self, LinesServerError> {
-        let (mut master, slave) =
-            TTYPort::pair().map_err(|e| LinesServerError::Pty(e.to_string()))?;
-        let path = slave
-            .name()
-            .ok_or_else(|| LinesServerError::Pty("the slave side has no path".to_string()))?;
         // A reader that stalls must not stall the writer for long.
-        master
-            .set_timeout(Duration::from_millis(50))
-            .map_err(|e| LinesServerError::Pty(e.to_string()))?;
+        let (master, slave, path) =
+            crate::pty::open_pair(Duration::from_millis(50)).map_err(LinesServerError::Pty)?;
         Ok(Self {
             plant,
             faults,
