@@ -5,26 +5,16 @@
 //! reference's u_z(0), so they compare the same solution branch.
 //!
 //! `cargo run --release -p ctcr-model --example stepstudy`
-use ctcr_model::{FkSolver, Joints, Robot};
-use rand::{Rng, SeedableRng};
+#[path = "../tests/common/mod.rs"]
+mod common;
+use ctcr_model::{FkSolver, Joints};
+use rand::SeedableRng;
 fn main() {
-    let paper = Robot::paper();
-    let mut curly = paper.clone();
-    for t in &mut curly.tubes {
-        t.kappa_per_m *= 3.0;
-    }
-    let reference = FkSolver {
-        tolerance_mm: 1e-12,
-        max_step_m: 0.25e-3,
-        ..FkSolver::default()
-    };
-    for (name, robot) in [("paper", &paper), ("3x curvature", &curly)] {
+    let reference = common::fine_solver();
+    for (name, robot) in &common::step_study_robots() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let qs: Vec<Joints> = (0..200)
-            .map(|_| {
-                let u: Vec<f64> = (0..2 * robot.len()).map(|_| rng.gen()).collect();
-                Joints::feasible_from_unit(robot, &u)
-            })
+            .map(|_| common::random_config(robot, &mut rng))
             .collect();
         let truth: Vec<_> = qs.iter().map(|q| reference.solve(robot, q).ok()).collect();
         for tol_mm in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {

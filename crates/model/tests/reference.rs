@@ -2,16 +2,13 @@
 //! (Rucker, Webster et al. 2010; see docs/architecture.md), and agreement with an independent,
 //! adaptive high-accuracy implementation written here from the equations.
 
+mod common;
+
+use common::{fine_solver, random_config, step_study_robots};
 use ctcr_model::{FkSolver, Joints, Robot, Tube};
 use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-/// A random feasible configuration (see `Joints::feasible_from_unit`).
-fn random_config(robot: &Robot, rng: &mut ChaCha8Rng) -> Joints {
-    let u: Vec<f64> = (0..2 * robot.len()).map(|_| rng.gen()).collect();
-    Joints::feasible_from_unit(robot, &u)
-}
 
 #[test]
 fn torque_balance_holds_along_the_whole_backbone() {
@@ -214,17 +211,8 @@ fn the_tip_stays_within_the_tolerance_the_steps_are_chosen_for() {
     // (larger bending, torsional and twist rates), over four decades of
     // tolerance; both start from the fine solution's u_z(0), so a
     // multistable robot is compared on one branch.
-    let paper = Robot::paper();
-    let mut curly = paper.clone();
-    for t in &mut curly.tubes {
-        t.kappa_per_m *= 3.0;
-    }
-    let fine = FkSolver {
-        tolerance_mm: 1e-12,
-        max_step_m: 0.25e-3,
-        ..FkSolver::default()
-    };
-    for robot in [&paper, &curly] {
+    let fine = fine_solver();
+    for (_, robot) in &step_study_robots() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let qs: Vec<Joints> = (0..25).map(|_| random_config(robot, &mut rng)).collect();
         let truth: Vec<_> = qs.iter().map(|q| fine.solve(robot, q).unwrap()).collect();
