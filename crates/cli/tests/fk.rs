@@ -4,7 +4,7 @@ use std::path::Path;
 use std::process::Output;
 
 mod common;
-use common::{ctcr, error_line, ok};
+use common::{ctcr, error_line, ok, one_error_line};
 
 /// `ctcr fk` of the one-tube robot file `robot` at α = 0°, β = −1 mm.
 fn fk_one_tube(robot: &Path) -> Output {
@@ -123,20 +123,12 @@ fn batch_mode_solves_every_feasible_row_and_reports_the_others() {
     assert!(err.contains("row 2") && err.contains("row 3"), "{err}");
     let mut r = csv::Reader::from_path(&output).unwrap();
     let h = r.headers().unwrap().clone();
-    for c in [
-        "alpha1_deg",
-        "beta3_mm",
-        "label",
-        "tip_x_mm",
-        "tip_y_mm",
-        "tip_z_mm",
-        "tangent_x",
-        "tangent_y",
-        "tangent_z",
-        "converged",
-    ] {
-        assert!(h.iter().any(|x| x == c), "missing {c}");
-    }
+    // The input's columns as they were, then the solution's.
+    assert_eq!(
+        h.iter().collect::<Vec<_>>().join(","),
+        "alpha1_deg,alpha2_deg,alpha3_deg,beta1_mm,beta2_mm,beta3_mm,label,\
+         tip_x_mm,tip_y_mm,tip_z_mm,tangent_x,tangent_y,tangent_z,converged,error"
+    );
     let rows: Vec<csv::StringRecord> = r.records().map(|x| x.unwrap()).collect();
     let conv: Vec<&str> = rows
         .iter()
@@ -180,14 +172,7 @@ fn a_batch_in_which_no_row_solves_exits_1_and_one_without_rows_exits_2() {
         "0,0,0,-300,-100,-200\n1,2,NaN,-300,-200,-100\n",
         out_csv.to_str().unwrap(),
     );
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(
-        err.lines().filter(|l| l.starts_with("error:")).count(),
-        1,
-        "{err}"
-    );
-    assert!(err.contains("no configuration"), "{err}");
+    one_error_line(&out, 1, "no configuration");
     let text = std::fs::read_to_string(&out_csv).unwrap();
     assert_eq!(
         text.lines().filter(|l| l.contains(",false,")).count(),
