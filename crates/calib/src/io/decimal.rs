@@ -209,6 +209,7 @@ fn eight_digits(low: u64) -> u64 {
 
 /// mantissa · 10^exp10, correctly rounded (half to even), when
 /// 10^|exp10| ≤ 10^22 (or 10^19 for a positive exponent).
+#[inline(always)]
 fn exact(mantissa: u64, exp10: i32) -> Option<f64> {
     if exp10 >= 0 {
         // The product fits: 10^19 < 2^64.
@@ -233,48 +234,34 @@ fn exact(mantissa: u64, exp10: i32) -> Option<f64> {
 }
 
 /// (m + a fraction that is non-zero when `sticky`) · 2^exp2 to the nearest
-/// double, ties to even; `None` outside the normal range.
+/// double, ties to even; `None` outside the normal range, or when m has at
+/// most 53 bits and a fraction (which can then not be rounded without its
+/// value). m > 0.
+#[inline(always)]
 fn round(m: u128, sticky: bool, exp2: i32) -> Option<f64> {
-    // Only the top 64 bits and whether any below them is set matter: the
-    // 53 kept bits, the first dropped one and the sticky rest all lie in
-    // or below them. Folding first keeps the rounding in 64-bit words.
-    let high = (m >> 64) as u64;
-    if high == 0 {
-        return round_u64(m as u64, sticky, exp2);
-    }
-    let shift = 64 - high.leading_zeros();
-    let top = (m >> shift) as u64;
-    let below = m & ((1u128 << shift) - 1) != 0;
-    round_u64(top, sticky || below, exp2 + shift as i32)
-}
-
-/// [`round`] of a mantissa that fits 64 bits.
-fn round_u64(m: u64, sticky: bool, exp2: i32) -> Option<f64> {
-    let bits = 64 - m.leading_zeros() as i32;
-    let (mut top, mut exp2) = if bits <= 53 {
-        if sticky {
-            return None;
-        }
-        (m, exp2)
-    } else {
-        let drop = (bits - 53) as u32;
-        let top = m >> drop;
-        let rest = m & ((1u64 << drop) - 1);
-        let half = 1u64 << (drop - 1);
-        let up = rest > half || (rest == half && (sticky || top & 1 == 1));
-        (top + u64::from(up), exp2 + drop as i32)
-    };
-    if top == 1 << 53 {
-        top >>= 1;
-        exp2 += 1;
-    }
-    // top < 2^53 is exact as a double; scaling by 2^exp2 is exact while the
-    // result stays normal.
-    let scale_exp = exp2 + 1023;
-    if !(1..=2046).contains(&scale_exp) || exp2 + 52 > 1023 {
+    // m with its leading one at bit 127: the top 64 bits hold the 53 kept,
+    // the first dropped and ten more; any bit below them only sets sticky.
+    let lz = m.leading_zeros();
+    if lz >= 128 - 53 && sticky {
         return None;
     }
-    Some(top as f64 * f64::from_bits((scale_exp as u64) << 52))
+    let normalised = m << lz;
+    let top = (normalised >> 64) as u64;
+    let sticky = sticky || normalised as u64 != 0;
+    let kept = top >> 11;
+    let dropped = top & 0x7ff;
+    let up = dropped > 0x400 || (dropped == 0x400 && (sticky || kept & 1 == 1));
+    // The value is about kept · 2^(exp2 + 75 − lz), kept's leading one at
+    // bit 52: its biased exponent follows. Adding the rounding increment to
+    // the bit pattern carries a mantissa of 2^53 into the exponent, as
+    // rounding up to the next binade must.
+    let biased = exp2 + 75 - lz as i32 + 52 + 1023;
+    if !(1..=2045).contains(&biased) {
+        return None;
+    }
+    Some(f64::from_bits(
+        ((biased as u64 - 1) << 52) + kept + u64::from(up),
+    ))
 }
 
 #[cfg(test)]
