@@ -949,12 +949,14 @@ pub fn join<A: Send, B: Send>(
 // on a small VM, and its core is not always free: with the rests at 2000
 // samples and the inductive and EM passes at 300 the whole process of their
 // 2k recordings was 0.3 ms faster on one thread (alternated runs, calib
-// README). Work goes to a second thread when each side is several times
-// that: a pass fit costs about 3k instructions per sample (inductive, EM)
-// and 20-40k (Hall), the rests 200-700.
+// README). Within a longer-lived process a thread is cheaper, and the
+// recordings of 4k-8k samples gain 5-15 % from it. The thresholds below
+// keep a 2k recording on one thread and give a longer one two: a pass fit
+// costs about 3k instructions per sample (inductive, EM) and 20-40k (Hall),
+// the rests 200-700.
 
 /// Samples each pass needs before the two pass fits run on two threads.
-const PARALLEL_PASS_SAMPLES: usize = 2000;
+const PARALLEL_PASS_SAMPLES: usize = 1000;
 
 /// The same for Hall, whose model costs several times the others' per
 /// sample (a 2k Hall recording's passes, 150-300 samples, cost about 5M
@@ -962,7 +964,7 @@ const PARALLEL_PASS_SAMPLES: usize = 2000;
 const PARALLEL_HALL_PASS_SAMPLES: usize = 75;
 
 /// Synchronised samples from which the rests are measured beside S-9.
-const PARALLEL_RESTS_SAMPLES: usize = 10000;
+const PARALLEL_RESTS_SAMPLES: usize = 4000;
 
 /// One pass's samples (indices into the synchronised recording).
 struct PassSamples {
