@@ -234,11 +234,13 @@ fn exact(mantissa: u64, exp10: i32) -> Option<f64> {
 }
 
 /// (m + a fraction that is non-zero when `sticky`) · 2^exp2 to the nearest
-/// double, ties to even; `None` outside the normal range, or when m has at
-/// most 53 bits and a fraction (which can then not be rounded without its
-/// value). m > 0.
+/// double, ties to even; `None` outside the normal range (and in its top
+/// binade, where rounding up would carry into the pattern of infinity), or
+/// when m has at most 53 bits and a fraction (which can then not be rounded
+/// without its value). m > 0.
 #[inline(always)]
 fn round(m: u128, sticky: bool, exp2: i32) -> Option<f64> {
+    debug_assert!(m != 0, "a zero mantissa is handled by the caller");
     // m with its leading one at bit 127: the top 64 bits hold the 53 kept,
     // the first dropped and ten more; any bit below them only sets sticky.
     let lz = m.leading_zeros();
@@ -315,6 +317,13 @@ mod tests {
             "1E+2",
             "0.000123",
             "1234567890123456789",
+            // Rounding up into the next binade (a mantissa of 2^53 carries
+            // into the exponent): by division, by a tie to even, and from an
+            // integer of 54 bits.
+            "0.99999999999999999",
+            "1.9999999999999999",
+            "9007199254740991.5",
+            "18014398509481983",
         ] {
             agrees(s);
         }
@@ -328,6 +337,10 @@ mod tests {
             "-0.04",
             "1e-3",
             "0.1",
+            "0.99999999999999999",
+            "1.9999999999999999",
+            "9007199254740991.5",
+            "18014398509481983",
         ] {
             assert!(parse(s).is_some(), "{s}");
         }
