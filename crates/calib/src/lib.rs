@@ -946,14 +946,11 @@ pub fn join<A: Send, B: Send>(
 }
 
 // A second thread's start in a fresh `ctcr` process costs 0.1 ms or more
-// on a small VM, and its core is not always free: with the rests at 2000
-// samples and the inductive and EM passes at 300 the whole process of their
-// 2k recordings was 0.3 ms faster on one thread (alternated runs, calib
-// README). Within a longer-lived process a thread is cheaper, and the
-// recordings of 4k-8k samples gain 5-15 % from it. The thresholds below
-// keep a 2k recording on one thread and give a longer one two: a pass fit
-// costs about 3k instructions per sample (inductive, EM) and 20-40k (Hall),
-// the rests 200-700.
+// on a small VM and its core is not always free, while within a longer-lived
+// process it is cheaper: the thresholds keep a 2k inductive or EM recording
+// on one thread and give longer ones two (a pass fit costs about 3k
+// instructions per sample for inductive and EM, 20-40k for Hall; the rests
+// 200-700). The calib README has the measurements.
 
 /// Samples each pass needs before the two pass fits run on two threads.
 const PARALLEL_PASS_SAMPLES: usize = 1000;
@@ -964,7 +961,7 @@ const PARALLEL_PASS_SAMPLES: usize = 1000;
 const PARALLEL_HALL_PASS_SAMPLES: usize = 75;
 
 /// Synchronised samples from which the rests are measured beside S-9.
-const PARALLEL_RESTS_SAMPLES: usize = 4000;
+const PARALLEL_RESTS_SAMPLES: usize = 3000;
 
 /// One pass's samples (indices into the synchronised recording).
 struct PassSamples {
