@@ -82,9 +82,10 @@ fn ctcr(args: &[&str], limit: Duration) -> Output {
     child.wait_with_output().unwrap()
 }
 
-/// The CLI's failure contract: exit `code` and one `error: …` line on
-/// stderr that mentions `needle` (any case).
-fn one_error_line(o: &Output, code: i32, needle: &str) {
+/// The CLI's strict failure contract ([`common::sole_error_line`]: exit
+/// `code`, standard error one `error: …` line and nothing else) with that
+/// line mentioning `needle` (any case).
+fn sole_error_line_with(o: &Output, code: i32, needle: &str) {
     let line = sole_error_line(o, code);
     assert!(
         line.to_lowercase().contains(&needle.to_lowercase()),
@@ -436,7 +437,7 @@ fn fault(sensor: &str, devices: &[&str], faults: &[&str], expect: &str) {
     let bench = emulated_bench(sensor, 7, devices, faults);
     let (em, out) = (&bench.em, &bench.out);
     let o = run_session(em, out, Duration::from_secs(120));
-    one_error_line(&o, 1, expect);
+    sole_error_line_with(&o, 1, expect);
     let log = std::fs::read_to_string(&em.log).unwrap_or_default();
     let commands: Vec<&str> = log
         .lines()
@@ -530,7 +531,7 @@ fn slow_controller_replies_are_a_timeout_before_anything_moves() {
     );
     let (em, out) = (&bench.em, &bench.out);
     let o = run_session(em, out, Duration::from_secs(120));
-    one_error_line(&o, 1, "timed out");
+    sole_error_line_with(&o, 1, "timed out");
     assert!(pa_targets(&em.log).is_empty(), "nothing moved");
 }
 
@@ -568,7 +569,7 @@ fn a_real_bench_moves_only_after_confirmation() {
         ],
         Duration::from_secs(30),
     );
-    one_error_line(&o, 2, "--yes");
+    sole_error_line_with(&o, 2, "--yes");
     assert!(
         !em.log.exists() || pa_targets(&em.log).is_empty(),
         "nothing moved"
@@ -615,7 +616,7 @@ fn sigterm_stops_the_motion_and_keeps_the_data() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let o = child.wait_with_output().unwrap();
-    one_error_line(&o, 1, "stopped by the user");
+    sole_error_line_with(&o, 1, "stopped by the user");
     let log = std::fs::read_to_string(&em.log).unwrap();
     assert!(log.matches("ST").count() > st_before, "ST after the signal");
     let r = result(out);
