@@ -489,18 +489,24 @@ impl<'a> EmBothPasses<'a> {
         }
     }
 
-    /// (k, cos φ, sin φ, y) of every sample, pass by pass, at `x`.
-    fn rows<'s>(
+    /// The rows of pass 1 and of pass 2 in the residual vector.
+    fn pass_rows(&self) -> [std::ops::Range<usize>; 2] {
+        let n1 = self.y[0].len();
+        [0..n1, n1..n1 + self.y[1].len()]
+    }
+
+    /// (cos φ, sin φ, y) of pass k's samples at `x`. One pass at a time:
+    /// a loop per pass costs about half of one chained iterator over both.
+    fn pass<'s>(
         &'s self,
-        x: &'s DVector<f64>,
-    ) -> impl Iterator<Item = (usize, f64, f64, f64)> + 's {
-        (0..2).flat_map(move |k| {
-            let (s0, c0) = x[k].sin_cos();
-            self.sin_cos_alpha[k]
-                .iter()
-                .zip(self.y[k])
-                .map(move |(&(sa, ca), &y)| (k, ca * c0 + sa * s0, sa * c0 - ca * s0, y))
-        })
+        k: usize,
+        x: &DVector<f64>,
+    ) -> impl Iterator<Item = (f64, f64, f64)> + 's {
+        let (s0, c0) = x[k].sin_cos();
+        self.sin_cos_alpha[k]
+            .iter()
+            .zip(self.y[k])
+            .map(move |(&(sa, ca), &y)| (ca * c0 + sa * s0, sa * c0 - ca * s0, y))
     }
 }
 
@@ -517,20 +523,33 @@ impl Problem for EmBothPasses<'_> {
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
         let a2 = if self.second_harmonic { x[5] } else { 0.0 };
-        for (i, (k, c, s, y)) in self.rows(x).enumerate() {
-            r[i] = x[2 + k] + x[4] * c + a2 * (c * c - s * s) - y;
+        let r = r.as_mut_slice();
+        for (k, rows) in self.pass_rows().into_iter().enumerate() {
+            let (offset, amplitude) = (x[2 + k], x[4]);
+            let pass = self.pass(k, x);
+            for (out, (c, s, y)) in r[rows].iter_mut().zip(pass) {
+                *out = offset + amplitude * c + a2 * (c * c - s * s) - y;
+            }
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let a2 = if self.second_harmonic { x[5] } else { 0.0 };
-        j.fill(0.0);
-        for (i, (k, c, s, _)) in self.rows(x).enumerate() {
-            let (s2, c2) = (2.0 * s * c, c * c - s * s);
-            j[(i, k)] = x[4] * s + 2.0 * a2 * s2;
-            j[(i, 2 + k)] = 1.0;
-            j[(i, 4)] = c;
-            if self.second_harmonic {
-                j[(i, 5)] = c2;
+        let m = self.num_residuals();
+        // Column-major: column c of row i at c·m + i. Every element is
+        // written, the other pass's α0 and offset columns with zeros.
+        let j = j.as_mut_slice();
+        for (k, rows) in self.pass_rows().into_iter().enumerate() {
+            let other = 1 - k;
+            for (i, (c, s, _)) in rows.zip(self.pass(k, x)) {
+                let (s2, c2) = (2.0 * s * c, c * c - s * s);
+                j[k * m + i] = x[4] * s + 2.0 * a2 * s2;
+                j[other * m + i] = 0.0;
+                j[(2 + k) * m + i] = 1.0;
+                j[(2 + other) * m + i] = 0.0;
+                j[4 * m + i] = c;
+                if self.second_harmonic {
+                    j[5 * m + i] = c2;
+                }
             }
         }
     }
@@ -623,6 +642,60 @@ mod tests {
             assert!((vp.std_err(0) / se - 1.0).abs() < 1e-3);
             assert!(vp.cost <= full.cost * (1.0 + 1e-9));
             assert!((vp.x[0] - p[0]).abs() < 5.0 * se, "the home itself");
+        }
+    }
+
+    /// The both-pass EM model's analytic Jacobian is its residuals' central
+    /// difference quotient, column by column (the other pass's α0 and
+    /// offset columns zero), with and without the cos 2φ term, on two
+    /// passes of different lengths; the residuals are pass 1's rows first.
+    #[test]
+    fn em_both_passes_jacobian_is_the_difference_quotient() {
+        let alpha1: Vec<f64> = (0..37).map(|i| -0.4 + 0.8 * i as f64 / 36.0).collect();
+        let alpha2: Vec<f64> = (0..52).map(|i| 0.45 - 0.9 * i as f64 / 51.0).collect();
+        let y1: Vec<f64> = alpha1
+            .iter()
+            .map(|a| 3.0 + 20.0 * (a - 0.01).cos())
+            .collect();
+        let y2: Vec<f64> = alpha2
+            .iter()
+            .map(|a| 2.5 + 20.0 * (a + 0.02).cos())
+            .collect();
+        for second_harmonic in [true, false] {
+            let mut problem = EmBothPasses::new([&alpha1, &alpha2], [&y1, &y2]);
+            problem.second_harmonic = second_harmonic;
+            let n = problem.num_params();
+            let m = problem.num_residuals();
+            let x = DVector::from_column_slice(&[0.013, -0.021, 2.9, 2.6, 19.5, 0.3][..n]);
+            let mut r = DVector::zeros(m);
+            problem.residuals(&x, &mut r);
+            // Pass 1's first row and pass 2's first row, by the model itself.
+            let row = |a: f64, c: f64, a0: f64, y: f64| {
+                let phi = a - a0;
+                let a2 = if second_harmonic { x[5] } else { 0.0 };
+                c + x[4] * phi.cos() + a2 * (2.0 * phi).cos() - y
+            };
+            assert!((r[0] - row(alpha1[0], x[2], x[0], y1[0])).abs() < 1e-12);
+            assert!((r[37] - row(alpha2[0], x[3], x[1], y2[0])).abs() < 1e-12);
+            let mut j = DMatrix::from_element(m, n, f64::NAN);
+            problem.jacobian(&x, &mut j);
+            for c in 0..n {
+                let h = 1e-6;
+                let (mut xp, mut xm) = (x.clone(), x.clone());
+                xp[c] += h;
+                xm[c] -= h;
+                let (mut rp, mut rm) = (DVector::zeros(m), DVector::zeros(m));
+                problem.residuals(&xp, &mut rp);
+                problem.residuals(&xm, &mut rm);
+                for i in 0..m {
+                    let fd = (rp[i] - rm[i]) / (2.0 * h);
+                    assert!(
+                        (j[(i, c)] - fd).abs() < 1e-6,
+                        "harmonic {second_harmonic}, row {i}, column {c}: {} vs {fd}",
+                        j[(i, c)]
+                    );
+                }
+            }
         }
     }
 }
