@@ -40,14 +40,6 @@ impl<'a> PassProblem<'a> {
             half_alpha: alpha.iter().map(|&a| HalfAngle::of(a)).collect(),
         }
     }
-
-    /// Each sample's half angle from the extremum at `alpha0`.
-    fn halves(&self, alpha0: f64) -> impl Iterator<Item = HalfAngle> + '_ {
-        let h0 = HalfAngle::of(alpha0);
-        self.half_alpha
-            .iter()
-            .map(move |&h| HalfAngle::between(h, h0))
-    }
 }
 
 impl Problem for PassProblem<'_> {
@@ -58,21 +50,29 @@ impl Problem for PassProblem<'_> {
         self.alpha.len()
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
-        let mut g = [0.0; 8];
-        let n = self.model.num_params();
-        for (i, h) in self.halves(x[0]).enumerate() {
-            r[i] = self.model.eval_half(h, x.as_slice(), &mut g[..n]) - self.v[i];
+        let r = r.as_mut_slice();
+        self.model.eval_pass(
+            &self.half_alpha,
+            HalfAngle::of(x[0]),
+            x.as_slice(),
+            Some(r),
+            &mut [],
+        );
+        for (ri, v) in r.iter_mut().zip(self.v) {
+            *ri -= v;
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
-        let mut g = [0.0; 8];
-        let n = self.model.num_params();
-        for (i, h) in self.halves(x[0]).enumerate() {
-            self.model.eval_half(h, x.as_slice(), &mut g[..n]);
-            for k in 0..n {
-                j[(i, k)] = g[k];
-            }
-        }
+        let m = self.alpha.len();
+        let mut columns: Vec<(usize, &mut [f64])> =
+            j.as_mut_slice().chunks_exact_mut(m).enumerate().collect();
+        self.model.eval_pass(
+            &self.half_alpha,
+            HalfAngle::of(x[0]),
+            x.as_slice(),
+            None,
+            &mut columns,
+        );
     }
     fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
         (self.lb.clone(), self.ub.clone())
@@ -250,13 +250,17 @@ impl<'p, 'a> Projected<'p, 'a> {
         let m = pass.alpha.len();
         // At c = k = 0 the value is φ₀ and ∂v/∂k is φ₁.
         let p = self.full_of(theta, (0.0, 0.0));
-        let n = p.len();
-        let mut g = [0.0; 8];
         let mut phi1 = self.phi1.borrow_mut();
-        for (i, h) in pass.halves(theta[0]).enumerate() {
-            // The target of the regression, v − φ₀, into r for now.
-            r[i] = pass.v[i] - pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
-            phi1[i] = g[self.linear.1];
+        // φ₀ into r, then the target of the regression, v − φ₀.
+        pass.model.eval_pass(
+            &pass.half_alpha,
+            HalfAngle::of(theta[0]),
+            p.as_slice(),
+            Some(&mut *r),
+            &mut [(self.linear.1, &mut phi1[..])],
+        );
+        for (ri, v) in r.iter_mut().zip(pass.v) {
+            *ri = v - *ri;
         }
         let (c, k) =
             offset_gain(&phi1, r).unwrap_or_else(|| (r.iter().sum::<f64>() / m as f64, 0.0));
@@ -293,16 +297,23 @@ impl Problem for Projected<'_, '_> {
         let pass = self.pass;
         let m = pass.alpha.len();
         let p = self.full_of(theta, self.linear_at(theta));
-        let n = p.len();
-        let mut g = [0.0; 8];
         let mut phi1 = self.phi1.borrow_mut();
         let cols = j.as_mut_slice();
-        for (i, h) in pass.halves(theta[0]).enumerate() {
-            pass.model.eval_half(h, p.as_slice(), &mut g[..n]);
-            phi1[i] = g[self.linear.1];
-            for (q, &k) in self.free.iter().enumerate() {
-                cols[q * m + i] = g[k];
-            }
+        {
+            let mut columns: Vec<(usize, &mut [f64])> = self
+                .free
+                .iter()
+                .copied()
+                .zip(cols.chunks_exact_mut(m))
+                .collect();
+            columns.push((self.linear.1, &mut phi1[..]));
+            pass.model.eval_pass(
+                &pass.half_alpha,
+                HalfAngle::of(theta[0]),
+                p.as_slice(),
+                None,
+                &mut columns,
+            );
         }
         // Project each column orthogonally to 1 and φ₁ (centred).
         let phi_mean = phi1.iter().sum::<f64>() / m as f64;

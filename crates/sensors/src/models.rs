@@ -22,6 +22,33 @@ pub trait PassModel: Sync {
     /// many samples at one α0 gets it by angle subtraction
     /// ([`HalfAngle::between`]) without a trigonometric call per sample.
     fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64;
+    /// [`PassModel::eval_half`] at every sample of a pass: sample i lies at
+    /// `HalfAngle::between(half_alpha[i], h0)` from the extremum; its value
+    /// goes to `values[i]` (when given) and ∂v/∂p_k to `columns[..][i]` for
+    /// each `(k, column)` asked for. The same numbers as one call per
+    /// sample, at a fraction of the cost: this provided body is compiled for
+    /// each model, so `eval_half` is called directly and inlined rather than
+    /// through the trait object once per sample.
+    fn eval_pass(
+        &self,
+        half_alpha: &[HalfAngle],
+        h0: HalfAngle,
+        p: &[f64],
+        mut values: Option<&mut [f64]>,
+        columns: &mut [(usize, &mut [f64])],
+    ) {
+        let mut g = [0.0; MAX_PARAMS];
+        let g = &mut g[..p.len()];
+        for (i, &h) in half_alpha.iter().enumerate() {
+            let v = self.eval_half(HalfAngle::between(h, h0), p, g);
+            if let Some(values) = values.as_deref_mut() {
+                values[i] = v;
+            }
+            for (k, column) in columns.iter_mut() {
+                column[i] = g[*k];
+            }
+        }
+    }
     /// Box bounds on all parameters except α0 (whose bounds come from the data).
     fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>);
     /// Candidate values of the shape parameters (all but α0 and the linear
@@ -33,6 +60,10 @@ pub trait PassModel: Sync {
         (1, 2)
     }
 }
+
+/// The most parameters a [`PassModel`] may have (the size of the gradient
+/// buffer of [`PassModel::eval_pass`]).
+const MAX_PARAMS: usize = 8;
 
 /// sin and cos of half an angle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,6 +120,7 @@ impl PassModel for InductiveModel {
     fn param_names(&self) -> &'static [&'static str] {
         &["alpha0_rad", "offset", "gain", "rho"]
     }
+    #[inline(always)]
     fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
         let (c, a, rho) = (p[1], p[2], p[3]);
         let u = half.one_minus_cos();
@@ -136,6 +168,7 @@ impl PassModel for HallModel {
     fn param_names(&self) -> &'static [&'static str] {
         &["alpha0_rad", "offset", "gain", "gap_m", "radius_m"]
     }
+    #[inline(always)]
     fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
         let (c, k, e, r) = (p[1], p[2], p[3], p[4]);
         let u = half.one_minus_cos();
@@ -188,6 +221,7 @@ impl PassModel for EmModel {
     fn param_names(&self) -> &'static [&'static str] {
         &["alpha0_rad", "offset", "amplitude", "amplitude2"]
     }
+    #[inline(always)]
     fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
         let (s, c) = (half.sin_full(), 1.0 - half.one_minus_cos());
         let (s2, c2) = (2.0 * s * c, c * c - s * s);
@@ -246,6 +280,58 @@ mod tests {
             &alphas,
         );
         check_gradient(&EmModel, &[0.05, -30.0, -20.0, 1.5], &alphas);
+    }
+
+    /// A whole pass at once gives, bit for bit, what one `eval_half` per
+    /// sample at the subtracted half angle gives: the values and each
+    /// gradient column asked for, for every model, with and without the
+    /// values, and columns it was not asked for stay as they were.
+    #[test]
+    fn a_pass_at_once_is_one_evaluation_per_sample() {
+        let hall = HallModel {
+            magnet: RingMagnet::default(),
+        };
+        let cases: [(&dyn PassModel, Vec<f64>); 3] = [
+            (&InductiveModel, vec![0.05, 0.3, 1.2, 0.4]),
+            (&hall, vec![0.05, 0.1, 2.0, 3e-3, 20e-3]),
+            (&EmModel, vec![0.05, -30.0, -20.0, 1.5]),
+        ];
+        let half_alpha: Vec<HalfAngle> = (0..41)
+            .map(|i| HalfAngle::of(-0.6 + 1.2 * i as f64 / 40.0))
+            .collect();
+        let m = half_alpha.len();
+        for (model, p) in cases {
+            let h0 = HalfAngle::of(p[0]);
+            let n = p.len();
+            let mut values = vec![f64::NAN; m];
+            let mut first = vec![f64::NAN; m];
+            let mut last = vec![f64::NAN; m];
+            model.eval_pass(
+                &half_alpha,
+                h0,
+                &p,
+                Some(&mut values),
+                &mut [(0, &mut first[..]), (n - 1, &mut last[..])],
+            );
+            let mut only = vec![f64::NAN; m];
+            model.eval_pass(&half_alpha, h0, &p, None, &mut [(1, &mut only[..])]);
+            let mut g = vec![0.0; n];
+            for (i, &h) in half_alpha.iter().enumerate() {
+                let v = model.eval_half(HalfAngle::between(h, h0), &p, &mut g);
+                assert_eq!(values[i].to_bits(), v.to_bits(), "value {i}");
+                assert_eq!(first[i].to_bits(), g[0].to_bits(), "∂/∂p0 at {i}");
+                assert_eq!(
+                    last[i].to_bits(),
+                    g[n - 1].to_bits(),
+                    "∂/∂p{} at {i}",
+                    n - 1
+                );
+                assert_eq!(only[i].to_bits(), g[1].to_bits(), "∂/∂p1 at {i}");
+            }
+            let mut untouched = vec![7.0; m];
+            model.eval_pass(&half_alpha, h0, &p, Some(&mut untouched), &mut []);
+            assert!(untouched.iter().all(|x| *x != 7.0), "values written");
+        }
     }
 
     /// The half angle of a difference from the two half angles is the half
