@@ -288,19 +288,12 @@ mod tests {
     /// values, and columns it was not asked for stay as they were.
     #[test]
     fn a_pass_at_once_is_one_evaluation_per_sample() {
-        let hall = HallModel {
-            magnet: RingMagnet::default(),
-        };
-        let cases: [(&dyn PassModel, Vec<f64>); 3] = [
-            (&InductiveModel, vec![0.05, 0.3, 1.2, 0.4]),
-            (&hall, vec![0.05, 0.1, 2.0, 3e-3, 20e-3]),
-            (&EmModel, vec![0.05, -30.0, -20.0, 1.5]),
-        ];
         let half_alpha: Vec<HalfAngle> = (0..41)
             .map(|i| HalfAngle::of(-0.6 + 1.2 * i as f64 / 40.0))
             .collect();
         let m = half_alpha.len();
-        for (model, p) in cases {
+        for (model, p) in every_model(0.05) {
+            let model = model.as_ref();
             let h0 = HalfAngle::of(p[0]);
             let n = p.len();
             let mut values = vec![f64::NAN; m];
@@ -360,17 +353,21 @@ mod tests {
         }
     }
 
-    #[test]
-    fn every_model_is_symmetric_about_alpha0() {
+    /// Each model with typical parameters, its extremum at `alpha0` (rad).
+    fn every_model(alpha0: f64) -> [(Box<dyn PassModel>, Vec<f64>); 3] {
         let hall = HallModel {
             magnet: RingMagnet::default(),
         };
-        let cases: [(&dyn PassModel, Vec<f64>); 3] = [
-            (&InductiveModel, vec![0.2, 0.3, 1.2, 0.4]),
-            (&hall, vec![0.2, 0.1, 2.0, 3e-3, 20e-3]),
-            (&EmModel, vec![0.2, -30.0, -20.0, 1.5]),
-        ];
-        for (m, p) in cases {
+        [
+            (Box::new(InductiveModel), vec![alpha0, 0.3, 1.2, 0.4]),
+            (Box::new(hall), vec![alpha0, 0.1, 2.0, 3e-3, 20e-3]),
+            (Box::new(EmModel), vec![alpha0, -30.0, -20.0, 1.5]),
+        ]
+    }
+
+    #[test]
+    fn every_model_is_symmetric_about_alpha0() {
+        for (m, p) in every_model(0.2) {
             let mut g = vec![0.0; m.num_params()];
             for d in [0.05, 0.3, 0.9] {
                 let l = m.eval(0.2 - d, &p, &mut g);
