@@ -335,7 +335,6 @@ impl TrustRegionReflective {
     }
 }
 
-/// Dot product with four accumulators (lets the compiler vectorise).
 /// The rows [a, b) from a column's first to its last non-zero element
 /// ((0, 0) when all are zero; NaN counts as non-zero, −0 as zero). Eight
 /// elements are tested at a time without an early exit inside the block,
@@ -367,6 +366,7 @@ fn nonzero_range(c: &[f64]) -> (usize, usize) {
     (first, last + 1)
 }
 
+/// Dot product with four accumulators (lets the compiler vectorise).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0; 4];
     let chunks = a.len() / 4;
