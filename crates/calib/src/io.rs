@@ -978,13 +978,9 @@ mod tests {
     /// a row (the per-block counter is one byte).
     #[test]
     fn the_byte_scan_agrees_with_separate_passes() {
-        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut next = || rng.gen::<u64>();
         let mut buffers: Vec<Vec<u8>> = vec![vec![b'\n'; 1000], Vec::new()];
         for len in [1, 2, 63, 64, 65, 127, 128, 129, 200, 1000] {
             for special in [0u8, b'"', b'\r', b'\n', 0x80, 0xff, b'7'] {

@@ -269,6 +269,7 @@ fn round(m: u128, sticky: bool, exp2: i32) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
     fn parse(s: &str) -> Option<f64> {
         parse_prefix(s.as_bytes())
@@ -348,7 +349,7 @@ mod tests {
 
     #[test]
     fn division_by_the_reciprocal_is_the_128_bit_division() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
         for k in 1..23 {
             let d = POW10[k];
             let check = |w: u64| {
@@ -367,24 +368,16 @@ mod tests {
                 }
             }
             for _ in 0..20_000 {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                check(state | 1 << 63);
+                check(rng.gen::<u64>() | 1 << 63);
             }
         }
     }
 
     #[test]
     fn a_million_numbers_read_as_std_reads_them() {
-        // A fixed-seed xorshift: the test is the same on every run.
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        // A fixed seed: the test is the same on every run.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let mut next = move || rng.gen::<u64>();
         let mut ryu = ryu::Buffer::new();
         let mut fast = 0;
         for k in 0..1_000_000u32 {
