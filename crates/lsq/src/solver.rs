@@ -1,10 +1,10 @@
 //! The trust-region reflective solver: options and the outer iteration.
 
-use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use nalgebra::{DMatrix, DVector};
 
 use crate::bounds::{cl_scaling_vector, make_strictly_feasible};
 use crate::report::covariance;
-use crate::step::{select_step, solve_trust_region, update_radius, HatModel, Model, Region};
+use crate::step::{select_step, update_radius, HatModel, Model, Region, Subproblem};
 use crate::termination::check_termination;
 use crate::{Loss, LsqError, Problem, Report, TerminationReason, EPS};
 
@@ -217,7 +217,8 @@ impl TrustRegionReflective {
             let diag_h =
                 DVector::from_iterator(n, (0..n).map(|k| model.grad[k] * dv[k] * scale[k]));
             let g_h = d.component_mul(&model.grad);
-            // SVD of the augmented [J D; diag(√diag_h)] from its Gram matrix.
+            // The subproblem on J_h = J D augmented by diag(√diag_h), from
+            // its Gram matrix.
             let mut aug = model.gram.clone();
             for r in 0..n {
                 for c in 0..n {
@@ -225,22 +226,14 @@ impl TrustRegionReflective {
                 }
                 aug[(r, r)] += diag_h[r];
             }
-            let eig = SymmetricEigen::new(aug);
-            let mut order: Vec<usize> = (0..n).collect();
-            order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-            let s = DVector::from_iterator(
-                n,
-                order.iter().map(|&k| eig.eigenvalues[k].max(0.0).sqrt()),
-            );
-            let vmat = DMatrix::from_fn(n, n, |r, c| eig.eigenvectors[(r, order[c])]);
-            let suf = vmat.tr_mul(&g_h);
+            let mut subproblem = Subproblem::new(m, aug, &g_h);
             let theta = (1.0 - optimality).max(0.995);
 
             let mut actual_reduction = -1.0;
             let mut x_new = x.clone();
             let mut cost_new = cost;
             while actual_reduction <= 0.0 && nfev < max_nfev {
-                let (p_h, a) = solve_trust_region(m, &suf, &s, &vmat, delta, alpha);
+                let (p_h, a) = subproblem.solve(delta, alpha);
                 alpha = a;
                 let p = d.component_mul(&p_h);
                 let region = Region {

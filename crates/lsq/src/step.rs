@@ -1,7 +1,7 @@
 //! One trust-region step: the Gauss–Newton model, the subproblem on its
 //! SVD, the choice among reflected and gradient steps, and the radius update.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
 use crate::bounds::step_size_to_bound;
 use crate::EPS;
@@ -102,50 +102,228 @@ pub(crate) struct Region<'a> {
     pub(crate) delta: f64,
 }
 
-/// Trust-region subproblem by Moré's method on the SVD (SciPy
-/// `solve_lsq_trust_region`), with `suf = s ∘ (Uᵀf) = Vᵀ ĝ`.
-pub(crate) fn solve_trust_region(
-    m: usize,
-    suf: &DVector<f64>,
-    s: &DVector<f64>,
-    v: &DMatrix<f64>,
-    delta: f64,
-    initial_alpha: f64,
-) -> (DVector<f64>, f64) {
-    let n = s.len();
-    let phi = |alpha: f64| -> (f64, f64) {
-        let mut pn2 = 0.0;
-        let mut dsum = 0.0;
-        for k in 0..n {
-            let den = s[k] * s[k] + alpha;
-            if den > 0.0 {
-                pn2 += (suf[k] / den).powi(2);
-                dsum += suf[k] * suf[k] / (den * den * den);
+/// The trust-region subproblem of one iteration in hat variables,
+/// min ½ pᵀA p + gᵀp subject to ‖p‖ ≤ Δ with A = J_hᵀJ_h + diag_h, solved
+/// by Moré's method (SciPy `solve_lsq_trust_region`): the Gauss–Newton
+/// step when it lies inside the region, else the α ≥ 0 with ‖(A + αI)⁻¹g‖
+/// = Δ found by Newton's method on 1/‖p(α)‖.
+///
+/// SciPy works on the SVD of J_h, which gives p(α) for every α from one
+/// decomposition. A numerically positive definite A (every iteration of a
+/// well-posed fit) is instead factored by Cholesky once per α tried: the
+/// same steps in exact arithmetic, for a fraction of the cost of an
+/// eigendecomposition (about four factorisations per step of S-9's
+/// 15 × 15 problem, each about a fifteenth of nalgebra's
+/// eigendecomposition). A rank-deficient or nearly singular A takes SciPy's
+/// path on the eigendecomposition, which also handles the zero singular
+/// values.
+pub(crate) enum Subproblem {
+    /// A = LLᵀ; A, g and the Gauss–Newton step kept for the α iteration.
+    Cholesky(CholeskySubproblem),
+    /// The eigendecomposition of A: singular values `s` (descending) of
+    /// J_h, its right singular vectors `v`, and `suf = Vᵀg`.
+    Svd {
+        /// Rows of the Jacobian (for SciPy's rank threshold).
+        m: usize,
+        /// Vᵀ g.
+        suf: DVector<f64>,
+        /// Singular values, descending.
+        s: DVector<f64>,
+        /// Right singular vectors, in the order of `s`.
+        v: DMatrix<f64>,
+    },
+}
+
+/// The Cholesky form of [`Subproblem`].
+pub(crate) struct CholeskySubproblem {
+    n: usize,
+    /// A (symmetric; row- and column-major alike).
+    a: Vec<f64>,
+    /// The gradient g in hat variables.
+    g: Vec<f64>,
+    /// The Gauss–Newton step −A⁻¹g.
+    newton: Vec<f64>,
+    /// (‖p(0)‖ − Δ)'s two ingredients at α = 0: ‖p‖ and pᵀA⁻¹p.
+    newton_norm: f64,
+    newton_dsum: f64,
+    /// Scratch: the factor L (row-major, lower triangle) and two vectors.
+    l: Vec<f64>,
+    y: Vec<f64>,
+    p: Vec<f64>,
+}
+
+/// Smallest Cholesky pivot, relative to A's largest diagonal element, for
+/// which A is treated as positive definite: far above rounding, far below
+/// what a well-posed fit shows (its scaled Gram matrix has pivots of order
+/// one). Below it the eigendecomposition decides the rank, as in SciPy.
+const MIN_RELATIVE_PIVOT: f64 = 1e-12;
+
+/// a · b for the few elements of a row of L: one accumulator, inlined.
+#[inline(always)]
+fn short_dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl CholeskySubproblem {
+    /// Factors A + shift·I into `self.l` (row-major, lower triangle), row
+    /// by row; false when a pivot is not above `min_pivot`. (A
+    /// right-looking, column-wise form with axpy updates costs more here:
+    /// its vectors are too short.)
+    fn factor(&mut self, shift: f64, min_pivot: f64) -> bool {
+        let n = self.n;
+        for i in 0..n {
+            let (done, rest) = self.l.split_at_mut(i * n);
+            let row = &mut rest[..n];
+            let a = &self.a[i * n..(i + 1) * n];
+            for k in 0..i {
+                let lk = &done[k * n..k * n + k + 1];
+                row[k] = (a[k] - short_dot(&row[..k], &lk[..k])) / lk[k];
             }
+            let d = a[i] + shift - short_dot(&row[..i], &row[..i]);
+            if d.is_nan() || d <= min_pivot {
+                return false;
+            }
+            row[i] = d.sqrt();
         }
-        let pn = pn2.sqrt();
-        (pn - delta, if pn > 0.0 { -dsum / pn } else { 0.0 })
-    };
-    let threshold = EPS * m.max(n) as f64 * s[0];
-    let full_rank = s[n - 1] > threshold;
-    if full_rank {
-        let p = -(v * DVector::from_iterator(n, (0..n).map(|k| suf[k] / (s[k] * s[k]))));
-        if p.norm() <= delta {
-            return (p, 0.0);
+        true
+    }
+
+    /// Solves L y = `self.y` in place.
+    fn forward(&mut self) {
+        let n = self.n;
+        for i in 0..n {
+            let row = &self.l[i * n..i * n + i + 1];
+            self.y[i] = (self.y[i] - short_dot(&row[..i], &self.y[..i])) / row[i];
         }
     }
-    let mut alpha_upper = suf.norm() / delta;
-    let mut alpha_lower = if full_rank {
-        let (ph, dph) = phi(0.0);
-        if dph != 0.0 {
-            -ph / dph
-        } else {
-            0.0
+
+    /// With the factor of A + αI in `self.l`: p = −(A + αI)⁻¹g into
+    /// `self.p`; returns (‖p‖, pᵀ(A + αI)⁻¹p).
+    fn step(&mut self) -> (f64, f64) {
+        let n = self.n;
+        for (y, g) in self.y.iter_mut().zip(&self.g) {
+            *y = -g;
         }
-    } else {
-        0.0
+        self.forward();
+        // Lᵀ p = y, a row of L at a time.
+        self.p.copy_from_slice(&self.y);
+        for i in (0..n).rev() {
+            let row = &self.l[i * n..i * n + i + 1];
+            self.p[i] /= row[i];
+            let pi = self.p[i];
+            for (pk, lk) in self.p[..i].iter_mut().zip(&row[..i]) {
+                *pk -= lk * pi;
+            }
+        }
+        self.y.copy_from_slice(&self.p);
+        self.forward();
+        (
+            short_dot(&self.p, &self.p).sqrt(),
+            short_dot(&self.y, &self.y),
+        )
+    }
+}
+
+impl Subproblem {
+    /// The subproblem for A (n × n, symmetric) and g; `m` is the number of
+    /// residuals.
+    pub(crate) fn new(m: usize, a: DMatrix<f64>, g: &DVector<f64>) -> Self {
+        let n = g.len();
+        let max_diag = (0..n).map(|k| a[(k, k)]).fold(0.0, f64::max);
+        let mut c = CholeskySubproblem {
+            n,
+            a: a.as_slice().to_vec(),
+            g: g.as_slice().to_vec(),
+            newton: vec![0.0; n],
+            newton_norm: 0.0,
+            newton_dsum: 0.0,
+            l: vec![0.0; n * n],
+            y: vec![0.0; n],
+            p: vec![0.0; n],
+        };
+        if max_diag > 0.0 && c.factor(0.0, MIN_RELATIVE_PIVOT * max_diag) {
+            (c.newton_norm, c.newton_dsum) = c.step();
+            c.newton.copy_from_slice(&c.p);
+            return Subproblem::Cholesky(c);
+        }
+        Self::svd(m, a, g)
+    }
+
+    /// The SVD form, whatever A's rank.
+    fn svd(m: usize, a: DMatrix<f64>, g: &DVector<f64>) -> Self {
+        let n = g.len();
+        let eig = SymmetricEigen::new(a);
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let s =
+            DVector::from_iterator(n, order.iter().map(|&k| eig.eigenvalues[k].max(0.0).sqrt()));
+        let v = DMatrix::from_fn(n, n, |r, c| eig.eigenvectors[(r, order[c])]);
+        let suf = v.tr_mul(g);
+        Subproblem::Svd { m, suf, s, v }
+    }
+
+    /// Whether the Cholesky form is used (A numerically positive definite).
+    #[cfg(test)]
+    pub(crate) fn is_cholesky(&self) -> bool {
+        matches!(self, Subproblem::Cholesky(_))
+    }
+
+    /// The step for radius `delta`, starting the α iteration at
+    /// `initial_alpha` (the previous iteration's α, rescaled); returns the
+    /// step and its α.
+    pub(crate) fn solve(&mut self, delta: f64, initial_alpha: f64) -> (DVector<f64>, f64) {
+        match self {
+            Subproblem::Svd { m, suf, s, v } => {
+                svd_trust_region(*m, suf, s, v, delta, initial_alpha)
+            }
+            Subproblem::Cholesky(c) => {
+                let n = c.n;
+                if c.newton_norm <= delta {
+                    return (DVector::from_column_slice(&c.newton), 0.0);
+                }
+                let gn = c.g.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let phi0 = (c.newton_norm - delta, -c.newton_dsum / c.newton_norm);
+                let mut phi = |alpha: f64| -> (f64, f64) {
+                    // A + αI with α ≥ 0 stays positive definite.
+                    if !c.factor(alpha, 0.0) {
+                        return (0.0, 0.0);
+                    }
+                    let (pn, dsum) = c.step();
+                    (pn - delta, if pn > 0.0 { -dsum / pn } else { 0.0 })
+                };
+                let alpha = more_alpha(&mut phi, Some(phi0), gn, delta, initial_alpha);
+                let mut p = if c.factor(alpha, 0.0) {
+                    c.step();
+                    DVector::from_column_slice(&c.p)
+                } else {
+                    DVector::zeros(n)
+                };
+                let pn = p.norm();
+                if pn > 0.0 {
+                    p *= delta / pn;
+                }
+                (p, alpha)
+            }
+        }
+    }
+}
+
+/// Moré's iteration for α (SciPy `solve_lsq_trust_region`): `phi(α)` is
+/// (‖p(α)‖ − Δ, its derivative); `phi0` that pair at α = 0 when A is of
+/// full rank (`None` otherwise); `g_norm` = ‖g‖.
+fn more_alpha(
+    phi: &mut impl FnMut(f64) -> (f64, f64),
+    phi0: Option<(f64, f64)>,
+    g_norm: f64,
+    delta: f64,
+    initial_alpha: f64,
+) -> f64 {
+    let mut alpha_upper = g_norm / delta;
+    let mut alpha_lower = match phi0 {
+        Some((ph, dph)) if dph != 0.0 => -ph / dph,
+        _ => 0.0,
     };
-    let mut alpha = if !full_rank && initial_alpha == 0.0 {
+    let mut alpha = if phi0.is_none() && initial_alpha == 0.0 {
         (0.001 * alpha_upper).max((alpha_lower * alpha_upper).sqrt())
     } else {
         initial_alpha
@@ -168,6 +346,42 @@ pub(crate) fn solve_trust_region(
             break;
         }
     }
+    alpha
+}
+
+/// [`Subproblem::solve`] on the SVD, SciPy's way, with `suf = Vᵀĝ`.
+fn svd_trust_region(
+    m: usize,
+    suf: &DVector<f64>,
+    s: &DVector<f64>,
+    v: &DMatrix<f64>,
+    delta: f64,
+    initial_alpha: f64,
+) -> (DVector<f64>, f64) {
+    let n = s.len();
+    let mut phi = |alpha: f64| -> (f64, f64) {
+        let mut pn2 = 0.0;
+        let mut dsum = 0.0;
+        for k in 0..n {
+            let den = s[k] * s[k] + alpha;
+            if den > 0.0 {
+                pn2 += (suf[k] / den).powi(2);
+                dsum += suf[k] * suf[k] / (den * den * den);
+            }
+        }
+        let pn = pn2.sqrt();
+        (pn - delta, if pn > 0.0 { -dsum / pn } else { 0.0 })
+    };
+    let threshold = EPS * m.max(n) as f64 * s[0];
+    let full_rank = s[n - 1] > threshold;
+    if full_rank {
+        let p = -(v * DVector::from_iterator(n, (0..n).map(|k| suf[k] / (s[k] * s[k]))));
+        if p.norm() <= delta {
+            return (p, 0.0);
+        }
+    }
+    let phi0 = full_rank.then(|| phi(0.0));
+    let alpha = more_alpha(&mut phi, phi0, suf.norm(), delta, initial_alpha);
     let mut p = -(v * DVector::from_iterator(
         n,
         (0..n).map(|k| {
@@ -299,4 +513,77 @@ pub(crate) fn update_radius(
         delta
     };
     (delta, ratio)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A = JᵀJ + diag for a random tall J, and a random g.
+    fn random_problem(rng: &mut ChaCha8Rng, m: usize, n: usize) -> (DMatrix<f64>, DVector<f64>) {
+        let j = DMatrix::from_fn(m, n, |_, _| rng.gen_range(-1.0..1.0));
+        let mut a = j.tr_mul(&j);
+        for k in 0..n {
+            a[(k, k)] += rng.gen_range(0.0..0.1);
+        }
+        let g = DVector::from_fn(n, |_, _| rng.gen_range(-1.0..1.0));
+        (a, g)
+    }
+
+    /// The Cholesky form solves the same subproblem as SciPy's SVD form:
+    /// the same Gauss–Newton step inside the region and, outside it, the
+    /// same α iteration (Newton on 1/‖p(α)‖ − 1/Δ from the same start), so
+    /// the same step and α to rounding.
+    #[test]
+    fn cholesky_and_svd_forms_give_the_same_step() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for case in 0..200 {
+            let n = 1 + case % 15;
+            let (a, g) = random_problem(&mut rng, n + 5, n);
+            let mut chol = Subproblem::new(n + 5, a.clone(), &g);
+            assert!(chol.is_cholesky(), "case {case}: a positive definite A");
+            let mut svd = Subproblem::svd(n + 5, a, &g);
+            let newton = match &chol {
+                Subproblem::Cholesky(c) => c.newton_norm,
+                Subproblem::Svd { .. } => unreachable!(),
+            };
+            for (delta, alpha0) in [
+                (2.0 * newton, 0.0),
+                (0.5 * newton, 0.0),
+                (0.1 * newton, 0.0),
+                (0.01 * newton, 0.3),
+            ] {
+                let (p1, a1) = chol.solve(delta, alpha0);
+                let (p2, a2) = svd.solve(delta, alpha0);
+                let scale = p2.norm().max(1e-300);
+                assert!(
+                    (&p1 - &p2).norm() <= 1e-9 * scale,
+                    "case {case}, Δ {delta}: steps {p1} and {p2}"
+                );
+                assert!(
+                    (a1 - a2).abs() <= 1e-9 * a2.abs().max(1e-12),
+                    "case {case}: α {a1} vs {a2}"
+                );
+                assert!(p1.norm() <= delta * (1.0 + 1e-12));
+            }
+        }
+    }
+
+    /// A singular A (J of rank n − 1) takes SciPy's SVD path, which skips
+    /// the Gauss–Newton step it cannot form.
+    #[test]
+    fn a_singular_matrix_takes_the_svd_path() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let n = 5;
+        let mut j = DMatrix::from_fn(12, n, |_, _| rng.gen_range(-1.0..1.0));
+        let dup = j.column(0).clone_owned();
+        j.set_column(n - 1, &dup);
+        let g = DVector::from_fn(n, |_, _| rng.gen_range(-1.0..1.0));
+        let mut sub = Subproblem::new(12, j.tr_mul(&j), &g);
+        assert!(!sub.is_cholesky());
+        let (p, alpha) = sub.solve(0.5, 0.0);
+        assert!(alpha > 0.0 && (p.norm() - 0.5).abs() < 1e-12);
+    }
 }
