@@ -210,3 +210,24 @@ fn a_signal_delay_that_is_not_finite_is_refused_by_its_flag() {
         std::fs::remove_file(&json).unwrap();
     }
 }
+
+/// `build.rs` links `ctcr` position-dependent on Linux with glibc (no
+/// relocations for the loader to apply at each start): its ELF header says
+/// ET_EXEC (2), not ET_DYN (3), unless the build asked for `CTCR_PIE`.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+#[test]
+fn the_binary_is_linked_position_dependent() {
+    use std::io::Read;
+    let mut bytes = [0u8; 18];
+    std::fs::File::open(env!("CARGO_BIN_EXE_ctcr"))
+        .and_then(|mut f| f.read_exact(&mut bytes))
+        .unwrap();
+    assert_eq!(&bytes[..4], b"\x7fELF");
+    let e_type = u16::from_le_bytes([bytes[16], bytes[17]]);
+    let expected = if option_env!("CTCR_PIE").is_some() {
+        3
+    } else {
+        2
+    };
+    assert_eq!(e_type, expected, "ELF type of the ctcr binary");
+}
