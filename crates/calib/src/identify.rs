@@ -382,6 +382,20 @@ pub fn fit_pass(
     ))
 }
 
+/// The first fit of [`fit_pass`] alone: all the pass's samples, α0 and
+/// the shape to the tolerance that places the symmetric window. EM's fit of
+/// both passes together starts from it and uses all samples too, so it
+/// needs no symmetric refit first. Returns the fit and the indices used
+/// (all).
+pub fn fit_pass_all(
+    model: &dyn PassModel,
+    alpha: &[f64],
+    v: &[f64],
+) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
+    let fit = fit_window(model, alpha, v, None, WINDOW_TOL)?;
+    Ok((fit, (0..alpha.len()).collect()))
+}
+
 /// (smallest, largest) of `x`.
 pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
     x.iter()

@@ -344,7 +344,6 @@ fn run(
     // The joint stream over the overlap only: rests outside it carry no signal.
     let motion = sync::motion_phases(joint)?;
     d.motion = Some(motion);
-    let unit = settings.sensor.unit();
     let sweep_deg = (motion.alpha_far_deg - motion.alpha_start_deg).abs();
     d.sweep_deg = Some(sweep_deg);
     if sweep_deg < MIN_PLAUSIBLE_SWEEP_DEG {
@@ -486,164 +485,31 @@ fn run(
             }
         })
         .collect();
-    // The two pass fits (S-10), the bulk of the work, run on two cores; the
-    // checks below take them in pass order, so the outcome and its messages
-    // are those of one pass after the other.
-    let fit_of = |p: &PassSamples| {
-        (p.idx.len() >= need).then(|| {
-            let alpha: Vec<f64> = p
-                .idx
-                .iter()
-                .map(|&i| synced.alpha_deg[i].to_radians())
-                .collect();
-            let vals: Vec<f64> = p.idx.iter().map(|&i| v[i]).collect();
-            identify::fit_pass(model.as_ref(), &alpha, &vals, None)
-        })
+    let stage = PassStage {
+        preps: &preps,
+        model: model.as_ref(),
+        settings,
+        synced: &synced,
+        rests: &rests,
+        need,
     };
-    // Handing a fit to a second thread is worth it only when both passes
-    // are long (Hall's model costs several times the others' per sample).
-    let parallel_from = if settings.sensor == SensorKind::Hall {
-        PARALLEL_HALL_PASS_SAMPLES
-    } else {
-        PARALLEL_PASS_SAMPLES
-    };
-    let (first, second) = join(
-        || fit_of(&preps[0]),
-        || fit_of(&preps[1]),
-        preps.iter().all(|p| p.idx.len() >= parallel_from),
-    );
-    // Each pass's samples after trimming (before the symmetric window).
-    let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
-    for ((pass, prep), fitted) in preps.iter().enumerate().zip([first, second]) {
-        let PassSamples {
-            base,
-            ext,
-            at_ext,
-            on_flank,
-            idx,
-        } = prep;
-        let (base, ext) = (*base, *ext);
-        if !on_flank.is_empty() {
-            let level = median(&on_flank.iter().map(|&i| v[i]).collect::<Vec<_>>()).unwrap_or(0.0);
-            d.saturation.push(Saturation {
-                pass: pass + 1,
-                place: saturation::Place::Flank,
-                samples: on_flank.len(),
-                level,
-            });
-            d.warnings.push(format!(
-                "pass {}: removed {} samples where the sensor sat at its limit ({level:.4} {unit}) on a flank before the fit (S-9)",
-                pass + 1,
-                on_flank.len()
-            ));
+    // EM refits its passes together on all their samples (below): the
+    // symmetric per-pass refits are needed only if that fit cannot be used.
+    let em = settings.sensor == SensorKind::Em;
+    let (warnings_before, saturation_before) = (d.warnings.len(), d.saturation.len());
+    let pass_samples = stage.fit(!em, d)?;
+    let mut home_std_err_deg = None;
+    if em {
+        home_std_err_deg = em_both_passes(&synced, &pass_samples, &mut d.passes)?;
+        if home_std_err_deg.is_none() {
+            // The per-pass fits are the result: the paper's, symmetric, with
+            // their own checks and remarks.
+            d.warnings.truncate(warnings_before);
+            d.saturation.truncate(saturation_before);
+            d.passes.clear();
+            stage.fit(true, d)?;
         }
-        // The pass's fit (`fitted`) is kept until the clipping check below
-        // has had its say (a clipped pass is refused as such, whatever its
-        // fit did); the check starts from it.
-        if at_ext.len() >= 2 {
-            let ctx = ClipCheck {
-                model: model.as_ref(),
-                settings,
-                synced: &synced,
-                idx,
-                at_ext,
-                side: (ext - base).signum(),
-                noise: rests.noise,
-                quantum: rests.quantum,
-                need,
-                start: match &fitted {
-                    Some(Ok((r, _))) => Some(r.x.as_slice()),
-                    _ => None,
-                },
-            };
-            if let Some(e) = ctx.refuse(pass + 1)? {
-                d.saturation.push(Saturation {
-                    pass: pass + 1,
-                    place: saturation::Place::Extremum,
-                    samples: at_ext.len(),
-                    level: median(&at_ext.iter().map(|&i| v[i]).collect::<Vec<_>>()).unwrap_or(0.0),
-                });
-                return Err(e);
-            }
-        }
-        let Some(fitted) = fitted else {
-            return Err(CalibError::NoExtremum {
-                pass: pass + 1,
-                detail: format!(
-                    "only {} samples vary in this pass, {need} are needed",
-                    idx.len()
-                ),
-            });
-        };
-        let (r, used) = fitted?;
-        pass_samples.push(idx.clone());
-        let idx: Vec<usize> = used.iter().map(|&k| idx[k]).collect();
-        let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
-        if !r.termination.converged() {
-            return Err(CalibError::NotConverged {
-                what: format!("pass {} identification", pass + 1),
-                reason: r.termination.as_str().into(),
-                sensor: settings.sensor.to_string(),
-            });
-        }
-        if r.active_mask[0] != 0 {
-            return Err(CalibError::NoExtremum {
-                pass: pass + 1,
-                detail: "the fitted extremum lies on the edge of the swept range".into(),
-            });
-        }
-        // Does the model explain the pass significantly better than a
-        // constant? F = ((SS_tot − SS_res)/(k − 1)) / (SS_res/(m − k)); pure
-        // noise gives F ≈ 1. (A single parameter's z-score would mislead:
-        // over a narrow window the shape terms are nearly collinear.)
-        let m_used = vals.len() as f64;
-        let k = model.num_params() as f64;
-        let mean_v = vals.iter().sum::<f64>() / m_used;
-        let ss_tot: f64 = vals.iter().map(|x| (x - mean_v).powi(2)).sum();
-        let ss_res = r.residuals.norm_squared();
-        let f_stat = ((ss_tot - ss_res) / (k - 1.0)) / (ss_res / (m_used - k)).max(1e-300);
-        if f_stat.is_nan() || f_stat <= MIN_VARIATION_F {
-            return Err(CalibError::NoExtremum {
-                pass: pass + 1,
-                detail: format!("the signal's variation is not significant (F = {f_stat:.1} against a constant)"),
-            });
-        }
-        let fit = FitDiagnostics::from_report(&r);
-        if let Some(noise) = rests.noise {
-            // Quantisation adds q²/12 of variance that differences may miss.
-            let floor = noise.max(rests.quantum / 12f64.sqrt());
-            let ratio = fit.residual_rms / floor;
-            if ratio > MISFIT_RATIO {
-                d.warnings.push(format!(
-                    "pass {}: the fit's residuals (RMS {:.4} {unit}) are {ratio:.1}× the noise in the rests ({floor:.4} {unit}): the {} model does not describe this signal well and the home may be biased; {}",
-                    pass + 1,
-                    fit.residual_rms,
-                    settings.sensor,
-                    error::MODEL_REMARK
-                ));
-            }
-        }
-        d.passes.push(PassFit {
-            alpha_extremum_deg: r.x[0].to_degrees(),
-            std_err_deg: noise_scaled_std_err(&r, 0, model.num_params()).to_degrees(),
-            window_s: [t[idx[0]], t[idx[idx.len() - 1]]],
-            params: model
-                .param_names()
-                .iter()
-                .zip(r.x.iter())
-                .map(|(k, v)| (k.to_string(), *v))
-                .collect(),
-            fit,
-            alpha_deg: idx.iter().map(|&i| synced.alpha_deg[i]).collect(),
-            value: vals,
-            p: r.x.as_slice().to_vec(),
-        });
     }
-    let home_std_err_deg = if settings.sensor == SensorKind::Em {
-        em_both_passes(&synced, &pass_samples, &mut d.passes)?
-    } else {
-        None
-    };
     let second = d.passes.pop().expect("two passes");
     let first = d.passes.pop().expect("two passes");
     let (al, ar) = (first.alpha_extremum_deg, second.alpha_extremum_deg);
@@ -696,6 +562,10 @@ fn em_both_passes(
     pass_samples: &[Vec<usize>],
     passes: &mut [PassFit],
 ) -> Result<Option<f64>, CalibError> {
+    #[cfg(test)]
+    if em_fallback_tests::REFUSE_JOINT_FIT.get() {
+        return Ok(None);
+    }
     if pass_samples.len() != 2 || passes.len() != 2 {
         return Ok(None);
     }
@@ -962,6 +832,199 @@ const PARALLEL_HALL_PASS_SAMPLES: usize = 75;
 
 /// Synchronised samples from which the rests are measured beside S-9.
 const PARALLEL_RESTS_SAMPLES: usize = 3000;
+
+/// The pass stage of [`run`] (S-10 and its checks), with what it needs of
+/// the stages before.
+struct PassStage<'a> {
+    preps: &'a [PassSamples],
+    model: &'a dyn PassModel,
+    settings: &'a Settings,
+    synced: &'a Synced,
+    rests: &'a Rests,
+    /// Samples a pass needs for its fit.
+    need: usize,
+}
+
+impl PassStage<'_> {
+    /// Fits both passes and checks them, pushing each into `d.passes`;
+    /// returns each pass's samples after trimming. `symmetric`: the paper's
+    /// processing, each pass refitted on a window symmetric about its
+    /// extremum (what is reported). Without it each pass is fitted once on
+    /// all its samples, which is all EM's joint fit of both passes needs
+    /// (its start, and residuals for the checks).
+    fn fit(&self, symmetric: bool, d: &mut Diagnostics) -> Result<Vec<Vec<usize>>, CalibError> {
+        let PassStage {
+            preps,
+            model,
+            settings,
+            synced,
+            rests,
+            need,
+        } = *self;
+        let (t, v) = (&synced.time_s, &synced.value);
+        let unit = settings.sensor.unit();
+        // The two pass fits (S-10), the bulk of the work, run on two cores; the
+        // checks below take them in pass order, so the outcome and its messages
+        // are those of one pass after the other.
+        let fit_of = |p: &PassSamples, symmetric: bool| {
+            (p.idx.len() >= need).then(|| {
+                let alpha: Vec<f64> = p
+                    .idx
+                    .iter()
+                    .map(|&i| synced.alpha_deg[i].to_radians())
+                    .collect();
+                let vals: Vec<f64> = p.idx.iter().map(|&i| v[i]).collect();
+                if symmetric {
+                    identify::fit_pass(model, &alpha, &vals, None)
+                } else {
+                    identify::fit_pass_all(model, &alpha, &vals)
+                }
+            })
+        };
+        // Handing a fit to a second thread is worth it only when both passes
+        // are long (Hall's model costs several times the others' per sample).
+        let parallel_from = if settings.sensor == SensorKind::Hall {
+            PARALLEL_HALL_PASS_SAMPLES
+        } else {
+            PARALLEL_PASS_SAMPLES
+        };
+        let (first, second) = join(
+            || fit_of(&preps[0], symmetric),
+            || fit_of(&preps[1], symmetric),
+            preps.iter().all(|p| p.idx.len() >= parallel_from),
+        );
+        // Each pass's samples after trimming (before the symmetric window).
+        let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
+        for ((pass, prep), fitted) in preps.iter().enumerate().zip([first, second]) {
+            let PassSamples {
+                base,
+                ext,
+                at_ext,
+                on_flank,
+                idx,
+            } = prep;
+            let (base, ext) = (*base, *ext);
+            if !on_flank.is_empty() {
+                let level =
+                    median(&on_flank.iter().map(|&i| v[i]).collect::<Vec<_>>()).unwrap_or(0.0);
+                d.saturation.push(Saturation {
+                    pass: pass + 1,
+                    place: saturation::Place::Flank,
+                    samples: on_flank.len(),
+                    level,
+                });
+                d.warnings.push(format!(
+                "pass {}: removed {} samples where the sensor sat at its limit ({level:.4} {unit}) on a flank before the fit (S-9)",
+                pass + 1,
+                on_flank.len()
+            ));
+            }
+            // The pass's fit (`fitted`) is kept until the clipping check below
+            // has had its say (a clipped pass is refused as such, whatever its
+            // fit did); the check starts from it.
+            if at_ext.len() >= 2 {
+                let ctx = ClipCheck {
+                    model,
+                    settings,
+                    synced,
+                    idx,
+                    at_ext,
+                    side: (ext - base).signum(),
+                    noise: rests.noise,
+                    quantum: rests.quantum,
+                    need,
+                    start: match &fitted {
+                        Some(Ok((r, _))) => Some(r.x.as_slice()),
+                        _ => None,
+                    },
+                };
+                if let Some(e) = ctx.refuse(pass + 1)? {
+                    d.saturation.push(Saturation {
+                        pass: pass + 1,
+                        place: saturation::Place::Extremum,
+                        samples: at_ext.len(),
+                        level: median(&at_ext.iter().map(|&i| v[i]).collect::<Vec<_>>())
+                            .unwrap_or(0.0),
+                    });
+                    return Err(e);
+                }
+            }
+            let Some(fitted) = fitted else {
+                return Err(CalibError::NoExtremum {
+                    pass: pass + 1,
+                    detail: format!(
+                        "only {} samples vary in this pass, {need} are needed",
+                        idx.len()
+                    ),
+                });
+            };
+            let (r, used) = fitted?;
+            pass_samples.push(idx.clone());
+            let idx: Vec<usize> = used.iter().map(|&k| idx[k]).collect();
+            let vals: Vec<f64> = idx.iter().map(|&i| v[i]).collect();
+            if !r.termination.converged() {
+                return Err(CalibError::NotConverged {
+                    what: format!("pass {} identification", pass + 1),
+                    reason: r.termination.as_str().into(),
+                    sensor: settings.sensor.to_string(),
+                });
+            }
+            if r.active_mask[0] != 0 {
+                return Err(CalibError::NoExtremum {
+                    pass: pass + 1,
+                    detail: "the fitted extremum lies on the edge of the swept range".into(),
+                });
+            }
+            // Does the model explain the pass significantly better than a
+            // constant? F = ((SS_tot − SS_res)/(k − 1)) / (SS_res/(m − k)); pure
+            // noise gives F ≈ 1. (A single parameter's z-score would mislead:
+            // over a narrow window the shape terms are nearly collinear.)
+            let m_used = vals.len() as f64;
+            let k = model.num_params() as f64;
+            let mean_v = vals.iter().sum::<f64>() / m_used;
+            let ss_tot: f64 = vals.iter().map(|x| (x - mean_v).powi(2)).sum();
+            let ss_res = r.residuals.norm_squared();
+            let f_stat = ((ss_tot - ss_res) / (k - 1.0)) / (ss_res / (m_used - k)).max(1e-300);
+            if f_stat.is_nan() || f_stat <= MIN_VARIATION_F {
+                return Err(CalibError::NoExtremum {
+                pass: pass + 1,
+                detail: format!("the signal's variation is not significant (F = {f_stat:.1} against a constant)"),
+            });
+            }
+            let fit = FitDiagnostics::from_report(&r);
+            if let Some(noise) = rests.noise {
+                // Quantisation adds q²/12 of variance that differences may miss.
+                let floor = noise.max(rests.quantum / 12f64.sqrt());
+                let ratio = fit.residual_rms / floor;
+                if ratio > MISFIT_RATIO {
+                    d.warnings.push(format!(
+                    "pass {}: the fit's residuals (RMS {:.4} {unit}) are {ratio:.1}× the noise in the rests ({floor:.4} {unit}): the {} model does not describe this signal well and the home may be biased; {}",
+                    pass + 1,
+                    fit.residual_rms,
+                    settings.sensor,
+                    error::MODEL_REMARK
+                ));
+                }
+            }
+            d.passes.push(PassFit {
+                alpha_extremum_deg: r.x[0].to_degrees(),
+                std_err_deg: noise_scaled_std_err(&r, 0, model.num_params()).to_degrees(),
+                window_s: [t[idx[0]], t[idx[idx.len() - 1]]],
+                params: model
+                    .param_names()
+                    .iter()
+                    .zip(r.x.iter())
+                    .map(|(k, v)| (k.to_string(), *v))
+                    .collect(),
+                fit,
+                alpha_deg: idx.iter().map(|&i| synced.alpha_deg[i]).collect(),
+                value: vals,
+                p: r.x.as_slice().to_vec(),
+            });
+        }
+        Ok(pass_samples)
+    }
+}
 
 /// One pass's samples (indices into the synchronised recording).
 struct PassSamples {
@@ -1237,5 +1300,75 @@ mod join_tests {
         }
         let caught = std::panic::catch_unwind(|| join(|| 1, || -> i32 { panic!("second") }, true));
         assert!(caught.is_err());
+    }
+}
+
+#[cfg(test)]
+mod em_fallback_tests {
+    use super::*;
+    use std::cell::Cell;
+    use std::path::Path;
+
+    thread_local! {
+        /// Makes `em_both_passes` refuse its joint fit, as a fit that does
+        /// not converge or ends on a pass's edge does.
+        pub(super) static REFUSE_JOINT_FIT: Cell<bool> = const { Cell::new(false) };
+    }
+
+    /// EM fits each pass on all its samples only to start the joint fit of
+    /// both; when that fit cannot be used, the result is the paper's
+    /// per-pass processing: each pass refitted on the window symmetric about
+    /// its extremum, exactly as `identify::fit_pass` does it, and the home's
+    /// standard error from the two fits.
+    #[test]
+    fn em_without_its_joint_fit_reports_the_symmetric_per_pass_fits() {
+        let cfg = ctcr_sim::RecordingConfig::for_sensor(SensorKind::Em, 5);
+        let mut tip = ctcr_sim::CircleTip {
+            radius_m: cfg.radius_mm * 1e-3,
+            center_m: [0.0; 3],
+        };
+        let rec = ctcr_sim::simulate(&cfg, &mut tip).expect("simulation");
+        let joint = io::read_joint_bytes(Path::new("joint.csv"), rec.joint_csv().as_bytes())
+            .expect("joint csv")
+            .series;
+        let signal = io::read_signal_bytes(
+            Path::new("signal.csv"),
+            rec.signal_csv().as_bytes(),
+            SensorKind::Em,
+        )
+        .expect("signal csv")
+        .series;
+        let settings = Settings::new(SensorKind::Em);
+        let both = calibrate(&joint, &signal, &settings).expect("joint fit");
+        REFUSE_JOINT_FIT.set(true);
+        let per_pass = calibrate(&joint, &signal, &settings);
+        REFUSE_JOINT_FIT.set(false);
+        let per_pass = per_pass.expect("per-pass fits");
+        let model = settings.model();
+        for (k, (b, p)) in both.passes.iter().zip(&per_pass.passes).enumerate() {
+            // The joint fit reports every trimmed sample of the pass.
+            let alpha: Vec<f64> = b.alpha_deg.iter().map(|a| a.to_radians()).collect();
+            let (fit, used) =
+                identify::fit_pass(model.as_ref(), &alpha, &b.value, None).expect("pass fit");
+            assert!(
+                used.len() < alpha.len(),
+                "pass {k}: a symmetric window, not all samples"
+            );
+            assert_eq!(p.fit.samples, used.len(), "pass {k}");
+            // (The angles went through degrees and back: equal to ~1e-10°.)
+            let symmetric = (p.alpha_extremum_deg - fit.x[0].to_degrees()).abs();
+            assert!(symmetric < 1e-8, "pass {k}: {symmetric}° from fit_pass");
+            let (all, _) = identify::fit_pass_all(model.as_ref(), &alpha, &b.value).expect("fit");
+            let from_all = (p.alpha_extremum_deg - all.x[0].to_degrees()).abs();
+            assert!(
+                from_all > 1e-6,
+                "pass {k}: {from_all}° from the fit of all samples"
+            );
+        }
+        let [l, r] = [&per_pass.passes[0], &per_pass.passes[1]];
+        let expected = 0.5 * (l.std_err_deg.powi(2) + r.std_err_deg.powi(2)).sqrt();
+        assert_eq!(per_pass.alpha_c_std_err_deg, expected);
+        let truth = rec.truth.alpha_true_deg;
+        assert!((per_pass.alpha_c_deg - truth).abs() < 4.0 * expected);
     }
 }
