@@ -124,10 +124,20 @@ impl Blend {
     fn at(t: f64, params: &SegmentParams, t_r: f64) -> Self {
         let mut a = [0.0; 4];
         let mut w = [0.0; 4];
+        // |t − t_C| beyond which 5 (t − t_C)/t_R is past TANH_SATURATES
+        // (or within rounding of it, where tanh is ±1 all the same).
+        let far = TANH_SATURATES * t_r / 5.0;
         for k in 0..4 {
-            let x = 5.0 * (t - params.t_c[k]) / t_r;
-            // tanh is exactly ±1 in f64 beyond |x| ≈ 19.06: skip the call
-            // (most samples are far from all but one boundary).
+            let dt = t - params.t_c[k];
+            if dt.abs() > far {
+                // tanh = ±1: the same a and a zero derivative, without the
+                // two divisions (most samples are far from all but one
+                // boundary).
+                a[k] = if dt > 0.0 { 1.0 } else { 0.0 };
+                continue;
+            }
+            let x = 5.0 * dt / t_r;
+            // tanh is exactly ±1 in f64 beyond |x| ≈ 19.06: skip the call.
             let th = if x.abs() > TANH_SATURATES {
                 x.signum()
             } else {
@@ -523,6 +533,19 @@ mod tests {
         let spread = 2.0 + 2.0; // (1-2)²+(3-2)² and (5-6)²+(7-6)²
         let binned = cost(&b.t, &b.v, Some(&b.weight), 0.01, &p);
         assert!((full - spread - binned).abs() < 1e-9, "{full} {binned}");
+    }
+
+    /// f64 tanh is exactly ±1 from well below TANH_SATURATES on, so the
+    /// blend may treat a sample as saturated on either test: its argument
+    /// past the constant, or its distance past the constant's time (the two
+    /// differ by rounding).
+    #[test]
+    fn tanh_is_exactly_one_before_the_saturation_threshold() {
+        for k in 0..=1000 {
+            let x = 19.1 + (TANH_SATURATES - 19.1) * 1.001 * f64::from(k) / 1000.0;
+            assert_eq!(x.tanh(), 1.0, "tanh({x})");
+            assert_eq!((-x).tanh(), -1.0, "tanh(-{x})");
+        }
     }
 
     #[test]
