@@ -323,10 +323,12 @@ impl Problem for SegmentationProblem<'_> {
         let cached = cache.0 == *x && cache.1.len() == self.t.len();
         let mut g = [0.0; 15];
         for i in 0..self.t.len() {
+            let fresh;
             let blend = if cached {
-                cache.1[i]
+                &cache.1[i]
             } else {
-                Blend::at(self.t[i], &p, self.t_r)
+                fresh = Blend::at(self.t[i], &p, self.t_r);
+                &fresh
             };
             blend.gradient(&p, &mut g);
             let w = self.weight(i);
