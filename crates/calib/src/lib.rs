@@ -412,7 +412,23 @@ fn run(
     let p0 = if segment::cost(bt, bv, bw, t_r, &bump) < segment::cost(bt, bv, bw, t_r, &sine) {
         bump
     } else {
-        sine
+        // The sinusoid's amplitude and offset come from one extreme sample
+        // and an edge; over a short sweep (a sixth of a period at ±30°) they
+        // trade against the period along a valley that the fit then crawls
+        // along. The least-squares ones for each pass's samples at its phase
+        // and period start it nearer (S-9 on the inductive variants: 227
+        // evaluations in all instead of 348, EM 317 instead of 407).
+        segment::SegmentParams {
+            pass1: segment::with_linear_fit(
+                sine.pass1,
+                &section(&tn, &vn, sine.t_c[0], sine.t_c[1]),
+            ),
+            pass2: segment::with_linear_fit(
+                sine.pass2,
+                &section(&tn, &vn, sine.t_c[2], sine.t_c[3]),
+            ),
+            ..sine
+        }
     };
     // The rests' noise and saturation marks do not depend on S-9: on a long
     // recording they are found on a second thread while it runs (handing
@@ -1192,6 +1208,15 @@ fn trim_constant(
     }
 }
 
+/// The samples `(t, v)` of a normalised series with t in [a, b].
+fn section(tn: &[f64], vn: &[f64], a: f64, b: f64) -> Vec<(f64, f64)> {
+    tn.iter()
+        .zip(vn)
+        .filter(|(t, _)| **t >= a && **t <= b)
+        .map(|(t, v)| (*t, *v))
+        .collect()
+}
+
 /// Candidate start values of eq. 5 from the motion phases `m` and joint
 /// speeds (normalised) and the signal's activity: sinusoids of one
 /// revolution's period (signals sinusoidal in the tip angle: inductive, EM)
@@ -1231,12 +1256,7 @@ fn segmentation_start(
         .into_iter()
         .enumerate()
     {
-        let samples: Vec<(f64, f64)> = tn
-            .iter()
-            .zip(vn)
-            .filter(|(t, _)| **t >= a && **t <= b)
-            .map(|(t, v)| (*t, *v))
-            .collect();
+        let samples = section(tn, vn, a, b);
         if samples.len() < 3 {
             return Err(CalibError::Segmentation(format!(
                 "pass {} holds only {} signal samples; record at a higher rate or sweep more slowly",

@@ -440,6 +440,35 @@ pub fn bump_start(t_a: f64, t_b: f64, base: f64, extreme: f64) -> Sinusoid {
     Sinusoid::from_array([amp, base + amp, 2.0 * t_a + 0.5 * per, per])
 }
 
+/// `s` with its amplitude and offset the least-squares ones for the
+/// samples `(t, v)` at its phase and period (unchanged when they do not
+/// determine both).
+pub fn with_linear_fit(s: Sinusoid, samples: &[(f64, f64)]) -> Sinusoid {
+    let n = samples.len() as f64;
+    if samples.len() < 3 {
+        return s;
+    }
+    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    for &(t, v) in samples {
+        let x = ((2.0 * PI * t - PI * s.phase) / s.period).sin();
+        sx += x;
+        sy += v;
+        sxx += x * x;
+        sxy += x * v;
+    }
+    let sxx_c = sxx - sx * sx / n;
+    if sxx_c.is_nan() || sxx_c <= 1e-12 * sxx.max(1e-300) {
+        return s;
+    }
+    let amplitude = (sxy - sx * sy / n) / sxx_c;
+    let offset = (sy - amplitude * sx) / n;
+    Sinusoid {
+        amplitude,
+        offset,
+        ..s
+    }
+}
+
 /// Sum of squared (weighted) residuals of eq. 5 at `p`.
 pub fn cost(t: &[f64], v: &[f64], weight: Option<&[f64]>, t_r: f64, p: &SegmentParams) -> f64 {
     t.iter()
@@ -535,6 +564,34 @@ mod tests {
         let spread = 2.0 + 2.0; // (1-2)²+(3-2)² and (5-6)²+(7-6)²
         let binned = cost(&b.t, &b.v, Some(&b.weight), 0.01, &p);
         assert!((full - spread - binned).abs() < 1e-9, "{full} {binned}");
+    }
+
+    /// The least-squares amplitude and offset at a given phase and period:
+    /// exact for samples of such a sinusoid; a section whose samples all
+    /// share one sin ψ (nothing to tell amplitude from offset) keeps them.
+    #[test]
+    fn linear_fit_recovers_amplitude_and_offset() {
+        let truth = Sinusoid::from_array([-0.8, 0.9, 0.3, 1.7]);
+        let samples: Vec<(f64, f64)> = (0..40)
+            .map(|k| {
+                let t = 0.2 + 0.01 * f64::from(k);
+                (t, f_cp_section(&truth, t))
+            })
+            .collect();
+        let start = Sinusoid::from_array([0.1, 0.2, 0.3, 1.7]);
+        let fitted = with_linear_fit(start, &samples);
+        assert!(
+            (fitted.amplitude - truth.amplitude).abs() < 1e-12,
+            "{fitted:?}"
+        );
+        assert!((fitted.offset - truth.offset).abs() < 1e-12, "{fitted:?}");
+        assert_eq!((fitted.phase, fitted.period), (start.phase, start.period));
+        let flat = vec![(0.5, 0.3); 5];
+        assert_eq!(with_linear_fit(start, &flat), start);
+    }
+
+    fn f_cp_section(s: &Sinusoid, t: f64) -> f64 {
+        s.amplitude * ((2.0 * PI * t - PI * s.phase) / s.period).sin() + s.offset
     }
 
     /// f64 tanh is exactly ±1 from well below TANH_SATURATES on, so the
