@@ -161,7 +161,7 @@ impl TrustRegionReflective {
         let mut fs = DVector::zeros(m);
         problem.residuals(&x, &mut f);
         problem.jacobian(&x, &mut jac);
-        if f.iter().chain(jac.iter()).any(|v| !v.is_finite()) {
+        if !all_finite(f.as_slice()) || !all_finite(jac.as_slice()) {
             return Err(LsqError::NonFiniteStart);
         }
         let mut nfev = 1;
@@ -253,7 +253,7 @@ impl TrustRegionReflective {
                 problem.residuals(&x_new, &mut f_new);
                 nfev += 1;
                 let step_h_norm = step_h.norm();
-                if f_new.iter().any(|v| !v.is_finite()) {
+                if !all_finite(f_new.as_slice()) {
                     delta = 0.25 * step_h_norm;
                     continue;
                 }
@@ -359,6 +359,14 @@ fn nonzero_range(c: &[f64]) -> (usize, usize) {
     (first, last + 1)
 }
 
+/// Whether every element is finite, tested a block at a time without an
+/// early exit inside it (vectorised; nalgebra's element iterator over a
+/// Jacobian cost about 15 instructions an element).
+fn all_finite(x: &[f64]) -> bool {
+    x.chunks(8)
+        .all(|block| block.iter().fold(true, |acc, v| acc & v.is_finite()))
+}
+
 /// Dot product with four accumulators (lets the compiler vectorise).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut acc = [0.0; 4];
@@ -397,11 +405,28 @@ fn jac_scale_inv(gram: &DMatrix<f64>, old: Option<&DVector<f64>>) -> DVector<f64
 
 #[cfg(test)]
 mod tests {
-    use super::nonzero_range;
+    use super::{all_finite, nonzero_range};
 
     /// The blocked search finds what an element-by-element search finds:
     /// columns of every length around the block size, non-zero runs at the
     /// start, the end, inside and nowhere, NaN and −0 entries.
+    /// One NaN or infinity anywhere (in a block or its short tail) makes a
+    /// vector non-finite.
+    #[test]
+    fn all_finite_finds_any_nan_or_infinity() {
+        for len in [0, 1, 7, 8, 9, 17, 64] {
+            let x = vec![1.5; len];
+            assert!(all_finite(&x), "{len}");
+            for k in 0..len {
+                for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                    let mut y = x.clone();
+                    y[k] = bad;
+                    assert!(!all_finite(&y), "{len} {k} {bad}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn nonzero_range_is_the_first_and_last_non_zero() {
         let reference = |c: &[f64]| match c.iter().position(|&v| v != 0.0) {
