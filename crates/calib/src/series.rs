@@ -23,6 +23,13 @@ impl TimeSeries {
     /// [`TimeSeries::repaired`] that also returns, for each sample kept, its
     /// index in `rows` (so other per-row data can follow the repair).
     pub fn repaired_indexed(name: &str, rows: Vec<(f64, f64)>) -> (Self, Vec<usize>, Vec<String>) {
+        if rows.windows(2).all(|w| w[1].0 > w[0].0) {
+            // Already strictly increasing (as a recorder writes): nothing to
+            // repair, and no indexed copy of the rows to make.
+            let kept = (0..rows.len()).collect();
+            let (time_s, value) = rows.into_iter().unzip();
+            return (Self { time_s, value }, kept, Vec::new());
+        }
         let mut warnings = Vec::new();
         let mut rows: Vec<(usize, (f64, f64))> = rows.into_iter().enumerate().collect();
         if rows.windows(2).any(|w| w[1].1 .0 < w[0].1 .0) {
@@ -107,6 +114,27 @@ mod tests {
         assert_eq!(s.time_s, vec![1.0, 2.0, 3.0]);
         assert_eq!(s.value, vec![10.0, 20.0, 30.0]);
         assert_eq!(w.len(), 2);
+    }
+
+    /// A strictly increasing recording passes unchanged, every row kept in
+    /// order, without a warning; one repeated timestamp anywhere still takes
+    /// the repair.
+    #[test]
+    fn an_increasing_series_passes_unrepaired() {
+        let rows: Vec<(f64, f64)> = (0..20)
+            .map(|k| (f64::from(k) * 0.5, f64::from(k)))
+            .collect();
+        let (s, kept, w) = TimeSeries::repaired_indexed("x", rows.clone());
+        assert_eq!(kept, (0..20).collect::<Vec<_>>());
+        assert!(w.is_empty());
+        assert_eq!(s.time_s, rows.iter().map(|r| r.0).collect::<Vec<_>>());
+        assert_eq!(s.value, rows.iter().map(|r| r.1).collect::<Vec<_>>());
+        let mut repeated = rows;
+        repeated[7].0 = repeated[6].0;
+        let (s, kept, w) = TimeSeries::repaired_indexed("x", repeated);
+        assert_eq!(s.len(), 19);
+        assert!(!kept.contains(&7));
+        assert_eq!(w.len(), 1, "{w:?}");
     }
 
     #[test]
