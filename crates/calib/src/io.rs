@@ -851,7 +851,8 @@ impl<'a> Table<'a> {
         pick: impl Fn(&[f64]) -> Result<(f64, f64), CalibError>,
     ) -> Result<Loaded, CalibError> {
         let scale = unit.seconds();
-        let mut out = Vec::with_capacity(self.lines.len());
+        let mut time_s = Vec::with_capacity(self.lines.len());
+        let mut value = Vec::with_capacity(self.lines.len());
         for (k, line) in self.lines.iter().enumerate() {
             let (t, v) = pick(self.row(k))?;
             let t = t * scale;
@@ -862,15 +863,19 @@ impl<'a> Table<'a> {
                     detail: "NaN or infinite value; remove or re-record the sample".into(),
                 });
             }
-            out.push((t, v));
+            time_s.push(t);
+            value.push(v);
         }
-        if out.is_empty() {
+        if time_s.is_empty() {
             return Err(CalibError::Empty {
                 path: self.path.to_path_buf(),
             });
         }
-        let (series, kept, mut w) =
-            TimeSeries::repaired_indexed(&format!("{} ({name})", self.path.display()), out);
+        let (series, kept, mut w) = TimeSeries::repaired_columns(
+            &format!("{} ({name})", self.path.display()),
+            time_s,
+            value,
+        );
         let columns = raw
             .iter()
             .map(|&c| kept.iter().map(|&k| self.row(k)[c]).collect())

@@ -23,15 +23,27 @@ impl TimeSeries {
     /// [`TimeSeries::repaired`] that also returns, for each sample kept, its
     /// index in `rows` (so other per-row data can follow the repair).
     pub fn repaired_indexed(name: &str, rows: Vec<(f64, f64)>) -> (Self, Vec<usize>, Vec<String>) {
-        if rows.windows(2).all(|w| w[1].0 > w[0].0) {
+        let (time_s, value) = rows.into_iter().unzip();
+        Self::repaired_columns(name, time_s, value)
+    }
+
+    /// [`TimeSeries::repaired_indexed`] of the times and values as two
+    /// columns (one per sample each).
+    pub fn repaired_columns(
+        name: &str,
+        time_s: Vec<f64>,
+        value: Vec<f64>,
+    ) -> (Self, Vec<usize>, Vec<String>) {
+        debug_assert_eq!(time_s.len(), value.len(), "one value per time");
+        if time_s.windows(2).all(|w| w[1] > w[0]) {
             // Already strictly increasing (as a recorder writes): nothing to
             // repair, and no indexed copy of the rows to make.
-            let kept = (0..rows.len()).collect();
-            let (time_s, value) = rows.into_iter().unzip();
+            let kept = (0..time_s.len()).collect();
             return (Self { time_s, value }, kept, Vec::new());
         }
         let mut warnings = Vec::new();
-        let mut rows: Vec<(usize, (f64, f64))> = rows.into_iter().enumerate().collect();
+        let mut rows: Vec<(usize, (f64, f64))> =
+            time_s.into_iter().zip(value).enumerate().collect();
         if rows.windows(2).any(|w| w[1].1 .0 < w[0].1 .0) {
             warnings.push(format!("{name}: rows were not in time order; sorted them"));
             // Stable: of rows with one timestamp, the first in the file stays first.
