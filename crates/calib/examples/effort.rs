@@ -1,7 +1,7 @@
 //! Per sensor, the default recording and every variant of `variants.rs`
 //! (seed 900): its size and the fits' effort, for speed work (dev aid).
 //!
-//! `effort [REPS] [SENSOR]`; instruction counts of the calibration alone:
+//! `effort [REPS] [SENSOR] [VARIANT]`; instruction counts of the calibration alone:
 //! `valgrind --tool=callgrind --toggle-collect='ctcr_calib::calibrate'
 //! target/release/examples/effort 1 hall`.
 #[path = "../tests/common/mod.rs"]
@@ -15,6 +15,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let reps: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1).max(1);
     let only = args.get(2);
+    let variant = args.get(3);
     let mut cases: Vec<(&str, variants::Tweak)> = vec![("default", |_| {})];
     cases.extend(variants::variants());
     for kind in SensorKind::ALL {
@@ -22,6 +23,9 @@ fn main() {
             continue;
         }
         for (name, tweak) in &cases {
+            if variant.is_some_and(|v| v != name) {
+                continue;
+            }
             let mut cfg = RecordingConfig::for_sensor(kind, 900);
             tweak(&mut cfg);
             let rec = common::record(&cfg, &mut common::circle(&cfg));

@@ -359,8 +359,13 @@ pub fn fit_pass(
     start: Option<&[f64]>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
     // The first fit only places the symmetric window (to well within its
-    // width): a loose tolerance will do. The fit that is reported is tight.
-    let first = fit_window(model, alpha, v, start, WINDOW_TOL)?;
+    // width): a loose tolerance and, on a long pass, every k-th sample will
+    // do. The fit that is reported is tight and uses every sample.
+    let (wa, wv) = (
+        thinned(alpha, WINDOW_FIT_SAMPLES),
+        thinned(v, WINDOW_FIT_SAMPLES),
+    );
+    let first = fit_window(model, &wa, &wv, start, WINDOW_TOL)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
     let (amin, amax) = min_max(alpha);
@@ -405,6 +410,26 @@ pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
 /// Tolerance (cost, step, gradient) of the fit that places the symmetric
 /// window.
 const WINDOW_TOL: f64 = 1e-6;
+
+/// Samples of a pass beyond which the fit that places the symmetric window
+/// takes every k-th: α0 from 1,000 samples is within its window's width
+/// many times over (on an 8,000-sample recording the two first fits were
+/// half of the calibration).
+const WINDOW_FIT_SAMPLES: usize = 1000;
+
+/// `x` itself up to `at_most` elements; else every k-th (k the smallest
+/// that leaves at most `at_most`) and the last, so a pass keeps its ends.
+fn thinned(x: &[f64], at_most: usize) -> std::borrow::Cow<'_, [f64]> {
+    if x.len() <= at_most {
+        return x.into();
+    }
+    let step = x.len().div_ceil(at_most - 1);
+    let mut out: Vec<f64> = x.iter().step_by(step).copied().collect();
+    if !(x.len() - 1).is_multiple_of(step) {
+        out.push(x[x.len() - 1]);
+    }
+    out.into()
+}
 
 /// Tolerance of the reported fit. Relative cost change 1e-10 moves α0 by far
 /// less than its standard error.
@@ -632,6 +657,27 @@ mod tests {
     /// gain), and its covariance is the full model's: the home and its
     /// standard error agree with a fit of the full model from the same start,
     /// including a model with a term not scaled by the gain (EM's cos 2φ).
+    /// Thinning keeps short inputs whole and long ones at most `at_most`
+    /// long, evenly spaced, with both ends.
+    #[test]
+    fn thinning_keeps_the_ends_and_the_bound() {
+        for len in [1usize, 5, 10, 11, 12, 19, 20, 21, 999, 8191] {
+            let x: Vec<f64> = (0..len).map(|k| k as f64).collect();
+            let t = thinned(&x, 10);
+            if len <= 10 {
+                assert_eq!(&t[..], &x[..]);
+                continue;
+            }
+            assert!(t.len() <= 10, "{len}: {}", t.len());
+            assert_eq!((t[0], t[t.len() - 1]), (0.0, (len - 1) as f64), "{len}");
+            let step = t[1] - t[0];
+            assert!(
+                t.windows(2).all(|w| w[1] > w[0] && w[1] - w[0] <= step),
+                "{len}: {t:?}"
+            );
+        }
+    }
+
     #[test]
     fn projected_fit_reaches_the_full_models_minimum_and_covariance() {
         let hall = HallModel {
