@@ -470,7 +470,9 @@ fn run(
                 (tc[2 * pass] - t_r).max(m[2 * pass]),
                 (tc[2 * pass + 1] + t_r).min(m[2 * pass + 1]),
             );
-            let window: Vec<usize> = (0..n).filter(|&i| tn[i] >= ta && tn[i] <= tb).collect();
+            // (tn increases: the window is one run of indices.)
+            let window: Vec<usize> =
+                (tn.partition_point(|&x| x < ta)..tn.partition_point(|&x| x <= tb)).collect();
             // Saturated samples nearer the pass's extremum than its rest
             // level are at the extremum; the others lie on a flank.
             let base = 0.5 * (levels[pass] + levels[pass + 1]);

@@ -42,7 +42,15 @@ pub fn synchronize(
         }
     }
     let (j0, j1) = (joint.time_s[0], joint.time_s[joint.len() - 1]);
-    let mut out = Synced::default();
+    // Each column at most as long as the signal: one allocation each, not a
+    // doubling chain of copies.
+    let n = signal.len();
+    let mut out = Synced {
+        time_s: Vec::with_capacity(n),
+        alpha_deg: Vec::with_capacity(n),
+        value: Vec::with_capacity(n),
+        index: Vec::with_capacity(n),
+    };
     let mut hint = 0;
     for (i, (&t, &v)) in signal.time_s.iter().zip(&signal.value).enumerate() {
         let tc = t - signal_delay_s;
