@@ -725,12 +725,17 @@ impl Rests {
         // A sensor at its limit repeats one value while the target moves;
         // how long noise and quantisation alone repeat values is learnt from
         // the moving samples away from the extremes.
-        let marks = |x: &[f64]| -> (Vec<bool>, usize) {
-            let (lo, hi) = x
-                .iter()
-                .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)));
+        let range = |x: &[f64]| {
+            x.iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)))
+        };
+        let min_run_of = |x: &[f64], (lo, hi): (f64, f64)| {
             let p_equal = saturation::equal_pair_rate(x, moving_pairs(), lo, hi);
-            let min_run = p_equal.map_or(saturation::MIN_RUN, |p| saturation::min_run(p, n_moving));
+            p_equal.map_or(saturation::MIN_RUN, |p| saturation::min_run(p, n_moving))
+        };
+        let marks = |x: &[f64]| -> (Vec<bool>, usize) {
+            let (lo, hi) = range(x);
+            let min_run = min_run_of(x, (lo, hi));
             // A column that never varies (an unused axis) has no limit to sit at.
             if lo >= hi {
                 return (vec![false; x.len()], min_run);
@@ -765,24 +770,33 @@ impl Rests {
             (marked, min_run)
         };
         let axes: Vec<&Vec<f64>> = columns.iter().filter(|c| c.len() == n_signal).collect();
-        let (mut marked, min_run) = marks(v);
-        if let (Some(full), false) = (axis_full_scale, axes.is_empty()) {
-            marked.iter_mut().for_each(|m| *m = false);
+        let (marked, min_run) = if let (Some(full), false) = (axis_full_scale, axes.is_empty()) {
+            // Only the axes mark saturation, and only where they reach full
+            // scale: an axis that never does (the usual recording) marks
+            // nothing, and its runs need not be found.
+            let mut marked = vec![false; n];
             for c in axes {
                 let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
+                let at_limit = AXIS_AT_FULL_SCALE * full;
+                if synced_c.iter().all(|x| x.abs() < at_limit) {
+                    continue;
+                }
                 let (cm, _) = marks(&synced_c);
                 for ((m, x), value) in marked.iter_mut().zip(cm).zip(&synced_c) {
-                    *m |= x && value.abs() >= AXIS_AT_FULL_SCALE * full;
+                    *m |= x && value.abs() >= at_limit;
                 }
             }
+            (marked, min_run_of(v, range(v)))
         } else {
+            let (mut marked, min_run) = marks(v);
             for c in axes {
                 let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
                 for (m, x) in marked.iter_mut().zip(marks(&synced_c).0) {
                     *m |= x;
                 }
             }
-        }
+            (marked, min_run)
+        };
         let (mut s2, mut count) = (0.0, 0usize);
         for i in 0..n - 1 {
             if at_rest(t[i]) && at_rest(t[i + 1]) && !marked[i] && !marked[i + 1] {
