@@ -407,9 +407,6 @@ fn jac_scale_inv(gram: &DMatrix<f64>, old: Option<&DVector<f64>>) -> DVector<f64
 mod tests {
     use super::{all_finite, nonzero_range};
 
-    /// The blocked search finds what an element-by-element search finds:
-    /// columns of every length around the block size, non-zero runs at the
-    /// start, the end, inside and nowhere, NaN and −0 entries.
     /// One NaN or infinity anywhere (in a block or its short tail) makes a
     /// vector non-finite.
     #[test]
@@ -427,6 +424,9 @@ mod tests {
         }
     }
 
+    /// The blocked search finds what an element-by-element search finds:
+    /// columns of every length around the block size, non-zero runs at the
+    /// start, the end, inside and nowhere, NaN and −0 entries.
     #[test]
     fn nonzero_range_is_the_first_and_last_non_zero() {
         let reference = |c: &[f64]| match c.iter().position(|&v| v != 0.0) {

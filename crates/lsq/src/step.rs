@@ -1,5 +1,6 @@
-//! One trust-region step: the Gauss–Newton model, the subproblem on its
-//! SVD, the choice among reflected and gradient steps, and the radius update.
+//! One trust-region step: the Gauss–Newton model, the subproblem (by
+//! Cholesky factorisations, or on the SVD), the choice among reflected and
+//! gradient steps, and the radius update.
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
@@ -120,8 +121,9 @@ pub(crate) struct Region<'a> {
 pub(crate) enum Subproblem {
     /// A = LLᵀ; A, g and the Gauss–Newton step kept for the α iteration.
     Cholesky(CholeskySubproblem),
-    /// The eigendecomposition of A: singular values `s` (descending) of
-    /// J_h, its right singular vectors `v`, and `suf = Vᵀg`.
+    /// The eigendecomposition of A: the singular values `s` (descending)
+    /// of the augmented J_h (J_h over diag(√diag_h)), its right singular
+    /// vectors `v`, and `suf = Vᵀg`.
     Svd {
         /// Rows of the Jacobian (for SciPy's rank threshold).
         m: usize,
@@ -137,6 +139,8 @@ pub(crate) enum Subproblem {
 /// The Cholesky form of [`Subproblem`].
 pub(crate) struct CholeskySubproblem {
     n: usize,
+    /// Rows of the Jacobian (for the SVD form, should it be needed).
+    m: usize,
     /// A (symmetric; row- and column-major alike).
     a: Vec<f64>,
     /// The gradient g in hat variables.
@@ -232,6 +236,7 @@ impl Subproblem {
         let max_diag = (0..n).map(|k| a[(k, k)]).fold(0.0, f64::max);
         let mut c = CholeskySubproblem {
             n,
+            m,
             a: a.as_slice().to_vec(),
             g: g.as_slice().to_vec(),
             newton: vec![0.0; n],
@@ -272,39 +277,59 @@ impl Subproblem {
     /// `initial_alpha` (the previous iteration's α, rescaled); returns the
     /// step and its α.
     pub(crate) fn solve(&mut self, delta: f64, initial_alpha: f64) -> (DVector<f64>, f64) {
+        if let Subproblem::Cholesky(c) = self {
+            if let Some(step) = c.solve(delta, initial_alpha) {
+                return step;
+            }
+            // A + αI did not factor (an α the last Newton update left below
+            // zero): the SVD form, which takes every α, from here on.
+            let (n, m) = (c.n, c.m);
+            let a = DMatrix::from_column_slice(n, n, &c.a);
+            let g = DVector::from_column_slice(&c.g);
+            *self = Self::svd(m, a, &g);
+        }
         match self {
             Subproblem::Svd { m, suf, s, v } => {
                 svd_trust_region(*m, suf, s, v, delta, initial_alpha)
             }
-            Subproblem::Cholesky(c) => {
-                let n = c.n;
-                if c.newton_norm <= delta {
-                    return (DVector::from_column_slice(&c.newton), 0.0);
-                }
-                let gn = c.g.iter().map(|x| x * x).sum::<f64>().sqrt();
-                let phi0 = (c.newton_norm - delta, -c.newton_dsum / c.newton_norm);
-                let mut phi = |alpha: f64| -> (f64, f64) {
-                    // A + αI with α ≥ 0 stays positive definite.
-                    if !c.factor(alpha, 0.0) {
-                        return (0.0, 0.0);
-                    }
-                    let (pn, dsum) = c.step();
-                    (pn - delta, if pn > 0.0 { -dsum / pn } else { 0.0 })
-                };
-                let alpha = more_alpha(&mut phi, Some(phi0), gn, delta, initial_alpha);
-                let mut p = if c.factor(alpha, 0.0) {
-                    c.step();
-                    DVector::from_column_slice(&c.p)
-                } else {
-                    DVector::zeros(n)
-                };
-                let pn = p.norm();
-                if pn > 0.0 {
-                    p *= delta / pn;
-                }
-                (p, alpha)
-            }
+            Subproblem::Cholesky(_) => unreachable!("replaced by the SVD form above"),
         }
+    }
+}
+
+impl CholeskySubproblem {
+    /// [`Subproblem::solve`] by factorisations of A + αI; `None` when one
+    /// of them fails.
+    fn solve(&mut self, delta: f64, initial_alpha: f64) -> Option<(DVector<f64>, f64)> {
+        if self.newton_norm <= delta {
+            return Some((DVector::from_column_slice(&self.newton), 0.0));
+        }
+        let g_norm = self.g.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let phi0 = (
+            self.newton_norm - delta,
+            -self.newton_dsum / self.newton_norm,
+        );
+        let mut failed = false;
+        let mut phi = |alpha: f64| -> (f64, f64) {
+            if !self.factor(alpha, 0.0) {
+                failed = true;
+                // (0, 0) ends the iteration; the step is not used.
+                return (0.0, 0.0);
+            }
+            let (pn, dsum) = self.step();
+            (pn - delta, if pn > 0.0 { -dsum / pn } else { 0.0 })
+        };
+        let alpha = more_alpha(&mut phi, Some(phi0), g_norm, delta, initial_alpha);
+        if failed || !self.factor(alpha, 0.0) {
+            return None;
+        }
+        self.step();
+        let mut p = DVector::from_column_slice(&self.p);
+        let pn = p.norm();
+        if pn > 0.0 {
+            p *= delta / pn;
+        }
+        Some((p, alpha))
     }
 }
 
@@ -569,6 +594,28 @@ mod tests {
                 assert!(p1.norm() <= delta * (1.0 + 1e-12));
             }
         }
+    }
+
+    /// Should A + αI fail to factor (an α pushed below zero by the last
+    /// Newton update; forced here by making the kept A indefinite after the
+    /// Gauss–Newton step was found outside the region), the step is the SVD
+    /// form's, and later steps of the iteration take it too.
+    #[test]
+    fn a_failed_factorisation_falls_back_to_the_svd_form() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let (a, g) = random_problem(&mut rng, 12, 6);
+        let mut sub = Subproblem::new(12, a, &g);
+        let Subproblem::Cholesky(c) = &mut sub else {
+            panic!("a positive definite A");
+        };
+        let delta = 0.1 * c.newton_norm;
+        for k in 0..6 {
+            c.a[k * 6 + k] = -1e9;
+        }
+        let indefinite = DMatrix::from_column_slice(6, 6, &c.a);
+        let expected = Subproblem::svd(12, indefinite, &g).solve(delta, 0.0);
+        assert_eq!(sub.solve(delta, 0.0), expected);
+        assert!(!sub.is_cholesky());
     }
 
     /// A singular A (J of rank n − 1) takes SciPy's SVD path, which skips
