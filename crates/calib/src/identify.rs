@@ -345,7 +345,8 @@ impl Problem for Projected<'_, '_> {
 /// start values from `start` (a fit of nearly the same samples) or found
 /// from the data.
 ///
-/// A first fit on all samples gives α0; the pass is then refitted on the
+/// A first fit on all samples (every k-th of a pass of over 1,000) gives
+/// α0; the pass is then refitted on the
 /// samples within a window symmetric about it. A real tip path is never
 /// exactly the model's, and an even (symmetric) misfit biases α0 only when
 /// the window is asymmetric about the extremum (a sweep not centred on the
@@ -387,9 +388,10 @@ pub fn fit_pass(
     ))
 }
 
-/// The first fit of [`fit_pass`] alone: all the pass's samples, α0 and
-/// the shape to the tolerance that places the symmetric window. EM's fit of
-/// both passes together starts from it and uses all samples too, so it
+/// One fit of all the pass's samples (every one, unlike [`fit_pass`]'s
+/// first fit of a long pass), α0 and the shape to the tolerance that places
+/// the symmetric window; finished tightly if it ran out of budget. EM's fit
+/// of both passes together starts from it and uses all samples too, so it
 /// needs no symmetric refit first. Returns the fit and the indices used
 /// (all).
 pub fn fit_pass_all(
@@ -398,6 +400,12 @@ pub fn fit_pass_all(
     v: &[f64],
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
     let fit = fit_window(model, alpha, v, None, WINDOW_TOL)?;
+    let fit = if fit.termination.converged() {
+        fit
+    } else {
+        // As `fit_pass` finishes a first fit that ran out of budget.
+        fit_window(model, alpha, v, Some(fit.x.as_slice()), FINAL_TOL)?
+    };
     Ok((fit, (0..alpha.len()).collect()))
 }
 
@@ -417,8 +425,9 @@ const WINDOW_TOL: f64 = 1e-6;
 /// half of the calibration).
 const WINDOW_FIT_SAMPLES: usize = 1000;
 
-/// `x` itself up to `at_most` elements; else every k-th (k the smallest
-/// that leaves at most `at_most`) and the last, so a pass keeps its ends.
+/// `x` itself up to `at_most` elements; else every k-th, for a k that
+/// leaves at most `at_most` with the last element added, so a pass keeps
+/// its ends.
 fn thinned(x: &[f64], at_most: usize) -> std::borrow::Cow<'_, [f64]> {
     if x.len() <= at_most {
         return x.into();
@@ -652,11 +661,6 @@ mod tests {
         (alpha, v)
     }
 
-    /// Variable projection minimises the same cost as the fit of all
-    /// parameters (the cost at θ is the full cost minimised over offset and
-    /// gain), and its covariance is the full model's: the home and its
-    /// standard error agree with a fit of the full model from the same start,
-    /// including a model with a term not scaled by the gain (EM's cos 2φ).
     /// Thinning keeps short inputs whole and long ones at most `at_most`
     /// long, evenly spaced, with both ends.
     #[test]
@@ -678,6 +682,11 @@ mod tests {
         }
     }
 
+    /// Variable projection minimises the same cost as the fit of all
+    /// parameters (the cost at θ is the full cost minimised over offset and
+    /// gain), and its covariance is the full model's: the home and its
+    /// standard error agree with a fit of the full model from the same start,
+    /// including a model with a term not scaled by the gain (EM's cos 2φ).
     #[test]
     fn projected_fit_reaches_the_full_models_minimum_and_covariance() {
         let hall = HallModel {

@@ -470,7 +470,9 @@ fn run(
                 (tc[2 * pass] - t_r).max(m[2 * pass]),
                 (tc[2 * pass + 1] + t_r).min(m[2 * pass + 1]),
             );
-            // (tn increases: the window is one run of indices.)
+            // (tn increases, as a TimeSeries' times do: the window is one
+            // run of indices.)
+            debug_assert!(tn.windows(2).all(|w| w[1] > w[0]), "times increase");
             let window: Vec<usize> =
                 (tn.partition_point(|&x| x < ta)..tn.partition_point(|&x| x <= tb)).collect();
             // Saturated samples nearer the pass's extremum than its rest
@@ -515,17 +517,33 @@ fn run(
     // symmetric per-pass refits are needed only if that fit cannot be used.
     let em = settings.sensor == SensorKind::Em;
     let (warnings_before, saturation_before) = (d.warnings.len(), d.saturation.len());
-    let pass_samples = stage.fit(!em, d)?;
+    // The paper's per-pass processing, from scratch: what the pass stage
+    // said before is taken back.
+    let symmetric_fits = |d: &mut Diagnostics| {
+        d.warnings.truncate(warnings_before);
+        d.saturation.truncate(saturation_before);
+        d.passes.clear();
+        stage.fit(true, d)
+    };
+    let (pass_samples, symmetric) = match stage.fit(!em, d) {
+        Ok(samples) => (samples, !em),
+        // A pass that the fit of all its samples refuses is judged by the
+        // paper's processing instead (its error then stands).
+        Err(_) if em => (symmetric_fits(d)?, true),
+        Err(e) => return Err(e),
+    };
     let mut home_std_err_deg = None;
     if em {
         home_std_err_deg = em_both_passes(&synced, &pass_samples, &mut d.passes)?;
-        if home_std_err_deg.is_none() {
+        if home_std_err_deg.is_some() {
+            // The joint fit is what is reported: its residuals are judged.
+            for pass in 0..2 {
+                stage.misfit_warning(pass, d.passes[pass].fit.residual_rms, d);
+            }
+        } else if !symmetric {
             // The per-pass fits are the result: the paper's, symmetric, with
             // their own checks and remarks.
-            d.warnings.truncate(warnings_before);
-            d.saturation.truncate(saturation_before);
-            d.passes.clear();
-            stage.fit(true, d)?;
+            symmetric_fits(d)?;
         }
     }
     let second = d.passes.pop().expect("two passes");
@@ -878,6 +896,26 @@ struct PassStage<'a> {
 }
 
 impl PassStage<'_> {
+    /// A warning when pass `pass`'s reported fit leaves residuals of RMS
+    /// `residual_rms` far above the rests' noise.
+    fn misfit_warning(&self, pass: usize, residual_rms: f64, d: &mut Diagnostics) {
+        let Some(noise) = self.rests.noise else {
+            return;
+        };
+        let unit = self.settings.sensor.unit();
+        // Quantisation adds q²/12 of variance that differences may miss.
+        let floor = noise.max(self.rests.quantum / 12f64.sqrt());
+        let ratio = residual_rms / floor;
+        if ratio > MISFIT_RATIO {
+            d.warnings.push(format!(
+                "pass {}: the fit's residuals (RMS {residual_rms:.4} {unit}) are {ratio:.1}× the noise in the rests ({floor:.4} {unit}): the {} model does not describe this signal well and the home may be biased; {}",
+                pass + 1,
+                self.settings.sensor,
+                error::MODEL_REMARK
+            ));
+        }
+    }
+
     /// Fits both passes and checks them, pushing each into `d.passes`;
     /// returns each pass's samples after trimming. `symmetric`: the paper's
     /// processing, each pass refitted on a window symmetric about its
@@ -946,10 +984,10 @@ impl PassStage<'_> {
                     level,
                 });
                 d.warnings.push(format!(
-                "pass {}: removed {} samples where the sensor sat at its limit ({level:.4} {unit}) on a flank before the fit (S-9)",
-                pass + 1,
-                on_flank.len()
-            ));
+                    "pass {}: removed {} samples where the sensor sat at its limit ({level:.4} {unit}) on a flank before the fit (S-9)",
+                    pass + 1,
+                    on_flank.len()
+                ));
             }
             // The pass's fit (`fitted`) is kept until the clipping check below
             // has had its say (a clipped pass is refused as such, whatever its
@@ -1019,24 +1057,13 @@ impl PassStage<'_> {
             let f_stat = ((ss_tot - ss_res) / (k - 1.0)) / (ss_res / (m_used - k)).max(1e-300);
             if f_stat.is_nan() || f_stat <= MIN_VARIATION_F {
                 return Err(CalibError::NoExtremum {
-                pass: pass + 1,
-                detail: format!("the signal's variation is not significant (F = {f_stat:.1} against a constant)"),
-            });
+                    pass: pass + 1,
+                    detail: format!("the signal's variation is not significant (F = {f_stat:.1} against a constant)"),
+                });
             }
             let fit = FitDiagnostics::from_report(&r);
-            if let Some(noise) = rests.noise {
-                // Quantisation adds q²/12 of variance that differences may miss.
-                let floor = noise.max(rests.quantum / 12f64.sqrt());
-                let ratio = fit.residual_rms / floor;
-                if ratio > MISFIT_RATIO {
-                    d.warnings.push(format!(
-                    "pass {}: the fit's residuals (RMS {:.4} {unit}) are {ratio:.1}× the noise in the rests ({floor:.4} {unit}): the {} model does not describe this signal well and the home may be biased; {}",
-                    pass + 1,
-                    fit.residual_rms,
-                    settings.sensor,
-                    error::MODEL_REMARK
-                ));
-                }
+            if symmetric {
+                self.misfit_warning(pass, fit.residual_rms, d);
             }
             d.passes.push(PassFit {
                 alpha_extremum_deg: r.x[0].to_degrees(),
@@ -1358,7 +1385,17 @@ mod em_fallback_tests {
     /// standard error from the two fits.
     #[test]
     fn em_without_its_joint_fit_reports_the_symmetric_per_pass_fits() {
-        let cfg = ctcr_sim::RecordingConfig::for_sensor(SensorKind::Em, 5);
+        // As recorded, and with the readout clipped below the rests (the
+        // flanks next to them saturate: the pass stage removes samples and
+        // says so, once, whichever way it runs).
+        for clip in [None, Some([0.0, 28.0])] {
+            check_fallback(clip);
+        }
+    }
+
+    fn check_fallback(clip: Option<[f64; 2]>) {
+        let mut cfg = ctcr_sim::RecordingConfig::for_sensor(SensorKind::Em, 5);
+        cfg.clip = clip;
         let mut tip = ctcr_sim::CircleTip {
             radius_m: cfg.radius_mm * 1e-3,
             center_m: [0.0; 3],
@@ -1406,5 +1443,19 @@ mod em_fallback_tests {
         assert_eq!(per_pass.alpha_c_std_err_deg, expected);
         let truth = rec.truth.alpha_true_deg;
         assert!((per_pass.alpha_c_deg - truth).abs() < 4.0 * expected);
+        // The pass stage's remarks of the first attempt were taken back.
+        assert_eq!(per_pass.saturation, both.saturation, "{clip:?}");
+        let removed = |c: &Calibration| -> Vec<String> {
+            c.warnings
+                .iter()
+                .filter(|w| w.contains("removed"))
+                .cloned()
+                .collect()
+        };
+        assert_eq!(removed(&per_pass), removed(&both), "{clip:?}");
+        assert_eq!(removed(&both).len(), both.saturation.len(), "{clip:?}");
+        if clip.is_some() {
+            assert_eq!(both.saturation.len(), 2, "both passes' clipped flanks");
+        }
     }
 }
