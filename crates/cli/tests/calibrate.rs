@@ -213,8 +213,13 @@ fn a_signal_delay_that_is_not_finite_is_refused_by_its_flag() {
 
 /// `build.rs` links `ctcr` position-dependent on Linux with glibc (no
 /// relocations for the loader to apply at each start): its ELF header says
-/// ET_EXEC (2), not ET_DYN (3), unless the build asked for `CTCR_PIE`.
-#[cfg(all(target_os = "linux", target_env = "gnu"))]
+/// ET_EXEC (2), not ET_DYN (3), unless the build asked for `CTCR_PIE` or
+/// is static.
+#[cfg(all(
+    target_os = "linux",
+    target_env = "gnu",
+    not(target_feature = "crt-static")
+))]
 #[test]
 fn the_binary_is_linked_position_dependent() {
     use std::io::Read;
@@ -223,7 +228,11 @@ fn the_binary_is_linked_position_dependent() {
         .and_then(|mut f| f.read_exact(&mut bytes))
         .unwrap();
     assert_eq!(&bytes[..4], b"\x7fELF");
-    let e_type = u16::from_le_bytes([bytes[16], bytes[17]]);
+    // EI_DATA: 1 little-endian, 2 big-endian.
+    let e_type = match bytes[5] {
+        1 => u16::from_le_bytes([bytes[16], bytes[17]]),
+        _ => u16::from_be_bytes([bytes[16], bytes[17]]),
+    };
     let expected = if option_env!("CTCR_PIE").is_some() {
         3
     } else {
