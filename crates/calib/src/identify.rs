@@ -388,26 +388,35 @@ pub fn fit_pass(
     ))
 }
 
-/// One fit of all the pass's samples (every one, unlike [`fit_pass`]'s
-/// first fit of a long pass), α0 and the shape to the tolerance that places
-/// the symmetric window; finished tightly if it ran out of budget. EM's fit
-/// of both passes together starts from it and uses all samples too, so it
-/// needs no symmetric refit first. Returns the fit and the indices used
-/// (all).
+/// One fit of the pass's samples over its whole range (every k-th of a pass
+/// of over [`START_FIT_SAMPLES`]), α0 and the shape to the tolerance that
+/// places the symmetric window; finished tightly if it ran out of budget.
+/// EM's fit of both passes together starts from it and uses all samples,
+/// so it needs no symmetric refit first, and a start from a couple of
+/// hundred samples lies well inside its basin. Returns the fit and the
+/// indices into `alpha` it used.
 pub fn fit_pass_all(
     model: &dyn PassModel,
     alpha: &[f64],
     v: &[f64],
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
-    let fit = fit_window(model, alpha, v, None, WINDOW_TOL)?;
+    let used = thinned_indices(alpha.len(), START_FIT_SAMPLES);
+    let (alpha, v): (Vec<f64>, Vec<f64>) = used.iter().map(|&k| (alpha[k], v[k])).unzip();
+    let fit = fit_window(model, &alpha, &v, None, WINDOW_TOL)?;
     let fit = if fit.termination.converged() {
         fit
     } else {
         // As `fit_pass` finishes a first fit that ran out of budget.
-        fit_window(model, alpha, v, Some(fit.x.as_slice()), FINAL_TOL)?
+        fit_window(model, &alpha, &v, Some(fit.x.as_slice()), FINAL_TOL)?
     };
-    Ok((fit, (0..alpha.len()).collect()))
+    Ok((fit, used))
 }
+
+/// Samples of a pass beyond which [`fit_pass_all`] takes every k-th: on
+/// EM's 2k recording (860 samples a pass) that fit was 11 % of the
+/// process, and the joint fit started from 200 of them ends where it ended
+/// (the same home to 1e-16°, in as many iterations).
+pub const START_FIT_SAMPLES: usize = 200;
 
 /// (smallest, largest) of `x`.
 pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
@@ -425,19 +434,31 @@ const WINDOW_TOL: f64 = 1e-6;
 /// half of the calibration).
 const WINDOW_FIT_SAMPLES: usize = 1000;
 
-/// `x` itself up to `at_most` elements; else every k-th, for a k that
-/// leaves at most `at_most` with the last element added, so a pass keeps
-/// its ends.
+/// `x` itself up to `at_most` elements; else its [`thinned_indices`].
 fn thinned(x: &[f64], at_most: usize) -> std::borrow::Cow<'_, [f64]> {
     if x.len() <= at_most {
         return x.into();
     }
-    let step = x.len().div_ceil(at_most - 1);
-    let mut out: Vec<f64> = x.iter().step_by(step).copied().collect();
-    if !(x.len() - 1).is_multiple_of(step) {
-        out.push(x[x.len() - 1]);
+    thinned_indices(x.len(), at_most)
+        .into_iter()
+        .map(|k| x[k])
+        .collect::<Vec<f64>>()
+        .into()
+}
+
+/// Indices 0..len up to `at_most` of them; else every k-th, for a k that
+/// leaves at most `at_most` with the last index added, so a pass keeps its
+/// ends.
+fn thinned_indices(len: usize, at_most: usize) -> Vec<usize> {
+    if len <= at_most {
+        return (0..len).collect();
     }
-    out.into()
+    let step = len.div_ceil(at_most - 1);
+    let mut out: Vec<usize> = (0..len).step_by(step).collect();
+    if !(len - 1).is_multiple_of(step) {
+        out.push(len - 1);
+    }
+    out
 }
 
 /// Tolerance of the reported fit. Relative cost change 1e-10 moves α0 by far
