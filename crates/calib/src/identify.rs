@@ -362,11 +362,7 @@ pub fn fit_pass(
     // The first fit only places the symmetric window (to well within its
     // width): a loose tolerance and, on a long pass, every k-th sample will
     // do. The fit that is reported is tight and uses every sample.
-    let (wa, wv) = (
-        thinned(alpha, WINDOW_FIT_SAMPLES),
-        thinned(v, WINDOW_FIT_SAMPLES),
-    );
-    let first = fit_window(model, &wa, &wv, start, WINDOW_TOL)?;
+    let (first, _) = first_fit(model, alpha, v, start)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
     let (amin, amax) = min_max(alpha);
@@ -388,35 +384,40 @@ pub fn fit_pass(
     ))
 }
 
-/// One fit of the pass's samples over its whole range (every k-th of a pass
-/// of over [`START_FIT_SAMPLES`]), α0 and the shape to the tolerance that
-/// places the symmetric window; finished tightly if it ran out of budget.
+/// The first fit of [`fit_pass`] alone (every k-th sample of a pass of
+/// over [`FIRST_FIT_SAMPLES`], α0 and the shape to the tolerance that
+/// places the symmetric window), finished tightly if it ran out of budget.
 /// EM's fit of both passes together starts from it and uses all samples,
-/// so it needs no symmetric refit first, and a start from a couple of
-/// hundred samples lies well inside its basin. Returns the fit and the
-/// indices into `alpha` it used.
+/// so it needs no symmetric refit first. Returns the fit and the indices
+/// into `alpha` it used.
 pub fn fit_pass_all(
     model: &dyn PassModel,
     alpha: &[f64],
     v: &[f64],
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
-    let used = thinned_indices(alpha.len(), START_FIT_SAMPLES);
-    let (alpha, v): (Vec<f64>, Vec<f64>) = used.iter().map(|&k| (alpha[k], v[k])).unzip();
-    let fit = fit_window(model, &alpha, &v, None, WINDOW_TOL)?;
-    let fit = if fit.termination.converged() {
-        fit
-    } else {
-        // As `fit_pass` finishes a first fit that ran out of budget.
-        fit_window(model, &alpha, &v, Some(fit.x.as_slice()), FINAL_TOL)?
-    };
+    let (fit, used) = first_fit(model, alpha, v, None)?;
+    if fit.termination.converged() {
+        return Ok((fit, used));
+    }
+    // As `fit_pass` finishes a first fit that ran out of budget.
+    let (a, w): (Vec<f64>, Vec<f64>) = used.iter().map(|&k| (alpha[k], v[k])).unzip();
+    let fit = fit_window(model, &a, &w, Some(fit.x.as_slice()), FINAL_TOL)?;
     Ok((fit, used))
 }
 
-/// Samples of a pass beyond which [`fit_pass_all`] takes every k-th: on
-/// EM's 2k recording (860 samples a pass) that fit was 11 % of the
-/// process, and the joint fit started from 200 of them ends where it ended
-/// (the same home to 1e-16°, in as many iterations).
-pub const START_FIT_SAMPLES: usize = 200;
+/// A pass's first fit, on every k-th of its samples beyond
+/// [`FIRST_FIT_SAMPLES`] (see [`thinned_indices`]), to the window
+/// tolerance; with the indices it used.
+fn first_fit(
+    model: &dyn PassModel,
+    alpha: &[f64],
+    v: &[f64],
+    start: Option<&[f64]>,
+) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
+    let used = thinned_indices(alpha.len(), FIRST_FIT_SAMPLES);
+    let (a, w): (Vec<f64>, Vec<f64>) = used.iter().map(|&k| (alpha[k], v[k])).unzip();
+    Ok((fit_window(model, &a, &w, start, WINDOW_TOL)?, used))
+}
 
 /// (smallest, largest) of `x`.
 pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
@@ -428,23 +429,13 @@ pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
 /// window.
 const WINDOW_TOL: f64 = 1e-6;
 
-/// Samples of a pass beyond which the fit that places the symmetric window
-/// takes every k-th: α0 from 1,000 samples is within its window's width
-/// many times over (on an 8,000-sample recording the two first fits were
-/// half of the calibration).
-const WINDOW_FIT_SAMPLES: usize = 1000;
-
-/// `x` itself up to `at_most` elements; else its [`thinned_indices`].
-fn thinned(x: &[f64], at_most: usize) -> std::borrow::Cow<'_, [f64]> {
-    if x.len() <= at_most {
-        return x.into();
-    }
-    thinned_indices(x.len(), at_most)
-        .into_iter()
-        .map(|k| x[k])
-        .collect::<Vec<f64>>()
-        .into()
-}
+/// Samples of a pass beyond which its first fit takes every k-th. That fit
+/// only places the symmetric window, or starts EM's joint fit, and α0 from
+/// 250 samples is within either's needs many times over: the reported fits
+/// end where they did (the 2k homes equal to 1e-10°, at most one iteration
+/// more). On the 2k recordings the first fits were a fifth of Hall's
+/// process and a tenth of EM's.
+pub const FIRST_FIT_SAMPLES: usize = 250;
 
 /// Indices 0..len up to `at_most` of them; else every k-th, for a k that
 /// leaves at most `at_most` with the last index added, so a pass keeps its
@@ -682,19 +673,18 @@ mod tests {
         (alpha, v)
     }
 
-    /// Thinning keeps short inputs whole and long ones at most `at_most`
-    /// long, evenly spaced, with both ends.
+    /// Thinning keeps short passes whole and long ones at most `at_most`
+    /// samples long, evenly spaced, with both ends.
     #[test]
     fn thinning_keeps_the_ends_and_the_bound() {
         for len in [1usize, 5, 10, 11, 12, 19, 20, 21, 999, 8191] {
-            let x: Vec<f64> = (0..len).map(|k| k as f64).collect();
-            let t = thinned(&x, 10);
+            let t = thinned_indices(len, 10);
             if len <= 10 {
-                assert_eq!(&t[..], &x[..]);
+                assert_eq!(t, (0..len).collect::<Vec<_>>());
                 continue;
             }
             assert!(t.len() <= 10, "{len}: {}", t.len());
-            assert_eq!((t[0], t[t.len() - 1]), (0.0, (len - 1) as f64), "{len}");
+            assert_eq!((t[0], t[t.len() - 1]), (0, len - 1), "{len}");
             let step = t[1] - t[0];
             assert!(
                 t.windows(2).all(|w| w[1] > w[0] && w[1] - w[0] <= step),
