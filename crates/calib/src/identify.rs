@@ -345,8 +345,8 @@ impl Problem for Projected<'_, '_> {
 /// start values from `start` (a fit of nearly the same samples) or found
 /// from the data.
 ///
-/// A first fit on all samples (every k-th of a pass of over 1,000) gives
-/// α0; the pass is then refitted on the
+/// A first fit over the whole pass (every k-th sample of a pass of over
+/// [`FIRST_FIT_SAMPLES`]) gives α0; the pass is then refitted on the
 /// samples within a window symmetric about it. A real tip path is never
 /// exactly the model's, and an even (symmetric) misfit biases α0 only when
 /// the window is asymmetric about the extremum (a sweep not centred on the
@@ -429,9 +429,10 @@ pub(crate) fn min_max(x: &[f64]) -> (f64, f64) {
 /// window.
 const WINDOW_TOL: f64 = 1e-6;
 
-/// Samples of a pass beyond which its first fit takes every k-th. That fit
-/// only places the symmetric window, or starts EM's joint fit, and α0 from
-/// 250 samples is within either's needs many times over: the reported fits
+/// Samples of a pass beyond which its first fit takes every k-th (leaving
+/// at most this many, at least about half). That fit only places the
+/// symmetric window, or starts EM's joint fit, and α0 from a hundred-odd
+/// samples is within either's needs many times over: the reported fits
 /// end where they did (the 2k homes equal to 1e-10°, at most one iteration
 /// more). On the 2k recordings the first fits were a fifth of Hall's
 /// process and a tenth of EM's.
@@ -441,6 +442,7 @@ pub const FIRST_FIT_SAMPLES: usize = 250;
 /// leaves at most `at_most` with the last index added, so a pass keeps its
 /// ends.
 fn thinned_indices(len: usize, at_most: usize) -> Vec<usize> {
+    debug_assert!(at_most >= 2, "room for both ends");
     if len <= at_most {
         return (0..len).collect();
     }

@@ -527,8 +527,9 @@ fn run(
     };
     let (pass_samples, symmetric) = match stage.fit(!em, d) {
         Ok(samples) => (samples, !em),
-        // A pass that the fit of all its samples refuses is judged by the
-        // paper's processing instead (its error then stands).
+        // A pass that the fit over its whole range refuses (its checks ran on
+        // a thinned pass: a weak one fails the F-test sooner) is judged by
+        // the paper's processing instead, whose error then stands.
         Err(_) if em => (symmetric_fits(d)?, true),
         Err(e) => return Err(e),
     };
@@ -919,9 +920,10 @@ impl PassStage<'_> {
     /// Fits both passes and checks them, pushing each into `d.passes`;
     /// returns each pass's samples after trimming. `symmetric`: the paper's
     /// processing, each pass refitted on a window symmetric about its
-    /// extremum (what is reported). Without it each pass is fitted once on
-    /// all its samples, which is all EM's joint fit of both passes needs
-    /// (its start, and residuals for the checks).
+    /// extremum (what is reported). Without it each pass is fitted once over
+    /// its whole range (`identify::fit_pass_all`, thinned), which is all
+    /// EM's joint fit of both passes needs (its start, and residuals for
+    /// the checks).
     fn fit(&self, symmetric: bool, d: &mut Diagnostics) -> Result<Vec<Vec<usize>>, CalibError> {
         let PassStage {
             preps,
@@ -1378,8 +1380,8 @@ mod em_fallback_tests {
         pub(super) static REFUSE_JOINT_FIT: Cell<bool> = const { Cell::new(false) };
     }
 
-    /// EM fits each pass on all its samples only to start the joint fit of
-    /// both; when that fit cannot be used, the result is the paper's
+    /// EM fits each pass over its whole range only to start the joint fit
+    /// of both; when that fit cannot be used, the result is the paper's
     /// per-pass processing: each pass refitted on the window symmetric about
     /// its extremum, exactly as `identify::fit_pass` does it, and the home's
     /// standard error from the two fits.
@@ -1432,10 +1434,10 @@ mod em_fallback_tests {
             let symmetric = (p.alpha_extremum_deg - fit.x[0].to_degrees()).abs();
             assert!(symmetric < 1e-8, "pass {k}: {symmetric}° from fit_pass");
             let (all, _) = identify::fit_pass_all(model.as_ref(), &alpha, &b.value).expect("fit");
-            let from_all = (p.alpha_extremum_deg - all.x[0].to_degrees()).abs();
+            let from_whole = (p.alpha_extremum_deg - all.x[0].to_degrees()).abs();
             assert!(
-                from_all > 1e-6,
-                "pass {k}: {from_all}° from the fit of all samples"
+                from_whole > 1e-6,
+                "pass {k}: {from_whole}° from the fit over the whole pass"
             );
         }
         let [l, r] = [&per_pass.passes[0], &per_pass.passes[1]];
