@@ -180,7 +180,7 @@ pub struct PValues {
     pub tube: usize,
     /// Series, in the order of the matrix.
     pub series: Vec<String>,
-    /// p[a][b]: F-test of series a against b (1 on the diagonal).
+    /// `p[a][b]`: F-test of series a against b (1 on the diagonal).
     pub p: Vec<Vec<f64>>,
 }
 
