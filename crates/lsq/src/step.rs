@@ -141,10 +141,10 @@ pub(crate) struct CholeskySubproblem {
     n: usize,
     /// Rows of the Jacobian (for the SVD form, should it be needed).
     m: usize,
-    /// A (symmetric; row- and column-major alike).
-    a: Vec<f64>,
+    /// A (symmetric, so its column-major storage reads as row-major too).
+    a: DMatrix<f64>,
     /// The gradient g in hat variables.
-    g: Vec<f64>,
+    g: DVector<f64>,
     /// The Gauss–Newton step −A⁻¹g.
     newton: Vec<f64>,
     /// (‖p(0)‖ − Δ)'s two ingredients at α = 0: ‖p‖ and pᵀA⁻¹p.
@@ -178,7 +178,7 @@ impl CholeskySubproblem {
         for i in 0..n {
             let (done, rest) = self.l.split_at_mut(i * n);
             let row = &mut rest[..n];
-            let a = &self.a[i * n..(i + 1) * n];
+            let a = &self.a.as_slice()[i * n..(i + 1) * n];
             for k in 0..i {
                 let lk = &done[k * n..k * n + k + 1];
                 row[k] = (a[k] - short_dot(&row[..k], &lk[..k])) / lk[k];
@@ -226,6 +226,32 @@ impl CholeskySubproblem {
             short_dot(&self.y, &self.y),
         )
     }
+
+    /// [`Subproblem::solve`] by factorisations of A + αI; `None` when one
+    /// of them fails.
+    fn solve(&mut self, delta: f64, initial_alpha: f64) -> Option<(DVector<f64>, f64)> {
+        if self.newton_norm <= delta {
+            return Some((DVector::from_column_slice(&self.newton), 0.0));
+        }
+        let g_norm = self.g.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let phi0 = phi_of(self.newton_norm, self.newton_dsum, delta);
+        let mut failed = false;
+        let mut phi = |alpha: f64| -> (f64, f64) {
+            if !self.factor(alpha, 0.0) {
+                failed = true;
+                // (0, 0) ends the iteration; the step is not used.
+                return (0.0, 0.0);
+            }
+            let (pn, dsum) = self.step();
+            phi_of(pn, dsum, delta)
+        };
+        let alpha = more_alpha(&mut phi, Some(phi0), g_norm, delta, initial_alpha);
+        if failed || !self.factor(alpha, 0.0) {
+            return None;
+        }
+        self.step();
+        Some((to_radius(DVector::from_column_slice(&self.p), delta), alpha))
+    }
 }
 
 impl Subproblem {
@@ -237,8 +263,8 @@ impl Subproblem {
         let mut c = CholeskySubproblem {
             n,
             m,
-            a: a.as_slice().to_vec(),
-            g: g.as_slice().to_vec(),
+            a,
+            g: g.clone(),
             newton: vec![0.0; n],
             newton_norm: 0.0,
             newton_dsum: 0.0,
@@ -251,7 +277,7 @@ impl Subproblem {
             c.newton.copy_from_slice(&c.p);
             return Subproblem::Cholesky(c);
         }
-        Self::svd(m, a, g)
+        Self::svd(m, c.a, g)
     }
 
     /// The SVD form, whatever A's rank.
@@ -283,9 +309,8 @@ impl Subproblem {
             }
             // A + αI did not factor (an α the last Newton update left below
             // zero): the SVD form, which takes every α, from here on.
-            let (n, m) = (c.n, c.m);
-            let a = DMatrix::from_column_slice(n, n, &c.a);
-            let g = DVector::from_column_slice(&c.g);
+            let a = std::mem::replace(&mut c.a, DMatrix::zeros(0, 0));
+            let (m, g) = (c.m, std::mem::replace(&mut c.g, DVector::zeros(0)));
             *self = Self::svd(m, a, &g);
         }
         match self {
@@ -294,42 +319,6 @@ impl Subproblem {
             }
             Subproblem::Cholesky(_) => unreachable!("replaced by the SVD form above"),
         }
-    }
-}
-
-impl CholeskySubproblem {
-    /// [`Subproblem::solve`] by factorisations of A + αI; `None` when one
-    /// of them fails.
-    fn solve(&mut self, delta: f64, initial_alpha: f64) -> Option<(DVector<f64>, f64)> {
-        if self.newton_norm <= delta {
-            return Some((DVector::from_column_slice(&self.newton), 0.0));
-        }
-        let g_norm = self.g.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let phi0 = (
-            self.newton_norm - delta,
-            -self.newton_dsum / self.newton_norm,
-        );
-        let mut failed = false;
-        let mut phi = |alpha: f64| -> (f64, f64) {
-            if !self.factor(alpha, 0.0) {
-                failed = true;
-                // (0, 0) ends the iteration; the step is not used.
-                return (0.0, 0.0);
-            }
-            let (pn, dsum) = self.step();
-            (pn - delta, if pn > 0.0 { -dsum / pn } else { 0.0 })
-        };
-        let alpha = more_alpha(&mut phi, Some(phi0), g_norm, delta, initial_alpha);
-        if failed || !self.factor(alpha, 0.0) {
-            return None;
-        }
-        self.step();
-        let mut p = DVector::from_column_slice(&self.p);
-        let pn = p.norm();
-        if pn > 0.0 {
-            p *= delta / pn;
-        }
-        Some((p, alpha))
     }
 }
 
@@ -394,8 +383,7 @@ fn svd_trust_region(
                 dsum += suf[k] * suf[k] / (den * den * den);
             }
         }
-        let pn = pn2.sqrt();
-        (pn - delta, if pn > 0.0 { -dsum / pn } else { 0.0 })
+        phi_of(pn2.sqrt(), dsum, delta)
     };
     let threshold = EPS * m.max(n) as f64 * s[0];
     let full_rank = s[n - 1] > threshold;
@@ -407,7 +395,7 @@ fn svd_trust_region(
     }
     let phi0 = full_rank.then(|| phi(0.0));
     let alpha = more_alpha(&mut phi, phi0, suf.norm(), delta, initial_alpha);
-    let mut p = -(v * DVector::from_iterator(
+    let p = -(v * DVector::from_iterator(
         n,
         (0..n).map(|k| {
             let den = s[k] * s[k] + alpha;
@@ -418,11 +406,25 @@ fn svd_trust_region(
             }
         }),
     ));
+    (to_radius(p, delta), alpha)
+}
+
+/// (‖p‖ − Δ, its derivative in α) from ‖p‖ and pᵀ(A + αI)⁻¹p: Moré's
+/// function, for either form of the subproblem.
+fn phi_of(p_norm: f64, dsum: f64, delta: f64) -> (f64, f64) {
+    (
+        p_norm - delta,
+        if p_norm > 0.0 { -dsum / p_norm } else { 0.0 },
+    )
+}
+
+/// `p` scaled to length `delta` (unchanged when zero).
+fn to_radius(mut p: DVector<f64>, delta: f64) -> DVector<f64> {
     let pn = p.norm();
     if pn > 0.0 {
         p *= delta / pn;
     }
-    (p, alpha)
+    p
 }
 
 /// Choose among the trust-region step, its reflection at the first bound hit,
@@ -610,9 +612,9 @@ mod tests {
         };
         let delta = 0.1 * c.newton_norm;
         for k in 0..6 {
-            c.a[k * 6 + k] = -1e9;
+            c.a[(k, k)] = -1e9;
         }
-        let indefinite = DMatrix::from_column_slice(6, 6, &c.a);
+        let indefinite = c.a.clone();
         let expected = Subproblem::svd(12, indefinite, &g).solve(delta, 0.0);
         assert_eq!(sub.solve(delta, 0.0), expected);
         assert!(!sub.is_cholesky());
