@@ -362,7 +362,8 @@ pub fn fit_pass(
     // The first fit only places the symmetric window (to well within its
     // width): a loose tolerance and, on a long pass, every k-th sample will
     // do. The fit that is reported is tight and uses every sample.
-    let (first, _) = first_fit(model, alpha, v, start)?;
+    let (_, a, w) = first_fit_samples(alpha, v);
+    let first = fit_window(model, &a, &w, start, WINDOW_TOL)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
     let (amin, amax) = min_max(alpha);
@@ -390,33 +391,28 @@ pub fn fit_pass(
 /// EM's fit of both passes together starts from it and uses all samples,
 /// so it needs no symmetric refit first. Returns the fit and the indices
 /// into `alpha` it used.
-pub fn fit_pass_all(
+pub fn fit_pass_whole(
     model: &dyn PassModel,
     alpha: &[f64],
     v: &[f64],
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
-    let (fit, used) = first_fit(model, alpha, v, None)?;
+    let (used, a, w) = first_fit_samples(alpha, v);
+    let fit = fit_window(model, &a, &w, None, WINDOW_TOL)?;
     if fit.termination.converged() {
         return Ok((fit, used));
     }
     // As `fit_pass` finishes a first fit that ran out of budget.
-    let (a, w): (Vec<f64>, Vec<f64>) = used.iter().map(|&k| (alpha[k], v[k])).unzip();
     let fit = fit_window(model, &a, &w, Some(fit.x.as_slice()), FINAL_TOL)?;
     Ok((fit, used))
 }
 
-/// A pass's first fit, on every k-th of its samples beyond
-/// [`FIRST_FIT_SAMPLES`] (see [`thinned_indices`]), to the window
-/// tolerance; with the indices it used.
-fn first_fit(
-    model: &dyn PassModel,
-    alpha: &[f64],
-    v: &[f64],
-    start: Option<&[f64]>,
-) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
+/// The samples a pass's first fit uses: every k-th beyond
+/// [`FIRST_FIT_SAMPLES`] (see [`thinned_indices`]); their indices, angles
+/// and values.
+fn first_fit_samples(alpha: &[f64], v: &[f64]) -> (Vec<usize>, Vec<f64>, Vec<f64>) {
     let used = thinned_indices(alpha.len(), FIRST_FIT_SAMPLES);
-    let (a, w): (Vec<f64>, Vec<f64>) = used.iter().map(|&k| (alpha[k], v[k])).unzip();
-    Ok((fit_window(model, &a, &w, start, WINDOW_TOL)?, used))
+    let (a, w) = used.iter().map(|&k| (alpha[k], v[k])).unzip();
+    (used, a, w)
 }
 
 /// (smallest, largest) of `x`.

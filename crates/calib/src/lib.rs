@@ -921,7 +921,7 @@ impl PassStage<'_> {
     /// returns each pass's samples after trimming. `symmetric`: the paper's
     /// processing, each pass refitted on a window symmetric about its
     /// extremum (what is reported). Without it each pass is fitted once over
-    /// its whole range (`identify::fit_pass_all`, thinned), which is all
+    /// its whole range (`identify::fit_pass_whole`, thinned), which is all
     /// EM's joint fit of both passes needs (its start, and residuals for
     /// the checks).
     fn fit(&self, symmetric: bool, d: &mut Diagnostics) -> Result<Vec<Vec<usize>>, CalibError> {
@@ -949,7 +949,7 @@ impl PassStage<'_> {
                 if symmetric {
                     identify::fit_pass(model, &alpha, &vals, None)
                 } else {
-                    identify::fit_pass_all(model, &alpha, &vals)
+                    identify::fit_pass_whole(model, &alpha, &vals)
                 }
             })
         };
@@ -1433,7 +1433,7 @@ mod em_fallback_tests {
             // (The angles went through degrees and back: equal to ~1e-10°.)
             let symmetric = (p.alpha_extremum_deg - fit.x[0].to_degrees()).abs();
             assert!(symmetric < 1e-8, "pass {k}: {symmetric}° from fit_pass");
-            let (all, _) = identify::fit_pass_all(model.as_ref(), &alpha, &b.value).expect("fit");
+            let (all, _) = identify::fit_pass_whole(model.as_ref(), &alpha, &b.value).expect("fit");
             let from_whole = (p.alpha_extremum_deg - all.x[0].to_degrees()).abs();
             assert!(
                 from_whole > 1e-6,
