@@ -470,11 +470,7 @@ fn run(
                 (tc[2 * pass] - t_r).max(m[2 * pass]),
                 (tc[2 * pass + 1] + t_r).min(m[2 * pass + 1]),
             );
-            // (tn increases, as a TimeSeries' times do: the window is one
-            // run of indices.)
-            debug_assert!(tn.windows(2).all(|w| w[1] > w[0]), "times increase");
-            let window: Vec<usize> =
-                (tn.partition_point(|&x| x < ta)..tn.partition_point(|&x| x <= tb)).collect();
+            let window: Vec<usize> = time_range(&tn, ta, tb).collect();
             // Saturated samples nearer the pass's extremum than its rest
             // level are at the extremum; the others lie on a flank.
             let base = 0.5 * (levels[pass] + levels[pass + 1]);
@@ -1253,13 +1249,17 @@ fn trim_constant(
     }
 }
 
+/// The indices of the times in [a, b] (empty when b < a): one run, as
+/// `tn` increases (a `TimeSeries`' times do), found by two binary searches.
+fn time_range(tn: &[f64], a: f64, b: f64) -> std::ops::Range<usize> {
+    debug_assert!(tn.windows(2).all(|w| w[1] > w[0]), "times increase");
+    let lo = tn.partition_point(|&x| x < a);
+    lo..tn.partition_point(|&x| x <= b).max(lo)
+}
+
 /// The samples `(t, v)` of a normalised series with t in [a, b].
 fn section(tn: &[f64], vn: &[f64], a: f64, b: f64) -> Vec<(f64, f64)> {
-    tn.iter()
-        .zip(vn)
-        .filter(|(t, _)| **t >= a && **t <= b)
-        .map(|(t, v)| (*t, *v))
-        .collect()
+    time_range(tn, a, b).map(|i| (tn[i], vn[i])).collect()
 }
 
 /// Candidate start values of eq. 5 from the motion phases `m` and joint
@@ -1273,13 +1273,7 @@ fn segmentation_start(
     m: [f64; 4],
     speed: [f64; 2],
 ) -> Result<([segment::SegmentParams; 2], f64), CalibError> {
-    let in_range = |a: f64, b: f64| -> Vec<f64> {
-        tn.iter()
-            .zip(vn)
-            .filter(|(t, _)| **t >= a && **t <= b)
-            .map(|(_, v)| *v)
-            .collect()
-    };
+    let in_range = |a: f64, b: f64| vn[time_range(tn, a, b)].to_vec();
     let rest1 = in_range(0.0, m[0]);
     let rest3 = in_range(m[1], m[2]);
     let rest5 = in_range(m[3], 1.0);
