@@ -369,9 +369,7 @@ fn run(
     }
     let (t, v) = (&synced.time_s, &synced.value);
     let n = t.len();
-    let (vmin, vmax) = v
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    let (vmin, vmax) = identify::min_max(v);
     // Inputs are finite here (the readers reject NaN).
     if vmax - vmin <= 1e-12 * vmax.abs().max(vmin.abs()).max(1e-300) {
         return Err(CalibError::ConstantSignal);
@@ -740,16 +738,12 @@ impl Rests {
         // A sensor at its limit repeats one value while the target moves;
         // how long noise and quantisation alone repeat values is learnt from
         // the moving samples away from the extremes.
-        let range = |x: &[f64]| {
-            x.iter()
-                .fold((f64::MAX, f64::MIN), |(a, b), &y| (a.min(y), b.max(y)))
-        };
         let min_run_of = |x: &[f64], (lo, hi): (f64, f64)| {
             let p_equal = saturation::equal_pair_rate(x, moving_pairs(), lo, hi);
             p_equal.map_or(saturation::MIN_RUN, |p| saturation::min_run(p, n_moving))
         };
         let marks = |x: &[f64]| -> (Vec<bool>, usize) {
-            let (lo, hi) = range(x);
+            let (lo, hi) = identify::min_max(x);
             let min_run = min_run_of(x, (lo, hi));
             // A column that never varies (an unused axis) has no limit to sit at.
             if lo >= hi {
@@ -790,9 +784,9 @@ impl Rests {
             // scale: an axis that never does (the usual recording) marks
             // nothing, and its runs need not be found.
             let mut marked = vec![false; n];
+            let at_limit = AXIS_AT_FULL_SCALE * full;
             for c in axes {
                 let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
-                let at_limit = AXIS_AT_FULL_SCALE * full;
                 if synced_c.iter().all(|x| x.abs() < at_limit) {
                     continue;
                 }
@@ -801,7 +795,7 @@ impl Rests {
                     *m |= x && value.abs() >= at_limit;
                 }
             }
-            (marked, min_run_of(v, range(v)))
+            (marked, min_run_of(v, identify::min_max(v)))
         } else {
             let (mut marked, min_run) = marks(v);
             for c in axes {
@@ -934,7 +928,7 @@ impl PassStage<'_> {
         // The two pass fits (S-10), the bulk of the work, run on two cores; the
         // checks below take them in pass order, so the outcome and its messages
         // are those of one pass after the other.
-        let fit_of = |p: &PassSamples, symmetric: bool| {
+        let fit_of = |p: &PassSamples| {
             (p.idx.len() >= need).then(|| {
                 let alpha: Vec<f64> = p
                     .idx
@@ -957,8 +951,8 @@ impl PassStage<'_> {
             PARALLEL_PASS_SAMPLES
         };
         let (first, second) = join(
-            || fit_of(&preps[0], symmetric),
-            || fit_of(&preps[1], symmetric),
+            || fit_of(&preps[0]),
+            || fit_of(&preps[1]),
             preps.iter().all(|p| p.idx.len() >= parallel_from),
         );
         // Each pass's samples after trimming (before the symmetric window).

@@ -96,9 +96,7 @@ pub fn mark(v: &[f64], flagged: &[bool], min_run: usize) -> Vec<bool> {
     if n == 0 || min_run == usize::MAX {
         return out;
     }
-    let (lo, hi) = v
-        .iter()
-        .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    let (lo, hi) = crate::identify::min_max(v);
     let mut start = 0;
     for i in 1..=n {
         if i == n || v[i] != v[start] {
