@@ -33,6 +33,11 @@ pub struct Sinusoid {
 }
 
 impl Sinusoid {
+    /// Its argument ψ = 2πt/T − πC/T at normalised time t.
+    pub fn psi(&self, t: f64) -> f64 {
+        (2.0 * PI * t - PI * self.phase) / self.period
+    }
+
     /// `[A, B, C, T]`.
     pub fn to_array(self) -> [f64; 4] {
         [self.amplitude, self.offset, self.phase, self.period]
@@ -149,7 +154,7 @@ impl Blend {
         let b = [1.0 - a[0], 1.0 - a[1], 1.0 - a[2], 1.0 - a[3]];
         let sine = |s: &Sinusoid, weight: f64| {
             (weight != 0.0).then(|| {
-                let psi = (2.0 * PI * t - PI * s.phase) / s.period;
+                let psi = s.psi(t);
                 let (sin, cos) = psi.sin_cos();
                 (sin, cos, psi)
             })
@@ -448,9 +453,13 @@ pub fn with_linear_fit(s: Sinusoid, samples: &[(f64, f64)]) -> Sinusoid {
     if samples.len() < 3 {
         return s;
     }
+    // The regression of `identify::offset_gain`, but refusing a basis
+    // whose spread is below 1e-12 of its square sum (a section that sees
+    // only the top of a long sinusoid): its amplitude would be ill
+    // determined, and the start from one sample and an edge is kept.
     let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
     for &(t, v) in samples {
-        let x = ((2.0 * PI * t - PI * s.phase) / s.period).sin();
+        let x = s.psi(t).sin();
         sx += x;
         sy += v;
         sxx += x * x;
@@ -591,7 +600,7 @@ mod tests {
     }
 
     fn f_cp_section(s: &Sinusoid, t: f64) -> f64 {
-        s.amplitude * ((2.0 * PI * t - PI * s.phase) / s.period).sin() + s.offset
+        s.amplitude * s.psi(t).sin() + s.offset
     }
 
     /// f64 tanh is exactly ±1 from well below TANH_SATURATES on, so the
