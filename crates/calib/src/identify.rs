@@ -429,8 +429,10 @@ const WINDOW_TOL: f64 = 1e-6;
 /// at most this many, at least about half). That fit only places the
 /// symmetric window, or starts EM's joint fit, and α0 from a hundred-odd
 /// samples is within either's needs many times over: the reported fits
-/// end where they did (the 2k homes equal to 1e-10°, at most one iteration
-/// more). On the 2k recordings the first fits were a fifth of Hall's
+/// end where they did, or, where a symmetric window gains or loses an
+/// edge sample, within a few thousandths of their standard error (the 2k
+/// homes equal to 1e-10°; `ctcr run`'s tube 2 moved 1.5e-6°, 0.002 σ). On
+/// the 2k recordings the first fits were a fifth of Hall's
 /// process and a tenth of EM's.
 pub const FIRST_FIT_SAMPLES: usize = 250;
 
