@@ -1,11 +1,20 @@
 //! The whole `ctcr calibrate` process, start to exit, on a recording of
-//! about 2,000 signal and 4,000 joint samples per sensor. Target (issue
-//! 11): ≤ 3 ms median.
+//! about 2,000 signal and 4,000 joint samples per sensor, and (group
+//! `process/`) on every sensor's recording of every variant of the calib
+//! crate's `examples/variants.rs` at that size. Target (issue 11): ≤ 3 ms
+//! median.
+//!
+//! `cargo bench -p ctcr-cli --bench process` runs all; a filter picks a
+//! part (`-- 'process/hall'`).
+#[path = "../../calib/tests/common/variants.rs"]
+mod variants;
 
 use std::path::Path;
 use std::process::Command;
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use ctcr_calib::SensorKind;
+use ctcr_sim::{CircleTip, Recording, RecordingConfig};
 
 /// `ctcr simulate-recording` of `sensor` into `out`, seed 42.
 fn simulate(exe: &str, sensor: &str, out: &Path, sensor_period_s: Option<f64>) {
@@ -36,6 +45,84 @@ fn time_span_s(path: &Path) -> f64 {
     times[times.len() - 1] - times[0]
 }
 
+/// `ctcr calibrate` of the recording in `dir`, timed as one benchmark.
+fn bench_process(c: &mut Criterion, name: &str, exe: &str, sensor: &str, dir: &Path) {
+    let (signal, joint) = (dir.join("signal.csv"), dir.join("joint.csv"));
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            let st = Command::new(exe)
+                .args(["calibrate", "--sensor", sensor])
+                .arg("--signal")
+                .arg(&signal)
+                .arg("--joint")
+                .arg(&joint)
+                .output()
+                .unwrap();
+            assert!(st.status.success());
+        })
+    });
+}
+
+/// `cfg`'s recording (the tip on a circle of its radius).
+fn record(cfg: &RecordingConfig) -> Recording {
+    let mut tip = CircleTip {
+        radius_m: cfg.radius_mm * 1e-3,
+        center_m: [0.0; 3],
+    };
+    ctcr_sim::simulate(cfg, &mut tip).unwrap()
+}
+
+/// Every variant of every sensor (seed 42, 0.5 s rests unless the variant
+/// sets them), resampled to about 2,000 signal and 4,000 joint samples
+/// over its span as the calib crate's pipeline bench does for its 2k
+/// recordings (the joint stream kept at its rate where the variant sets
+/// one). A variant that the calibration refuses (an inductive sensor out
+/// of reach) is left out. With `CTCR_KEEP_RECORDINGS=DIR` each is also
+/// kept in `DIR/SENSOR-NAME` (spaces as `_`), for `alternate.py
+/// --recordings DIR`.
+fn bench_variants(c: &mut Criterion, exe: &str) {
+    let keep = std::env::var_os("CTCR_KEEP_RECORDINGS");
+    for kind in SensorKind::ALL {
+        for (name, tweak) in variants::variants() {
+            let default = RecordingConfig::for_sensor(kind, 42);
+            let mut cfg = RecordingConfig {
+                rest_s: 0.5,
+                ..default.clone()
+            };
+            tweak(&mut cfg);
+            let joint = record(&cfg).joint;
+            let span_s = joint[joint.len() - 1].0 - joint[0].0;
+            cfg.sensor_period_s = Some(span_s / 2000.0);
+            if cfg.joint_period_s == default.joint_period_s {
+                cfg.joint_period_s = span_s / 4000.0;
+            }
+            let scratch = tempfile::tempdir().unwrap();
+            let dir = match &keep {
+                Some(root) => Path::new(root).join(format!("{kind}-{}", name.replace(' ', "_"))),
+                None => scratch.path().to_path_buf(),
+            };
+            record(&cfg).write(&dir).unwrap();
+            let sensor = kind.to_string();
+            let refused = !Command::new(exe)
+                .args(["calibrate", "--quiet", "--sensor", &sensor])
+                .arg("--signal")
+                .arg(dir.join("signal.csv"))
+                .arg("--joint")
+                .arg(dir.join("joint.csv"))
+                .output()
+                .unwrap()
+                .status
+                .success();
+            if !refused {
+                bench_process(c, &format!("process/{kind}/{name}"), exe, &sensor, &dir);
+            }
+            if refused && keep.is_some() {
+                std::fs::remove_dir_all(&dir).unwrap();
+            }
+        }
+    }
+}
+
 fn bench(c: &mut Criterion) {
     let exe = env!("CARGO_BIN_EXE_ctcr");
     for sensor in ["inductive", "hall", "em"] {
@@ -54,22 +141,10 @@ fn bench(c: &mut Criterion) {
             .map(|(_, l)| format!("{l}\n"))
             .collect();
         std::fs::write(dir.path().join("joint.csv"), thinned).unwrap();
-        let signal = dir.path().join("signal.csv");
-        let joint = dir.path().join("joint.csv");
-        c.bench_function(&format!("ctcr calibrate process ({sensor})"), |b| {
-            b.iter(|| {
-                let st = Command::new(exe)
-                    .args(["calibrate", "--sensor", sensor])
-                    .arg("--signal")
-                    .arg(&signal)
-                    .arg("--joint")
-                    .arg(&joint)
-                    .output()
-                    .unwrap();
-                assert!(st.status.success());
-            })
-        });
+        let name = format!("ctcr calibrate process ({sensor})");
+        bench_process(c, &name, exe, sensor, dir.path());
     }
+    bench_variants(c, exe);
 }
 
 criterion_group! {

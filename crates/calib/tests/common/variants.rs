@@ -1,6 +1,8 @@
 //! Recordings unlike our defaults, one tweak of the simulated recording
-//! each: shared by `examples/variants.rs` (robustness) and
-//! `benches/pipeline.rs` (speed), so both cover the same set.
+//! each: shared by `examples/variants.rs` (robustness),
+//! `benches/pipeline.rs` (speed in-library) and the CLI's
+//! `benches/process.rs` (speed of the whole process), so all cover the
+//! same set.
 use ctcr_sim::RecordingConfig;
 
 /// A change to a recording's configuration.
