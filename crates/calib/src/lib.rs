@@ -406,8 +406,15 @@ fn run(
     } else {
         (&tn[..], &vn[..], None)
     };
-    let [sine, bump] = starts;
-    let p0 = if segment::cost(bt, bv, bw, t_r, &bump) < segment::cost(bt, bv, bw, t_r, &sine) {
+    let Starts {
+        sine,
+        edge_bump,
+        bump,
+    } = starts;
+    // The shape is chosen on the bump spanning the same active part as the
+    // sinusoid (a fair comparison of the two); a peaked signal then starts
+    // from the bump that fits its peak.
+    let p0 = if segment::cost(bt, bv, bw, t_r, &edge_bump) < segment::cost(bt, bv, bw, t_r, &sine) {
         bump
     } else {
         // The sinusoid's amplitude and offset come from one extreme sample
@@ -1256,17 +1263,37 @@ fn section(tn: &[f64], vn: &[f64], a: f64, b: f64) -> Vec<(f64, f64)> {
     time_range(tn, a, b).map(|i| (tn[i], vn[i])).collect()
 }
 
+/// Candidate start values of eq. 5 (see [`segmentation_start`]); all three
+/// share the boundaries, where each pass's signal leaves and rejoins its
+/// rests.
+struct Starts {
+    /// Sinusoids of one revolution's period (signals sinusoidal in the tip
+    /// angle: inductive, EM).
+    sine: segment::SegmentParams,
+    /// Single-period bumps spanning each pass's active part, from one
+    /// boundary to the other: the bump shape on the sinusoid's footing, to
+    /// choose between the two.
+    edge_bump: segment::SegmentParams,
+    /// Single-period bumps fitted to each pass's peak (peaked signals:
+    /// Hall): centred between the half-maximum crossings, the period twice
+    /// their distance, as a bump 1 − cos has its half maximum half a period
+    /// apart. A peaked field's flanks (a Hall field falls off as a power of
+    /// the distance) are far wider than the period of the sinusoid that
+    /// fits its peak, so the edge bump starts the fit across a wide valley
+    /// of boundaries and widths (on the 2k Hall recording: 24 evaluations
+    /// to a minimum of residual RMS 0.20; from this one, 6 to one of 0.12).
+    bump: segment::SegmentParams,
+}
+
 /// Candidate start values of eq. 5 from the motion phases `m` and joint
-/// speeds (normalised) and the signal's activity: sinusoids of one
-/// revolution's period (signals sinusoidal in the tip angle: inductive, EM)
-/// and single-period bumps (peaked signals: Hall). Also returns the noise
-/// level of the normalised signal.
+/// speeds (normalised) and the signal's activity (see [`Starts`]). Also
+/// returns the noise level of the normalised signal.
 fn segmentation_start(
     tn: &[f64],
     vn: &[f64],
     m: [f64; 4],
     speed: [f64; 2],
-) -> Result<([segment::SegmentParams; 2], f64), CalibError> {
+) -> Result<(Starts, f64), CalibError> {
     let in_range = |a: f64, b: f64| vn[time_range(tn, a, b)].to_vec();
     let rest1 = in_range(0.0, m[0]);
     let rest3 = in_range(m[1], m[2]);
@@ -1284,6 +1311,7 @@ fn segmentation_start(
     }
     let sigma = median(&rests).unwrap_or_else(|| noise_sigma(vn));
     let mut p = segment::SegmentParams::default();
+    let mut edge_bump = segment::SegmentParams::default();
     let mut bump = segment::SegmentParams::default();
     for (pass, (a, b, ya, yb)) in [(m[0], m[1], y1, y3), (m[2], m[3], y3, y5)]
         .into_iter()
@@ -1326,17 +1354,109 @@ fn segmentation_start(
             (tb, yb)
         };
         let sine = segment::sinusoid_start(360.0 / speed[pass], t_ext, ext, t_edge, edge);
-        let peak = segment::bump_start(ta, tb, base, ext);
-        if pass == 0 {
-            (p.pass1, bump.pass1) = (sine, peak);
+        let edges = segment::bump_start(ta, tb, base, ext);
+        let above_half = |&&(_, v): &&(f64, f64)| (v - base).abs() > 0.5 * amp;
+        let h1 = samples.iter().find(above_half).map_or(ta, |s| s.0);
+        let h2 = samples.iter().rev().find(above_half).map_or(tb, |s| s.0);
+        let (centre, half_width) = (0.5 * (h1 + h2), h2 - h1);
+        let peak = segment::bump_start(centre - half_width, centre + half_width, base, ext);
+        let [s, e, b] = if pass == 0 {
+            [&mut p.pass1, &mut edge_bump.pass1, &mut bump.pass1]
         } else {
-            (p.pass2, bump.pass2) = (sine, peak);
-        }
+            [&mut p.pass2, &mut edge_bump.pass2, &mut bump.pass2]
+        };
+        (*s, *e, *b) = (sine, edges, peak);
     }
     p.levels = [y1, y3, y5];
-    bump.levels = p.levels;
-    bump.t_c = p.t_c;
-    Ok(([p, bump], sigma))
+    for candidate in [&mut edge_bump, &mut bump] {
+        candidate.levels = p.levels;
+        candidate.t_c = p.t_c;
+    }
+    Ok((
+        Starts {
+            sine: p,
+            edge_bump,
+            bump,
+        },
+        sigma,
+    ))
+}
+
+#[cfg(test)]
+mod start_tests {
+    use super::*;
+
+    /// A normalised recording of two peaked passes on rests at zero: the
+    /// field of a dipole passing at closest distance w, 1 / (1 + x²)^{3/2}
+    /// with x = (t − centre) / w, whose flanks reach far beyond its peak
+    /// (as a Hall field's do), sampled every 1/2000.
+    fn peaked() -> (Vec<f64>, Vec<f64>, [f64; 4], [f64; 2]) {
+        let (w, centres) = (0.02, [0.25, 0.75]);
+        let t: Vec<f64> = (0..2000).map(|i| i as f64 / 2000.0).collect();
+        let v = t
+            .iter()
+            .map(|&t| {
+                centres
+                    .iter()
+                    .map(|c| (1.0 + ((t - c) / w).powi(2)).powf(-1.5))
+                    .sum()
+            })
+            .collect();
+        (t, v, [0.1, 0.4, 0.6, 0.9], [1200.0, 1200.0])
+    }
+
+    /// The bump start of a peaked pass sits on its peak: its maximum at
+    /// the peak's centre and its half maximum where the signal's is (a
+    /// bump 1 − cos is at half height a quarter period either side of its
+    /// top), while the edge bump spans the whole active part.
+    #[test]
+    fn the_bump_start_fits_the_peak_and_the_edge_bump_the_active_part() {
+        let (t, v, m, speed) = peaked();
+        let (starts, _) = segmentation_start(&t, &v, m, speed).expect("start");
+        // The dipole field is at half its peak at x = √(2^{2/3} − 1).
+        let half_x = 0.02 * (2f64.powf(2.0 / 3.0) - 1.0).sqrt();
+        for (pass, centre) in [(starts.bump.pass1, 0.25), (starts.bump.pass2, 0.75)] {
+            let top = 0.5 * pass.phase + 0.25 * pass.period;
+            assert!((top - centre).abs() < 1e-3, "top {top} vs {centre}");
+            assert!(
+                (0.25 * pass.period - half_x).abs() < 1e-3,
+                "quarter period {} vs half width {half_x}",
+                0.25 * pass.period
+            );
+        }
+        let tc = starts.sine.t_c;
+        for (k, edges, peak) in [
+            (0, starts.edge_bump.pass1, starts.bump.pass1),
+            (2, starts.edge_bump.pass2, starts.bump.pass2),
+        ] {
+            assert!((edges.period - (tc[k + 1] - tc[k])).abs() < 1e-12);
+            // Where the field is at 5 % of its peak, x ≈ 2.5: the active
+            // part is 1.6 times the period that fits the peak.
+            assert!(edges.period > 1.5 * peak.period, "{edges:?} vs {peak:?}");
+        }
+        assert_eq!(starts.bump.t_c, starts.edge_bump.t_c);
+        assert_eq!(starts.bump.t_c, starts.sine.t_c);
+    }
+
+    /// From the bump on the peak, S-9 ends in a better fit of a peaked
+    /// signal than from the edge bump, and in fewer evaluations.
+    #[test]
+    fn s9_from_the_peak_bump_fits_better_and_sooner() {
+        let (t, v, m, speed) = peaked();
+        let (starts, _) = segmentation_start(&t, &v, m, speed).expect("start");
+        let t_r = 0.004;
+        let binned = segment::Binned::new(&t, &v, t_r);
+        let fit = |p0| {
+            let (seg, report) =
+                segment::fit(&binned.t, &binned.v, Some(&binned.weight[..]), t_r, &p0)
+                    .expect("fit");
+            (seg.fit.residual_rms, report.nfev)
+        };
+        let (rms_peak, nfev_peak) = fit(starts.bump);
+        let (rms_edges, nfev_edges) = fit(starts.edge_bump);
+        assert!(rms_peak < rms_edges, "{rms_peak} vs {rms_edges}");
+        assert!(nfev_peak < nfev_edges, "{nfev_peak} vs {nfev_edges}");
+    }
 }
 
 #[cfg(test)]
