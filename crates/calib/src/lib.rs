@@ -863,19 +863,19 @@ pub fn join<A: Send, B: Send>(
     })
 }
 
-// A second thread's start in a fresh `ctcr` process costs 0.1 ms or more
-// on a small VM and its core is not always free, while within a longer-lived
+// A second thread's start in a fresh `ctcr` process costs 0.1-0.35 ms on a
+// small VM and its core is not always free, while within a longer-lived
 // process it is cheaper: the thresholds keep a 2k inductive or EM recording
 // on one thread and give longer ones two (a pass fit costs about 3k
-// instructions per sample for inductive and EM, 20-40k for Hall; the rests
-// 200-700). The calib README has the measurements.
+// instructions per sample for inductive and EM, about 9k for Hall; the
+// rests 200-700). The calib README has the measurements.
 
 /// Samples each pass needs before the two pass fits run on two threads.
 const PARALLEL_PASS_SAMPLES: usize = 1000;
 
 /// The same for Hall, whose model costs several times the others' per
-/// sample (a 2k Hall recording's passes, 150-300 samples, cost about 5M
-/// instructions each).
+/// sample (a 2k Hall recording's passes, about 400 samples, cost about
+/// 3.5M instructions each).
 const PARALLEL_HALL_PASS_SAMPLES: usize = 75;
 
 /// Synchronised samples from which the rests are measured beside S-9.
