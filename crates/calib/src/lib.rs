@@ -406,35 +406,7 @@ fn run(
     } else {
         (&tn[..], &vn[..], None)
     };
-    let Starts {
-        sine,
-        edge_bump,
-        bump,
-    } = starts;
-    // The shape is chosen on the bump spanning the same active part as the
-    // sinusoid (a fair comparison of the two); a peaked signal then starts
-    // from the bump that fits its peak.
-    let p0 = if segment::cost(bt, bv, bw, t_r, &edge_bump) < segment::cost(bt, bv, bw, t_r, &sine) {
-        bump
-    } else {
-        // The sinusoid's amplitude and offset come from one extreme sample
-        // and an edge; over a short sweep (a sixth of a period at ±30°) they
-        // trade against the period along a valley that the fit then crawls
-        // along. The least-squares ones for each pass's samples at its phase
-        // and period start it nearer (S-9 on the inductive variants: 227
-        // evaluations in all instead of 348, EM 317 instead of 407).
-        segment::SegmentParams {
-            pass1: segment::with_linear_fit(
-                sine.pass1,
-                &section(&tn, &vn, sine.t_c[0], sine.t_c[1]),
-            ),
-            pass2: segment::with_linear_fit(
-                sine.pass2,
-                &section(&tn, &vn, sine.t_c[2], sine.t_c[3]),
-            ),
-            ..sine
-        }
-    };
+    let p0 = starts.choose((bt, bv, bw), t_r, (&tn, &vn));
     // The rests' noise and saturation marks do not depend on S-9: on a long
     // recording they are found on a second thread while it runs (handing
     // work over costs about 0.1 ms here).
@@ -1275,14 +1247,50 @@ struct Starts {
     /// choose between the two.
     edge_bump: segment::SegmentParams,
     /// Single-period bumps fitted to each pass's peak (peaked signals:
-    /// Hall): centred between the half-maximum crossings, the period twice
-    /// their distance, as a bump 1 − cos has its half maximum half a period
-    /// apart. A peaked field's flanks (a Hall field falls off as a power of
-    /// the distance) are far wider than the period of the sinusoid that
-    /// fits its peak, so the edge bump starts the fit across a wide valley
-    /// of boundaries and widths (on the 2k Hall recording: 24 evaluations
-    /// to a minimum of residual RMS 0.20; from this one, 6 to one of 0.12).
+    /// Hall; see [`peak_bump`]). A peaked field's flanks (a Hall field
+    /// falls off as a power of the distance) are far wider than the period
+    /// of the sinusoid that fits its peak, so the edge bump starts the fit
+    /// across a wide valley of boundaries and widths (on the 2k Hall
+    /// recording: 24 evaluations to a minimum of residual RMS 0.20; from
+    /// this one, 6 to one of 0.12). The boundaries stay at the edges: the
+    /// fitted ones end up near there, beyond the bump's feet (with the
+    /// start's boundaries at the feet instead, S-9 took 246 evaluations
+    /// over the 2k Hall recordings of the process bench, against 129).
     bump: segment::SegmentParams,
+}
+
+impl Starts {
+    /// The start S-9 fits from, on the points `(t, v, weight)` it fits
+    /// (`tn`, `vn`: the normalised samples): the bump on the peak where the
+    /// bump shape fits better than the sinusoid, judged on the edge bump,
+    /// which spans the same active part as the sinusoid (a fair comparison
+    /// of the two shapes); else the sinusoid.
+    fn choose(
+        self,
+        (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
+        t_r: f64,
+        (tn, vn): (&[f64], &[f64]),
+    ) -> segment::SegmentParams {
+        let Starts {
+            sine,
+            edge_bump,
+            bump,
+        } = self;
+        if segment::cost(t, v, weight, t_r, &edge_bump) < segment::cost(t, v, weight, t_r, &sine) {
+            return bump;
+        }
+        // The sinusoid's amplitude and offset come from one extreme sample
+        // and an edge; over a short sweep (a sixth of a period at ±30°) they
+        // trade against the period along a valley that the fit then crawls
+        // along. The least-squares ones for each pass's samples at its phase
+        // and period start it nearer (S-9 on the inductive variants: 227
+        // evaluations in all instead of 348, EM 317 instead of 407).
+        segment::SegmentParams {
+            pass1: segment::with_linear_fit(sine.pass1, &section(tn, vn, sine.t_c[0], sine.t_c[1])),
+            pass2: segment::with_linear_fit(sine.pass2, &section(tn, vn, sine.t_c[2], sine.t_c[3])),
+            ..sine
+        }
+    }
 }
 
 /// Candidate start values of eq. 5 from the motion phases `m` and joint
@@ -1355,17 +1363,13 @@ fn segmentation_start(
         };
         let sine = segment::sinusoid_start(360.0 / speed[pass], t_ext, ext, t_edge, edge);
         let edges = segment::bump_start(ta, tb, base, ext);
-        let above_half = |&&(_, v): &&(f64, f64)| (v - base).abs() > 0.5 * amp;
-        let h1 = samples.iter().find(above_half).map_or(ta, |s| s.0);
-        let h2 = samples.iter().rev().find(above_half).map_or(tb, |s| s.0);
-        let (centre, half_width) = (0.5 * (h1 + h2), h2 - h1);
-        let peak = segment::bump_start(centre - half_width, centre + half_width, base, ext);
-        let [s, e, b] = if pass == 0 {
+        let peak = peak_bump(&samples, base, ext).unwrap_or(edges);
+        let [sine_pass, edge_pass, peak_pass] = if pass == 0 {
             [&mut p.pass1, &mut edge_bump.pass1, &mut bump.pass1]
         } else {
             [&mut p.pass2, &mut edge_bump.pass2, &mut bump.pass2]
         };
-        (*s, *e, *b) = (sine, edges, peak);
+        (*sine_pass, *edge_pass, *peak_pass) = (sine, edges, peak);
     }
     p.levels = [y1, y3, y5];
     for candidate in [&mut edge_bump, &mut bump] {
@@ -1382,74 +1386,177 @@ fn segmentation_start(
     ))
 }
 
+/// The single-period bump that fits the peak of a pass's `samples` (time,
+/// value) on `base`, its extreme `ext`: centred between the half-maximum
+/// crossings on either side of the extreme sample (walking out from it, so
+/// that a spike or a second lobe elsewhere does not count), its period
+/// twice their distance, as a bump 1 − cos is at half height a quarter
+/// period either side of its top. `None` when fewer than three samples lie
+/// above half the peak: too few to measure its width.
+fn peak_bump(samples: &[(f64, f64)], base: f64, ext: f64) -> Option<segment::Sinusoid> {
+    let half = 0.5 * (ext - base).abs();
+    let above = |k: usize| (samples[k].1 - base).abs() > half;
+    let top = samples.iter().position(|&(_, v)| v == ext)?;
+    let (mut lo, mut hi) = (top, top);
+    while lo > 0 && above(lo - 1) {
+        lo -= 1;
+    }
+    while hi + 1 < samples.len() && above(hi + 1) {
+        hi += 1;
+    }
+    if hi - lo < 2 {
+        return None;
+    }
+    let (t_lo, t_hi) = (samples[lo].0, samples[hi].0);
+    let (centre, fwhm) = (0.5 * (t_lo + t_hi), t_hi - t_lo);
+    Some(segment::bump_start(centre - fwhm, centre + fwhm, base, ext))
+}
+
 #[cfg(test)]
 mod start_tests {
     use super::*;
 
-    /// A normalised recording of two peaked passes on rests at zero: the
-    /// field of a dipole passing at closest distance w, 1 / (1 + x²)^{3/2}
-    /// with x = (t − centre) / w, whose flanks reach far beyond its peak
-    /// (as a Hall field's do), sampled every 1/2000.
-    fn peaked() -> (Vec<f64>, Vec<f64>, [f64; 4], [f64; 2]) {
-        let (w, centres) = (0.02, [0.25, 0.75]);
+    /// Samples every 1/2000 of a normalised recording: rests at zero and,
+    /// per pass, `pass(t)`.
+    fn recording(pass: impl Fn(f64) -> f64) -> (Vec<f64>, Vec<f64>) {
         let t: Vec<f64> = (0..2000).map(|i| i as f64 / 2000.0).collect();
-        let v = t
-            .iter()
-            .map(|&t| {
-                centres
-                    .iter()
-                    .map(|c| (1.0 + ((t - c) / w).powi(2)).powf(-1.5))
-                    .sum()
-            })
-            .collect();
-        (t, v, [0.1, 0.4, 0.6, 0.9], [1200.0, 1200.0])
+        let v = t.iter().map(|&t| pass(t)).collect();
+        (t, v)
     }
 
-    /// The bump start of a peaked pass sits on its peak: its maximum at
-    /// the peak's centre and its half maximum where the signal's is (a
-    /// bump 1 − cos is at half height a quarter period either side of its
-    /// top), while the edge bump spans the whole active part.
+    /// The motion phases of [`recording`]'s passes and a joint speed.
+    const PHASES: [f64; 4] = [0.1, 0.4, 0.6, 0.9];
+    const SPEED: [f64; 2] = [1200.0, 1200.0];
+
+    /// The field of a dipole passing at closest distance w = 0.02 at
+    /// `centre`, 1 / (1 + x²)^{3/2} with x = (t − centre) / w: its flanks
+    /// reach far beyond its peak, as a Hall field's do.
+    fn dipole(t: f64, centre: f64) -> f64 {
+        (1.0 + ((t - centre) / 0.02).powi(2)).powf(-1.5)
+    }
+
+    /// Two passes of a dipole's field; the first with a narrow second lobe
+    /// at 0.3 of 0.8 times the peak (above half of it) on its late flank.
+    fn peaked(t: f64) -> f64 {
+        let lobe = 0.8 * (-((t - 0.3) / 0.003).powi(2)).exp();
+        dipole(t, 0.2) + lobe + dipole(t, 0.75)
+    }
+
+    /// The bump start of a peaked pass sits on its peak: its top at the
+    /// peak's centre and its half maximum where the signal's is (a bump
+    /// 1 − cos is at half height a quarter period either side of its top),
+    /// whatever lies beyond the crossings around the peak (the lobe); the
+    /// edge bump spans the active part, from boundary to boundary.
     #[test]
-    fn the_bump_start_fits_the_peak_and_the_edge_bump_the_active_part() {
-        let (t, v, m, speed) = peaked();
-        let (starts, _) = segmentation_start(&t, &v, m, speed).expect("start");
+    fn the_bump_start_sits_on_the_peak_and_the_edge_bump_spans_the_active_part() {
+        let (t, v) = recording(peaked);
+        let (starts, _) = segmentation_start(&t, &v, PHASES, SPEED).expect("start");
         // The dipole field is at half its peak at x = √(2^{2/3} − 1).
         let half_x = 0.02 * (2f64.powf(2.0 / 3.0) - 1.0).sqrt();
-        for (pass, centre) in [(starts.bump.pass1, 0.25), (starts.bump.pass2, 0.75)] {
+        for (pass, centre) in [(starts.bump.pass1, 0.2), (starts.bump.pass2, 0.75)] {
             let top = 0.5 * pass.phase + 0.25 * pass.period;
             assert!((top - centre).abs() < 1e-3, "top {top} vs {centre}");
-            assert!(
-                (0.25 * pass.period - half_x).abs() < 1e-3,
-                "quarter period {} vs half width {half_x}",
-                0.25 * pass.period
-            );
+            let quarter = 0.25 * pass.period;
+            assert!((quarter - half_x).abs() < 1e-3, "{quarter} vs {half_x}");
         }
         let tc = starts.sine.t_c;
-        for (k, edges, peak) in [
-            (0, starts.edge_bump.pass1, starts.bump.pass1),
-            (2, starts.edge_bump.pass2, starts.bump.pass2),
-        ] {
+        for (k, edges) in [(0, starts.edge_bump.pass1), (2, starts.edge_bump.pass2)] {
             assert!((edges.period - (tc[k + 1] - tc[k])).abs() < 1e-12);
-            // Where the field is at 5 % of its peak, x ≈ 2.5: the active
-            // part is 1.6 times the period that fits the peak.
-            assert!(edges.period > 1.5 * peak.period, "{edges:?} vs {peak:?}");
         }
-        assert_eq!(starts.bump.t_c, starts.edge_bump.t_c);
-        assert_eq!(starts.bump.t_c, starts.sine.t_c);
+        // The lobe lies inside the first pass's active part: its edge bump
+        // is off the peak.
+        let edge_top = 0.5 * starts.edge_bump.pass1.phase + 0.25 * starts.edge_bump.pass1.period;
+        assert!((edge_top - 0.2).abs() > 0.02, "edge bump top {edge_top}");
+    }
+
+    /// Too few samples above half the peak to measure its width: the bump
+    /// start is the edge bump.
+    #[test]
+    fn a_peak_of_fewer_than_three_samples_above_half_starts_from_the_edge_bump() {
+        let at = |values: &[f64]| -> Vec<(f64, f64)> {
+            values
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| (0.1 + 0.01 * i as f64, v))
+                .collect()
+        };
+        let narrow = at(&[0.0, 0.1, 0.3, 0.4, 1.0, 0.45, 0.3, 0.1, 0.0]);
+        assert!(peak_bump(&narrow, 0.0, 1.0).is_none());
+        let (t, v) = recording(|t| {
+            let spike = (t - 0.25).abs() < 2.5e-4;
+            if spike || (t - 0.75).abs() < 2.5e-4 {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let (starts, _) = segmentation_start(&t, &v, PHASES, SPEED).expect("start");
+        assert_eq!(starts.bump, starts.edge_bump);
+        // Three samples above half, at 0.13..0.15: the top at the middle
+        // one, the period twice their spread.
+        let wide = at(&[0.0, 0.1, 0.3, 0.6, 1.0, 0.7, 0.3, 0.1, 0.0]);
+        let bump = peak_bump(&wide, 0.0, 1.0).expect("wide enough");
+        assert!((0.5 * bump.phase + 0.25 * bump.period - 0.14).abs() < 1e-12);
+        assert!((bump.period - 0.04).abs() < 1e-12);
+    }
+
+    /// The shape is chosen on the edge bump: a peaked signal starts from
+    /// the bump on its peak; an inductive sensor's (its own model over a
+    /// ±60° sweep, ρ = 0.5) from the sinusoid of one revolution's period,
+    /// although the bump on its peak costs less than the sinusoid's start
+    /// there, so that judged on it this pass would start from the bump.
+    #[test]
+    fn a_peaked_signal_starts_from_the_peak_bump_and_an_inductive_one_from_the_sinusoid() {
+        let half_range_deg = 60.0;
+        let speed = [2.0 * half_range_deg / (PHASES[1] - PHASES[0]); 2];
+        let inductive = |t: f64| {
+            // Joint angle: −60° before pass 1, +60° between, −60° after.
+            let sweep = |a: f64, b: f64, from: f64| {
+                let x = ((t - a) / (b - a)).clamp(0.0, 1.0);
+                from * (1.0 - 2.0 * x)
+            };
+            let alpha_deg = if t < 0.5 {
+                sweep(PHASES[0], PHASES[1], -half_range_deg)
+            } else {
+                sweep(PHASES[2], PHASES[3], half_range_deg)
+            };
+            let mut g = [0.0; 4];
+            InductiveModel.eval(alpha_deg.to_radians(), &[0.0, 0.0, 1.0, 0.5], &mut g)
+        };
+        let t_r = 0.004;
+        for (signal, speed, peaked_signal) in [
+            (&peaked as &dyn Fn(f64) -> f64, SPEED, true),
+            (&inductive, speed, false),
+        ] {
+            let (t, v) = recording(signal);
+            let (starts, _) = segmentation_start(&t, &v, PHASES, speed).expect("start");
+            let (bump, sine) = (starts.bump, starts.sine);
+            let binned = segment::Binned::new(&t, &v, t_r);
+            let points = (&binned.t[..], &binned.v[..], Some(&binned.weight[..]));
+            let cost = |p| segment::cost(points.0, points.1, points.2, t_r, p);
+            let peak_beats_sine = cost(&bump) < cost(&sine);
+            let chosen = starts.choose(points, t_r, (&t, &v));
+            if peaked_signal {
+                assert_eq!(chosen, bump);
+            } else {
+                assert!(peak_beats_sine, "the case the rule is for");
+                assert_eq!(chosen.t_c, sine.t_c);
+                assert_eq!(chosen.pass1.period, 360.0 / speed[0]);
+            }
+        }
     }
 
     /// From the bump on the peak, S-9 ends in a better fit of a peaked
     /// signal than from the edge bump, and in fewer evaluations.
     #[test]
     fn s9_from_the_peak_bump_fits_better_and_sooner() {
-        let (t, v, m, speed) = peaked();
-        let (starts, _) = segmentation_start(&t, &v, m, speed).expect("start");
+        let (t, v) = recording(|t| dipole(t, 0.25) + dipole(t, 0.75));
+        let (starts, _) = segmentation_start(&t, &v, PHASES, SPEED).expect("start");
         let t_r = 0.004;
         let binned = segment::Binned::new(&t, &v, t_r);
         let fit = |p0| {
-            let (seg, report) =
-                segment::fit(&binned.t, &binned.v, Some(&binned.weight[..]), t_r, &p0)
-                    .expect("fit");
+            let weight = Some(&binned.weight[..]);
+            let (seg, report) = segment::fit(&binned.t, &binned.v, weight, t_r, &p0).expect("fit");
             (seg.fit.residual_rms, report.nfev)
         };
         let (rms_peak, nfev_peak) = fit(starts.bump);
