@@ -1,5 +1,5 @@
 //! In-library processing (sync + segmentation + identification) of one
-//! recording. Target (issue 11): ≤ 1 ms median for a 2k-signal / 5k-joint
+//! recording. Target: ≤ 1 ms median for a 2k-signal / 5k-joint
 //! recording of every sensor, and for every variant of
 //! `examples/variants.rs`.
 //!
@@ -24,11 +24,7 @@ fn streams(cfg: &RecordingConfig) -> (TimeSeries, TimeSeries) {
 fn two_k(kind: SensorKind) -> (TimeSeries, TimeSeries) {
     let mut cfg = RecordingConfig::for_sensor(kind, 42);
     cfg.rest_s = 0.5;
-    let (j, _) = streams(&cfg);
-    let span_s = j.time_s[j.len() - 1] - j.time_s[0];
-    cfg.sensor_period_s = Some(span_s / 2000.0);
-    cfg.joint_period_s = span_s / 4000.0;
-    streams(&cfg)
+    streams(&common::two_k(cfg))
 }
 
 fn bench(c: &mut Criterion) {

@@ -16,9 +16,9 @@ prints each binary's median and 10th percentile (ms) over --runs runs
 
 times `calibrate` on every recording folder in DIR instead, all in turn:
 a folder `SENSOR-NAME` holding `signal.csv` and `joint.csv`, as the
-process bench keeps them with `CTCR_KEEP_RECORDINGS=DIR cargo bench -p
-ctcr-cli --bench process -- variants`. It prints one line per binary and
-recording.
+process bench writes them with `CTCR_KEEP_RECORDINGS=DIR cargo bench -p
+ctcr-cli --bench process -- --list` (DIR an absolute path). It prints one
+line per binary and recording.
 """
 
 import argparse
@@ -52,6 +52,8 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=300)
     parser.add_argument("--recordings", help="a folder of recording folders")
     args, rest = parser.parse_known_args()
+    if args.recordings and rest:
+        parser.error(f"--recordings takes no ctcr arguments: {' '.join(rest)}")
     todo = commands(args, rest)
     if not todo:
         parser.error("give the ctcr arguments after --, or --recordings DIR")

@@ -1,11 +1,12 @@
 //! The whole `ctcr calibrate` process, start to exit, on a recording of
 //! about 2,000 signal and 4,000 joint samples per sensor, and (group
 //! `process/`) on every sensor's recording of every variant of the calib
-//! crate's `examples/variants.rs` at that size. Target (issue 11): ≤ 3 ms
-//! median.
+//! crate's `examples/variants.rs` at that size. Target: ≤ 3 ms median.
 //!
 //! `cargo bench -p ctcr-cli --bench process` runs all; a filter picks a
 //! part (`-- 'process/hall'`).
+#[path = "../../calib/tests/common/mod.rs"]
+mod common;
 #[path = "../../calib/tests/common/variants.rs"]
 mod variants;
 
@@ -14,7 +15,7 @@ use std::process::Command;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use ctcr_calib::SensorKind;
-use ctcr_sim::{CircleTip, Recording, RecordingConfig};
+use ctcr_sim::RecordingConfig;
 
 /// `ctcr simulate-recording` of `sensor` into `out`, seed 42.
 fn simulate(exe: &str, sensor: &str, out: &Path, sensor_period_s: Option<f64>) {
@@ -63,45 +64,30 @@ fn bench_process(c: &mut Criterion, name: &str, exe: &str, sensor: &str, dir: &P
     });
 }
 
-/// `cfg`'s recording (the tip on a circle of its radius).
-fn record(cfg: &RecordingConfig) -> Recording {
-    let mut tip = CircleTip {
-        radius_m: cfg.radius_mm * 1e-3,
-        center_m: [0.0; 3],
-    };
-    ctcr_sim::simulate(cfg, &mut tip).unwrap()
-}
-
 /// Every variant of every sensor (seed 42, 0.5 s rests unless the variant
-/// sets them), resampled to about 2,000 signal and 4,000 joint samples
-/// over its span as the calib crate's pipeline bench does for its 2k
-/// recordings (the joint stream kept at its rate where the variant sets
-/// one). A variant that the calibration refuses (an inductive sensor out
-/// of reach) is left out. With `CTCR_KEEP_RECORDINGS=DIR` each is also
-/// kept in `DIR/SENSOR-NAME` (spaces as `_`), for `alternate.py
-/// --recordings DIR`.
+/// sets them), resampled to about 2,000 signal and 4,000 joint samples as
+/// the calib crate's pipeline bench does for its 2k recordings
+/// (`common::two_k`). A variant that `ctcr calibrate` refuses (the
+/// inductive sensor out of reach) is left out, and said so on stderr. With
+/// `CTCR_KEEP_RECORDINGS=DIR` (an absolute path: cargo runs benches in the
+/// crate's folder) each is also kept in `DIR/SENSOR-NAME` (spaces as `_`),
+/// for `alternate.py --recordings DIR`.
 fn bench_variants(c: &mut Criterion, exe: &str) {
     let keep = std::env::var_os("CTCR_KEEP_RECORDINGS");
     for kind in SensorKind::ALL {
         for (name, tweak) in variants::variants() {
-            let default = RecordingConfig::for_sensor(kind, 42);
-            let mut cfg = RecordingConfig {
-                rest_s: 0.5,
-                ..default.clone()
-            };
+            let mut cfg = RecordingConfig::for_sensor(kind, 42);
+            cfg.rest_s = 0.5;
             tweak(&mut cfg);
-            let joint = record(&cfg).joint;
-            let span_s = joint[joint.len() - 1].0 - joint[0].0;
-            cfg.sensor_period_s = Some(span_s / 2000.0);
-            if cfg.joint_period_s == default.joint_period_s {
-                cfg.joint_period_s = span_s / 4000.0;
-            }
+            let cfg = common::two_k(cfg);
             let scratch = tempfile::tempdir().unwrap();
             let dir = match &keep {
                 Some(root) => Path::new(root).join(format!("{kind}-{}", name.replace(' ', "_"))),
                 None => scratch.path().to_path_buf(),
             };
-            record(&cfg).write(&dir).unwrap();
+            common::record(&cfg, &mut common::circle(&cfg))
+                .write(&dir)
+                .unwrap();
             let sensor = kind.to_string();
             let refused = !Command::new(exe)
                 .args(["calibrate", "--quiet", "--sensor", &sensor])
@@ -113,7 +99,9 @@ fn bench_variants(c: &mut Criterion, exe: &str) {
                 .unwrap()
                 .status
                 .success();
-            if !refused {
+            if refused {
+                eprintln!("process/{kind}/{name}: left out, `ctcr calibrate` refuses it");
+            } else {
                 bench_process(c, &format!("process/{kind}/{name}"), exe, &sensor, &dir);
             }
             if refused && keep.is_some() {

@@ -26,6 +26,19 @@ pub fn record(cfg: &RecordingConfig, tip: &mut dyn TipSource) -> Recording {
     simulate(cfg, tip).expect("simulation")
 }
 
+/// `cfg` resampled to about 2,000 signal and 4,000 joint samples over its
+/// recording's span (the speed benchmarks' size); the joint stream keeps
+/// its rate where `cfg` sets one other than the sensor's default.
+pub fn two_k(mut cfg: RecordingConfig) -> RecordingConfig {
+    let joint = record(&cfg, &mut circle(&cfg)).joint;
+    let span_s = joint[joint.len() - 1].0 - joint[0].0;
+    cfg.sensor_period_s = Some(span_s / 2000.0);
+    if cfg.joint_period_s == RecordingConfig::for_sensor(cfg.sensor, cfg.seed).joint_period_s {
+        cfg.joint_period_s = span_s / 4000.0;
+    }
+    cfg
+}
+
 pub fn streams(rec: &Recording, kind: SensorKind) -> (TimeSeries, TimeSeries) {
     let j = io::read_joint_bytes(Path::new("joint.csv"), rec.joint_csv().as_bytes())
         .expect("joint csv")
