@@ -204,6 +204,24 @@ fn noise_sigma(v: &[f64]) -> f64 {
     med / 0.6745 / std::f64::consts::SQRT_2
 }
 
+/// The smallest blending half-width t_R of S-9 (normalised time).
+const MIN_BLEND_HALF_WIDTH: f64 = 0.004;
+
+/// S-9's blending half-width t_R for the normalised times `tn` (0 to 1):
+/// twice the median sample spacing, at least [`MIN_BLEND_HALF_WIDTH`].
+/// At least half of the n − 1 spacings are at or above their median, and
+/// all of them add up to the span, 1, so the median is at most 2/(n − 1):
+/// from n = 1,001 on, twice it cannot exceed the floor. A long recording
+/// (a few thousand samples) skips the median's copy and selection; with
+/// a margin for rounding, from 1,100 samples.
+fn blend_half_width(tn: &[f64]) -> f64 {
+    if tn.len() >= 1100 {
+        return MIN_BLEND_HALF_WIDTH;
+    }
+    let dt = median(&tn.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>()).unwrap_or(0.0);
+    (2.0 * dt).max(MIN_BLEND_HALF_WIDTH)
+}
+
 fn median(v: &[f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
@@ -393,8 +411,7 @@ fn run(
         sweep_deg / (m[1] - m[0]).max(1e-9),
         (motion.alpha_far_deg - motion.alpha_end_deg).abs() / (m[3] - m[2]).max(1e-9),
     ];
-    let dt = median(&tn.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>()).unwrap_or(0.0);
-    let t_r = (2.0 * dt).max(0.004);
+    let t_r = blend_half_width(&tn);
     let (starts, sigma_n) = segmentation_start(&tn, &vn, m, speed)?;
     // S-9 fits bins of the blending width when that at least halves the
     // points (a densely sampled recording); sparser ones as they are. The
@@ -1410,6 +1427,40 @@ fn peak_bump(samples: &[(f64, f64)], base: f64, ext: f64) -> Option<segment::Sin
     let (t_lo, t_hi) = (samples[lo].0, samples[hi].0);
     let (centre, fwhm) = (0.5 * (t_lo + t_hi), t_hi - t_lo);
     Some(segment::bump_start(centre - fwhm, centre + fwhm, base, ext))
+}
+
+#[cfg(test)]
+mod blend_tests {
+    use super::*;
+
+    /// However unevenly a recording is sampled, twice its median spacing
+    /// stays within the floor once it has 1,100 samples or more, which is
+    /// why the median is skipped there; below, it can exceed it.
+    #[test]
+    fn the_floor_bounds_twice_the_median_spacing_of_a_long_recording() {
+        // Half the spacings as wide as they can be (the rest nearly zero):
+        // the largest median n samples over [0, 1] can have.
+        for n in [1100usize, 1500, 4000] {
+            let wide = (n - 1).div_ceil(2);
+            let gap = 1.0 / wide as f64;
+            let mut tn = vec![0.0];
+            for k in 1..n {
+                let last = tn[k - 1];
+                tn.push(if k % 2 == 1 && k / 2 < wide {
+                    last + gap
+                } else {
+                    last
+                });
+            }
+            let spacing: Vec<f64> = tn.windows(2).map(|w| w[1] - w[0]).collect();
+            let med = median(&spacing).unwrap();
+            assert!(2.0 * med <= MIN_BLEND_HALF_WIDTH, "n {n}: 2 × {med}");
+            assert_eq!(blend_half_width(&tn), MIN_BLEND_HALF_WIDTH);
+        }
+        // 500 even samples: twice the spacing, 1/499 · 2, is above the floor.
+        let tn: Vec<f64> = (0..500).map(|k| k as f64 / 499.0).collect();
+        assert!((blend_half_width(&tn) - 2.0 / 499.0).abs() < 1e-15);
+    }
 }
 
 #[cfg(test)]
