@@ -132,6 +132,9 @@ pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
     Some((v_mean - k * phi_mean, k))
 }
 
+/// The half angle of a zero angle.
+const ZERO_ANGLE: HalfAngle = HalfAngle { sin: 0.0, cos: 1.0 };
+
 /// Samples of a pass the start grid of [`start_values`] looks at.
 const START_GRID_SAMPLES: usize = 128;
 
@@ -140,7 +143,6 @@ const START_GRID_SAMPLES: usize = 128;
 pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64) -> Vec<f64> {
     let n = model.num_params();
     let (ic, ik) = model.linear_params();
-    let mut g = vec![0.0; n];
     let mut best: Option<(f64, Vec<f64>)> = None;
     // The grid only picks the basin the fit starts in: every stride-th
     // sample, at most START_GRID_SAMPLES of them, judge it as well as all.
@@ -159,9 +161,9 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         for (j, s) in shape.iter().enumerate() {
             p[3 + j] = *s;
         }
-        for (x, &h) in phi.iter_mut().zip(&halves) {
-            *x = model.eval_half(h, &p, &mut g);
-        }
+        // The half angles from α0 as they are (at a zero angle, angle
+        // subtraction returns them exactly), through the model's own loop.
+        model.eval_pass(&halves, ZERO_ANGLE, &p, Some(&mut phi), &mut []);
         let Some((c, k)) = offset_gain(&phi, v) else {
             continue;
         };
@@ -671,6 +673,21 @@ mod tests {
             })
             .collect();
         (alpha, v)
+    }
+
+    /// Angle subtraction of a zero angle returns a half angle bit for bit,
+    /// so the start grid's values through `eval_pass` are those of
+    /// `eval_half` at the same half angles.
+    #[test]
+    fn subtracting_a_zero_angle_changes_no_bit() {
+        for k in 0..2000 {
+            let h = HalfAngle::of((k as f64 - 1000.0) * 3.7e-3);
+            let back = HalfAngle::between(h, ZERO_ANGLE);
+            assert_eq!(
+                (back.sin.to_bits(), back.cos.to_bits()),
+                (h.sin.to_bits(), h.cos.to_bits())
+            );
+        }
     }
 
     /// Thinning keeps short passes whole and long ones at most `at_most`
