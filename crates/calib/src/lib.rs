@@ -1351,10 +1351,12 @@ fn segmentation_start(
             )));
         }
         let base = 0.5 * (ya + yb);
-        let (t_ext, ext, _) = samples
-            .iter()
-            .map(|&(t, v)| (t, v, (v - base).abs()))
-            .fold((a, base, 0.0), |acc, x| if x.2 > acc.2 { x } else { acc });
+        // The first sample farthest from the base (none when all sit on it).
+        let dev = |k: usize| (samples[k].1 - base).abs();
+        let top = (0..samples.len())
+            .filter(|&k| dev(k) > 0.0)
+            .reduce(|best, k| if dev(k) > dev(best) { k } else { best });
+        let (t_ext, ext) = top.map_or((a, base), |k| samples[k]);
         let amp = (ext - base).abs();
         let tol = (0.05 * amp).max(5.0 * sigma);
         let ta = samples
@@ -1380,7 +1382,9 @@ fn segmentation_start(
         };
         let sine = segment::sinusoid_start(360.0 / speed[pass], t_ext, ext, t_edge, edge);
         let edges = segment::bump_start(ta, tb, base, ext);
-        let peak = peak_bump(&samples, base, ext).unwrap_or(edges);
+        let peak = top
+            .and_then(|k| peak_bump(&samples, k, base))
+            .unwrap_or(edges);
         let [sine_pass, edge_pass, peak_pass] = if pass == 0 {
             [&mut p.pass1, &mut edge_bump.pass1, &mut bump.pass1]
         } else {
@@ -1404,16 +1408,16 @@ fn segmentation_start(
 }
 
 /// The single-period bump that fits the peak of a pass's `samples` (time,
-/// value) on `base`, its extreme `ext`: centred between the half-maximum
-/// crossings on either side of the extreme sample (walking out from it, so
+/// value) on `base`, its extreme at sample `top`: centred between the
+/// half-maximum crossings on either side of it (walking out from it, so
 /// that a spike or a second lobe elsewhere does not count), its period
 /// twice their distance, as a bump 1 − cos is at half height a quarter
 /// period either side of its top. `None` when fewer than three samples lie
 /// above half the peak: too few to measure its width.
-fn peak_bump(samples: &[(f64, f64)], base: f64, ext: f64) -> Option<segment::Sinusoid> {
+fn peak_bump(samples: &[(f64, f64)], top: usize, base: f64) -> Option<segment::Sinusoid> {
+    let ext = samples[top].1;
     let half = 0.5 * (ext - base).abs();
     let above = |k: usize| (samples[k].1 - base).abs() > half;
-    let top = samples.iter().position(|&(_, v)| v == ext)?;
     let (mut lo, mut hi) = (top, top);
     while lo > 0 && above(lo - 1) {
         lo -= 1;
@@ -1532,7 +1536,7 @@ mod start_tests {
                 .collect()
         };
         let narrow = at(&[0.0, 0.1, 0.3, 0.4, 1.0, 0.45, 0.3, 0.1, 0.0]);
-        assert!(peak_bump(&narrow, 0.0, 1.0).is_none());
+        assert!(peak_bump(&narrow, 4, 0.0).is_none());
         let (t, v) = recording(|t| {
             let spike = (t - 0.25).abs() < 2.5e-4;
             if spike || (t - 0.75).abs() < 2.5e-4 {
@@ -1546,7 +1550,7 @@ mod start_tests {
         // Three samples above half, at 0.13..0.15: the top at the middle
         // one, the period twice their spread.
         let wide = at(&[0.0, 0.1, 0.3, 0.6, 1.0, 0.7, 0.3, 0.1, 0.0]);
-        let bump = peak_bump(&wide, 0.0, 1.0).expect("wide enough");
+        let bump = peak_bump(&wide, 4, 0.0).expect("wide enough");
         assert!((0.5 * bump.phase + 0.25 * bump.period - 0.14).abs() < 1e-12);
         assert!((bump.period - 0.04).abs() < 1e-12);
     }
