@@ -170,21 +170,55 @@ impl PassModel for HallModel {
     }
     #[inline(always)]
     fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
-        let (c, k, e, r) = (p[1], p[2], p[3], p[4]);
-        let u = half.one_minus_cos();
-        let g = e + r;
-        let d = (e * e + 2.0 * g * r * u).sqrt();
-        let unit = RingMagnet {
-            remanence_t: 1.0,
-            ..self.magnet
-        };
-        let (b, db) = unit.on_axis(d);
-        grad[0] = -k * db * g * r * half.sin_full() / d;
-        grad[1] = 1.0;
-        grad[2] = b;
-        grad[3] = k * db * (e + r * u) / d;
-        grad[4] = k * db * (e + 2.0 * r) * u / d;
-        c + k * b
+        let at = HallAt::new(self, p);
+        let (u, d, b, db) = at.field(half);
+        for (k, g) in grad.iter_mut().enumerate() {
+            *g = at.derivative(k, half, u, d, b, db);
+        }
+        at.value(b)
+    }
+    /// Eight samples at a time, each step over all eight lanes before the
+    /// next: the square roots and divisions that bound this model's cost
+    /// then run several to an instruction. Each lane does the same IEEE
+    /// operations in the same order as [`PassModel::eval_half`], so the
+    /// numbers are the same bit for bit; only the derivatives asked for are
+    /// computed.
+    fn eval_pass(
+        &self,
+        half_alpha: &[HalfAngle],
+        h0: HalfAngle,
+        p: &[f64],
+        mut values: Option<&mut [f64]>,
+        columns: &mut [(usize, &mut [f64])],
+    ) {
+        const LANES: usize = 8;
+        let at = HallAt::new(self, p);
+        for (block, chunk) in half_alpha.chunks(LANES).enumerate() {
+            let (from, n) = (block * LANES, chunk.len());
+            // Lanes past the pass's end take the extremum: finite numbers,
+            // computed and dropped.
+            let mut half = [HalfAngle { sin: 0.0, cos: 1.0 }; LANES];
+            for (h, &a) in half.iter_mut().zip(chunk) {
+                *h = HalfAngle::between(a, h0);
+            }
+            let (mut u, mut d, mut b, mut db) =
+                ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+            for l in 0..LANES {
+                (u[l], d[l], b[l], db[l]) = at.field(half[l]);
+            }
+            if let Some(values) = values.as_deref_mut() {
+                for (out, &b) in values[from..from + n].iter_mut().zip(&b) {
+                    *out = at.value(b);
+                }
+            }
+            for (k, column) in columns.iter_mut() {
+                let mut g = [0.0; LANES];
+                for l in 0..LANES {
+                    g[l] = at.derivative(*k, half[l], u[l], d[l], b[l], db[l]);
+                }
+                column[from..from + n].copy_from_slice(&g[..n]);
+            }
+        }
     }
     fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
         (
@@ -201,6 +235,69 @@ impl PassModel for HallModel {
             }
         }
         grid
+    }
+}
+
+/// The Hall model at one parameter vector: what every sample shares, and
+/// the per-sample formulas that [`HallModel::eval_half`] and its
+/// [`PassModel::eval_pass`] both use.
+struct HallAt {
+    /// Offset, gain, closest approach e and radius r.
+    c: f64,
+    k: f64,
+    e: f64,
+    r: f64,
+    /// The axis distance g = e + r.
+    g: f64,
+    /// The magnet at unit remanence (the gain carries it).
+    unit: RingMagnet,
+}
+
+impl HallAt {
+    #[inline(always)]
+    fn new(model: &HallModel, p: &[f64]) -> Self {
+        let (c, k, e, r) = (p[1], p[2], p[3], p[4]);
+        Self {
+            c,
+            k,
+            e,
+            r,
+            g: e + r,
+            unit: RingMagnet {
+                remanence_t: 1.0,
+                ..model.magnet
+            },
+        }
+    }
+
+    /// 1 − cos of the angle from the extremum, the distance d there, the
+    /// field B(d) and dB/dd.
+    #[inline(always)]
+    fn field(&self, half: HalfAngle) -> (f64, f64, f64, f64) {
+        let u = half.one_minus_cos();
+        let d = (self.e * self.e + 2.0 * self.g * self.r * u).sqrt();
+        let (b, db) = self.unit.on_axis(d);
+        (u, d, b, db)
+    }
+
+    /// The signal c + k·B.
+    #[inline(always)]
+    fn value(&self, b: f64) -> f64 {
+        self.c + self.k * b
+    }
+
+    /// ∂v/∂p_index from the sample's [`HallAt::field`].
+    #[inline(always)]
+    fn derivative(&self, index: usize, half: HalfAngle, u: f64, d: f64, b: f64, db: f64) -> f64 {
+        let (k, e, r, g) = (self.k, self.e, self.r, self.g);
+        match index {
+            0 => -k * db * g * r * half.sin_full() / d,
+            1 => 1.0,
+            2 => b,
+            3 => k * db * (e + r * u) / d,
+            4 => k * db * (e + 2.0 * r) * u / d,
+            _ => unreachable!("the Hall model has parameters 0 to 4, not {index}"),
+        }
     }
 }
 
