@@ -122,19 +122,17 @@ impl PassModel for InductiveModel {
     }
     #[inline(always)]
     fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
-        let (c, a, rho) = (p[1], p[2], p[3]);
-        let u = half.one_minus_cos();
-        let s = ((1.0 - rho).powi(2) + 2.0 * rho * u).sqrt();
-        let den = s + 1.0 - rho;
-        let h = 2.0 * u / den;
-        let dh_du = 2.0 / den - 2.0 * u * (rho / s) / (den * den);
-        let ds_drho = (u - (1.0 - rho)) / s;
-        let dh_drho = -2.0 * u * (ds_drho - 1.0) / (den * den);
-        grad[0] = -a * dh_du * half.sin_full();
-        grad[1] = 1.0;
-        grad[2] = h;
-        grad[3] = a * dh_drho;
-        c + a * h
+        InductiveAt::new(p).eval_half(half, grad)
+    }
+    fn eval_pass(
+        &self,
+        half_alpha: &[HalfAngle],
+        h0: HalfAngle,
+        p: &[f64],
+        values: Option<&mut [f64]>,
+        columns: &mut [(usize, &mut [f64])],
+    ) {
+        InductiveAt::new(p).eval_pass_in_lanes(half_alpha, h0, values, columns);
     }
     fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
         (
@@ -147,6 +145,69 @@ impl PassModel for InductiveModel {
             .iter()
             .map(|&r| vec![r])
             .collect()
+    }
+}
+
+/// The inductive model at one parameter vector.
+struct InductiveAt {
+    c: f64,
+    a: f64,
+    rho: f64,
+}
+
+/// Per sample: 1 − cos φ, S and S + 1 − ρ, and h.
+#[derive(Clone, Copy, Default)]
+struct InductiveTerms {
+    u: f64,
+    s: f64,
+    den: f64,
+    h: f64,
+}
+
+impl InductiveAt {
+    #[inline(always)]
+    fn new(p: &[f64]) -> Self {
+        Self {
+            c: p[1],
+            a: p[2],
+            rho: p[3],
+        }
+    }
+}
+
+impl SampleTerms for InductiveAt {
+    type Terms = InductiveTerms;
+    #[inline(always)]
+    fn terms(&self, half: HalfAngle) -> InductiveTerms {
+        let rho = self.rho;
+        let u = half.one_minus_cos();
+        let s = ((1.0 - rho).powi(2) + 2.0 * rho * u).sqrt();
+        let den = s + 1.0 - rho;
+        let h = 2.0 * u / den;
+        InductiveTerms { u, s, den, h }
+    }
+    #[inline(always)]
+    fn value(&self, t: &InductiveTerms) -> f64 {
+        self.c + self.a * t.h
+    }
+    #[inline(always)]
+    fn derivative(&self, index: usize, half: HalfAngle, t: &InductiveTerms) -> f64 {
+        let (a, rho) = (self.a, self.rho);
+        let InductiveTerms { u, s, den, h } = *t;
+        match index {
+            0 => {
+                let dh_du = 2.0 / den - 2.0 * u * (rho / s) / (den * den);
+                -a * dh_du * half.sin_full()
+            }
+            1 => 1.0,
+            2 => h,
+            3 => {
+                let ds_drho = (u - (1.0 - rho)) / s;
+                let dh_drho = -2.0 * u * (ds_drho - 1.0) / (den * den);
+                a * dh_drho
+            }
+            _ => unreachable!("the inductive model has parameters 0 to 3, not {index}"),
+        }
     }
 }
 
@@ -170,55 +231,17 @@ impl PassModel for HallModel {
     }
     #[inline(always)]
     fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
-        let at = HallAt::new(self, p);
-        let (u, d, b, db) = at.field(half);
-        for (k, g) in grad.iter_mut().enumerate() {
-            *g = at.derivative(k, half, u, d, b, db);
-        }
-        at.value(b)
+        HallAt::new(self, p).eval_half(half, grad)
     }
-    /// Eight samples at a time, each step over all eight lanes before the
-    /// next: the square roots and divisions that bound this model's cost
-    /// then run several to an instruction. Each lane does the same IEEE
-    /// operations in the same order as [`PassModel::eval_half`], so the
-    /// numbers are the same bit for bit; only the derivatives asked for are
-    /// computed.
     fn eval_pass(
         &self,
         half_alpha: &[HalfAngle],
         h0: HalfAngle,
         p: &[f64],
-        mut values: Option<&mut [f64]>,
+        values: Option<&mut [f64]>,
         columns: &mut [(usize, &mut [f64])],
     ) {
-        const LANES: usize = 8;
-        let at = HallAt::new(self, p);
-        for (block, chunk) in half_alpha.chunks(LANES).enumerate() {
-            let (from, n) = (block * LANES, chunk.len());
-            // Lanes past the pass's end take the extremum: finite numbers,
-            // computed and dropped.
-            let mut half = [HalfAngle { sin: 0.0, cos: 1.0 }; LANES];
-            for (h, &a) in half.iter_mut().zip(chunk) {
-                *h = HalfAngle::between(a, h0);
-            }
-            let (mut u, mut d, mut b, mut db) =
-                ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
-            for l in 0..LANES {
-                (u[l], d[l], b[l], db[l]) = at.field(half[l]);
-            }
-            if let Some(values) = values.as_deref_mut() {
-                for (out, &b) in values[from..from + n].iter_mut().zip(&b) {
-                    *out = at.value(b);
-                }
-            }
-            for (k, column) in columns.iter_mut() {
-                let mut g = [0.0; LANES];
-                for l in 0..LANES {
-                    g[l] = at.derivative(*k, half[l], u[l], d[l], b[l], db[l]);
-                }
-                column[from..from + n].copy_from_slice(&g[..n]);
-            }
-        }
+        HallAt::new(self, p).eval_pass_in_lanes(half_alpha, h0, values, columns);
     }
     fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
         (
@@ -238,9 +261,7 @@ impl PassModel for HallModel {
     }
 }
 
-/// The Hall model at one parameter vector: what every sample shares, and
-/// the per-sample formulas that [`HallModel::eval_half`] and its
-/// [`PassModel::eval_pass`] both use.
+/// The Hall model at one parameter vector.
 struct HallAt {
     /// Offset, gain, closest approach e and radius r.
     c: f64,
@@ -251,6 +272,15 @@ struct HallAt {
     g: f64,
     /// The magnet at unit remanence (the gain carries it).
     unit: RingMagnet,
+}
+
+/// Per sample: 1 − cos φ, the distance d, the field B(d) and dB/dd.
+#[derive(Clone, Copy, Default)]
+struct HallTerms {
+    u: f64,
+    d: f64,
+    b: f64,
+    db: f64,
 }
 
 impl HallAt {
@@ -269,27 +299,25 @@ impl HallAt {
             },
         }
     }
+}
 
-    /// 1 − cos of the angle from the extremum, the distance d there, the
-    /// field B(d) and dB/dd.
+impl SampleTerms for HallAt {
+    type Terms = HallTerms;
     #[inline(always)]
-    fn field(&self, half: HalfAngle) -> (f64, f64, f64, f64) {
+    fn terms(&self, half: HalfAngle) -> HallTerms {
         let u = half.one_minus_cos();
         let d = (self.e * self.e + 2.0 * self.g * self.r * u).sqrt();
         let (b, db) = self.unit.on_axis(d);
-        (u, d, b, db)
+        HallTerms { u, d, b, db }
     }
-
-    /// The signal c + k·B.
     #[inline(always)]
-    fn value(&self, b: f64) -> f64 {
-        self.c + self.k * b
+    fn value(&self, t: &HallTerms) -> f64 {
+        self.c + self.k * t.b
     }
-
-    /// ∂v/∂p_index from the sample's [`HallAt::field`].
     #[inline(always)]
-    fn derivative(&self, index: usize, half: HalfAngle, u: f64, d: f64, b: f64, db: f64) -> f64 {
+    fn derivative(&self, index: usize, half: HalfAngle, t: &HallTerms) -> f64 {
         let (k, e, r, g) = (self.k, self.e, self.r, self.g);
+        let HallTerms { u, d, b, db } = *t;
         match index {
             0 => -k * db * g * r * half.sin_full() / d,
             1 => 1.0,
@@ -297,6 +325,74 @@ impl HallAt {
             3 => k * db * (e + r * u) / d,
             4 => k * db * (e + 2.0 * r) * u / d,
             _ => unreachable!("the Hall model has parameters 0 to 4, not {index}"),
+        }
+    }
+}
+
+/// A model at one parameter vector, its work per sample split in two: the
+/// terms every output needs, then the value and each derivative from them.
+/// The split lets [`SampleTerms::eval_pass_in_lanes`] run each step over
+/// several samples at once and compute only the derivatives asked for.
+trait SampleTerms {
+    /// What the value and the derivatives share at one sample.
+    type Terms: Copy + Default;
+    /// The terms at the half angle from the extremum.
+    fn terms(&self, half: HalfAngle) -> Self::Terms;
+    /// The signal.
+    fn value(&self, terms: &Self::Terms) -> f64;
+    /// ∂v/∂p_index.
+    fn derivative(&self, index: usize, half: HalfAngle, terms: &Self::Terms) -> f64;
+
+    /// [`PassModel::eval_half`] from the split.
+    #[inline(always)]
+    fn eval_half(&self, half: HalfAngle, grad: &mut [f64]) -> f64 {
+        let t = self.terms(half);
+        for (k, g) in grad.iter_mut().enumerate() {
+            *g = self.derivative(k, half, &t);
+        }
+        self.value(&t)
+    }
+
+    /// [`PassModel::eval_pass`] eight samples at a time, each step over all
+    /// eight before the next: the square roots and divisions that bound
+    /// these models' cost then run as packed instructions. Each lane does
+    /// the same IEEE operations in the same order as
+    /// [`SampleTerms::eval_half`], so the numbers are the same bit for bit.
+    #[inline(always)]
+    fn eval_pass_in_lanes(
+        &self,
+        half_alpha: &[HalfAngle],
+        h0: HalfAngle,
+        mut values: Option<&mut [f64]>,
+        columns: &mut [(usize, &mut [f64])],
+    ) {
+        const LANES: usize = 8;
+        for (block, chunk) in half_alpha.chunks(LANES).enumerate() {
+            let (from, n) = (block * LANES, chunk.len());
+            // Lanes past the pass's end take the extremum: finite numbers,
+            // computed and dropped.
+            let mut half = [HalfAngle { sin: 0.0, cos: 1.0 }; LANES];
+            for (h, &a) in half.iter_mut().zip(chunk) {
+                *h = HalfAngle::between(a, h0);
+            }
+            let mut terms = [Self::Terms::default(); LANES];
+            for l in 0..LANES {
+                terms[l] = self.terms(half[l]);
+            }
+            if let Some(values) = values.as_deref_mut() {
+                for (out, t) in values[from..from + n].iter_mut().zip(&terms) {
+                    *out = self.value(t);
+                }
+            }
+            for (k, column) in columns.iter_mut() {
+                let mut g = [0.0; LANES];
+                for l in 0..LANES {
+                    g[l] = self.derivative(*k, half[l], &terms[l]);
+                }
+                for (out, x) in column[from..from + n].iter_mut().zip(g) {
+                    *out = x;
+                }
+            }
         }
     }
 }
