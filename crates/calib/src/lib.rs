@@ -854,18 +854,14 @@ pub fn join<A: Send, B: Send>(
 
 // A second thread's start in a fresh `ctcr` process costs 0.1-0.35 ms on a
 // small VM and its core is not always free, while within a longer-lived
-// process it is cheaper: the thresholds keep a 2k inductive or EM recording
-// on one thread and give longer ones two (a pass fit costs about 3k
-// instructions per sample for inductive and EM, about 9k for Hall; the
-// rests 200-700). The calib README has the measurements.
+// process it is cheaper: the thresholds keep a 2k recording of any sensor
+// on one thread and give longer ones two (the rests cost 200-700
+// instructions per sample). Hall's pass fits, the costliest per sample,
+// were measured slower with a thread in the process on every Hall variant
+// (passes of up to 730 samples). The calib README has the measurements.
 
 /// Samples each pass needs before the two pass fits run on two threads.
 const PARALLEL_PASS_SAMPLES: usize = 1000;
-
-/// The same for Hall, whose model costs several times the others' per
-/// sample (a 2k Hall recording's passes, about 400 samples, cost about
-/// 3.5M instructions each).
-const PARALLEL_HALL_PASS_SAMPLES: usize = 75;
 
 /// Synchronised samples from which the rests are measured beside S-9.
 const PARALLEL_RESTS_SAMPLES: usize = 3000;
@@ -940,16 +936,11 @@ impl PassStage<'_> {
             })
         };
         // Handing a fit to a second thread is worth it only when both passes
-        // are long (Hall's model costs several times the others' per sample).
-        let parallel_from = if settings.sensor == SensorKind::Hall {
-            PARALLEL_HALL_PASS_SAMPLES
-        } else {
-            PARALLEL_PASS_SAMPLES
-        };
+        // are long.
         let (first, second) = join(
             || fit_of(&preps[0]),
             || fit_of(&preps[1]),
-            preps.iter().all(|p| p.idx.len() >= parallel_from),
+            preps.iter().all(|p| p.idx.len() >= PARALLEL_PASS_SAMPLES),
         );
         // Each pass's samples after trimming (before the symmetric window).
         let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
