@@ -344,8 +344,8 @@ impl Problem for Projected<'_, '_> {
 }
 
 /// Fits one pass, `alpha` in radians, α0 bounded to the pass's angle range;
-/// start values from `start` (a fit of nearly the same samples) or found
-/// from the data.
+/// start values from `start` (a fit of nearly the same samples, or
+/// [`shape_start`]) or found from the data.
 ///
 /// A first fit over the whole pass (every k-th sample of a pass of over
 /// [`FIRST_FIT_SAMPLES`]) gives α0; the pass is then refitted on the
@@ -385,6 +385,29 @@ pub fn fit_pass(
         fit_window(model, &a, &w, Some(first.x.as_slice()), FINAL_TOL)?,
         keep,
     ))
+}
+
+/// Start values for a pass from another pass's fit of the same `model`:
+/// its shape (the parameters other than α0, offset and gain) with α0
+/// guessed from this pass's samples (offset and gain are solved for at
+/// every step of the fit, so their start values do not matter). `None`
+/// when that fit did not converge or ended with a shape parameter on a
+/// bound: it then says little about this pass, and the start grid decides.
+pub fn shape_start(
+    model: &dyn PassModel,
+    other: &Report,
+    alpha: &[f64],
+    v: &[f64],
+) -> Option<Vec<f64>> {
+    let (ic, ik) = model.linear_params();
+    let shape_free = (1..model.num_params())
+        .filter(|&k| k != ic && k != ik)
+        .all(|k| other.active_mask.get(k) == Some(&0));
+    (other.termination.converged() && shape_free).then(|| {
+        let mut p = other.x.as_slice().to_vec();
+        p[0] = guess_alpha0(alpha, v);
+        p
+    })
 }
 
 /// The first fit of [`fit_pass`] alone (every k-th sample of a pass of
@@ -661,7 +684,17 @@ mod tests {
 
     /// A pass of `model` at `p` over ±0.5 rad, with Gaussian-like noise σ.
     fn pass(model: &dyn PassModel, p: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>) {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        pass_seeded(model, p, sigma, 7)
+    }
+
+    /// [`pass`] with the noise of `seed`.
+    fn pass_seeded(
+        model: &dyn PassModel,
+        p: &[f64],
+        sigma: f64,
+        seed: u64,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut g = vec![0.0; p.len()];
         let alpha: Vec<f64> = (0..300).map(|i| -0.5 + i as f64 / 299.0).collect();
         let v = alpha
@@ -751,6 +784,67 @@ mod tests {
             assert!(vp.cost <= full.cost * (1.0 + 1e-9));
             assert!((vp.x[0] - p[0]).abs() < 5.0 * se, "the home itself");
         }
+    }
+
+    /// Two Hall passes over the same tip path (the same closest approach
+    /// and radius; their own α0, offset, gain and noise): the second pass's
+    /// first fit, started from the first pass's shape, ends where the one
+    /// from the start grid ends, in fewer evaluations, and so does its
+    /// reported fit.
+    #[test]
+    fn a_pass_started_from_the_other_passs_shape_ends_where_the_grid_start_does() {
+        let hall = HallModel {
+            magnet: RingMagnet::default(),
+        };
+        let (a1, v1) = pass_seeded(&hall, &[0.05, 0.1, 2.0, 3e-3, 20e-3], 0.002, 7);
+        let (a2, v2) = pass_seeded(&hall, &[0.02, 0.13, 1.9, 3e-3, 20e-3], 0.002, 8);
+        let (first, _) = fit_pass(&hall, &a1, &v1, None).unwrap();
+        let start = shape_start(&hall, &first, &a2, &v2).expect("a converged, free shape");
+        assert_eq!(
+            &start[3..],
+            &first.x.as_slice()[3..],
+            "the first pass's shape"
+        );
+        assert_eq!(start[0], guess_alpha0(&a2, &v2), "α0 from this pass");
+        let (_, a, w) = first_fit_samples(&a2, &v2);
+        let from_grid = fit_window(&hall, &a, &w, None, WINDOW_TOL).unwrap();
+        let from_shape = fit_window(&hall, &a, &w, Some(&start), WINDOW_TOL).unwrap();
+        assert!(
+            from_shape.nfev < from_grid.nfev,
+            "{} evaluations from the shape, {} from the grid",
+            from_shape.nfev,
+            from_grid.nfev
+        );
+        assert!((from_shape.x[0] - from_grid.x[0]).abs() < 1e-3 * from_grid.std_err(0));
+        let (grid_fit, _) = fit_pass(&hall, &a2, &v2, None).unwrap();
+        let (shape_fit, _) = fit_pass(&hall, &a2, &v2, Some(&start)).unwrap();
+        let se = grid_fit.std_err(0);
+        assert!((shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se);
+        assert!((shape_fit.x[0] - 0.02).abs() < 5.0 * se, "the home itself");
+    }
+
+    /// A fit that ran out of budget, or whose shape ended on a bound, gives
+    /// no start: the grid decides then.
+    #[test]
+    fn shape_start_declines_an_unconverged_fit_and_a_shape_on_a_bound() {
+        let hall = HallModel {
+            magnet: RingMagnet::default(),
+        };
+        let (a, v) = pass(&hall, &[0.05, 0.1, 2.0, 3e-3, 20e-3], 0.002);
+        let (fit, _) = fit_pass(&hall, &a, &v, None).unwrap();
+        assert!(shape_start(&hall, &fit, &a, &v).is_some());
+        let mut ran_out = fit.clone();
+        ran_out.termination = ctcr_lsq::TerminationReason::MaxEvaluations;
+        assert!(shape_start(&hall, &ran_out, &a, &v).is_none());
+        for k in [3, 4] {
+            let mut on_bound = fit.clone();
+            on_bound.active_mask[k] = -1;
+            assert!(shape_start(&hall, &on_bound, &a, &v).is_none(), "shape {k}");
+        }
+        // The gain at a bound says nothing about the shape.
+        let mut gain_bound = fit.clone();
+        gain_bound.active_mask[2] = 1;
+        assert!(shape_start(&hall, &gain_bound, &a, &v).is_some());
     }
 
     /// The both-pass EM model's analytic Jacobian is its residuals' central

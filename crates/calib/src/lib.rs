@@ -917,10 +917,11 @@ impl PassStage<'_> {
         } = *self;
         let (t, v) = (&synced.time_s, &synced.value);
         let unit = settings.sensor.unit();
-        // The two pass fits (S-10), the bulk of the work, run on two cores; the
-        // checks below take them in pass order, so the outcome and its messages
-        // are those of one pass after the other.
-        let fit_of = |p: &PassSamples| {
+        // The two pass fits (S-10), the bulk of the work; the checks below
+        // take them in pass order, so the outcome and its messages are those
+        // of one pass after the other. `shape`: the other pass's fit, whose
+        // shape starts this one.
+        let fit_of = |p: &PassSamples, shape: Option<&ctcr_lsq::Report>| {
             (p.idx.len() >= need).then(|| {
                 let alpha: Vec<f64> = p
                     .idx
@@ -929,19 +930,33 @@ impl PassStage<'_> {
                     .collect();
                 let vals: Vec<f64> = p.idx.iter().map(|&i| v[i]).collect();
                 if symmetric {
-                    identify::fit_pass(model, &alpha, &vals, None)
+                    let start =
+                        shape.and_then(|fit| identify::shape_start(model, fit, &alpha, &vals));
+                    identify::fit_pass(model, &alpha, &vals, start.as_deref())
                 } else {
                     identify::fit_pass_whole(model, &alpha, &vals)
                 }
             })
         };
-        // Handing a fit to a second thread is worth it only when both passes
-        // are long.
-        let (first, second) = join(
-            || fit_of(&preps[0]),
-            || fit_of(&preps[1]),
-            preps.iter().all(|p| p.idx.len() >= PARALLEL_PASS_SAMPLES),
-        );
+        // Long passes are fitted on two cores, each from its own start (a
+        // second thread is worth it only then). Otherwise one after the
+        // other, and the second starts from the first's shape: both sweep
+        // the same tip path past the same sensor, so they share the model's
+        // shape (Hall's closest approach and radius, the inductive ρ), and
+        // the second fit is spared its start grid and, for Hall, the crawl
+        // along the shape's valley (Hall 2k: its first fit 14 iterations →
+        // 6, the home the same to 1e-13°).
+        let (first, second) = if preps.iter().all(|p| p.idx.len() >= PARALLEL_PASS_SAMPLES) {
+            join(|| fit_of(&preps[0], None), || fit_of(&preps[1], None), true)
+        } else {
+            let first = fit_of(&preps[0], None);
+            let shape = first
+                .as_ref()
+                .and_then(|fit| fit.as_ref().ok())
+                .map(|(fit, _)| fit);
+            let second = fit_of(&preps[1], shape);
+            (first, second)
+        };
         // Each pass's samples after trimming (before the symmetric window).
         let mut pass_samples: Vec<Vec<usize>> = Vec::with_capacity(2);
         for ((pass, prep), fitted) in preps.iter().enumerate().zip([first, second]) {
