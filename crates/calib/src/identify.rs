@@ -133,8 +133,6 @@ pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
 }
 
 /// The half angle of a zero angle.
-const ZERO_ANGLE: HalfAngle = HalfAngle { sin: 0.0, cos: 1.0 };
-
 /// Samples of a pass the start grid of [`start_values`] looks at.
 const START_GRID_SAMPLES: usize = 128;
 
@@ -163,7 +161,7 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         }
         // The half angles from α0 as they are (at a zero angle, angle
         // subtraction returns them exactly), through the model's own loop.
-        model.eval_pass(&halves, ZERO_ANGLE, &p, Some(&mut phi), &mut []);
+        model.eval_pass(&halves, HalfAngle::ZERO, &p, Some(&mut phi), &mut []);
         let Some((c, k)) = offset_gain(&phi, v) else {
             continue;
         };
@@ -393,6 +391,8 @@ pub fn fit_pass(
 /// every step of the fit, so their start values do not matter). `None`
 /// when that fit did not converge or ended with a shape parameter on a
 /// bound: it then says little about this pass, and the start grid decides.
+/// (The fit's rank is no guide: by the covariance's unscaled criterion most
+/// Hall fits have rank 4 of 5, the gain–shape valley.)
 pub fn shape_start(
     model: &dyn PassModel,
     other: &Report,
@@ -679,7 +679,7 @@ pub fn fit_em_both_passes(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ctcr_sensors::{EmModel, HallModel, RingMagnet};
+    use ctcr_sensors::{EmModel, HallModel, InductiveModel, RingMagnet};
     use rand::{Rng, SeedableRng};
 
     /// A pass of `model` at `p` over ±0.5 rad, with Gaussian-like noise σ.
@@ -715,7 +715,7 @@ mod tests {
     fn subtracting_a_zero_angle_changes_no_bit() {
         for k in 0..2000 {
             let h = HalfAngle::of((k as f64 - 1000.0) * 3.7e-3);
-            let back = HalfAngle::between(h, ZERO_ANGLE);
+            let back = HalfAngle::between(h, HalfAngle::ZERO);
             assert_eq!(
                 (back.sin.to_bits(), back.cos.to_bits()),
                 (h.sin.to_bits(), h.cos.to_bits())
@@ -786,41 +786,66 @@ mod tests {
         }
     }
 
-    /// Two Hall passes over the same tip path (the same closest approach
-    /// and radius; their own α0, offset, gain and noise): the second pass's
-    /// first fit, started from the first pass's shape, ends where the one
-    /// from the start grid ends, in fewer evaluations, and so does its
-    /// reported fit.
+    /// Two passes over the same tip path (the same shape; their own α0,
+    /// offset, gain and noise): the second pass's fits, started from the
+    /// first pass's shape, end where those from the start grid end, for
+    /// Hall (its first fit in fewer evaluations: the valley of closest
+    /// approach and radius is not crawled again) and for the inductive
+    /// model.
     #[test]
     fn a_pass_started_from_the_other_passs_shape_ends_where_the_grid_start_does() {
         let hall = HallModel {
             magnet: RingMagnet::default(),
         };
-        let (a1, v1) = pass_seeded(&hall, &[0.05, 0.1, 2.0, 3e-3, 20e-3], 0.002, 7);
-        let (a2, v2) = pass_seeded(&hall, &[0.02, 0.13, 1.9, 3e-3, 20e-3], 0.002, 8);
-        let (first, _) = fit_pass(&hall, &a1, &v1, None).unwrap();
-        let start = shape_start(&hall, &first, &a2, &v2).expect("a converged, free shape");
-        assert_eq!(
-            &start[3..],
-            &first.x.as_slice()[3..],
-            "the first pass's shape"
-        );
-        assert_eq!(start[0], guess_alpha0(&a2, &v2), "α0 from this pass");
-        let (_, a, w) = first_fit_samples(&a2, &v2);
-        let from_grid = fit_window(&hall, &a, &w, None, WINDOW_TOL).unwrap();
-        let from_shape = fit_window(&hall, &a, &w, Some(&start), WINDOW_TOL).unwrap();
-        assert!(
-            from_shape.nfev < from_grid.nfev,
-            "{} evaluations from the shape, {} from the grid",
-            from_shape.nfev,
-            from_grid.nfev
-        );
-        assert!((from_shape.x[0] - from_grid.x[0]).abs() < 1e-3 * from_grid.std_err(0));
-        let (grid_fit, _) = fit_pass(&hall, &a2, &v2, None).unwrap();
-        let (shape_fit, _) = fit_pass(&hall, &a2, &v2, Some(&start)).unwrap();
-        let se = grid_fit.std_err(0);
-        assert!((shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se);
-        assert!((shape_fit.x[0] - 0.02).abs() < 5.0 * se, "the home itself");
+        // A model, both passes' parameters (unused ones NaN), the noise.
+        type Case<'m> = (&'m dyn PassModel, [f64; 5], [f64; 5], f64);
+        let cases: [Case; 2] = [
+            (
+                &hall,
+                [0.05, 0.1, 2.0, 3e-3, 20e-3],
+                [0.02, 0.13, 1.9, 3e-3, 20e-3],
+                0.002,
+            ),
+            (
+                &InductiveModel,
+                [0.05, 0.3, 1.2, 0.4, f64::NAN],
+                [0.02, 0.35, 1.1, 0.4, f64::NAN],
+                0.002,
+            ),
+        ];
+        for (model, p1, p2, sigma) in cases {
+            let n = model.num_params();
+            let (a1, v1) = pass_seeded(model, &p1[..n], sigma, 7);
+            let (a2, v2) = pass_seeded(model, &p2[..n], sigma, 8);
+            let (first, _) = fit_pass(model, &a1, &v1, None).unwrap();
+            let start = shape_start(model, &first, &a2, &v2).expect("a converged, free shape");
+            assert_eq!(
+                &start[3..],
+                &first.x.as_slice()[3..],
+                "the first pass's shape"
+            );
+            assert_eq!(start[0], guess_alpha0(&a2, &v2), "α0 from this pass");
+            let (_, a, w) = first_fit_samples(&a2, &v2);
+            let from_grid = fit_window(model, &a, &w, None, WINDOW_TOL).unwrap();
+            let from_shape = fit_window(model, &a, &w, Some(&start), WINDOW_TOL).unwrap();
+            if n == 5 {
+                assert!(
+                    from_shape.nfev < from_grid.nfev,
+                    "Hall: {} evaluations from the shape, {} from the grid",
+                    from_shape.nfev,
+                    from_grid.nfev
+                );
+            }
+            assert!((from_shape.x[0] - from_grid.x[0]).abs() < 1e-3 * from_grid.std_err(0));
+            let (grid_fit, _) = fit_pass(model, &a2, &v2, None).unwrap();
+            let (shape_fit, _) = fit_pass(model, &a2, &v2, Some(&start)).unwrap();
+            let se = grid_fit.std_err(0);
+            assert!(
+                (shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se,
+                "n = {n}"
+            );
+            assert!((shape_fit.x[0] - p2[0]).abs() < 5.0 * se, "the home itself");
+        }
     }
 
     /// A fit that ran out of budget, or whose shape ended on a bound, gives
@@ -841,7 +866,8 @@ mod tests {
             on_bound.active_mask[k] = -1;
             assert!(shape_start(&hall, &on_bound, &a, &v).is_none(), "shape {k}");
         }
-        // The gain at a bound says nothing about the shape.
+        // Only the shape counts: the gain (solved for at every step, so
+        // never on a bound in a pass fit) would say nothing about it.
         let mut gain_bound = fit.clone();
         gain_bound.active_mask[2] = 1;
         assert!(shape_start(&hall, &gain_bound, &a, &v).is_some());

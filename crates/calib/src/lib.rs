@@ -861,6 +861,9 @@ pub fn join<A: Send, B: Send>(
 // (passes of up to 730 samples). The calib README has the measurements.
 
 /// Samples each pass needs before the two pass fits run on two threads.
+/// It also picks the second fit's start: on two threads each pass starts
+/// from its own grid, one after the other the second from the first's
+/// shape (`PassStage::fit`), which moves the homes at the fits' tolerance.
 const PARALLEL_PASS_SAMPLES: usize = 1000;
 
 /// Synchronised samples from which the rests are measured beside S-9.
@@ -919,9 +922,9 @@ impl PassStage<'_> {
         let unit = settings.sensor.unit();
         // The two pass fits (S-10), the bulk of the work; the checks below
         // take them in pass order, so the outcome and its messages are those
-        // of one pass after the other. `shape`: the other pass's fit, whose
-        // shape starts this one.
-        let fit_of = |p: &PassSamples, shape: Option<&ctcr_lsq::Report>| {
+        // of one pass after the other. `other_fit`: the other pass's fit,
+        // whose shape starts this one.
+        let fit_of = |p: &PassSamples, other_fit: Option<&ctcr_lsq::Report>| {
             (p.idx.len() >= need).then(|| {
                 let alpha: Vec<f64> = p
                     .idx
@@ -931,7 +934,7 @@ impl PassStage<'_> {
                 let vals: Vec<f64> = p.idx.iter().map(|&i| v[i]).collect();
                 if symmetric {
                     let start =
-                        shape.and_then(|fit| identify::shape_start(model, fit, &alpha, &vals));
+                        other_fit.and_then(|fit| identify::shape_start(model, fit, &alpha, &vals));
                     identify::fit_pass(model, &alpha, &vals, start.as_deref())
                 } else {
                     identify::fit_pass_whole(model, &alpha, &vals)
@@ -942,8 +945,9 @@ impl PassStage<'_> {
         // second thread is worth it only then). Otherwise one after the
         // other, and the second starts from the first's shape: both sweep
         // the same tip path past the same sensor, so they share the model's
-        // shape (Hall's closest approach and radius, the inductive ρ), and
-        // the second fit is spared its start grid and, for Hall, the crawl
+        // shape (Hall's closest approach and radius, the inductive ρ, the
+        // EM cos 2φ amplitude where its joint fit is not used), and the
+        // second fit is spared its start grid and, for Hall, the crawl
         // along the shape's valley (Hall 2k: its first fit 14 iterations →
         // 6, the home the same to 1e-13°).
         let (first, second) = if preps.iter().all(|p| p.idx.len() >= PARALLEL_PASS_SAMPLES) {
@@ -1659,7 +1663,8 @@ mod em_fallback_tests {
     /// EM fits each pass over its whole range only to start the joint fit
     /// of both; when that fit cannot be used, the result is the paper's
     /// per-pass processing: each pass refitted on the window symmetric about
-    /// its extremum, exactly as `identify::fit_pass` does it, and the home's
+    /// its extremum, exactly as `identify::fit_pass` does it (the second
+    /// from the first's shape, as the pass stage starts it), and the home's
     /// standard error from the two fits.
     #[test]
     fn em_without_its_joint_fit_reports_the_symmetric_per_pass_fits() {
@@ -1696,11 +1701,16 @@ mod em_fallback_tests {
         REFUSE_JOINT_FIT.set(false);
         let per_pass = per_pass.expect("per-pass fits");
         let model = settings.model();
+        let mut first_fit: Option<ctcr_lsq::Report> = None;
         for (k, (b, p)) in both.passes.iter().zip(&per_pass.passes).enumerate() {
             // The joint fit reports every trimmed sample of the pass.
             let alpha: Vec<f64> = b.alpha_deg.iter().map(|a| a.to_radians()).collect();
+            let start = first_fit
+                .as_ref()
+                .and_then(|f| identify::shape_start(model.as_ref(), f, &alpha, &b.value));
             let (fit, used) =
-                identify::fit_pass(model.as_ref(), &alpha, &b.value, None).expect("pass fit");
+                identify::fit_pass(model.as_ref(), &alpha, &b.value, start.as_deref())
+                    .expect("pass fit");
             assert!(
                 used.len() < alpha.len(),
                 "pass {k}: a symmetric window, not all samples"
@@ -1715,6 +1725,7 @@ mod em_fallback_tests {
                 from_whole > 1e-6,
                 "pass {k}: {from_whole}° from the fit over the whole pass"
             );
+            first_fit.get_or_insert(fit);
         }
         let [l, r] = [&per_pass.passes[0], &per_pass.passes[1]];
         let expected = 0.5 * (l.std_err_deg.powi(2) + r.std_err_deg.powi(2)).sqrt();

@@ -75,6 +75,10 @@ pub struct HalfAngle {
 }
 
 impl HalfAngle {
+    /// Of a zero angle: angle subtraction of it returns a half angle bit
+    /// for bit.
+    pub const ZERO: HalfAngle = HalfAngle { sin: 0.0, cos: 1.0 };
+
     /// Of the angle `theta` (rad).
     pub fn of(theta: f64) -> Self {
         let (sin, cos) = (0.5 * theta).sin_cos();
@@ -176,6 +180,7 @@ impl InductiveAt {
 }
 
 impl SampleTerms for InductiveAt {
+    const NUM_PARAMS: usize = 4;
     type Terms = InductiveTerms;
     #[inline(always)]
     fn terms(&self, half: HalfAngle) -> InductiveTerms {
@@ -302,6 +307,7 @@ impl HallAt {
 }
 
 impl SampleTerms for HallAt {
+    const NUM_PARAMS: usize = 5;
     type Terms = HallTerms;
     #[inline(always)]
     fn terms(&self, half: HalfAngle) -> HallTerms {
@@ -334,6 +340,8 @@ impl SampleTerms for HallAt {
 /// The split lets [`SampleTerms::eval_pass_in_lanes`] run each step over
 /// several samples at once and compute only the derivatives asked for.
 trait SampleTerms {
+    /// The model's number of parameters.
+    const NUM_PARAMS: usize;
     /// What the value and the derivatives share at one sample.
     type Terms: Copy + Default;
     /// The terms at the half angle from the extremum.
@@ -347,7 +355,7 @@ trait SampleTerms {
     #[inline(always)]
     fn eval_half(&self, half: HalfAngle, grad: &mut [f64]) -> f64 {
         let t = self.terms(half);
-        for (k, g) in grad.iter_mut().enumerate() {
+        for (k, g) in grad.iter_mut().enumerate().take(Self::NUM_PARAMS) {
             *g = self.derivative(k, half, &t);
         }
         self.value(&t)
@@ -369,9 +377,9 @@ trait SampleTerms {
         const LANES: usize = 8;
         for (block, chunk) in half_alpha.chunks(LANES).enumerate() {
             let (from, n) = (block * LANES, chunk.len());
-            // Lanes past the pass's end take the extremum: finite numbers,
-            // computed and dropped.
-            let mut half = [HalfAngle { sin: 0.0, cos: 1.0 }; LANES];
+            // Lanes past the pass's end take the extremum: finite numbers
+            // within the shape bounds, computed and dropped.
+            let mut half = [HalfAngle::ZERO; LANES];
             for (h, &a) in half.iter_mut().zip(chunk) {
                 *h = HalfAngle::between(a, h0);
             }
@@ -476,9 +484,11 @@ mod tests {
     }
 
     /// A whole pass at once gives, bit for bit, what one `eval_half` per
-    /// sample at the subtracted half angle gives: the values and each
-    /// gradient column asked for, for every model, with and without the
-    /// values, and columns it was not asked for stay as they were.
+    /// sample at the subtracted half angle gives, for every model: the
+    /// values alone, each gradient column alone and with the values (the
+    /// value and the gain are what a projected fit's residuals ask for),
+    /// all columns at once; and nothing past the pass's samples is written.
+    /// 41 samples: five blocks of eight lanes and a part block.
     #[test]
     fn a_pass_at_once_is_one_evaluation_per_sample() {
         let half_alpha: Vec<HalfAngle> = (0..41)
@@ -489,34 +499,115 @@ mod tests {
             let model = model.as_ref();
             let h0 = HalfAngle::of(p[0]);
             let n = p.len();
-            let mut values = vec![f64::NAN; m];
-            let mut first = vec![f64::NAN; m];
-            let mut last = vec![f64::NAN; m];
-            model.eval_pass(
-                &half_alpha,
-                h0,
-                &p,
-                Some(&mut values),
-                &mut [(0, &mut first[..]), (n - 1, &mut last[..])],
-            );
-            let mut only = vec![f64::NAN; m];
-            model.eval_pass(&half_alpha, h0, &p, None, &mut [(1, &mut only[..])]);
-            let mut g = vec![0.0; n];
+            let mut expect_v = vec![0.0; m];
+            let mut expect_g = vec![vec![0.0; n]; m];
             for (i, &h) in half_alpha.iter().enumerate() {
-                let v = model.eval_half(HalfAngle::between(h, h0), &p, &mut g);
-                assert_eq!(values[i].to_bits(), v.to_bits(), "value {i}");
-                assert_eq!(first[i].to_bits(), g[0].to_bits(), "∂/∂p0 at {i}");
-                assert_eq!(
-                    last[i].to_bits(),
-                    g[n - 1].to_bits(),
-                    "∂/∂p{} at {i}",
-                    n - 1
-                );
-                assert_eq!(only[i].to_bits(), g[1].to_bits(), "∂/∂p1 at {i}");
+                expect_v[i] = model.eval_half(HalfAngle::between(h, h0), &p, &mut expect_g[i]);
             }
-            let mut untouched = vec![7.0; m];
-            model.eval_pass(&half_alpha, h0, &p, Some(&mut untouched), &mut []);
-            assert!(untouched.iter().all(|x| *x != 7.0), "values written");
+            let same = |got: &[f64], want: &dyn Fn(usize) -> f64, what: &str| {
+                for i in 0..m {
+                    assert_eq!(got[i].to_bits(), want(i).to_bits(), "{what} at sample {i}");
+                }
+                // A sentinel past the pass stays.
+                assert!(
+                    got[m..].iter().all(|x| *x == 7.0),
+                    "{what}: written past the pass"
+                );
+            };
+            let mut values = vec![7.0; m + 3];
+            model.eval_pass(&half_alpha, h0, &p, Some(&mut values[..m]), &mut []);
+            same(&values, &|i| expect_v[i], "values alone");
+            for k in 0..n {
+                for with_values in [false, true] {
+                    let (mut values, mut column) = (vec![7.0; m + 3], vec![7.0; m + 3]);
+                    model.eval_pass(
+                        &half_alpha,
+                        h0,
+                        &p,
+                        with_values.then_some(&mut values[..m]),
+                        &mut [(k, &mut column[..m])],
+                    );
+                    same(&column, &|i| expect_g[i][k], &format!("∂/∂p{k}"));
+                    if with_values {
+                        same(&values, &|i| expect_v[i], &format!("values with ∂/∂p{k}"));
+                    }
+                }
+            }
+            let mut all = vec![vec![7.0; m + 3]; n];
+            let mut columns: Vec<(usize, &mut [f64])> = all
+                .iter_mut()
+                .enumerate()
+                .map(|(k, c)| (k, &mut c[..m]))
+                .collect();
+            model.eval_pass(&half_alpha, h0, &p, None, &mut columns);
+            for (k, column) in all.iter().enumerate() {
+                same(column, &|i| expect_g[i][k], &format!("∂/∂p{k} among all"));
+            }
+        }
+    }
+
+    /// The inductive and Hall models' values and gradients are, bit for
+    /// bit, those of their formulas written out one sample at a time (the
+    /// code these models had before their work was split for lanes): the
+    /// split reorders no operation.
+    #[test]
+    fn the_split_models_compute_their_formulas_as_written() {
+        fn inductive(half: HalfAngle, p: &[f64]) -> (f64, [f64; 4]) {
+            let (c, a, rho) = (p[1], p[2], p[3]);
+            let u = half.one_minus_cos();
+            let s = ((1.0 - rho).powi(2) + 2.0 * rho * u).sqrt();
+            let den = s + 1.0 - rho;
+            let h = 2.0 * u / den;
+            let dh_du = 2.0 / den - 2.0 * u * (rho / s) / (den * den);
+            let ds_drho = (u - (1.0 - rho)) / s;
+            let dh_drho = -2.0 * u * (ds_drho - 1.0) / (den * den);
+            let g = [-a * dh_du * half.sin_full(), 1.0, h, a * dh_drho];
+            (c + a * h, g)
+        }
+        fn hall(magnet: RingMagnet, half: HalfAngle, p: &[f64]) -> (f64, [f64; 5]) {
+            let (c, k, e, r) = (p[1], p[2], p[3], p[4]);
+            let u = half.one_minus_cos();
+            let g = e + r;
+            let d = (e * e + 2.0 * g * r * u).sqrt();
+            let unit = RingMagnet {
+                remanence_t: 1.0,
+                ..magnet
+            };
+            let (b, db) = unit.on_axis(d);
+            let grad = [
+                -k * db * g * r * half.sin_full() / d,
+                1.0,
+                b,
+                k * db * (e + r * u) / d,
+                k * db * (e + 2.0 * r) * u / d,
+            ];
+            (c + k * b, grad)
+        }
+        let magnet = RingMagnet::from_mm(6.0, 2.0, 3.0, 1.2);
+        let hall_model = HallModel { magnet };
+        for i in 0..200 {
+            let half = HalfAngle::of(-1.2 + 2.4 * i as f64 / 199.0);
+            for p in [[0.05, 0.3, 1.2, 0.4], [-0.1, 0.2, -0.7, -0.6]] {
+                let mut g = [0.0; 4];
+                let v = InductiveModel.eval_half(half, &p, &mut g);
+                let (want_v, want_g) = inductive(half, &p);
+                assert_eq!(v.to_bits(), want_v.to_bits(), "inductive value {i}");
+                assert_eq!(
+                    g.map(f64::to_bits),
+                    want_g.map(f64::to_bits),
+                    "inductive {i}"
+                );
+            }
+            for p in [
+                [0.05, 0.1, 2.0, 3e-3, 20e-3],
+                [0.2, -0.4, 0.8, 0.7e-3, 4e-3],
+            ] {
+                let mut g = [0.0; 5];
+                let v = hall_model.eval_half(half, &p, &mut g);
+                let (want_v, want_g) = hall(magnet, half, &p);
+                assert_eq!(v.to_bits(), want_v.to_bits(), "Hall value {i}");
+                assert_eq!(g.map(f64::to_bits), want_g.map(f64::to_bits), "Hall {i}");
+            }
         }
     }
 
