@@ -1263,8 +1263,9 @@ fn section(tn: &[f64], vn: &[f64], a: f64, b: f64) -> Vec<(f64, f64)> {
 }
 
 /// Candidate start values of eq. 5 (see [`segmentation_start`]); all three
-/// share the boundaries, where each pass's signal leaves and rejoins its
-/// rests.
+/// shapes share the boundaries, where each pass's signal leaves and
+/// rejoins its rests, and the joint's motion phases are the other
+/// candidate for them.
 struct Starts {
     /// Sinusoids of one revolution's period (signals sinusoidal in the tip
     /// angle: inductive, EM).
@@ -1284,6 +1285,11 @@ struct Starts {
     /// start's boundaries at the feet instead, S-9 took 246 evaluations
     /// over the 2k Hall recordings of the process bench, against 129).
     bump: segment::SegmentParams,
+    /// The joint's motion phases: the other candidate for the boundaries.
+    /// Where the signal leaves its rests by the threshold lies inside a
+    /// pass's true boundaries by the time the signal takes to rise that
+    /// far; the joint's starts and stops are off by the sensor's latency.
+    motion: [f64; 4],
 }
 
 impl Starts {
@@ -1291,9 +1297,31 @@ impl Starts {
     /// (`tn`, `vn`: the normalised samples): the bump on the peak where the
     /// bump shape fits better than the sinusoid, judged on the edge bump,
     /// which spans the same active part as the sinusoid (a fair comparison
-    /// of the two shapes); else the sinusoid.
+    /// of the two shapes); else the sinusoid. Its boundaries are where the
+    /// signal leaves its rests or, where that fits better, the joint's
+    /// motion phases.
     fn choose(
         self,
+        (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
+        t_r: f64,
+        (tn, vn): (&[f64], &[f64]),
+    ) -> segment::SegmentParams {
+        let motion = self.motion;
+        let shape = self.choose_shape((t, v, weight), t_r, (tn, vn));
+        let at_motion = segment::SegmentParams {
+            t_c: motion,
+            ..shape
+        };
+        if segment::cost(t, v, weight, t_r, &at_motion) < segment::cost(t, v, weight, t_r, &shape) {
+            at_motion
+        } else {
+            shape
+        }
+    }
+
+    /// The shape [`Starts::choose`] starts from, on the signal's boundaries.
+    fn choose_shape(
+        &self,
         (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
         t_r: f64,
         (tn, vn): (&[f64], &[f64]),
@@ -1302,7 +1330,8 @@ impl Starts {
             sine,
             edge_bump,
             bump,
-        } = self;
+            motion: _,
+        } = *self;
         if segment::cost(t, v, weight, t_r, &edge_bump) < segment::cost(t, v, weight, t_r, &sine) {
             return bump;
         }
@@ -1412,6 +1441,7 @@ fn segmentation_start(
             sine: p,
             edge_bump,
             bump,
+            motion: m,
         },
         sigma,
     ))
@@ -1607,6 +1637,50 @@ mod start_tests {
                 assert!(peak_beats_sine, "the case the rule is for");
                 assert_eq!(chosen.t_c, sine.t_c);
                 assert_eq!(chosen.pass1.period, 360.0 / speed[0]);
+            }
+        }
+    }
+
+    /// The boundaries S-9 starts from: where a peaked signal leaves its
+    /// rests (its flanks are flat near the joint's starts and stops); the
+    /// joint's motion phases for a tracker's coordinate over a ±30° sweep,
+    /// which leaves its rest as soon as the joint moves, so that where it
+    /// has risen by the threshold lies inside the pass.
+    #[test]
+    fn s9_starts_from_the_boundaries_that_fit_better() {
+        let half_range_deg = 30.0;
+        let speed = [2.0 * half_range_deg / (PHASES[1] - PHASES[0]); 2];
+        let tracked = |t: f64| {
+            let sweep = |a: f64, b: f64, from: f64| {
+                let x = ((t - a) / (b - a)).clamp(0.0, 1.0);
+                from * (1.0 - 2.0 * x)
+            };
+            let alpha_deg = if t < 0.5 {
+                sweep(PHASES[0], PHASES[1], -half_range_deg)
+            } else {
+                sweep(PHASES[2], PHASES[3], half_range_deg)
+            };
+            alpha_deg.to_radians().cos()
+        };
+        let t_r = 0.004;
+        for (signal, speed, motion_fits_better) in [
+            (&peaked as &dyn Fn(f64) -> f64, SPEED, false),
+            (&tracked, speed, true),
+        ] {
+            let (t, v) = recording(signal);
+            let (starts, _) = segmentation_start(&t, &v, PHASES, speed).expect("start");
+            let signal_edges = starts.sine.t_c;
+            let binned = segment::Binned::new(&t, &v, t_r);
+            let points = (&binned.t[..], &binned.v[..], Some(&binned.weight[..]));
+            let chosen = starts.choose(points, t_r, (&t, &v));
+            if motion_fits_better {
+                assert!(
+                    signal_edges[0] > PHASES[0] && signal_edges[1] < PHASES[1],
+                    "the signal's edges {signal_edges:?} lie inside the pass"
+                );
+                assert_eq!(chosen.t_c, PHASES);
+            } else {
+                assert_eq!(chosen.t_c, signal_edges);
             }
         }
     }
