@@ -132,7 +132,6 @@ pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
     Some((v_mean - k * phi_mean, k))
 }
 
-/// The half angle of a zero angle.
 /// Samples of a pass the start grid of [`start_values`] looks at.
 const START_GRID_SAMPLES: usize = 128;
 

@@ -863,7 +863,8 @@ pub fn join<A: Send, B: Send>(
 /// Samples each pass needs before the two pass fits run on two threads.
 /// It also picks the second fit's start: on two threads each pass starts
 /// from its own grid, one after the other the second from the first's
-/// shape (`PassStage::fit`), which moves the homes at the fits' tolerance.
+/// shape (`PassStage::fit`), which moves the homes within the fits'
+/// tolerance.
 const PARALLEL_PASS_SAMPLES: usize = 1000;
 
 /// Synchronised samples from which the rests are measured beside S-9.
@@ -1297,9 +1298,11 @@ impl Starts {
     /// (`tn`, `vn`: the normalised samples): the bump on the peak where the
     /// bump shape fits better than the sinusoid, judged on the edge bump,
     /// which spans the same active part as the sinusoid (a fair comparison
-    /// of the two shapes); else the sinusoid. Its boundaries are where the
-    /// signal leaves its rests or, where that fits better, the joint's
-    /// motion phases.
+    /// of the two shapes); else the sinusoid. Its four boundaries are where
+    /// the signal leaves its rests, or the joint's motion phases (all four
+    /// together) when those fit S-9's points better. The shape keeps the
+    /// amplitudes and offsets found between the signal's boundaries either
+    /// way, which favours those a little.
     fn choose(
         self,
         (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
@@ -1672,14 +1675,23 @@ mod start_tests {
             let signal_edges = starts.sine.t_c;
             let binned = segment::Binned::new(&t, &v, t_r);
             let points = (&binned.t[..], &binned.v[..], Some(&binned.weight[..]));
+            let shape = starts.choose_shape(points, t_r, (&t, &v));
             let chosen = starts.choose(points, t_r, (&t, &v));
             if motion_fits_better {
-                assert!(
-                    signal_edges[0] > PHASES[0] && signal_edges[1] < PHASES[1],
-                    "the signal's edges {signal_edges:?} lie inside the pass"
-                );
-                assert_eq!(chosen.t_c, PHASES);
+                for pass in [0, 2] {
+                    assert!(
+                        signal_edges[pass] > PHASES[pass]
+                            && signal_edges[pass + 1] < PHASES[pass + 1],
+                        "the signal's edges {signal_edges:?} lie inside the passes"
+                    );
+                }
+                let at_motion = segment::SegmentParams {
+                    t_c: PHASES,
+                    ..shape
+                };
+                assert_eq!(chosen, at_motion, "the shape, on the motion phases");
             } else {
+                assert_eq!(chosen, shape, "the shape, on the signal's edges");
                 assert_eq!(chosen.t_c, signal_edges);
             }
         }
@@ -1790,7 +1802,9 @@ mod em_fallback_tests {
                 "pass {k}: a symmetric window, not all samples"
             );
             assert_eq!(p.fit.samples, used.len(), "pass {k}");
-            // (The angles went through degrees and back: equal to ~1e-10°.)
+            // (The angles went through degrees and back, and where the pass
+            // stage's first fit gives no start its second pass starts from
+            // the grid: equal to ~1e-10° either way.)
             let symmetric = (p.alpha_extremum_deg - fit.x[0].to_degrees()).abs();
             assert!(symmetric < 1e-8, "pass {k}: {symmetric}° from fit_pass");
             let (all, _) = identify::fit_pass_whole(model.as_ref(), &alpha, &b.value).expect("fit");

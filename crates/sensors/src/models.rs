@@ -514,8 +514,10 @@ mod tests {
                     "{what}: written past the pass"
                 );
             };
+            // Buffers three longer than the pass: the sentinels past it must
+            // stay.
             let mut values = vec![7.0; m + 3];
-            model.eval_pass(&half_alpha, h0, &p, Some(&mut values[..m]), &mut []);
+            model.eval_pass(&half_alpha, h0, &p, Some(&mut values), &mut []);
             same(&values, &|i| expect_v[i], "values alone");
             for k in 0..n {
                 for with_values in [false, true] {
@@ -524,8 +526,8 @@ mod tests {
                         &half_alpha,
                         h0,
                         &p,
-                        with_values.then_some(&mut values[..m]),
-                        &mut [(k, &mut column[..m])],
+                        with_values.then_some(&mut values[..]),
+                        &mut [(k, &mut column[..])],
                     );
                     same(&column, &|i| expect_g[i][k], &format!("∂/∂p{k}"));
                     if with_values {
@@ -537,7 +539,7 @@ mod tests {
             let mut columns: Vec<(usize, &mut [f64])> = all
                 .iter_mut()
                 .enumerate()
-                .map(|(k, c)| (k, &mut c[..m]))
+                .map(|(k, c)| (k, &mut c[..]))
                 .collect();
             model.eval_pass(&half_alpha, h0, &p, None, &mut columns);
             for (k, column) in all.iter().enumerate() {
