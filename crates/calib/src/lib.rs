@@ -1526,6 +1526,21 @@ mod start_tests {
     const PHASES: [f64; 4] = [0.1, 0.4, 0.6, 0.9];
     const SPEED: [f64; 2] = [1200.0, 1200.0];
 
+    /// The joint angle (deg) at normalised time `t` of a sweep over
+    /// ±`half_range_deg` at constant speed in each of [`PHASES`]' passes:
+    /// −half before pass 1, +half between the passes, −half after.
+    fn joint_deg(t: f64, half_range_deg: f64) -> f64 {
+        let sweep = |a: f64, b: f64, from: f64| {
+            let x = ((t - a) / (b - a)).clamp(0.0, 1.0);
+            from * (1.0 - 2.0 * x)
+        };
+        if t < 0.5 {
+            sweep(PHASES[0], PHASES[1], -half_range_deg)
+        } else {
+            sweep(PHASES[2], PHASES[3], half_range_deg)
+        }
+    }
+
     /// The field of a dipole passing at closest distance w = 0.02 at
     /// `centre`, 1 / (1 + x²)^{3/2} with x = (t − centre) / w: its flanks
     /// reach far beyond its peak, as a Hall field's do.
@@ -1608,16 +1623,7 @@ mod start_tests {
         let half_range_deg = 60.0;
         let speed = [2.0 * half_range_deg / (PHASES[1] - PHASES[0]); 2];
         let inductive = |t: f64| {
-            // Joint angle: −60° before pass 1, +60° between, −60° after.
-            let sweep = |a: f64, b: f64, from: f64| {
-                let x = ((t - a) / (b - a)).clamp(0.0, 1.0);
-                from * (1.0 - 2.0 * x)
-            };
-            let alpha_deg = if t < 0.5 {
-                sweep(PHASES[0], PHASES[1], -half_range_deg)
-            } else {
-                sweep(PHASES[2], PHASES[3], half_range_deg)
-            };
+            let alpha_deg = joint_deg(t, half_range_deg);
             let mut g = [0.0; 4];
             InductiveModel.eval(alpha_deg.to_radians(), &[0.0, 0.0, 1.0, 0.5], &mut g)
         };
@@ -1653,18 +1659,7 @@ mod start_tests {
     fn s9_starts_from_the_boundaries_that_fit_better() {
         let half_range_deg = 30.0;
         let speed = [2.0 * half_range_deg / (PHASES[1] - PHASES[0]); 2];
-        let tracked = |t: f64| {
-            let sweep = |a: f64, b: f64, from: f64| {
-                let x = ((t - a) / (b - a)).clamp(0.0, 1.0);
-                from * (1.0 - 2.0 * x)
-            };
-            let alpha_deg = if t < 0.5 {
-                sweep(PHASES[0], PHASES[1], -half_range_deg)
-            } else {
-                sweep(PHASES[2], PHASES[3], half_range_deg)
-            };
-            alpha_deg.to_radians().cos()
-        };
+        let tracked = |t: f64| joint_deg(t, half_range_deg).to_radians().cos();
         let t_r = 0.004;
         for (signal, speed, motion_fits_better) in [
             (&peaked as &dyn Fn(f64) -> f64, SPEED, false),
