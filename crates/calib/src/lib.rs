@@ -1302,7 +1302,8 @@ impl Starts {
     /// the signal leaves its rests, or the joint's motion phases (all four
     /// together) when those fit S-9's points better. The shape keeps the
     /// amplitudes and offsets found between the signal's boundaries either
-    /// way, which favours those a little.
+    /// way, which favours those a little (refitting them between the motion
+    /// phases cost S-9 more evaluations in all; see the README).
     fn choose(
         self,
         (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
