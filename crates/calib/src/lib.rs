@@ -955,11 +955,11 @@ impl PassStage<'_> {
             join(|| fit_of(&preps[0], None), || fit_of(&preps[1], None), true)
         } else {
             let first = fit_of(&preps[0], None);
-            let shape = first
+            let first_fit = first
                 .as_ref()
                 .and_then(|fit| fit.as_ref().ok())
                 .map(|(fit, _)| fit);
-            let second = fit_of(&preps[1], shape);
+            let second = fit_of(&preps[1], first_fit);
             (first, second)
         };
         // Each pass's samples after trimming (before the symmetric window).
