@@ -1,7 +1,9 @@
 //! In-library processing (sync + segmentation + identification) of one
 //! recording. Target: ≤ 1 ms median for a 2k-signal / 5k-joint
 //! recording of every sensor, and for every variant of
-//! `examples/variants.rs`.
+//! `examples/variants.rs`: group `variants_2k/` times each variant at that
+//! size (the recordings of the cli crate's `process/` group), `variants/`
+//! at its own sampling (up to 8,000 samples).
 //!
 //! `cargo bench -p ctcr-calib --bench pipeline` runs all; a filter picks a
 //! part (`-- 'variants/hall'`).
@@ -42,6 +44,25 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("calibrate {kind} default recording"), |b| {
             b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
         });
+    }
+    // Every variant resampled to about 2,000 signal and 4,000 joint
+    // samples, seed 42 and 0.5 s rests unless the variant sets them, as the
+    // cli crate's `process/` group makes them; one that the calibration
+    // refuses (an inductive sensor out of reach) is left out.
+    for kind in SensorKind::ALL {
+        for (name, tweak) in variants::variants() {
+            let mut cfg = RecordingConfig::for_sensor(kind, 42);
+            cfg.rest_s = 0.5;
+            tweak(&mut cfg);
+            let (j, s) = streams(&common::two_k(cfg));
+            let settings = Settings::new(kind);
+            if calibrate(&j, &s, &settings).is_err() {
+                continue;
+            }
+            c.bench_function(&format!("variants_2k/{kind}/{name}"), |b| {
+                b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
+            });
+        }
     }
     // Every variant at its own (default) sampling, one seed each; one that
     // the calibration refuses (an inductive sensor out of reach) is left out.
