@@ -21,29 +21,46 @@ fn streams(cfg: &RecordingConfig) -> (TimeSeries, TimeSeries) {
     common::streams(&rec, cfg.sensor)
 }
 
-/// `kind`'s default recording (0.5 s rests) resampled to about 2,000 signal
-/// and 4,000 joint samples.
-fn two_k(kind: SensorKind) -> (TimeSeries, TimeSeries) {
-    let mut cfg = RecordingConfig::for_sensor(kind, 42);
-    cfg.rest_s = 0.5;
-    streams(&common::two_k(cfg))
+/// `calibrate` of `(j, s)` with `kind`'s settings, timed as one benchmark.
+fn bench_calibrate(
+    c: &mut Criterion,
+    name: &str,
+    kind: SensorKind,
+    (j, s): &(TimeSeries, TimeSeries),
+) {
+    let settings = Settings::new(kind);
+    c.bench_function(name, |b| {
+        b.iter(|| calibrate(black_box(j), black_box(s), &settings).unwrap())
+    });
+}
+
+/// Whether the calibration accepts `(j, s)` (an inductive sensor out of
+/// reach is refused: such a variant is left out).
+fn accepted(kind: SensorKind, (j, s): &(TimeSeries, TimeSeries)) -> bool {
+    calibrate(j, s, &Settings::new(kind)).is_ok()
 }
 
 fn bench(c: &mut Criterion) {
     for kind in SensorKind::ALL {
-        let (j, s) = two_k(kind);
+        // The default recording (0.5 s rests), resampled.
+        let streams_2k = streams(&common::speed_recording(kind, |_| {}));
+        let (j, s) = &streams_2k;
         assert!((1900..2100).contains(&s.len()) && (3900..4100).contains(&j.len()));
-        let settings = Settings::new(kind);
-        c.bench_function(&format!("calibrate {kind} 2k signal / 4k joint"), |b| {
-            b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
-        });
+        bench_calibrate(
+            c,
+            &format!("calibrate {kind} 2k signal / 4k joint"),
+            kind,
+            &streams_2k,
+        );
     }
     for kind in [SensorKind::Hall, SensorKind::Em] {
-        let (j, s) = streams(&RecordingConfig::for_sensor(kind, 42));
-        let settings = Settings::new(kind);
-        c.bench_function(&format!("calibrate {kind} default recording"), |b| {
-            b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
-        });
+        let default = streams(&RecordingConfig::for_sensor(kind, 42));
+        bench_calibrate(
+            c,
+            &format!("calibrate {kind} default recording"),
+            kind,
+            &default,
+        );
     }
     // Every variant resampled to about 2,000 signal and 4,000 joint
     // samples, seed 42 and 0.5 s rests unless the variant sets them, as the
@@ -51,17 +68,10 @@ fn bench(c: &mut Criterion) {
     // refuses (an inductive sensor out of reach) is left out.
     for kind in SensorKind::ALL {
         for (name, tweak) in variants::variants() {
-            let mut cfg = RecordingConfig::for_sensor(kind, 42);
-            cfg.rest_s = 0.5;
-            tweak(&mut cfg);
-            let (j, s) = streams(&common::two_k(cfg));
-            let settings = Settings::new(kind);
-            if calibrate(&j, &s, &settings).is_err() {
-                continue;
+            let recording = streams(&common::speed_recording(kind, tweak));
+            if accepted(kind, &recording) {
+                bench_calibrate(c, &format!("variants_2k/{kind}/{name}"), kind, &recording);
             }
-            c.bench_function(&format!("variants_2k/{kind}/{name}"), |b| {
-                b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
-            });
         }
     }
     // Every variant at its own (default) sampling, one seed each; one that
@@ -70,14 +80,10 @@ fn bench(c: &mut Criterion) {
         for (name, tweak) in variants::variants() {
             let mut cfg = RecordingConfig::for_sensor(kind, 900);
             tweak(&mut cfg);
-            let (j, s) = streams(&cfg);
-            let settings = Settings::new(kind);
-            if calibrate(&j, &s, &settings).is_err() {
-                continue;
+            let recording = streams(&cfg);
+            if accepted(kind, &recording) {
+                bench_calibrate(c, &format!("variants/{kind}/{name}"), kind, &recording);
             }
-            c.bench_function(&format!("variants/{kind}/{name}"), |b| {
-                b.iter(|| calibrate(black_box(&j), black_box(&s), &settings).unwrap())
-            });
         }
     }
 }

@@ -15,7 +15,6 @@ use std::process::Command;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use ctcr_calib::SensorKind;
-use ctcr_sim::RecordingConfig;
 
 /// `ctcr simulate-recording` of `sensor` into `out`, seed 42.
 fn simulate(exe: &str, sensor: &str, out: &Path, sensor_period_s: Option<f64>) {
@@ -76,10 +75,7 @@ fn bench_variants(c: &mut Criterion, exe: &str) {
     let keep = std::env::var_os("CTCR_KEEP_RECORDINGS");
     for kind in SensorKind::ALL {
         for (name, tweak) in variants::variants() {
-            let mut cfg = RecordingConfig::for_sensor(kind, 42);
-            cfg.rest_s = 0.5;
-            tweak(&mut cfg);
-            let cfg = common::two_k(cfg);
+            let cfg = common::speed_recording(kind, tweak);
             let scratch = tempfile::tempdir().unwrap();
             let dir = match &keep {
                 Some(root) => Path::new(root).join(format!("{kind}-{}", name.replace(' ', "_"))),

@@ -39,6 +39,18 @@ pub fn two_k(mut cfg: RecordingConfig) -> RecordingConfig {
     cfg
 }
 
+/// The speed benchmarks' recording of `kind` with `tweak` applied: seed
+/// 42, 0.5 s rests unless the tweak sets them, resampled by [`two_k`].
+pub fn speed_recording(
+    kind: SensorKind,
+    tweak: impl FnOnce(&mut RecordingConfig),
+) -> RecordingConfig {
+    let mut cfg = RecordingConfig::for_sensor(kind, 42);
+    cfg.rest_s = 0.5;
+    tweak(&mut cfg);
+    two_k(cfg)
+}
+
 pub fn streams(rec: &Recording, kind: SensorKind) -> (TimeSeries, TimeSeries) {
     let j = io::read_joint_bytes(Path::new("joint.csv"), rec.joint_csv().as_bytes())
         .expect("joint csv")
