@@ -132,6 +132,14 @@ pub fn offset_gain(phi: &[f64], v: &[f64]) -> Option<(f64, f64)> {
     Some((v_mean - k * phi_mean, k))
 }
 
+/// The indices of `model`'s shape parameters: all but α0 (index 0) and the
+/// offset and gain it is linear in, in order (the order of
+/// [`PassModel::shape_grid`]'s entries).
+fn shape_indices(model: &dyn PassModel) -> impl Iterator<Item = usize> {
+    let (ic, ik) = model.linear_params();
+    (1..model.num_params()).filter(move |&k| k != ic && k != ik)
+}
+
 /// Samples of a pass the start grid of [`start_values`] looks at.
 const START_GRID_SAMPLES: usize = 128;
 
@@ -155,8 +163,8 @@ pub fn start_values(model: &dyn PassModel, alpha: &[f64], v: &[f64], alpha0: f64
         p[0] = alpha0;
         p[ic] = 0.0;
         p[ik] = 1.0;
-        for (j, s) in shape.iter().enumerate() {
-            p[3 + j] = *s;
+        for (k, s) in shape_indices(model).zip(&shape) {
+            p[k] = *s;
         }
         // The half angles from α0 as they are (at a zero angle, angle
         // subtraction returns them exactly), through the model's own loop.
@@ -215,8 +223,8 @@ struct Projected<'p, 'a> {
 impl<'p, 'a> Projected<'p, 'a> {
     fn new(pass: &'p PassProblem<'a>) -> Self {
         let linear = pass.model.linear_params();
-        let free = (0..pass.model.num_params())
-            .filter(|&k| k != linear.0 && k != linear.1)
+        let free = std::iter::once(0)
+            .chain(shape_indices(pass.model))
             .collect();
         Self {
             pass,
@@ -398,10 +406,7 @@ pub fn shape_start(
     alpha: &[f64],
     v: &[f64],
 ) -> Option<Vec<f64>> {
-    let (ic, ik) = model.linear_params();
-    let shape_free = (1..model.num_params())
-        .filter(|&k| k != ic && k != ik)
-        .all(|k| other.active_mask.get(k) == Some(&0));
+    let shape_free = shape_indices(model).all(|k| other.active_mask.get(k) == Some(&0));
     (other.termination.converged() && shape_free).then(|| {
         let mut p = other.x.as_slice().to_vec();
         p[0] = guess_alpha0(alpha, v);
