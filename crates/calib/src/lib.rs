@@ -1305,15 +1305,14 @@ impl Starts {
     /// way, which favours those a little (refitting them between the motion
     /// phases cost S-9 more evaluations in all; see the README).
     fn choose(
-        self,
+        &self,
         (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
         t_r: f64,
         (tn, vn): (&[f64], &[f64]),
     ) -> segment::SegmentParams {
-        let motion = self.motion;
         let shape = self.choose_shape((t, v, weight), t_r, (tn, vn));
         let at_motion = segment::SegmentParams {
-            t_c: motion,
+            t_c: self.motion,
             ..shape
         };
         if segment::cost(t, v, weight, t_r, &at_motion) < segment::cost(t, v, weight, t_r, &shape) {
