@@ -110,56 +110,116 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Find a tube's rotational home from a recorded calibration motion (S-8..S-10).
-    Calibrate(calibrate::Args),
+    Calibrate(Lazy<calibrate::Args>),
     /// Simulate one tube's calibration motion past a sensor and write the recording.
-    SimulateRecording(simulate::Args),
+    SimulateRecording(Lazy<simulate::Args>),
     /// Forward kinematics (Cosserat model with torsion): one configuration or a batch.
-    Fk(fk::Args),
+    Fk(Lazy<fk::Args>),
     /// Level-2 calibration: identify offsets, curvatures (and more) from tracked tip positions.
-    Identify(identify::Args),
+    Identify(Lazy<identify::Args>),
     /// Tracked tip positions (poses.csv) of a seeded true robot at given configurations.
-    SimulatePoses(identify::SimulateArgs),
+    SimulatePoses(Lazy<identify::SimulateArgs>),
     /// The whole calibration workflow S-1..S-12; default: the paper's robot on the simulated bench.
-    Run(run::RunArgs),
+    Run(Lazy<run::RunArgs>),
     /// Print the sensor placement, S-6 poses and S-7 sweeps planned for a robot and sensor.
-    Plan(run::PlanArgs),
+    Plan(Lazy<run::PlanArgs>),
     /// Reproducibility statistics (σ, χ² interval, F-test) of measured calibration series.
-    Stats(stats::StatsArgs),
+    Stats(Lazy<stats::StatsArgs>),
     /// The paper's reproducibility experiment on the simulated bench, with accuracy against truth.
-    Repro(stats::ReproArgs),
+    Repro(Lazy<stats::ReproArgs>),
     /// Sobol sensitivity of tip errors to home-position offsets (the paper's Fig. 3).
-    Sensitivity(sensitivity::Args),
+    Sensitivity(Lazy<sensitivity::Args>),
     /// S-3 assistance: sweep one tube at its pose and show the signal until the sensor is placed well.
-    Align(align::Args),
+    Align(Lazy<align::Args>),
     /// Real bench devices: `ctcr devices check --bench FILE`.
-    Devices(hardware::DevicesArgs),
+    Devices(Lazy<hardware::DevicesArgs>),
     /// Serve the simulated world over the Galil / NDI Aurora / serial-line protocols (loopback, ptys).
-    Emulate(emulate::Args),
+    Emulate(Lazy<emulate::Args>),
     /// What a ROS 2 bag (MCAP) holds: topics, types, counts, time span, rates, JointState joint names.
-    Inspect(inspect::Args),
+    Inspect(Lazy<inspect::Args>),
     /// One self-contained HTML report (DIR/report.html) of a session, repro or sensitivity folder, or a recording.
-    Report(report::Args),
+    Report(Lazy<report::Args>),
+}
+
+/// A subcommand's flags, declared to clap only when that subcommand is the
+/// one parsed (`Command::defer`). Building every subcommand's flags and
+/// help texts took about 340,000 instructions and their code's page faults
+/// at every start, a tenth of a `ctcr calibrate` on a 2k recording; help,
+/// usage and errors read the same, as clap builds a deferred subcommand
+/// before it shows or parses it.
+struct Lazy<T>(T);
+
+/// `augment` (the flags of an `Args` struct) applied to `cmd`, keeping the
+/// subcommand's own description: undeferred, the `Command` variant's doc
+/// comment is set after the struct's flags and overrides the struct's doc
+/// comment; deferred, the struct's would come last.
+fn keep_about(cmd: clap::Command, augment: fn(clap::Command) -> clap::Command) -> clap::Command {
+    let (about, long_about) = (cmd.get_about().cloned(), cmd.get_long_about().cloned());
+    let cmd = augment(cmd);
+    let cmd = match about {
+        Some(text) => cmd.about(text),
+        None => cmd.about(None::<&str>),
+    };
+    match long_about {
+        Some(text) => cmd.long_about(text),
+        None => cmd.long_about(None::<&str>),
+    }
+}
+
+impl<T: clap::Args> clap::Args for Lazy<T> {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        cmd.defer(|cmd| keep_about(cmd, T::augment_args))
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        cmd.defer(|cmd| keep_about(cmd, T::augment_args_for_update))
+    }
+
+    fn group_id() -> Option<clap::Id> {
+        T::group_id()
+    }
+}
+
+impl<T: clap::FromArgMatches> clap::FromArgMatches for Lazy<T> {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        T::from_arg_matches(matches).map(Lazy)
+    }
+
+    fn from_arg_matches_mut(matches: &mut clap::ArgMatches) -> Result<Self, clap::Error> {
+        T::from_arg_matches_mut(matches).map(Lazy)
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        self.0.update_from_arg_matches(matches)
+    }
+
+    fn update_from_arg_matches_mut(
+        &mut self,
+        matches: &mut clap::ArgMatches,
+    ) -> Result<(), clap::Error> {
+        self.0.update_from_arg_matches_mut(matches)
+    }
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     QUIET.store(cli.quiet, Ordering::Relaxed);
     let result = match cli.command {
-        Command::Calibrate(a) => calibrate::run(a),
-        Command::SimulateRecording(a) => simulate::run(a),
-        Command::Fk(a) => fk::run(a),
-        Command::Identify(a) => identify::run(a),
-        Command::SimulatePoses(a) => identify::simulate_poses(a),
-        Command::Run(a) => run::run(a),
-        Command::Plan(a) => run::plan_cmd(a),
-        Command::Stats(a) => stats::stats(a),
-        Command::Repro(a) => stats::repro(a),
-        Command::Sensitivity(a) => sensitivity::run(a),
-        Command::Align(a) => align::run(a),
-        Command::Devices(a) => hardware::devices(a),
-        Command::Emulate(a) => emulate::run(a),
-        Command::Report(a) => report::run(a),
-        Command::Inspect(a) => inspect::run(a),
+        Command::Calibrate(Lazy(a)) => calibrate::run(a),
+        Command::SimulateRecording(Lazy(a)) => simulate::run(a),
+        Command::Fk(Lazy(a)) => fk::run(a),
+        Command::Identify(Lazy(a)) => identify::run(a),
+        Command::SimulatePoses(Lazy(a)) => identify::simulate_poses(a),
+        Command::Run(Lazy(a)) => run::run(a),
+        Command::Plan(Lazy(a)) => run::plan_cmd(a),
+        Command::Stats(Lazy(a)) => stats::stats(a),
+        Command::Repro(Lazy(a)) => stats::repro(a),
+        Command::Sensitivity(Lazy(a)) => sensitivity::run(a),
+        Command::Align(Lazy(a)) => align::run(a),
+        Command::Devices(Lazy(a)) => hardware::devices(a),
+        Command::Emulate(Lazy(a)) => emulate::run(a),
+        Command::Report(Lazy(a)) => report::run(a),
+        Command::Inspect(Lazy(a)) => inspect::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -167,5 +227,18 @@ fn main() -> ExitCode {
             eprintln!("error: {}", f.message);
             ExitCode::from(f.code)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// clap's own consistency checks (conflicting names, bad defaults,
+    /// groups naming missing flags) on every subcommand, the deferred ones
+    /// built as they are when parsed.
+    #[test]
+    fn the_command_line_is_consistent() {
+        super::Cli::command().debug_assert();
     }
 }
