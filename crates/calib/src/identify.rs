@@ -392,22 +392,20 @@ pub fn fit_pass(
     ))
 }
 
-/// Start values for a pass from another pass's fit of the same `model`:
+/// Start values for a pass from another pass's fit of the same model:
 /// its shape (the parameters other than α0, offset and gain) with α0
 /// guessed from this pass's samples (offset and gain are solved for at
 /// every step of the fit, so their start values do not matter). `None`
-/// when that fit did not converge or ended with a shape parameter on a
-/// bound: it then says little about this pass, and the start grid decides.
-/// (The fit's rank is no guide: by the covariance's unscaled criterion most
-/// Hall fits have rank 4 of 5, the gain–shape valley.)
-pub fn shape_start(
-    model: &dyn PassModel,
-    other: &Report,
-    alpha: &[f64],
-    v: &[f64],
-) -> Option<Vec<f64>> {
-    let shape_free = shape_indices(model).all(|k| other.active_mask.get(k) == Some(&0));
-    (other.termination.converged() && shape_free).then(|| {
+/// when that fit did not converge: the start grid decides then. A shape on
+/// a bound is a start like any other: it is where the model ends on this
+/// tip path, e.g. a point-dipole field, which the ring-magnet model can
+/// only follow at the gap's upper bound, as it then does on the other pass
+/// too (a start there spared "dipole gap 6" a fifth of its process; its
+/// home moved by 5e-12°). (The fit's rank is no guide: by the covariance's
+/// unscaled criterion most Hall fits have rank 4 of 5, the gain–shape
+/// valley.)
+pub fn shape_start(other: &Report, alpha: &[f64], v: &[f64]) -> Option<Vec<f64>> {
+    other.termination.converged().then(|| {
         let mut p = other.x.as_slice().to_vec();
         p[0] = guess_alpha0(alpha, v);
         p
@@ -822,7 +820,7 @@ mod tests {
             let (a1, v1) = pass_seeded(model, &p1[..n], sigma, 7);
             let (a2, v2) = pass_seeded(model, &p2[..n], sigma, 8);
             let (first, _) = fit_pass(model, &a1, &v1, None).unwrap();
-            let start = shape_start(model, &first, &a2, &v2).expect("a converged, free shape");
+            let start = shape_start(&first, &a2, &v2).expect("a converged fit");
             assert_eq!(
                 &start[3..],
                 &first.x.as_slice()[3..],
@@ -852,29 +850,78 @@ mod tests {
         }
     }
 
-    /// A fit that ran out of budget, or whose shape ended on a bound, gives
-    /// no start: the grid decides then.
+    /// A fit that ran out of budget gives no start: the grid decides then.
+    /// Any converged fit does, whatever its active bounds.
     #[test]
-    fn shape_start_declines_an_unconverged_fit_and_a_shape_on_a_bound() {
+    fn shape_start_declines_an_unconverged_fit() {
         let hall = HallModel {
             magnet: RingMagnet::default(),
         };
         let (a, v) = pass(&hall, &[0.05, 0.1, 2.0, 3e-3, 20e-3], 0.002);
         let (fit, _) = fit_pass(&hall, &a, &v, None).unwrap();
-        assert!(shape_start(&hall, &fit, &a, &v).is_some());
+        assert!(shape_start(&fit, &a, &v).is_some());
         let mut ran_out = fit.clone();
         ran_out.termination = ctcr_lsq::TerminationReason::MaxEvaluations;
-        assert!(shape_start(&hall, &ran_out, &a, &v).is_none());
-        for k in [3, 4] {
+        assert!(shape_start(&ran_out, &a, &v).is_none());
+        for k in [2, 3, 4] {
             let mut on_bound = fit.clone();
             on_bound.active_mask[k] = -1;
-            assert!(shape_start(&hall, &on_bound, &a, &v).is_none(), "shape {k}");
+            assert!(shape_start(&on_bound, &a, &v).is_some(), "parameter {k}");
         }
-        // Only the shape counts: the gain (solved for at every step, so
-        // never on a bound in a pass fit) would say nothing about it.
-        let mut gain_bound = fit.clone();
-        gain_bound.active_mask[2] = 1;
-        assert!(shape_start(&hall, &gain_bound, &a, &v).is_some());
+    }
+
+    /// A point-dipole field (|B| ∝ 1/r³) swept past the sensor, fitted by
+    /// the ring-magnet model: the fit follows it only with the closest
+    /// approach at its upper bound (the ring's far field). The other pass
+    /// over the same path, started from that bounded shape, ends where the
+    /// start grid's fit ends, in fewer evaluations.
+    #[test]
+    fn a_pass_started_from_a_shape_on_a_bound_ends_where_the_grid_start_does() {
+        let magnet = RingMagnet::default();
+        let hall = HallModel { magnet };
+        let (gap_m, radius_m) = (6e-3, 20e-3);
+        let physics = ctcr_sensors::physics::HallPhysics {
+            position_m: [0.0, -radius_m - gap_m, 0.0],
+            magnet,
+            background_t: [0.0; 3],
+            dipole_axis: Some([0.0, 0.0, 1.0]),
+        };
+        let dipole_pass = |alpha0: f64, seed: u64| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let alpha: Vec<f64> = (0..300).map(|i| -0.5 + i as f64 / 299.0).collect();
+            let v: Vec<f64> = alpha
+                .iter()
+                .map(|&a| {
+                    let phi = a - alpha0;
+                    let b = physics.field_t([radius_m * phi.sin(), -radius_m * phi.cos(), 0.0]);
+                    let z: f64 = (0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0;
+                    1e3 * (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt() + 0.01 * z
+                })
+                .collect();
+            (alpha, v)
+        };
+        let (a1, v1) = dipole_pass(0.05, 7);
+        let (a2, v2) = dipole_pass(0.02, 8);
+        let (first, _) = fit_pass(&hall, &a1, &v1, None).unwrap();
+        assert_eq!(
+            first.active_mask[3], 1,
+            "the gap on its upper bound: {first:?}"
+        );
+        let start = shape_start(&first, &a2, &v2).expect("a converged fit");
+        let (_, a, w) = first_fit_samples(&a2, &v2);
+        let from_grid = fit_window(&hall, &a, &w, None, WINDOW_TOL).unwrap();
+        let from_shape = fit_window(&hall, &a, &w, Some(&start), WINDOW_TOL).unwrap();
+        assert!(
+            from_shape.nfev < from_grid.nfev,
+            "{} evaluations from the shape, {} from the grid",
+            from_shape.nfev,
+            from_grid.nfev
+        );
+        let (grid_fit, _) = fit_pass(&hall, &a2, &v2, None).unwrap();
+        let (shape_fit, _) = fit_pass(&hall, &a2, &v2, Some(&start)).unwrap();
+        let se = grid_fit.std_err(0);
+        assert!((shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se);
+        assert!((shape_fit.x[0] - 0.02).abs() < 5.0 * se, "the home itself");
     }
 
     /// The both-pass EM model's analytic Jacobian is its residuals' central

@@ -934,8 +934,7 @@ impl PassStage<'_> {
                     .collect();
                 let vals: Vec<f64> = p.idx.iter().map(|&i| v[i]).collect();
                 if symmetric {
-                    let start =
-                        other_fit.and_then(|fit| identify::shape_start(model, fit, &alpha, &vals));
+                    let start = other_fit.and_then(|fit| identify::shape_start(fit, &alpha, &vals));
                     identify::fit_pass(model, &alpha, &vals, start.as_deref())
                 } else {
                     identify::fit_pass_whole(model, &alpha, &vals)
@@ -1788,7 +1787,7 @@ mod em_fallback_tests {
             let alpha: Vec<f64> = b.alpha_deg.iter().map(|a| a.to_radians()).collect();
             let start = first_fit
                 .as_ref()
-                .and_then(|f| identify::shape_start(model.as_ref(), f, &alpha, &b.value));
+                .and_then(|f| identify::shape_start(f, &alpha, &b.value));
             let (fit, used) =
                 identify::fit_pass(model.as_ref(), &alpha, &b.value, start.as_deref())
                     .expect("pass fit");
