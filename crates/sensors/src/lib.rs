@@ -122,16 +122,34 @@ impl RingMagnet {
     /// magnet's face (paper eq. 7), and dB/ds (T/m).
     pub fn on_axis(&self, s: f64) -> (f64, f64) {
         let (ro, ri, h) = (self.outer_radius_m, self.inner_radius_m, self.height_m);
-        // x/√(R²+x²) and its derivative R²/(R²+x²)^{3/2}.
-        let term = |r: f64, x: f64| {
-            let q = r * r + x * x;
-            let sq = q.sqrt();
-            (x / sq, r * r / (q * sq))
-        };
-        let (a, da) = term(ro, h + s);
-        let (b, db) = term(ro, s);
-        let (c, dc) = term(ri, h + s);
-        let (d, dd) = term(ri, s);
+        // Four terms x/√(R²+x²), with derivatives R²/(R²+x²)^{3/2}. The
+        // four reciprocal roots come from one division (each is the
+        // reciprocal of the product times the other three roots): the fits
+        // evaluate this at every sample and iteration, and a division
+        // costs several multiplications. The product lies within
+        // [R_inner⁴, (R² + (h + s)²)²], far from under- and overflow for
+        // any magnet and distance in metres.
+        let (far, near) = (h + s, s);
+        let roots = [
+            (ro * ro + far * far).sqrt(),
+            (ro * ro + near * near).sqrt(),
+            (ri * ri + far * far).sqrt(),
+            (ri * ri + near * near).sqrt(),
+        ];
+        let (p01, p23) = (roots[0] * roots[1], roots[2] * roots[3]);
+        let inv = 1.0 / (p01 * p23);
+        let inv_roots = [
+            inv * roots[1] * p23,
+            inv * roots[0] * p23,
+            inv * roots[3] * p01,
+            inv * roots[2] * p01,
+        ];
+        let term =
+            |r: f64, x: f64, inv_root: f64| (x * inv_root, r * r * inv_root * inv_root * inv_root);
+        let (a, da) = term(ro, far, inv_roots[0]);
+        let (b, db) = term(ro, near, inv_roots[1]);
+        let (c, dc) = term(ri, far, inv_roots[2]);
+        let (d, dd) = term(ri, near, inv_roots[3]);
         let k = 0.5 * self.remanence_t;
         (k * (a - b - c + d), k * (da - db - dc + dd))
     }
@@ -184,6 +202,42 @@ mod tests {
                 (fd - d).abs() < 1e-6 * d.abs().max(1e-9),
                 "s = {s}: {fd} vs {d}"
             );
+        }
+    }
+
+    /// The four reciprocal roots from one division agree with four
+    /// divisions to rounding: within a few ulps of the terms' magnitude (the
+    /// field is their difference, which cancels in the far field), from
+    /// contact to a metre, for the paper's magnet and a larger one.
+    #[test]
+    fn one_shared_division_gives_the_four_terms_of_eq7_to_rounding() {
+        for m in [
+            RingMagnet::default(),
+            RingMagnet::from_mm(6.0, 2.0, 3.0, 1.2),
+        ] {
+            let (ro, ri, h) = (m.outer_radius_m, m.inner_radius_m, m.height_m);
+            for i in 0..=400 {
+                let s = 1e-6 * 10f64.powf(6.0 * i as f64 / 400.0);
+                let term = |r: f64, x: f64| {
+                    let q = r * r + x * x;
+                    (x / q.sqrt(), r * r / (q * q.sqrt()))
+                };
+                let t = [term(ro, h + s), term(ro, s), term(ri, h + s), term(ri, s)];
+                let k = 0.5 * m.remanence_t;
+                let b = k * (t[0].0 - t[1].0 - t[2].0 + t[3].0);
+                let db = k * (t[0].1 - t[1].1 - t[2].1 + t[3].1);
+                let size_b = k * t.iter().map(|x| x.0.abs()).sum::<f64>();
+                let size_db = k * t.iter().map(|x| x.1.abs()).sum::<f64>();
+                let (got_b, got_db) = m.on_axis(s);
+                assert!(
+                    (got_b - b).abs() <= 8.0 * f64::EPSILON * size_b,
+                    "B at {s} m"
+                );
+                assert!(
+                    (got_db - db).abs() <= 8.0 * f64::EPSILON * size_db,
+                    "dB/ds at {s} m"
+                );
+            }
         }
     }
 
