@@ -366,11 +366,26 @@ pub fn fit_pass(
     v: &[f64],
     start: Option<&[f64]>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
+    fit_pass_with(model, alpha, v, start, Some(PASS_PRECISION))
+}
+
+/// [`fit_pass`] with its fits stopping at `precision` standard errors from
+/// their minimum (`None`: at their tolerances alone).
+fn fit_pass_with(
+    model: &dyn PassModel,
+    alpha: &[f64],
+    v: &[f64],
+    start: Option<&[f64]>,
+    precision: Option<f64>,
+) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
+    let fit_window = |alpha: &[f64], v: &[f64], start: Option<&[f64]>, tol: f64| {
+        fit_window_with(model, alpha, v, start, &pass_solver(tol, precision))
+    };
     // The first fit only places the symmetric window (to well within its
     // width): a loose tolerance and, on a long pass, every k-th sample will
     // do. The fit that is reported is tight and uses every sample.
     let (_, a, w) = first_fit_samples(alpha, v);
-    let first = fit_window(model, &a, &w, start, WINDOW_TOL)?;
+    let first = fit_window(&a, &w, start, WINDOW_TOL)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
     let (amin, amax) = min_max(alpha);
@@ -381,13 +396,13 @@ pub fn fit_pass(
     let need = 3 * model.num_params();
     if keep.len() == alpha.len() || keep.len() < need || !first.termination.converged() {
         // No refit: the first fit is the result, so finish it tightly.
-        let fit = fit_window(model, alpha, v, Some(first.x.as_slice()), FINAL_TOL)?;
+        let fit = fit_window(alpha, v, Some(first.x.as_slice()), FINAL_TOL)?;
         return Ok((fit, all));
     }
     let a: Vec<f64> = keep.iter().map(|&k| alpha[k]).collect();
     let w: Vec<f64> = keep.iter().map(|&k| v[k]).collect();
     Ok((
-        fit_window(model, &a, &w, Some(first.x.as_slice()), FINAL_TOL)?,
+        fit_window(&a, &w, Some(first.x.as_slice()), FINAL_TOL)?,
         keep,
     ))
 }
@@ -483,6 +498,19 @@ fn thinned_indices(len: usize, at_most: usize) -> Vec<usize> {
 /// less than its standard error.
 const FINAL_TOL: f64 = 1e-10;
 
+/// How near its minimum a pass fit may stop, in standard errors of its
+/// parameters ([`TrustRegionReflective::precision`]; MINUIT's MIGRAD at
+/// its usual tolerance, 0.1, stops at about 0.014: EDM < 2e-4 in χ²
+/// units). Hall's closest approach and
+/// radius are poorly determined and trade against each other, and its fits
+/// spent their last iterations moving them by thousandths of their
+/// uncertainty as the cost crept towards `FINAL_TOL`. α0 hardly moves
+/// along that valley: when this test was added, the homes of the 51 speed
+/// recordings moved by at most 0.0014 of their standard error (Hall's by
+/// 0.0008), and the 200-run study and the variants table printed the same
+/// digits.
+const PASS_PRECISION: f64 = 1e-2;
+
 /// The solver that stops at `tol` on cost, step and gradient alike, or after
 /// `max_nfev` evaluations.
 fn solver_to(tol: f64, max_nfev: usize) -> TrustRegionReflective {
@@ -503,6 +531,32 @@ fn fit_window(
     v: &[f64],
     start: Option<&[f64]>,
     tol: f64,
+) -> Result<Report, ctcr_lsq::LsqError> {
+    fit_window_with(
+        model,
+        alpha,
+        v,
+        start,
+        &pass_solver(tol, Some(PASS_PRECISION)),
+    )
+}
+
+/// A pass fit's solver: it stops at `tol` on cost, step and gradient, at
+/// `precision` standard errors from the minimum, or after 5000 evaluations.
+fn pass_solver(tol: f64, precision: Option<f64>) -> TrustRegionReflective {
+    TrustRegionReflective {
+        precision,
+        ..solver_to(tol, 5000)
+    }
+}
+
+/// [`fit_window`] with the given solver.
+fn fit_window_with(
+    model: &dyn PassModel,
+    alpha: &[f64],
+    v: &[f64],
+    start: Option<&[f64]>,
+    solver: &TrustRegionReflective,
 ) -> Result<Report, ctcr_lsq::LsqError> {
     let (amin, amax) = min_max(alpha);
     let mut p0 = match start {
@@ -526,7 +580,7 @@ fn fit_window(
     }
     let problem = PassProblem::new(alpha, v, model, lb, ub);
     let projected = Projected::new(&problem);
-    let reduced = solver_to(tol, 5000).minimize(&projected, projected.theta_of(&p0))?;
+    let reduced = solver.minimize(&projected, projected.theta_of(&p0))?;
     // The full model at the solution: its residuals and its covariance
     // (offset and gain included, as the fit of all parameters reports it).
     // The reduced residuals are the full model's at the best (c, k).
@@ -761,7 +815,9 @@ mod tests {
         ];
         for (model, p, sigma) in cases {
             let (alpha, v) = pass(model, &p, sigma);
-            let vp = fit_window(model, &alpha, &v, None, FINAL_TOL).unwrap();
+            // Both fits to their minimum (not stopping at PASS_PRECISION).
+            let vp =
+                fit_window_with(model, &alpha, &v, None, &pass_solver(FINAL_TOL, None)).unwrap();
             assert!(vp.termination.converged());
             // The fit of all parameters from the same start values, tight.
             let (amin, amax) = min_max(&alpha);
@@ -827,9 +883,12 @@ mod tests {
                 "the first pass's shape"
             );
             assert_eq!(start[0], guess_alpha0(&a2, &v2), "α0 from this pass");
+            // The fits to their tolerances (not stopping at PASS_PRECISION).
             let (_, a, w) = first_fit_samples(&a2, &v2);
-            let from_grid = fit_window(model, &a, &w, None, WINDOW_TOL).unwrap();
-            let from_shape = fit_window(model, &a, &w, Some(&start), WINDOW_TOL).unwrap();
+            let first_fit =
+                |start| fit_window_with(model, &a, &w, start, &pass_solver(WINDOW_TOL, None));
+            let from_grid = first_fit(None).unwrap();
+            let from_shape = first_fit(Some(&start)).unwrap();
             if n == 5 {
                 assert!(
                     from_shape.nfev < from_grid.nfev,
@@ -839,8 +898,8 @@ mod tests {
                 );
             }
             assert!((from_shape.x[0] - from_grid.x[0]).abs() < 1e-3 * from_grid.std_err(0));
-            let (grid_fit, _) = fit_pass(model, &a2, &v2, None).unwrap();
-            let (shape_fit, _) = fit_pass(model, &a2, &v2, Some(&start)).unwrap();
+            let (grid_fit, _) = fit_pass_with(model, &a2, &v2, None, None).unwrap();
+            let (shape_fit, _) = fit_pass_with(model, &a2, &v2, Some(&start), None).unwrap();
             let se = grid_fit.std_err(0);
             assert!(
                 (shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se,
@@ -848,6 +907,37 @@ mod tests {
             );
             assert!((shape_fit.x[0] - p2[0]).abs() < 5.0 * se, "the home itself");
         }
+    }
+
+    /// A pass fit stops once its minimum is nearer than [`PASS_PRECISION`]
+    /// standard errors: on Hall passes, whose closest approach and radius
+    /// trade against each other, in fewer evaluations than the cost
+    /// tolerance alone needs over these seeds, with α0 within that fraction
+    /// of its standard error of the fully converged fit's.
+    #[test]
+    fn a_hall_pass_fit_stops_near_its_minimum_in_fewer_evaluations() {
+        let hall = HallModel {
+            magnet: RingMagnet::default(),
+        };
+        let (mut with_precision, mut without) = (0, 0);
+        for seed in 0..8 {
+            let (a, v) = pass_seeded(&hall, &[0.05, 0.1, 2.0, 3e-3, 20e-3], 0.02, seed);
+            let near = fit_window(&hall, &a, &v, None, FINAL_TOL).unwrap();
+            let full = fit_window_with(&hall, &a, &v, None, &pass_solver(FINAL_TOL, None)).unwrap();
+            assert!(
+                (near.x[0] - full.x[0]).abs() < PASS_PRECISION * full.std_err(0),
+                "seed {seed}: α0 {} vs {} (std err {})",
+                near.x[0],
+                full.x[0],
+                full.std_err(0)
+            );
+            with_precision += near.nfev;
+            without += full.nfev;
+        }
+        assert!(
+            with_precision < without,
+            "{with_precision} evaluations with the precision test, {without} without"
+        );
     }
 
     /// A fit that ran out of budget gives no start: the grid decides then.

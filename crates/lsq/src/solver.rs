@@ -35,6 +35,20 @@ pub struct TrustRegionReflective {
     pub f_scale: f64,
     /// Parameter scaling.
     pub x_scale: XScale,
+    /// Stop once the estimated distance to the minimum is below this many
+    /// standard errors (`None`, the default: only `ftol`, `xtol` and
+    /// `gtol`, as SciPy). The estimate is the Gauss–Newton step −(JᵀJ)⁻¹g,
+    /// measured in the metric of the parameters' covariance s²(JᵀJ)⁻¹ with
+    /// s² = 2·cost/(m − n): MINUIT's EDM test (½ gᵀ(JᵀJ)⁻¹g against
+    /// ½ ε² s²). Below ε no parameter is estimated to move by more than ε of
+    /// its standard error, so a fit whose cost falls ever more slowly along
+    /// a poorly determined direction ends there instead of when the cost
+    /// stops changing in its tenth digit. It is an estimate: where the
+    /// Gauss–Newton steps fall short of the minimum, so does it. Checked
+    /// before each step, with the linear loss in mind (with a robust loss
+    /// the Gram matrix and cost are the loss-scaled ones); it never applies
+    /// when JᵀJ does not factor or m ≤ n.
+    pub precision: Option<f64>,
 }
 
 impl Default for TrustRegionReflective {
@@ -47,6 +61,7 @@ impl Default for TrustRegionReflective {
             loss: Loss::Linear,
             f_scale: 1.0,
             x_scale: XScale::Jacobian,
+            precision: None,
         }
     }
 }
@@ -202,6 +217,11 @@ impl TrustRegionReflective {
             optimality = model.grad.component_mul(&v).amax();
             if optimality < self.gtol {
                 termination = Some(TerminationReason::GradientTolerance);
+            } else if self
+                .precision
+                .is_some_and(|eps| model.step_within_std_errors(cost, m, eps))
+            {
+                termination = Some(TerminationReason::Precision);
             }
             if termination.is_some() || nfev >= max_nfev {
                 break;

@@ -20,6 +20,10 @@ pub enum TerminationReason {
     /// Both ftol and xtol met (status 4).
     #[serde(rename = "ftol+xtol")]
     CostAndStepTolerance,
+    /// The minimum is nearer than the solver's `precision` in standard
+    /// errors (not a SciPy status: its solver has no such test).
+    #[serde(rename = "precision")]
+    Precision,
     /// The evaluation budget ran out before any tolerance was met (status 0).
     #[serde(rename = "max_nfev")]
     MaxEvaluations,
@@ -37,6 +41,7 @@ impl TerminationReason {
             TerminationReason::CostTolerance => "ftol",
             TerminationReason::StepTolerance => "xtol",
             TerminationReason::CostAndStepTolerance => "ftol+xtol",
+            TerminationReason::Precision => "precision",
             TerminationReason::MaxEvaluations => "max_nfev",
         }
     }
@@ -74,11 +79,12 @@ pub(crate) fn check_termination(
 mod tests {
     use super::*;
 
-    const ALL: [TerminationReason; 5] = [
+    const ALL: [TerminationReason; 6] = [
         TerminationReason::GradientTolerance,
         TerminationReason::CostTolerance,
         TerminationReason::StepTolerance,
         TerminationReason::CostAndStepTolerance,
+        TerminationReason::Precision,
         TerminationReason::MaxEvaluations,
     ];
 

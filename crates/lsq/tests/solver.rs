@@ -132,6 +132,59 @@ fn exponential_decay_recovers_known_parameters_within_their_standard_errors() {
     assert!((r.residual_rms() / sigma - 1.0).abs() < 0.05);
 }
 
+/// `precision`: a fit may stop once its minimum is nearer than that many
+/// standard errors. On a decay seen over a fifth of its time constant
+/// (amplitude, rate and offset trade against each other) it stops sooner
+/// than by the cost tolerance alone, says why, and its parameters are
+/// within that distance of the fully converged ones in the covariance
+/// metric. Without it, or at a precision of zero, the solver runs as
+/// before.
+#[test]
+fn precision_stops_a_fit_once_the_minimum_is_nearer_than_that_many_standard_errors() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let truth = [2.5, 1.3, 0.5];
+    let t: Vec<f64> = (0..500).map(|i| i as f64 * 0.0003).collect();
+    let y = t
+        .iter()
+        .map(|&ti| truth[0] * (-truth[1] * ti).exp() + truth[2] + 0.01 * normal(&mut rng))
+        .collect();
+    let p = ExpDecay { t, y };
+    let x0 = DVector::from_vec(vec![1.0, 3.0, 1.0]);
+    let tol = |precision| TrustRegionReflective {
+        ftol: 1e-14,
+        xtol: 1e-14,
+        gtol: 1e-14,
+        precision,
+        ..TrustRegionReflective::default()
+    };
+    let full = tol(None).minimize(&p, x0.clone()).unwrap();
+    assert!(full.termination != ctcr_lsq::TerminationReason::Precision);
+    let none = tol(Some(0.0)).minimize(&p, x0.clone()).unwrap();
+    assert_eq!((none.x.clone(), none.nfev), (full.x.clone(), full.nfev));
+    let eps = 1e-2;
+    let near = tol(Some(eps)).minimize(&p, x0).unwrap();
+    assert_eq!(near.termination, ctcr_lsq::TerminationReason::Precision);
+    assert!(near.termination.converged());
+    assert!(
+        near.nfev < full.nfev,
+        "{} vs {} evaluations",
+        near.nfev,
+        full.nfev
+    );
+    // (x − x̂)ᵀ C⁻¹ (x − x̂) with the converged fit's covariance.
+    let d = &near.x - &full.x;
+    let c = full
+        .covariance
+        .clone()
+        .cholesky()
+        .expect("a full-rank covariance");
+    let distance = d.dot(&c.solve(&d)).sqrt();
+    assert!(
+        distance < eps,
+        "{distance} standard errors from the minimum"
+    );
+}
+
 /// Straight line y = a + b t, optionally with gross outliers.
 struct Line {
     t: Vec<f64>,
