@@ -415,10 +415,12 @@ fn fit_pass_with(
 /// a bound is a start like any other: it is where the model ends on this
 /// tip path, e.g. a point-dipole field, which the ring-magnet model can
 /// only follow at the gap's upper bound, as it then does on the other pass
-/// too (a start there spared "dipole gap 6" a fifth of its process; its
-/// home moved by 5e-12°). (The fit's rank is no guide: by the covariance's
-/// unscaled criterion most Hall fits have rank 4 of 5, the gain–shape
-/// valley.)
+/// too (a start there spared "dipole gap 6" 13 % of its process's
+/// instructions; its home moved by 5e-12°). A first pass that ended on a
+/// bound in the wrong basin would now start the second there; none of the
+/// 51 speed recordings, the 200-run study or the variants did. (The fit's
+/// rank is no guide: by the covariance's unscaled criterion most Hall fits
+/// have rank 4 of 5, the gain–shape valley.)
 pub fn shape_start(other: &Report, alpha: &[f64], v: &[f64]) -> Option<Vec<f64>> {
     other.termination.converged().then(|| {
         let mut p = other.x.as_slice().to_vec();
@@ -499,16 +501,15 @@ fn thinned_indices(len: usize, at_most: usize) -> Vec<usize> {
 const FINAL_TOL: f64 = 1e-10;
 
 /// How near its minimum a pass fit may stop, in standard errors of its
-/// parameters ([`TrustRegionReflective::precision`]; MINUIT's MIGRAD at
-/// its usual tolerance, 0.1, stops at about 0.014: EDM < 2e-4 in χ²
-/// units). Hall's closest approach and
-/// radius are poorly determined and trade against each other, and its fits
-/// spent their last iterations moving them by thousandths of their
-/// uncertainty as the cost crept towards `FINAL_TOL`. α0 hardly moves
-/// along that valley: when this test was added, the homes of the 51 speed
-/// recordings moved by at most 0.0014 of their standard error (Hall's by
-/// 0.0008), and the 200-run study and the variants table printed the same
-/// digits.
+/// parameters ([`TrustRegionReflective::precision`]; MINUIT's MIGRAD at its
+/// usual tolerance, 0.1, stops at about 0.014: EDM < 2e-4 in χ² units).
+/// Hall's closest approach and radius are poorly determined and trade
+/// against each other, and its fits spent their last iterations moving
+/// them by thousandths of their uncertainty as the cost crept towards
+/// `FINAL_TOL`. α0 hardly moves along that valley: when this test was
+/// added, the homes of the 51 speed recordings moved by at most 0.0014 of
+/// their standard error (Hall's by 0.0008), and the 200-run study and the
+/// variants table printed the same digits.
 const PASS_PRECISION: f64 = 1e-2;
 
 /// The solver that stops at `tol` on cost, step and gradient alike, or after
@@ -905,6 +906,19 @@ mod tests {
                 (shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se,
                 "n = {n}"
             );
+            // As the pass stage fits: each within PASS_PRECISION of that
+            // minimum, and Hall's first fit from the shape still the shorter.
+            let (grid_near, _) = fit_pass(model, &a2, &v2, None).unwrap();
+            let (shape_near, _) = fit_pass(model, &a2, &v2, Some(&start)).unwrap();
+            assert!(
+                (shape_near.x[0] - grid_near.x[0]).abs() < 2.0 * PASS_PRECISION * se,
+                "n = {n}"
+            );
+            if n == 5 {
+                let from_grid = fit_window(model, &a, &w, None, WINDOW_TOL).unwrap();
+                let from_shape = fit_window(model, &a, &w, Some(&start), WINDOW_TOL).unwrap();
+                assert!(from_shape.nfev < from_grid.nfev);
+            }
             assert!((shape_fit.x[0] - p2[0]).abs() < 5.0 * se, "the home itself");
         }
     }
@@ -1007,11 +1021,16 @@ mod tests {
             from_shape.nfev,
             from_grid.nfev
         );
-        let (grid_fit, _) = fit_pass(&hall, &a2, &v2, None).unwrap();
-        let (shape_fit, _) = fit_pass(&hall, &a2, &v2, Some(&start)).unwrap();
+        // To the minimum, and as the pass stage fits (each within
+        // PASS_PRECISION of it).
+        let (grid_fit, _) = fit_pass_with(&hall, &a2, &v2, None, None).unwrap();
+        let (shape_fit, _) = fit_pass_with(&hall, &a2, &v2, Some(&start), None).unwrap();
         let se = grid_fit.std_err(0);
         assert!((shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se);
         assert!((shape_fit.x[0] - 0.02).abs() < 5.0 * se, "the home itself");
+        let (grid_near, _) = fit_pass(&hall, &a2, &v2, None).unwrap();
+        let (shape_near, _) = fit_pass(&hall, &a2, &v2, Some(&start)).unwrap();
+        assert!((shape_near.x[0] - grid_near.x[0]).abs() < 2.0 * PASS_PRECISION * se);
     }
 
     /// The both-pass EM model's analytic Jacobian is its residuals' central

@@ -144,9 +144,9 @@ enum Command {
 /// A subcommand's flags, declared to clap only when that subcommand is the
 /// one parsed (`Command::defer`). Building every subcommand's flags and
 /// help texts took about 340,000 instructions and their code's page faults
-/// at every start, a tenth of a `ctcr calibrate` on a 2k recording; help,
-/// usage and errors read the same, as clap builds a deferred subcommand
-/// before it shows or parses it.
+/// at every start, about 0.1 ms (3–4 % of a `ctcr calibrate` process on a
+/// 2k recording); help, usage and errors read the same, as clap builds a
+/// deferred subcommand before it shows or parses it.
 struct Lazy<T>(T);
 
 /// `augment` (the flags of an `Args` struct) applied to `cmd`, keeping the

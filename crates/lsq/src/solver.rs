@@ -36,11 +36,12 @@ pub struct TrustRegionReflective {
     /// Parameter scaling.
     pub x_scale: XScale,
     /// Stop once the estimated distance to the minimum is below this many
-    /// standard errors (`None`, the default: only `ftol`, `xtol` and
-    /// `gtol`, as SciPy). The estimate is the Gauss–Newton step −(JᵀJ)⁻¹g,
-    /// measured in the metric of the parameters' covariance s²(JᵀJ)⁻¹ with
-    /// s² = 2·cost/(m − n): MINUIT's EDM test (½ gᵀ(JᵀJ)⁻¹g against
-    /// ½ ε² s²). Below ε no parameter is estimated to move by more than ε of
+    /// standard errors, a fraction ε ≥ 0 (`None`, the default: only `ftol`,
+    /// `xtol` and `gtol`, as SciPy). The estimate is the Gauss–Newton step
+    /// −(JᵀJ)⁻¹g, measured in the metric of s²(JᵀJ)⁻¹ with s² =
+    /// 2·cost/(m − n), the covariance the report gives when JᵀJ has full
+    /// rank: MINUIT's EDM test (½ gᵀ(JᵀJ)⁻¹g against ½ ε² s²). A fit that
+    /// `ftol`, `xtol` or `gtol` ends keeps that reason. Below ε no parameter is estimated to move by more than ε of
     /// its standard error, so a fit whose cost falls ever more slowly along
     /// a poorly determined direction ends there instead of when the cost
     /// stops changing in its tenth digit. It is an estimate: where the
@@ -217,9 +218,10 @@ impl TrustRegionReflective {
             optimality = model.grad.component_mul(&v).amax();
             if optimality < self.gtol {
                 termination = Some(TerminationReason::GradientTolerance);
-            } else if self
-                .precision
-                .is_some_and(|eps| model.step_within_std_errors(cost, m, eps))
+            } else if termination.is_none()
+                && self
+                    .precision
+                    .is_some_and(|eps| model.step_within_std_errors(cost, m, eps))
             {
                 termination = Some(TerminationReason::Precision);
             }

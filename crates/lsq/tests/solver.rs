@@ -158,7 +158,6 @@ fn precision_stops_a_fit_once_the_minimum_is_nearer_than_that_many_standard_erro
         ..TrustRegionReflective::default()
     };
     let full = tol(None).minimize(&p, x0.clone()).unwrap();
-    assert!(full.termination != ctcr_lsq::TerminationReason::Precision);
     let none = tol(Some(0.0)).minimize(&p, x0.clone()).unwrap();
     assert_eq!((none.x.clone(), none.nfev), (full.x.clone(), full.nfev));
     let eps = 1e-2;

@@ -126,9 +126,10 @@ impl RingMagnet {
         // four reciprocal roots come from one division (each is the
         // reciprocal of the product times the other three roots): the fits
         // evaluate this at every sample and iteration, and a division
-        // costs several multiplications. The product lies within
-        // [R_inner⁴, (R² + (h + s)²)²], far from under- and overflow for
-        // any magnet and distance in metres.
+        // costs several multiplications. For a ring (R_inner > 0) the
+        // product lies within [R_inner⁴, (R_outer² + (h + s)²)²], far from
+        // under- and overflow at any distance in metres; a disc at s = 0
+        // gives 0/0 here as it does in two divisions per term.
         let (far, near) = (h + s, s);
         let roots = [
             (ro * ro + far * far).sqrt(),
@@ -205,8 +206,8 @@ mod tests {
         }
     }
 
-    /// The four reciprocal roots from one division agree with four
-    /// divisions to rounding: within a few ulps of the terms' magnitude (the
+    /// The four reciprocal roots from one division agree with two divisions
+    /// per term to rounding: within a few ulps of the terms' magnitude (the
     /// field is their difference, which cancels in the far field), from
     /// contact to a metre, for the paper's magnet and a larger one.
     #[test]
