@@ -8,16 +8,15 @@ use super::segments::{Segment, Setup};
 use super::{BackbonePoint, Sens, State, MAXD};
 use crate::robot::MAX_TUBES;
 
+/// Bending of tube 1 in its frame and the per-tube sin θ_j and cos θ_j it
+/// was built from ([`Setup::bending`]).
+type Bending = (f64, f64, [f64; MAX_TUBES], [f64; MAX_TUBES]);
+
 impl Setup {
     /// Bending of tube 1 in its frame, (Σ w_j cos θ_j, Σ w_j sin θ_j)/ΣK over
     /// curved tubes, and the per-tube sin/cos it was built from.
     #[inline]
-    pub(super) fn bending(
-        &self,
-        seg: &Segment,
-        inv_ksum: f64,
-        x: &State,
-    ) -> (f64, f64, [f64; MAX_TUBES], [f64; MAX_TUBES]) {
+    pub(super) fn bending(&self, seg: &Segment, inv_ksum: f64, x: &State) -> Bending {
         let mut sn = [0.0; MAX_TUBES];
         let mut cs = [1.0; MAX_TUBES];
         let (mut wc, mut ws) = (0.0, 0.0);
@@ -42,9 +41,24 @@ impl Setup {
         x: &State,
         sens: Option<(&Sens, &mut Sens)>,
     ) -> State {
+        self.rhs_bent(seg, inv_ksum, x, sens, &self.bending(seg, inv_ksum, x))
+    }
+
+    /// [`Setup::rhs`] from the bending at `x`, for a caller that needs the
+    /// bending too (the full integration: its frame turns with it), so that
+    /// the tubes' sines and cosines, most of the cost, are taken once.
+    #[inline]
+    pub(super) fn rhs_bent(
+        &self,
+        seg: &Segment,
+        inv_ksum: f64,
+        x: &State,
+        sens: Option<(&Sens, &mut Sens)>,
+        bending: &Bending,
+    ) -> State {
         let n = self.n;
         let mut dx = [0.0; MAXD];
-        let (ux, uy, sn, cs) = self.bending(seg, inv_ksum, x);
+        let (ux, uy, sn, cs) = *bending;
         // u_iz' = (K_i κ_i/(k_i ΣK)) Σ_j K_j κ_j sin(θ_i − θ_j) = gain_i (s_i·Wc − c_i·Ws).
         let (wc, ws) = (ux, uy); // already divided by ΣK
         let mut coef = [0.0; MAX_TUBES];
@@ -306,9 +320,9 @@ struct Body {
 fn full_rk4_step(st: &Setup, seg: &Segment, iks: f64, body: &mut Body, h: f64, d: usize) {
     let Body { x, r, p } = body;
     let deriv = |x: &State, r: &Matrix3<f64>| {
-        let dx = st.rhs(seg, iks, x, None);
-        let (ux, uy, _, _) = st.bending(seg, iks, x);
-        let u = Vector3::new(ux, uy, x[0]);
+        let bending = st.bending(seg, iks, x);
+        let dx = st.rhs_bent(seg, iks, x, None, &bending);
+        let u = Vector3::new(bending.0, bending.1, x[0]);
         (dx, r * hat(&u), r.column(2).into_owned())
     };
     let (k1, r1, p1) = deriv(x, r);
