@@ -113,7 +113,6 @@ impl Setup {
     /// segments (the no-sensitivity pass is part of `integrate_full`).
     pub(super) fn shoot(&self, u0: &[f64; MAX_TUBES]) -> (State, Sens) {
         let (mut x, mut s) = self.initial(u0);
-        let d = self.dim();
         let n = self.n;
         for k in 0..self.nseg {
             let seg = &self.segs[k];
@@ -137,15 +136,16 @@ impl Setup {
             let mut k4s = k1s;
             for _ in 0..seg.steps {
                 let k1 = self.rhs(seg, iks, &x, Some((&s, &mut k1s)));
-                let (x2, s2) = axpy(&x, &s, &k1, &k1s, 0.5 * h, d, n);
+                let (x2, s2) = axpy(&x, &s, &k1, &k1s, 0.5 * h);
                 let k2 = self.rhs(seg, iks, &x2, Some((&s2, &mut k2s)));
-                let (x3, s3) = axpy(&x, &s, &k2, &k2s, 0.5 * h, d, n);
+                let (x3, s3) = axpy(&x, &s, &k2, &k2s, 0.5 * h);
                 let k3 = self.rhs(seg, iks, &x3, Some((&s3, &mut k3s)));
-                let (x4, s4) = axpy(&x, &s, &k3, &k3s, h, d, n);
+                let (x4, s4) = axpy(&x, &s, &k3, &k3s, h);
                 let k4 = self.rhs(seg, iks, &x4, Some((&s4, &mut k4s)));
-                for r in 0..d {
+                // Over the whole arrays, as in `axpy`.
+                for r in 0..MAXD {
                     x[r] += h / 6.0 * (k1[r] + 2.0 * k2[r] + 2.0 * k3[r] + k4[r]);
-                    for c in 0..n {
+                    for c in 0..MAX_TUBES {
                         s[r][c] +=
                             h / 6.0 * (k1s[r][c] + 2.0 * k2s[r][c] + 2.0 * k3s[r][c] + k4s[r][c]);
                     }
@@ -261,15 +261,20 @@ impl Setup {
     }
 }
 
-/// x + a·k (torsion state) and S + a·kS (sensitivities).
+/// x + a·k (torsion state) and S + a·kS (sensitivities), over the whole
+/// fixed-size arrays: the entries past the robot's state dimension and tube
+/// count are zero in all of them (and stay so), and loops of a size known
+/// at compile time unroll and vectorise where loops to d and n did not.
 #[inline]
-fn axpy(x: &State, s: &Sens, k: &State, ks: &Sens, a: f64, d: usize, n: usize) -> (State, Sens) {
+fn axpy(x: &State, s: &Sens, k: &State, ks: &Sens, a: f64) -> (State, Sens) {
     let mut xo = *x;
     let mut so = *s;
-    for r in 0..d {
-        xo[r] += a * k[r];
-        for c in 0..n {
-            so[r][c] += a * ks[r][c];
+    for (xo, k) in xo.iter_mut().zip(k) {
+        *xo += a * k;
+    }
+    for (row, krow) in so.iter_mut().zip(ks) {
+        for (v, kv) in row.iter_mut().zip(krow) {
+            *v += a * kv;
         }
     }
     (xo, so)
