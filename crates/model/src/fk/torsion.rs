@@ -74,10 +74,9 @@ impl Setup {
             }
         }
         if let Some((s, ds)) = sens {
-            let m = n; // columns
-            for row in ds.iter_mut().take(self.dim()) {
-                *row = [0.0; MAX_TUBES];
-            }
+            // Rows and columns over the whole fixed-size arrays, as in
+            // `axpy`: past the state dimension and tube count all are zero.
+            *ds = [[0.0; MAX_TUBES]; MAXD];
             for i in 0..n {
                 if !seg.curved[i] {
                     continue;
@@ -92,15 +91,14 @@ impl Setup {
                     } else {
                         -coef[i] * self.w[j] * inv_ksum * (sn[i] * sn[j] + cs[i] * cs[j])
                     };
-                    let srow = &s[n + j - 1];
-                    for c in 0..m {
-                        ds[i][c] += a * srow[c];
+                    for (d, s) in ds[i].iter_mut().zip(&s[n + j - 1]) {
+                        *d += a * s;
                     }
                 }
             }
             for i in 1..n {
                 if seg.present[i] {
-                    for c in 0..m {
+                    for c in 0..MAX_TUBES {
                         ds[n + i - 1][c] = s[i][c] - s[0][c];
                     }
                 }
