@@ -165,10 +165,6 @@ impl Setup {
         Ok(s)
     }
 
-    pub(super) fn dim(&self) -> usize {
-        2 * self.n - 1
-    }
-
     /// Twist of tube j relative to tube 1.
     #[inline]
     pub(super) fn theta(&self, x: &State, j: usize) -> f64 {

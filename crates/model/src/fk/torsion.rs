@@ -162,7 +162,6 @@ impl Setup {
         out: &mut Vec<BackbonePoint>,
     ) -> (Vector3<f64>, Matrix3<f64>, State) {
         let (x, _) = self.initial(u0);
-        let d = self.dim();
         let psi0 = self.alpha[0] - self.beta[0] * u0[0];
         let mut body = Body {
             x,
@@ -210,12 +209,12 @@ impl Setup {
                         let mut side = body;
                         let hs = next_sample - s_now;
                         if hs > 0.0 {
-                            full_rk4_step(self, &seg, iks, &mut side, hs, d);
+                            full_rk4_step(self, &seg, iks, &mut side, hs);
                         }
                         out.push(sample(next_sample, &side));
                         next_sample += spacing.unwrap_or(f64::INFINITY);
                     }
-                    full_rk4_step(self, &seg, iks, &mut body, step_end - s_now, d);
+                    full_rk4_step(self, &seg, iks, &mut body, step_end - s_now);
                     s_now = step_end;
                 }
             } else {
@@ -265,24 +264,21 @@ impl Setup {
 /// at compile time unroll and vectorise where loops to d and n did not.
 #[inline]
 fn axpy(x: &State, s: &Sens, k: &State, ks: &Sens, a: f64) -> (State, Sens) {
-    let mut xo = *x;
     let mut so = *s;
-    for (xo, k) in xo.iter_mut().zip(k) {
-        *xo += a * k;
-    }
     for (row, krow) in so.iter_mut().zip(ks) {
         for (v, kv) in row.iter_mut().zip(krow) {
             *v += a * kv;
         }
     }
-    (xo, so)
+    (add(x, k, a), so)
 }
 
+/// x + a·k (torsion state), over the whole array as [`axpy`].
 #[inline]
-fn add(x: &State, k: &State, a: f64, d: usize) -> State {
+fn add(x: &State, k: &State, a: f64) -> State {
     let mut xo = *x;
-    for r in 0..d {
-        xo[r] += a * k[r];
+    for (xo, k) in xo.iter_mut().zip(k) {
+        *xo += a * k;
     }
     xo
 }
@@ -318,9 +314,9 @@ struct Body {
 }
 
 /// One RK4 step of length `h` of torsion + frame + position of `body`, in
-/// segment `seg` (1 / Σ stiffness `iks`, state dimension `d`).
+/// segment `seg` (1 / Σ stiffness `iks`).
 #[inline]
-fn full_rk4_step(st: &Setup, seg: &Segment, iks: f64, body: &mut Body, h: f64, d: usize) {
+fn full_rk4_step(st: &Setup, seg: &Segment, iks: f64, body: &mut Body, h: f64) {
     let Body { x, r, p } = body;
     let deriv = |x: &State, r: &Matrix3<f64>| {
         let bending = st.bending(seg, iks, x);
@@ -329,13 +325,13 @@ fn full_rk4_step(st: &Setup, seg: &Segment, iks: f64, body: &mut Body, h: f64, d
         (dx, r * hat(&u), r.column(2).into_owned())
     };
     let (k1, r1, p1) = deriv(x, r);
-    let x2 = add(x, &k1, 0.5 * h, d);
+    let x2 = add(x, &k1, 0.5 * h);
     let (k2, r2, p2) = deriv(&x2, &(*r + r1 * (0.5 * h)));
-    let x3 = add(x, &k2, 0.5 * h, d);
+    let x3 = add(x, &k2, 0.5 * h);
     let (k3, r3, p3) = deriv(&x3, &(*r + r2 * (0.5 * h)));
-    let x4 = add(x, &k3, h, d);
+    let x4 = add(x, &k3, h);
     let (k4, r4, p4) = deriv(&x4, &(*r + r3 * h));
-    for i in 0..d {
+    for i in 0..MAXD {
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
     *r += (r1 + r2 * 2.0 + r3 * 2.0 + r4) * (h / 6.0);
