@@ -378,14 +378,14 @@ fn fit_pass_with(
     start: Option<&[f64]>,
     precision: Option<f64>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
-    let fit_window = |alpha: &[f64], v: &[f64], start: Option<&[f64]>, tol: f64| {
+    let fit = |alpha: &[f64], v: &[f64], start: Option<&[f64]>, tol: f64| {
         fit_window_with(model, alpha, v, start, &pass_solver(tol, precision))
     };
     // The first fit only places the symmetric window (to well within its
     // width): a loose tolerance and, on a long pass, every k-th sample will
     // do. The fit that is reported is tight and uses every sample.
     let (_, a, w) = first_fit_samples(alpha, v);
-    let first = fit_window(&a, &w, start, WINDOW_TOL)?;
+    let first = fit(&a, &w, start, WINDOW_TOL)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
     let (amin, amax) = min_max(alpha);
@@ -396,15 +396,12 @@ fn fit_pass_with(
     let need = 3 * model.num_params();
     if keep.len() == alpha.len() || keep.len() < need || !first.termination.converged() {
         // No refit: the first fit is the result, so finish it tightly.
-        let fit = fit_window(alpha, v, Some(first.x.as_slice()), FINAL_TOL)?;
-        return Ok((fit, all));
+        let tight = fit(alpha, v, Some(first.x.as_slice()), FINAL_TOL)?;
+        return Ok((tight, all));
     }
     let a: Vec<f64> = keep.iter().map(|&k| alpha[k]).collect();
     let w: Vec<f64> = keep.iter().map(|&k| v[k]).collect();
-    Ok((
-        fit_window(&a, &w, Some(first.x.as_slice()), FINAL_TOL)?,
-        keep,
-    ))
+    Ok((fit(&a, &w, Some(first.x.as_slice()), FINAL_TOL)?, keep))
 }
 
 /// Start values for a pass from another pass's fit of the same model:
@@ -884,12 +881,14 @@ mod tests {
                 "the first pass's shape"
             );
             assert_eq!(start[0], guess_alpha0(&a2, &v2), "α0 from this pass");
-            // The fits to their tolerances (not stopping at PASS_PRECISION).
+            // The first fits to their tolerances (`None`), or stopping at
+            // PASS_PRECISION as the pass stage's do.
             let (_, a, w) = first_fit_samples(&a2, &v2);
-            let first_fit =
-                |start| fit_window_with(model, &a, &w, start, &pass_solver(WINDOW_TOL, None));
-            let from_grid = first_fit(None).unwrap();
-            let from_shape = first_fit(Some(&start)).unwrap();
+            let first_fit = |start, precision| {
+                fit_window_with(model, &a, &w, start, &pass_solver(WINDOW_TOL, precision))
+            };
+            let from_grid = first_fit(None, None).unwrap();
+            let from_shape = first_fit(Some(&start), None).unwrap();
             if n == 5 {
                 assert!(
                     from_shape.nfev < from_grid.nfev,
@@ -915,8 +914,8 @@ mod tests {
                 "n = {n}"
             );
             if n == 5 {
-                let from_grid = fit_window(model, &a, &w, None, WINDOW_TOL).unwrap();
-                let from_shape = fit_window(model, &a, &w, Some(&start), WINDOW_TOL).unwrap();
+                let from_grid = first_fit(None, Some(PASS_PRECISION)).unwrap();
+                let from_shape = first_fit(Some(&start), Some(PASS_PRECISION)).unwrap();
                 assert!(from_shape.nfev < from_grid.nfev);
             }
             assert!((shape_fit.x[0] - p2[0]).abs() < 5.0 * se, "the home itself");

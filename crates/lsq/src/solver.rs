@@ -40,15 +40,17 @@ pub struct TrustRegionReflective {
     /// `xtol` and `gtol`, as SciPy). The estimate is the Gauss–Newton step
     /// −(JᵀJ)⁻¹g, measured in the metric of s²(JᵀJ)⁻¹ with s² =
     /// 2·cost/(m − n), the covariance the report gives when JᵀJ has full
-    /// rank: MINUIT's EDM test (½ gᵀ(JᵀJ)⁻¹g against ½ ε² s²). A fit that
-    /// `ftol`, `xtol` or `gtol` ends keeps that reason. Below ε no parameter is estimated to move by more than ε of
-    /// its standard error, so a fit whose cost falls ever more slowly along
-    /// a poorly determined direction ends there instead of when the cost
+    /// rank: MINUIT's EDM test (½ gᵀ(JᵀJ)⁻¹g against ½ ε² s²).
+    ///
+    /// Below ε no parameter is estimated to move by more than ε of its
+    /// standard error, so a fit whose cost falls ever more slowly along a
+    /// poorly determined direction ends there instead of when the cost
     /// stops changing in its tenth digit. It is an estimate: where the
     /// Gauss–Newton steps fall short of the minimum, so does it. Checked
-    /// before each step, with the linear loss in mind (with a robust loss
-    /// the Gram matrix and cost are the loss-scaled ones); it never applies
-    /// when JᵀJ does not factor or m ≤ n.
+    /// before each step, after `gtol`; a fit that `ftol`, `xtol` or `gtol`
+    /// ends keeps that reason. Written with the linear loss in mind (with a
+    /// robust loss the Gram matrix and cost are the loss-scaled ones); it
+    /// never applies when JᵀJ does not factor or m ≤ n.
     pub precision: Option<f64>,
 }
 
