@@ -1,7 +1,9 @@
 //! Per sensor, the default recording and every variant of `variants.rs`
 //! (seed 900): its size and the fits' effort, for speed work (dev aid).
 //!
-//! `effort [REPS] [SENSOR] [VARIANT]`; instruction counts of the calibration alone:
+//! `effort [REPS] [SENSOR] [VARIANT]`; with `CTCR_EFFORT_2K=1` the
+//! recordings are the speed benchmarks' (seed 42, resampled to about 2k
+//! signal samples, as `benches/pipeline.rs`'s `variants_2k/`). Instruction counts of the calibration alone:
 //! `valgrind --tool=callgrind --toggle-collect='ctcr_calib::calibrate'
 //! target/release/examples/effort 1 hall`.
 #[path = "../tests/common/mod.rs"]
@@ -16,6 +18,7 @@ fn main() {
     let reps: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1).max(1);
     let only = args.get(2);
     let variant = args.get(3);
+    let two_k = std::env::var_os("CTCR_EFFORT_2K").is_some();
     let mut cases: Vec<(&str, variants::Tweak)> = vec![("default", |_| {})];
     cases.extend(variants::variants());
     for kind in SensorKind::ALL {
@@ -26,8 +29,13 @@ fn main() {
             if variant.is_some_and(|v| v != name) {
                 continue;
             }
-            let mut cfg = RecordingConfig::for_sensor(kind, 900);
-            tweak(&mut cfg);
+            let cfg = if two_k {
+                common::speed_recording(kind, tweak)
+            } else {
+                let mut cfg = RecordingConfig::for_sensor(kind, 900);
+                tweak(&mut cfg);
+                cfg
+            };
             let rec = common::record(&cfg, &mut common::circle(&cfg));
             let (j, s) = common::streams(&rec, kind);
             let t0 = std::time::Instant::now();
@@ -43,12 +51,14 @@ fn main() {
             );
             match out {
                 Ok(c) => println!(
-                    "{size} | S-9 {:3} evaluations on {:4} points | S-10 pass 1 {:3}, pass 2 {:3} | error {:+.5}°",
+                    "{size} | S-9 {:3} evaluations on {:4} points | S-10 pass 1 {:3}, pass 2 {:3} | error {:+.5}° | home {:.9}° ± {:.7}°",
                     c.segmentation.fit.evaluations,
                     c.segmentation.fit.samples,
                     c.passes[0].fit.evaluations,
                     c.passes[1].fit.evaluations,
-                    c.alpha_c_deg - rec.truth.alpha_true_deg
+                    c.alpha_c_deg - rec.truth.alpha_true_deg,
+                    c.alpha_c_deg,
+                    c.alpha_c_std_err_deg
                 ),
                 Err(e) => println!("{size} | refused: {e}"),
             }
