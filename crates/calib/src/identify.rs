@@ -1,6 +1,6 @@
 //! S-10: fit the sensor's model to one pass, v as a function of α.
 
-use ctcr_lsq::{Problem, Report, TrustRegionReflective};
+use ctcr_lsq::{NoiseVariance, Precision, Problem, Report, TrustRegionReflective};
 use ctcr_sensors::{HalfAngle, PassModel};
 use nalgebra::{DMatrix, DVector};
 use std::cell::RefCell;
@@ -366,20 +366,20 @@ pub fn fit_pass(
     v: &[f64],
     start: Option<&[f64]>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
-    fit_pass_with(model, alpha, v, start, Some(PASS_PRECISION))
+    fit_pass_with(model, alpha, v, start, Some(pass_precision()))
 }
 
-/// [`fit_pass`] with its fits stopping at `precision` standard errors from
-/// their minimum (`None`: at their tolerances alone).
+/// [`fit_pass`] with its fits stopping at `precision` from their minimum
+/// (`None`: at their tolerances alone).
 fn fit_pass_with(
     model: &dyn PassModel,
     alpha: &[f64],
     v: &[f64],
     start: Option<&[f64]>,
-    precision: Option<f64>,
+    precision: Option<Precision>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
     let fit = |alpha: &[f64], v: &[f64], start: Option<&[f64]>, tol: f64| {
-        fit_window_with(model, alpha, v, start, &pass_solver(tol, precision))
+        fit_window_with(model, alpha, v, start, &pass_solver(tol, precision.clone()))
     };
     // The first fit only places the symmetric window (to well within its
     // width): a loose tolerance and, on a long pass, every k-th sample will
@@ -497,17 +497,37 @@ fn thinned_indices(len: usize, at_most: usize) -> Vec<usize> {
 /// less than its standard error.
 const FINAL_TOL: f64 = 1e-10;
 
-/// How near its minimum a pass fit may stop, in standard errors of its
-/// parameters ([`TrustRegionReflective::precision`]; MINUIT's MIGRAD at its
-/// usual tolerance, 0.1, stops at about 0.014: EDM < 2e-4 in χ² units).
+/// How near its minimum a pass fit may stop, in standard errors of the
+/// noise seen in the residuals' second differences, those the reported
+/// standard errors use (`noise_scaled_std_err`): α0 within
+/// [`HOME_PRECISION`] of its standard error, all parameters together
+/// within [`SHAPE_PRECISION`] ([`Precision`]).
+///
 /// Hall's closest approach and radius are poorly determined and trade
-/// against each other, and its fits spent their last iterations moving
-/// them by thousandths of their uncertainty as the cost crept towards
-/// `FINAL_TOL`. α0 hardly moves along that valley: when this test was
-/// added, the homes of the 51 speed recordings moved by at most 0.0014 of
-/// their standard error (Hall's by 0.0008), and the 200-run study and the
-/// variants table printed the same digits.
-const PASS_PRECISION: f64 = 1e-2;
+/// against each other along a narrow, curved valley of the cost, which the
+/// fits followed in short steps, moving them by a fraction of their
+/// uncertainty per iteration while α0, nearly uncorrelated with them, had
+/// long stopped moving. Measured in the residuals' variance s², the test
+/// was also lax wherever the model misses a smooth part of the signal (a
+/// point-dipole field fitted with the ring-magnet model: s ≈ 25 noise σ),
+/// so it is taken in the noise's.
+pub(crate) fn pass_precision() -> Precision {
+    Precision {
+        all: SHAPE_PRECISION,
+        each: vec![(0, HOME_PRECISION)],
+        variance: NoiseVariance::SecondDifferences,
+    }
+}
+
+/// How near its minimum a pass fit's α0 may stop, in its standard errors
+/// (MINUIT's MIGRAD at its usual tolerance, 0.1, stops all parameters at
+/// about 0.014: EDM < 2e-4 in χ² units).
+pub(crate) const HOME_PRECISION: f64 = 5e-3;
+
+/// How near its minimum a pass fit's parameters may stop together, in
+/// standard errors: the shape may be left short of its least-squares
+/// value by up to this much of its uncertainty (EDM < ½ σ²).
+const SHAPE_PRECISION: f64 = 1.0;
 
 /// The solver that stops at `tol` on cost, step and gradient alike, or after
 /// `max_nfev` evaluations.
@@ -535,13 +555,13 @@ fn fit_window(
         alpha,
         v,
         start,
-        &pass_solver(tol, Some(PASS_PRECISION)),
+        &pass_solver(tol, Some(pass_precision())),
     )
 }
 
 /// A pass fit's solver: it stops at `tol` on cost, step and gradient, at
-/// `precision` standard errors from the minimum, or after 5000 evaluations.
-fn pass_solver(tol: f64, precision: Option<f64>) -> TrustRegionReflective {
+/// `precision` from the minimum, or after 5000 evaluations.
+fn pass_solver(tol: f64, precision: Option<Precision>) -> TrustRegionReflective {
     TrustRegionReflective {
         precision,
         ..solver_to(tol, 5000)
@@ -735,6 +755,7 @@ mod tests {
     use super::*;
     use ctcr_sensors::{EmModel, HallModel, InductiveModel, RingMagnet};
     use rand::{Rng, SeedableRng};
+    use std::sync::atomic::{AtomicUsize, Ordering};
 
     /// A pass of `model` at `p` over ±0.5 rad, with Gaussian-like noise σ.
     fn pass(model: &dyn PassModel, p: &[f64], sigma: f64) -> (Vec<f64>, Vec<f64>) {
@@ -760,6 +781,55 @@ mod tests {
             })
             .collect();
         (alpha, v)
+    }
+
+    /// A model that counts its outputs: per sample, the value and each
+    /// derivative asked for (the work of a fit and of the start grid in
+    /// one unit).
+    struct Counted<'m> {
+        model: &'m dyn PassModel,
+        outputs: AtomicUsize,
+    }
+
+    impl<'m> Counted<'m> {
+        fn new(model: &'m dyn PassModel) -> Self {
+            Self {
+                model,
+                outputs: AtomicUsize::new(0),
+            }
+        }
+    }
+
+    impl PassModel for Counted<'_> {
+        fn param_names(&self) -> &'static [&'static str] {
+            self.model.param_names()
+        }
+        fn eval_half(&self, half: HalfAngle, p: &[f64], grad: &mut [f64]) -> f64 {
+            self.outputs.fetch_add(1 + grad.len(), Ordering::Relaxed);
+            self.model.eval_half(half, p, grad)
+        }
+        fn eval_pass(
+            &self,
+            half_alpha: &[HalfAngle],
+            h0: HalfAngle,
+            p: &[f64],
+            values: Option<&mut [f64]>,
+            columns: &mut [(usize, &mut [f64])],
+        ) {
+            let per_sample = usize::from(values.is_some()) + columns.len();
+            self.outputs
+                .fetch_add(per_sample * half_alpha.len(), Ordering::Relaxed);
+            self.model.eval_pass(half_alpha, h0, p, values, columns);
+        }
+        fn shape_bounds(&self) -> (Vec<f64>, Vec<f64>) {
+            self.model.shape_bounds()
+        }
+        fn shape_grid(&self) -> Vec<Vec<f64>> {
+            self.model.shape_grid()
+        }
+        fn linear_params(&self) -> (usize, usize) {
+            self.model.linear_params()
+        }
     }
 
     /// Angle subtraction of a zero angle returns a half angle bit for bit,
@@ -873,7 +943,10 @@ mod tests {
             let n = model.num_params();
             let (a1, v1) = pass_seeded(model, &p1[..n], sigma, 7);
             let (a2, v2) = pass_seeded(model, &p2[..n], sigma, 8);
-            let (first, _) = fit_pass(model, &a1, &v1, None).unwrap();
+            // The first pass at its minimum (the pass stage's own first
+            // pass, which may stop short of it, starts the fits below that
+            // stop so too).
+            let (first, _) = fit_pass_with(model, &a1, &v1, None, None).unwrap();
             let start = shape_start(&first, &a2, &v2).expect("a converged fit");
             assert_eq!(
                 &start[3..],
@@ -882,7 +955,7 @@ mod tests {
             );
             assert_eq!(start[0], guess_alpha0(&a2, &v2), "α0 from this pass");
             // The first fits to their tolerances (`None`), or stopping at
-            // PASS_PRECISION as the pass stage's do.
+            // pass_precision() as the pass stage's do.
             let (_, a, w) = first_fit_samples(&a2, &v2);
             let first_fit = |start, precision| {
                 fit_window_with(model, &a, &w, start, &pass_solver(WINDOW_TOL, precision))
@@ -905,28 +978,46 @@ mod tests {
                 (shape_fit.x[0] - grid_fit.x[0]).abs() < 1e-6 * se,
                 "n = {n}"
             );
-            // As the pass stage fits: each within PASS_PRECISION of that
-            // minimum, and Hall's first fit from the shape still the shorter.
+            // As the pass stage fits: each α0 within HOME_PRECISION of its
+            // (noise-scaled) standard error of that minimum, and for Hall,
+            // from the pass stage's own first pass, fewer model outputs
+            // than the start grid and its fit compute.
             let (grid_near, _) = fit_pass(model, &a2, &v2, None).unwrap();
             let (shape_near, _) = fit_pass(model, &a2, &v2, Some(&start)).unwrap();
+            let home_se = crate::noise_scaled_std_err(&grid_fit, 0, n);
             assert!(
-                (shape_near.x[0] - grid_near.x[0]).abs() < 2.0 * PASS_PRECISION * se,
+                (shape_near.x[0] - grid_near.x[0]).abs() < 2.0 * HOME_PRECISION * home_se,
                 "n = {n}"
             );
             if n == 5 {
-                let from_grid = first_fit(None, Some(PASS_PRECISION)).unwrap();
-                let from_shape = first_fit(Some(&start), Some(PASS_PRECISION)).unwrap();
-                assert!(from_shape.nfev < from_grid.nfev);
+                let (first_near, _) = fit_pass(model, &a1, &v1, None).unwrap();
+                let start = shape_start(&first_near, &a2, &v2).expect("a converged fit");
+                let counted = Counted::new(model);
+                fit_pass(&counted, &a2, &v2, None).unwrap();
+                let from_grid = counted.outputs.swap(0, Ordering::Relaxed);
+                fit_pass(&counted, &a2, &v2, Some(&start)).unwrap();
+                let from_shape = counted.outputs.swap(0, Ordering::Relaxed);
+                assert!(
+                    from_shape < from_grid,
+                    "Hall: {from_shape} model outputs from the shape, {from_grid} from the grid"
+                );
             }
             assert!((shape_fit.x[0] - p2[0]).abs() < 5.0 * se, "the home itself");
         }
     }
 
-    /// A pass fit stops once its minimum is nearer than [`PASS_PRECISION`]
-    /// standard errors: on Hall passes, whose closest approach and radius
-    /// trade against each other, in fewer evaluations than the cost
-    /// tolerance alone needs over these seeds, with α0 within that fraction
-    /// of its standard error of the fully converged fit's.
+    /// A pass fit stops once its α0 is estimated nearer its minimum than
+    /// [`HOME_PRECISION`] standard errors and all parameters within
+    /// [`SHAPE_PRECISION`]: on noisy Hall passes, whose closest approach
+    /// and radius trade against each other, in fewer evaluations than the
+    /// cost tolerance alone needs over these seeds. Each stop is within
+    /// Δχ² < SHAPE_PRECISION² of the converged cost, and its α0 within 0.02
+    /// of its standard error of the converged fit's: the estimate is a
+    /// Gauss–Newton one and falls short along a valley that is flat far
+    /// beyond its quadratic model (two of these seeds' least-squares shapes
+    /// lie tens of mm along one that stays within Δχ² 0.15; their α0
+    /// stopped 0.010 and 0.017 of a standard error short, the others within
+    /// 0.008).
     #[test]
     fn a_hall_pass_fit_stops_near_its_minimum_in_fewer_evaluations() {
         let hall = HallModel {
@@ -937,12 +1028,14 @@ mod tests {
             let (a, v) = pass_seeded(&hall, &[0.05, 0.1, 2.0, 3e-3, 20e-3], 0.02, seed);
             let near = fit_window(&hall, &a, &v, None, FINAL_TOL).unwrap();
             let full = fit_window_with(&hall, &a, &v, None, &pass_solver(FINAL_TOL, None)).unwrap();
+            let se = crate::noise_scaled_std_err(&full, 0, 5);
+            let z = (near.x[0] - full.x[0]) / se;
+            assert!(z.abs() < 0.02, "seed {seed}: α0 {z} standard errors short");
+            let noise_var = ctcr_lsq::second_difference_variance(full.residuals.as_slice());
+            let chi2 = 2.0 * (near.cost - full.cost) / noise_var;
             assert!(
-                (near.x[0] - full.x[0]).abs() < PASS_PRECISION * full.std_err(0),
-                "seed {seed}: α0 {} vs {} (std err {})",
-                near.x[0],
-                full.x[0],
-                full.std_err(0)
+                chi2 < SHAPE_PRECISION * SHAPE_PRECISION,
+                "seed {seed}: Δχ² {chi2}"
             );
             with_precision += near.nfev;
             without += full.nfev;
@@ -1005,7 +1098,9 @@ mod tests {
         };
         let (a1, v1) = dipole_pass(0.05, 7);
         let (a2, v2) = dipole_pass(0.02, 8);
-        let (first, _) = fit_pass(&hall, &a1, &v1, None).unwrap();
+        // At its minimum: the pass stage's fit may stop short of the bound
+        // in the far field's flat valley, which the test is not about.
+        let (first, _) = fit_pass_with(&hall, &a1, &v1, None, None).unwrap();
         assert_eq!(
             first.active_mask[3], 1,
             "the gap on its upper bound: {first:?}"
@@ -1020,8 +1115,9 @@ mod tests {
             from_shape.nfev,
             from_grid.nfev
         );
-        // To the minimum, and as the pass stage fits (each within
-        // PASS_PRECISION of it).
+        // To the minimum, and as the pass stage fits (each α0 within
+        // HOME_PRECISION of its noise-scaled standard error of it: the
+        // residuals' variance, inflated by the misfit, would allow 25×).
         let (grid_fit, _) = fit_pass_with(&hall, &a2, &v2, None, None).unwrap();
         let (shape_fit, _) = fit_pass_with(&hall, &a2, &v2, Some(&start), None).unwrap();
         let se = grid_fit.std_err(0);
@@ -1029,7 +1125,8 @@ mod tests {
         assert!((shape_fit.x[0] - 0.02).abs() < 5.0 * se, "the home itself");
         let (grid_near, _) = fit_pass(&hall, &a2, &v2, None).unwrap();
         let (shape_near, _) = fit_pass(&hall, &a2, &v2, Some(&start)).unwrap();
-        assert!((shape_near.x[0] - grid_near.x[0]).abs() < 2.0 * PASS_PRECISION * se);
+        let home_se = crate::noise_scaled_std_err(&grid_fit, 0, 5);
+        assert!((shape_near.x[0] - grid_near.x[0]).abs() < 2.0 * HOME_PRECISION * home_se);
     }
 
     /// The both-pass EM model's analytic Jacobian is its residuals' central

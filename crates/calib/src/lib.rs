@@ -182,11 +182,7 @@ fn noise_scale(r: &ctcr_lsq::Report, n_params: usize) -> f64 {
         return 1.0;
     }
     let fit_var = 2.0 * r.cost / (m - n_params) as f64;
-    let diff_var = res
-        .windows(3)
-        .map(|w| (w[2] - 2.0 * w[1] + w[0]).powi(2))
-        .sum::<f64>()
-        / (6.0 * (m - 2) as f64);
+    let diff_var = ctcr_lsq::second_difference_variance(res);
     if fit_var.is_nan() || fit_var <= 0.0 || !diff_var.is_finite() {
         return 1.0;
     }

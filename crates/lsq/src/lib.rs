@@ -48,6 +48,7 @@
 mod bounds;
 mod error;
 mod loss;
+mod precision;
 mod problem;
 mod report;
 mod solver;
@@ -56,6 +57,7 @@ mod termination;
 
 pub use error::LsqError;
 pub use loss::Loss;
+pub use precision::{second_difference_variance, NoiseVariance, Precision};
 pub use problem::Problem;
 pub use report::{covariance, Report};
 pub use solver::{TrustRegionReflective, XScale};

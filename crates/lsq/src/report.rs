@@ -23,7 +23,9 @@ pub struct Report {
     pub iterations: usize,
     /// First-order optimality ‖g·v‖∞ at the solution.
     pub optimality: f64,
-    /// Per-parameter active bound: −1 lower, +1 upper, 0 free.
+    /// Per-parameter active bound: −1 lower, +1 upper, 0 free. A bound is
+    /// active where the solution lies on it (within `xtol`) or where the
+    /// precision test ended the fit with the parameter held there.
     pub active_mask: Vec<i8>,
     /// Covariance estimate as SciPy `curve_fit` (absolute_sigma = false).
     pub covariance: DMatrix<f64>,

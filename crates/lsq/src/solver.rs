@@ -3,6 +3,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::bounds::{cl_scaling_vector, make_strictly_feasible};
+use crate::precision::Precision;
 use crate::report::covariance;
 use crate::step::{select_step, update_radius, HatModel, Model, Region, Subproblem};
 use crate::termination::check_termination;
@@ -35,23 +36,22 @@ pub struct TrustRegionReflective {
     pub f_scale: f64,
     /// Parameter scaling.
     pub x_scale: XScale,
-    /// Stop once the estimated distance to the minimum is below this many
-    /// standard errors, a fraction ε ≥ 0 (`None`, the default: only `ftol`,
-    /// `xtol` and `gtol`, as SciPy). The estimate is the Gauss–Newton step
-    /// −(JᵀJ)⁻¹g, measured in the metric of s²(JᵀJ)⁻¹ with s² =
-    /// 2·cost/(m − n), the covariance the report gives when JᵀJ has full
-    /// rank: MINUIT's EDM test (½ gᵀ(JᵀJ)⁻¹g against ½ ε² s²).
+    /// Stop once the Gauss–Newton estimate of the distance to the minimum
+    /// is below so many standard errors (`None`, the default: only `ftol`,
+    /// `xtol` and `gtol`, as SciPy). [`Precision::within`]`(ε)` is MINUIT's
+    /// EDM test, ½ gᵀ(JᵀJ)⁻¹g < ½ ε² s² with s² = 2·cost/(m − n), the
+    /// covariance the report gives; [`Precision`] also sets a tighter ε
+    /// for parameters of interest and where σ² comes from.
     ///
-    /// Below ε no parameter is estimated to move by more than ε of its
+    /// Within ε no parameter is estimated to move by more than ε of its
     /// standard error, so a fit whose cost falls ever more slowly along a
     /// poorly determined direction ends there instead of when the cost
-    /// stops changing in its tenth digit. It is an estimate: where the
-    /// Gauss–Newton steps fall short of the minimum, so does it. Checked
-    /// before each step, after `gtol`; a fit that `ftol`, `xtol` or `gtol`
-    /// ends keeps that reason. Written with the linear loss in mind (with a
-    /// robust loss the Gram matrix and cost are the loss-scaled ones); it
-    /// never applies when JᵀJ does not factor or m ≤ n.
-    pub precision: Option<f64>,
+    /// stops changing in its tenth digit. Checked before each step, after
+    /// `gtol`; a fit that `ftol`, `xtol` or `gtol` ends keeps that reason.
+    /// Written with the linear loss in mind (with a robust loss the Gram
+    /// matrix and cost are the loss-scaled ones); it never applies when
+    /// JᵀJ does not factor or m ≤ n.
+    pub precision: Option<Precision>,
 }
 
 impl Default for TrustRegionReflective {
@@ -211,6 +211,8 @@ impl TrustRegionReflective {
         };
 
         let mut alpha = 0.0;
+        // Parameters the precision test ended on a bound (index, side).
+        let mut held_at_bound = Vec::new();
         let mut termination = None;
         let mut iterations = 0;
         let mut f_new = DVector::zeros(m);
@@ -220,12 +222,15 @@ impl TrustRegionReflective {
             optimality = model.grad.component_mul(&v).amax();
             if optimality < self.gtol {
                 termination = Some(TerminationReason::GradientTolerance);
-            } else if termination.is_none()
-                && self
+            } else if termination.is_none() {
+                if let Some(held) = self
                     .precision
-                    .is_some_and(|eps| model.step_within_std_errors(cost, m, eps))
-            {
-                termination = Some(TerminationReason::Precision);
+                    .as_ref()
+                    .and_then(|p| p.reached(&model, cost, &f, &x, (&lb, &ub)))
+                {
+                    termination = Some(TerminationReason::Precision);
+                    held_at_bound = held;
+                }
             }
             if termination.is_some() || nfev >= max_nfev {
                 break;
@@ -327,7 +332,9 @@ impl TrustRegionReflective {
             .map(|k| {
                 let tol = self.xtol * lb[k].abs().max(1.0);
                 let tolu = self.xtol * ub[k].abs().max(1.0);
-                if lb[k].is_finite() && x[k] - lb[k] <= tol {
+                if let Some(&(_, side)) = held_at_bound.iter().find(|&&(h, _)| h == k) {
+                    side
+                } else if lb[k].is_finite() && x[k] - lb[k] <= tol {
                     -1
                 } else if ub[k].is_finite() && ub[k] - x[k] <= tolu {
                     1

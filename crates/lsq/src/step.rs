@@ -16,24 +16,6 @@ pub(crate) struct Model {
 }
 
 impl Model {
-    /// Whether the Gauss–Newton step from here, −(JᵀJ)⁻¹g, is shorter than
-    /// `eps` standard errors in the covariance metric s²(JᵀJ)⁻¹ with
-    /// s² = 2·cost/(m − n): ½ gᵀ(JᵀJ)⁻¹g < ½ ε² s² (see
-    /// [`crate::TrustRegionReflective::precision`]). False when m ≤ n or
-    /// JᵀJ does not factor.
-    pub(crate) fn step_within_std_errors(&self, cost: f64, m: usize, eps: f64) -> bool {
-        let n = self.grad.len();
-        if m <= n {
-            return false;
-        }
-        let Some(cholesky) = self.gram.clone().cholesky() else {
-            return false;
-        };
-        let edm = 0.5 * self.grad.dot(&cholesky.solve(&self.grad));
-        let s2 = 2.0 * cost / (m - n) as f64;
-        edm < 0.5 * eps * eps * s2
-    }
-
     /// ‖J s‖² = sᵀ JᵀJ s for a step s in the original variables.
     fn jnorm2(&self, s: &DVector<f64>) -> f64 {
         s.dot(&(&self.gram * s))

@@ -1,6 +1,6 @@
 //! Behaviour of the TRF solver on problems with known answers.
 
-use ctcr_lsq::{Loss, Problem, TrustRegionReflective};
+use ctcr_lsq::{Loss, Precision, Problem, TrustRegionReflective};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -150,11 +150,11 @@ fn precision_stops_a_fit_once_the_minimum_is_nearer_than_that_many_standard_erro
         .collect();
     let p = ExpDecay { t, y };
     let x0 = DVector::from_vec(vec![1.0, 3.0, 1.0]);
-    let tol = |precision| TrustRegionReflective {
+    let tol = |precision: Option<f64>| TrustRegionReflective {
         ftol: 1e-14,
         xtol: 1e-14,
         gtol: 1e-14,
-        precision,
+        precision: precision.map(Precision::within),
         ..TrustRegionReflective::default()
     };
     let full = tol(None).minimize(&p, x0.clone()).unwrap();
@@ -368,4 +368,181 @@ fn an_exhausted_budget_is_reported_as_not_converged() {
     assert_eq!(r.termination, ctcr_lsq::TerminationReason::MaxEvaluations);
     assert!(!r.termination.converged());
     assert!(r.nfev <= 3);
+}
+
+/// `Precision::each`: a parameter of interest held to a tighter ε than the
+/// rest. On the decay above, a fit stopped at ε = 1 for all parameters but
+/// 0.01 for the amplitude has the amplitude within 0.01 of its standard
+/// error of the converged fit's, and all three within 1 standard error in
+/// the covariance metric; it takes fewer evaluations than ε = 0.01 for
+/// all, and at least as many as ε = 1 for all.
+#[test]
+fn precision_each_holds_a_parameter_of_interest_to_its_own_eps() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let truth = [2.5, 1.3, 0.5];
+    let t: Vec<f64> = (0..500).map(|i| i as f64 * 0.0003).collect();
+    let y = t
+        .iter()
+        .map(|&ti| truth[0] * (-truth[1] * ti).exp() + truth[2] + 0.01 * normal(&mut rng))
+        .collect();
+    let p = ExpDecay { t, y };
+    let x0 = DVector::from_vec(vec![1.0, 3.0, 1.0]);
+    let solve = |precision| {
+        TrustRegionReflective {
+            ftol: 1e-14,
+            xtol: 1e-14,
+            gtol: 1e-14,
+            precision,
+            ..TrustRegionReflective::default()
+        }
+        .minimize(&p, x0.clone())
+        .unwrap()
+    };
+    let full = solve(None);
+    let focused = solve(Some(Precision {
+        all: 1.0,
+        each: vec![(0, 0.01)],
+        variance: ctcr_lsq::NoiseVariance::Residual,
+    }));
+    let tight = solve(Some(Precision::within(0.01)));
+    let loose = solve(Some(Precision::within(1.0)));
+    assert_eq!(focused.termination, ctcr_lsq::TerminationReason::Precision);
+    let z0 = (focused.x[0] - full.x[0]) / full.std_err(0);
+    let d = &focused.x - &full.x;
+    let c = full.covariance.clone().cholesky().expect("full rank");
+    let distance = d.dot(&c.solve(&d)).sqrt();
+    assert!(
+        z0.abs() < 0.01,
+        "amplitude {z0} standard errors from the minimum"
+    );
+    assert!(
+        distance < 1.0,
+        "{distance} standard errors from the minimum"
+    );
+    assert!(focused.nfev < tight.nfev && focused.nfev >= loose.nfev);
+    // Without `each` the amplitude is left farther than 0.01 away.
+    let z_loose = (loose.x[0] - full.x[0]) / full.std_err(0);
+    assert!(z_loose.abs() > 0.01, "{z_loose}");
+}
+
+/// `NoiseVariance::SecondDifferences`: where a smooth misfit (a slow
+/// oscillation the decay model lacks) inflates s² far above the noise, ε
+/// counts standard errors of the noise instead. At ε = 0.3 the fit ends
+/// within 0.3 noise standard errors of the minimum (in the covariance
+/// metric σ²(JᵀJ)⁻¹ with the noise's σ²), where ε in units of s allows
+/// s/σ times that, and here stops beyond it.
+#[test]
+fn precision_in_second_difference_units_counts_the_noise_not_the_misfit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let sigma = 0.01;
+    let t: Vec<f64> = (0..500).map(|i| i as f64 * 0.004).collect();
+    let y = t
+        .iter()
+        .map(|&ti| {
+            2.5 * (-1.3 * ti).exp() + 0.5 + 0.05 * (6.0 * ti).sin() + sigma * normal(&mut rng)
+        })
+        .collect();
+    let p = ExpDecay { t, y };
+    let x0 = DVector::from_vec(vec![1.0, 3.0, 1.0]);
+    let solve = |precision| {
+        TrustRegionReflective {
+            ftol: 1e-14,
+            xtol: 1e-14,
+            gtol: 1e-14,
+            precision,
+            ..TrustRegionReflective::default()
+        }
+        .minimize(&p, x0.clone())
+        .unwrap()
+    };
+    let full = solve(None);
+    let s2 = 2.0 * full.cost / (500 - 3) as f64;
+    let noise2 = ctcr_lsq::second_difference_variance(full.residuals.as_slice());
+    assert!(
+        s2 > 4.0 * noise2,
+        "the misfit dominates s²: {s2} vs {noise2}"
+    );
+    assert!(
+        (noise2.sqrt() / sigma - 1.0).abs() < 0.1,
+        "{}",
+        noise2.sqrt()
+    );
+    // Distance from the minimum in standard errors of the noise.
+    let noise_distance = |x: &DVector<f64>| {
+        let d = x - &full.x;
+        let c = (&full.covariance * (noise2 / s2))
+            .cholesky()
+            .expect("a full-rank covariance");
+        d.dot(&c.solve(&d)).sqrt()
+    };
+    let in_noise = solve(Some(Precision {
+        variance: ctcr_lsq::NoiseVariance::SecondDifferences,
+        ..Precision::within(0.3)
+    }));
+    let in_s = solve(Some(Precision::within(0.3)));
+    assert_eq!(in_noise.termination, ctcr_lsq::TerminationReason::Precision);
+    assert!(noise_distance(&in_noise.x) < 0.3);
+    // In units of s the same ε stops farther out.
+    assert!(noise_distance(&in_s.x) > 0.3);
+}
+
+/// The decay with its offset bounded below its least-squares value: the
+/// constrained minimum lies on that bound. A precision test holds the
+/// offset there once its step would leave the box by less than ε of its
+/// standard error, ends the fit sooner than the tolerances, marks that
+/// bound active as the converged fit does, and leaves the free parameters
+/// within ε standard errors of theirs.
+#[test]
+fn precision_holds_a_parameter_on_its_bound_and_reports_it_active() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let t: Vec<f64> = (0..400).map(|i| i as f64 * 0.005).collect();
+    let y = t
+        .iter()
+        .map(|&ti| 2.5 * (-1.3 * ti).exp() + 0.5 + 0.01 * normal(&mut rng))
+        .collect();
+    struct Bounded(ExpDecay);
+    impl Problem for Bounded {
+        fn num_params(&self) -> usize {
+            self.0.num_params()
+        }
+        fn num_residuals(&self) -> usize {
+            self.0.num_residuals()
+        }
+        fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+            self.0.residuals(x, r)
+        }
+        fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+            self.0.jacobian(x, j)
+        }
+        fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+            (
+                DVector::from_element(3, f64::NEG_INFINITY),
+                DVector::from_vec(vec![f64::INFINITY, f64::INFINITY, 0.3]),
+            )
+        }
+    }
+    let p = Bounded(ExpDecay { t, y });
+    let x0 = DVector::from_vec(vec![1.0, 3.0, 0.0]);
+    let solve = |precision| {
+        TrustRegionReflective {
+            ftol: 1e-14,
+            xtol: 1e-14,
+            gtol: 1e-14,
+            precision,
+            ..TrustRegionReflective::default()
+        }
+        .minimize(&p, x0.clone())
+        .unwrap()
+    };
+    let full = solve(None);
+    assert_eq!(full.active_mask, vec![0, 0, 1], "{}", full.x);
+    let eps = 0.01;
+    let near = solve(Some(Precision::within(eps)));
+    assert_eq!(near.termination, ctcr_lsq::TerminationReason::Precision);
+    assert_eq!(near.active_mask, vec![0, 0, 1]);
+    assert!(near.nfev < full.nfev, "{} vs {}", near.nfev, full.nfev);
+    for k in 0..2 {
+        let z = (near.x[k] - full.x[k]) / full.std_err(k);
+        assert!(z.abs() < eps, "parameter {k}: {z} standard errors");
+    }
 }
