@@ -34,7 +34,8 @@ use crate::step::Model;
 pub struct Precision {
     /// ε for all parameters together (the EDM test), ≥ 0.
     pub all: f64,
-    /// Parameters of interest, each with its own ε ≥ 0: `(index, ε)`.
+    /// Parameters of interest, each with its own ε ≥ 0: `(index, ε)` (an
+    /// index past the problem's parameters matches none and is ignored).
     pub each: Vec<(usize, f64)>,
     /// The noise variance σ² of the standard errors.
     pub variance: NoiseVariance,

@@ -132,6 +132,38 @@ fn exponential_decay_recovers_known_parameters_within_their_standard_errors() {
     assert!((r.residual_rms() / sigma - 1.0).abs() < 0.05);
 }
 
+/// A decay seen over a fifth of its time constant, where amplitude, rate
+/// and offset trade against each other (σ = 0.01), and a start away from
+/// its truth (2.5, 1.3, 0.5).
+fn short_decay() -> (ExpDecay, DVector<f64>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let truth = [2.5, 1.3, 0.5];
+    let t: Vec<f64> = (0..500).map(|i| i as f64 * 0.0003).collect();
+    let y = t
+        .iter()
+        .map(|&ti| truth[0] * (-truth[1] * ti).exp() + truth[2] + 0.01 * normal(&mut rng))
+        .collect();
+    (ExpDecay { t, y }, DVector::from_vec(vec![1.0, 3.0, 1.0]))
+}
+
+/// `problem` solved from `x0` with ftol = xtol = gtol = 1e-14, so that
+/// only `precision` (if any) ends the fit before its last digits.
+fn to_the_last_digit<P: Problem>(
+    problem: &P,
+    x0: &DVector<f64>,
+    precision: Option<Precision>,
+) -> ctcr_lsq::Report {
+    TrustRegionReflective {
+        ftol: 1e-14,
+        xtol: 1e-14,
+        gtol: 1e-14,
+        precision,
+        ..TrustRegionReflective::default()
+    }
+    .minimize(problem, x0.clone())
+    .unwrap()
+}
+
 /// `precision`: a fit may stop once its minimum is nearer than that many
 /// standard errors. On a decay seen over a fifth of its time constant
 /// (amplitude, rate and offset trade against each other) it stops sooner
@@ -141,27 +173,13 @@ fn exponential_decay_recovers_known_parameters_within_their_standard_errors() {
 /// before.
 #[test]
 fn precision_stops_a_fit_once_the_minimum_is_nearer_than_that_many_standard_errors() {
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let truth = [2.5, 1.3, 0.5];
-    let t: Vec<f64> = (0..500).map(|i| i as f64 * 0.0003).collect();
-    let y = t
-        .iter()
-        .map(|&ti| truth[0] * (-truth[1] * ti).exp() + truth[2] + 0.01 * normal(&mut rng))
-        .collect();
-    let p = ExpDecay { t, y };
-    let x0 = DVector::from_vec(vec![1.0, 3.0, 1.0]);
-    let tol = |precision: Option<f64>| TrustRegionReflective {
-        ftol: 1e-14,
-        xtol: 1e-14,
-        gtol: 1e-14,
-        precision: precision.map(Precision::within),
-        ..TrustRegionReflective::default()
-    };
-    let full = tol(None).minimize(&p, x0.clone()).unwrap();
-    let none = tol(Some(0.0)).minimize(&p, x0.clone()).unwrap();
+    let (p, x0) = short_decay();
+    let solve = |eps: Option<f64>| to_the_last_digit(&p, &x0, eps.map(Precision::within));
+    let full = solve(None);
+    let none = solve(Some(0.0));
     assert_eq!((none.x.clone(), none.nfev), (full.x.clone(), full.nfev));
     let eps = 1e-2;
-    let near = tol(Some(eps)).minimize(&p, x0).unwrap();
+    let near = solve(Some(eps));
     assert_eq!(near.termination, ctcr_lsq::TerminationReason::Precision);
     assert!(near.termination.converged());
     assert!(
@@ -378,26 +396,8 @@ fn an_exhausted_budget_is_reported_as_not_converged() {
 /// all, and at least as many as ε = 1 for all.
 #[test]
 fn precision_each_holds_a_parameter_of_interest_to_its_own_eps() {
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let truth = [2.5, 1.3, 0.5];
-    let t: Vec<f64> = (0..500).map(|i| i as f64 * 0.0003).collect();
-    let y = t
-        .iter()
-        .map(|&ti| truth[0] * (-truth[1] * ti).exp() + truth[2] + 0.01 * normal(&mut rng))
-        .collect();
-    let p = ExpDecay { t, y };
-    let x0 = DVector::from_vec(vec![1.0, 3.0, 1.0]);
-    let solve = |precision| {
-        TrustRegionReflective {
-            ftol: 1e-14,
-            xtol: 1e-14,
-            gtol: 1e-14,
-            precision,
-            ..TrustRegionReflective::default()
-        }
-        .minimize(&p, x0.clone())
-        .unwrap()
-    };
+    let (p, x0) = short_decay();
+    let solve = |precision| to_the_last_digit(&p, &x0, precision);
     let full = solve(None);
     let focused = solve(Some(Precision {
         all: 1.0,
@@ -444,17 +444,7 @@ fn precision_in_second_difference_units_counts_the_noise_not_the_misfit() {
         .collect();
     let p = ExpDecay { t, y };
     let x0 = DVector::from_vec(vec![1.0, 3.0, 1.0]);
-    let solve = |precision| {
-        TrustRegionReflective {
-            ftol: 1e-14,
-            xtol: 1e-14,
-            gtol: 1e-14,
-            precision,
-            ..TrustRegionReflective::default()
-        }
-        .minimize(&p, x0.clone())
-        .unwrap()
-    };
+    let solve = |precision| to_the_last_digit(&p, &x0, precision);
     let full = solve(None);
     let s2 = 2.0 * full.cost / (500 - 3) as f64;
     let noise2 = ctcr_lsq::second_difference_variance(full.residuals.as_slice());
@@ -523,17 +513,7 @@ fn precision_holds_a_parameter_on_its_bound_and_reports_it_active() {
     }
     let p = Bounded(ExpDecay { t, y });
     let x0 = DVector::from_vec(vec![1.0, 3.0, 0.0]);
-    let solve = |precision| {
-        TrustRegionReflective {
-            ftol: 1e-14,
-            xtol: 1e-14,
-            gtol: 1e-14,
-            precision,
-            ..TrustRegionReflective::default()
-        }
-        .minimize(&p, x0.clone())
-        .unwrap()
-    };
+    let solve = |precision| to_the_last_digit(&p, &x0, precision);
     let full = solve(None);
     assert_eq!(full.active_mask, vec![0, 0, 1], "{}", full.x);
     let eps = 0.01;
