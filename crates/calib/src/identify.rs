@@ -378,14 +378,19 @@ fn fit_pass_with(
     start: Option<&[f64]>,
     precision: Option<Precision>,
 ) -> Result<(Report, Vec<usize>), ctcr_lsq::LsqError> {
-    let fit = |alpha: &[f64], v: &[f64], start: Option<&[f64]>, tol: f64| {
-        fit_window_with(model, alpha, v, start, &pass_solver(tol, precision.clone()))
+    let fit = |alpha: &[f64], v: &[f64], start: Option<&[f64]>, tol: f64, precision| {
+        fit_window_with(model, alpha, v, start, &pass_solver(tol, precision))
     };
     // The first fit only places the symmetric window (to well within its
-    // width): a loose tolerance and, on a long pass, every k-th sample will
-    // do. The fit that is reported is tight and uses every sample.
+    // width): a loose tolerance, α0 to WINDOW_HOME_PRECISION and, on a long
+    // pass, every k-th sample will do. The fit that is reported is tight
+    // and uses every sample.
+    let window_precision = precision.clone().map(|p| Precision {
+        each: vec![(0, WINDOW_HOME_PRECISION)],
+        ..p
+    });
     let (_, a, w) = first_fit_samples(alpha, v);
-    let first = fit(&a, &w, start, WINDOW_TOL)?;
+    let first = fit(&a, &w, start, WINDOW_TOL, window_precision)?;
     let all: Vec<usize> = (0..alpha.len()).collect();
     let a0 = first.x[0];
     let (amin, amax) = min_max(alpha);
@@ -396,12 +401,15 @@ fn fit_pass_with(
     let need = 3 * model.num_params();
     if keep.len() == alpha.len() || keep.len() < need || !first.termination.converged() {
         // No refit: the first fit is the result, so finish it tightly.
-        let tight = fit(alpha, v, Some(first.x.as_slice()), FINAL_TOL)?;
+        let tight = fit(alpha, v, Some(first.x.as_slice()), FINAL_TOL, precision)?;
         return Ok((tight, all));
     }
     let a: Vec<f64> = keep.iter().map(|&k| alpha[k]).collect();
     let w: Vec<f64> = keep.iter().map(|&k| v[k]).collect();
-    Ok((fit(&a, &w, Some(first.x.as_slice()), FINAL_TOL)?, keep))
+    Ok((
+        fit(&a, &w, Some(first.x.as_slice()), FINAL_TOL, precision)?,
+        keep,
+    ))
 }
 
 /// Start values for a pass from another pass's fit of the same model:
@@ -523,6 +531,14 @@ pub(crate) fn pass_precision() -> Precision {
 /// (MINUIT's MIGRAD at its usual tolerance, 0.1, stops all parameters at
 /// about 0.014: EDM < 2e-4 in χ² units).
 pub(crate) const HOME_PRECISION: f64 = 5e-3;
+
+/// How near its minimum the α0 of [`fit_pass`]'s first fit may stop, in
+/// its standard errors: that fit only places the symmetric window, whose
+/// edges move by a sample at the most for such a change. Against
+/// [`HOME_PRECISION`] there, Hall "radius 8" took 9 % fewer instructions
+/// and the 51 speed recordings' homes moved by at most 0.0004 of their
+/// standard error.
+const WINDOW_HOME_PRECISION: f64 = 0.05;
 
 /// How near its minimum a pass fit's parameters may stop together, in
 /// standard errors: the shape may be left short of its least-squares
