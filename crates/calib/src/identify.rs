@@ -542,7 +542,8 @@ const WINDOW_HOME_PRECISION: f64 = 0.05;
 
 /// How near its minimum a pass fit's parameters may stop together, in
 /// standard errors: the shape may be left short of its least-squares
-/// value by up to this much of its uncertainty (EDM < ½ σ²).
+/// value by up to this much of its uncertainty (EDM < ½ σ² in cost units,
+/// Δχ² < 1).
 const SHAPE_PRECISION: f64 = 1.0;
 
 /// The solver that stops at `tol` on cost, step and gradient alike, or after

@@ -23,16 +23,19 @@ use crate::step::Model;
 /// of the cost: they move by less than `all` standard errors, it by less
 /// than its ε_k.
 ///
-/// A parameter whose step would leave its bounds is held there when that
-/// bound is within its tolerance (ε_k, else `all`, standard errors): the
-/// fit ends on the bound, the report marks that bound active
-/// ([`crate::Report::active_mask`]), and the test is that of the other
-/// parameters (their step recomputed with it held). A step beyond a bound
-/// farther than that is not met. The test is an estimate: where the
-/// Gauss–Newton steps fall short of the minimum, so does it.
+/// A parameter whose step would cross one of its bounds is held when that
+/// bound lies within its tolerance of it (ε_k, else `all`, standard
+/// errors), however far the step would overshoot: the fit ends within that
+/// tolerance of the bound (its x is not moved onto it), the report marks
+/// that bound active ([`crate::Report::active_mask`]), and the test is
+/// that of the other parameters, their step recomputed with it fixed where
+/// it is. A step across a bound farther away than that is not met. The
+/// test is an estimate: where the Gauss–Newton steps fall short of the
+/// minimum, so does it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Precision {
-    /// ε for all parameters together (the EDM test), ≥ 0.
+    /// ε for all parameters together (the EDM test, EDM < ½ ε² σ² in cost
+    /// units: Δχ² < ε²), ≥ 0.
     pub all: f64,
     /// Parameters of interest, each with its own ε ≥ 0: `(index, ε)` (an
     /// index past the problem's parameters matches none and is ignored).
@@ -119,7 +122,9 @@ impl Precision {
                     continue;
                 };
                 let std_err = (var * inverse[(q, q)]).sqrt();
-                if (bound - x[k]).abs() > eps_of(k) * std_err {
+                let within = (bound - x[k]).abs() <= eps_of(k) * std_err;
+                // A NaN ε or standard error compares false: nothing is held.
+                if !within {
                     return None;
                 }
                 held.push((k, side));
@@ -196,6 +201,9 @@ mod tests {
         let near = DVector::from_element(1, 0.01);
         assert_eq!(reached(0.05, &near), Some(vec![(0, 1)]));
         assert_eq!(reached(0.01, &near), None);
+        // A NaN ε is never met, with or without a bound.
+        assert_eq!(reached(f64::NAN, &ub), None);
+        assert_eq!(reached(f64::NAN, &near), None);
     }
 
     /// `each`: a parameter of interest tighter than the rest. Two

@@ -49,8 +49,9 @@ pub struct TrustRegionReflective {
     /// stops changing in its tenth digit. Checked before each step, after
     /// `gtol`; a fit that `ftol`, `xtol` or `gtol` ends keeps that reason.
     /// Written with the linear loss in mind (with a robust loss the Gram
-    /// matrix and cost are the loss-scaled ones); it never applies when
-    /// JᵀJ does not factor or m ≤ n.
+    /// matrix and cost are the loss-scaled ones, while `SecondDifferences`
+    /// takes the raw residuals); it never applies when JᵀJ does not factor,
+    /// m ≤ n, or σ² is not positive and finite.
     pub precision: Option<Precision>,
 }
 

@@ -478,10 +478,11 @@ fn precision_in_second_difference_units_counts_the_noise_not_the_misfit() {
 
 /// The decay with its offset bounded below its least-squares value: the
 /// constrained minimum lies on that bound. A precision test holds the
-/// offset there once its step would leave the box by less than ε of its
-/// standard error, ends the fit sooner than the tolerances, marks that
-/// bound active as the converged fit does, and leaves the free parameters
-/// within ε standard errors of theirs.
+/// offset once its step would cross that bound and the bound lies within
+/// ε of its standard error, ends the fit sooner than the tolerances, marks
+/// that bound active as the converged fit does (though the offset is not
+/// on it to `xtol`: the hold, not the distance, makes it active), and
+/// leaves the free parameters within ε standard errors of theirs.
 #[test]
 fn precision_holds_a_parameter_on_its_bound_and_reports_it_active() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
@@ -520,6 +521,7 @@ fn precision_holds_a_parameter_on_its_bound_and_reports_it_active() {
     let near = solve(Some(Precision::within(eps)));
     assert_eq!(near.termination, ctcr_lsq::TerminationReason::Precision);
     assert_eq!(near.active_mask, vec![0, 0, 1]);
+    assert!(0.3 - near.x[2] > 1e-14, "{}", near.x[2]);
     assert!(near.nfev < full.nfev, "{} vs {}", near.nfev, full.nfev);
     for k in 0..2 {
         let z = (near.x[k] - full.x[k]) / full.std_err(k);
