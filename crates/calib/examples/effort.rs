@@ -2,9 +2,10 @@
 //! (seed 900): its size and the fits' effort, for speed work (dev aid).
 //!
 //! `effort [REPS] [SENSOR] [VARIANT]`; with `CTCR_EFFORT_2K=1` the
-//! recordings are the speed benchmarks' (seed 42, resampled to about 2k
-//! signal samples, as `benches/pipeline.rs`'s `variants_2k/`). Instruction counts of the calibration alone:
-//! `valgrind --tool=callgrind --toggle-collect='ctcr_calib::calibrate'
+//! recordings are the speed benchmarks' instead (seed 42, resampled to
+//! about 2k signal samples, as `benches/pipeline.rs`'s `variants_2k/`).
+//! Instruction counts of the calibration alone: `valgrind
+//! --tool=callgrind --toggle-collect='ctcr_calib::calibrate'
 //! target/release/examples/effort 1 hall`.
 #[path = "../tests/common/mod.rs"]
 mod common;

@@ -435,10 +435,12 @@ pub fn shape_start(other: &Report, alpha: &[f64], v: &[f64]) -> Option<Vec<f64>>
 }
 
 /// The first fit of [`fit_pass`] alone (every k-th sample of a pass of
-/// over [`FIRST_FIT_SAMPLES`], α0 and the shape to the tolerance that
-/// places the symmetric window), finished tightly if it ran out of budget.
-/// EM's fit of both passes together starts from it and uses all samples,
-/// so it needs no symmetric refit first. Returns the fit and the indices
+/// over [`FIRST_FIT_SAMPLES`], to the tolerance that places the symmetric
+/// window, but α0 to [`HOME_PRECISION`] rather than
+/// [`WINDOW_HOME_PRECISION`]: its α0 starts a fit, not a window), finished
+/// tightly if it ran out of budget. EM's fit of both passes together
+/// starts from it and uses all samples, so it needs no symmetric refit
+/// first. Returns the fit and the indices
 /// into `alpha` it used.
 pub fn fit_pass_whole(
     model: &dyn PassModel,
@@ -519,7 +521,7 @@ const FINAL_TOL: f64 = 1e-10;
 /// was also lax wherever the model misses a smooth part of the signal (a
 /// point-dipole field fitted with the ring-magnet model: s ≈ 25 noise σ),
 /// so it is taken in the noise's.
-pub(crate) fn pass_precision() -> Precision {
+fn pass_precision() -> Precision {
     Precision {
         all: SHAPE_PRECISION,
         each: vec![(0, HOME_PRECISION)],
@@ -530,7 +532,7 @@ pub(crate) fn pass_precision() -> Precision {
 /// How near its minimum a pass fit's α0 may stop, in its standard errors
 /// (MINUIT's MIGRAD at its usual tolerance, 0.1, stops all parameters at
 /// about 0.014: EDM < 2e-4 in χ² units).
-pub(crate) const HOME_PRECISION: f64 = 5e-3;
+const HOME_PRECISION: f64 = 5e-3;
 
 /// How near its minimum the α0 of [`fit_pass`]'s first fit may stop, in
 /// its standard errors: that fit only places the symmetric window, whose
@@ -900,7 +902,7 @@ mod tests {
         ];
         for (model, p, sigma) in cases {
             let (alpha, v) = pass(model, &p, sigma);
-            // Both fits to their minimum (not stopping at PASS_PRECISION).
+            // Both fits to their minimum (not stopping at pass_precision()).
             let vp =
                 fit_window_with(model, &alpha, &v, None, &pass_solver(FINAL_TOL, None)).unwrap();
             assert!(vp.termination.converged());
