@@ -414,19 +414,23 @@ fn run(
     // homes do not move: 200 runs per sensor give the same RMS error to
     // 0.00001° with and without (`examples/accuracy.rs`).
     let binned = segment::Binned::new(&tn, &vn, t_r);
-    let (bt, bv, bw) = if 2 * binned.len() <= n {
-        (&binned.t[..], &binned.v[..], Some(&binned.weight[..]))
+    let points = if 2 * binned.len() <= n {
+        binned.points()
     } else {
-        (&tn[..], &vn[..], None)
+        segment::Points {
+            t: &tn,
+            v: &vn,
+            weight: None,
+        }
     };
-    let p0 = starts.choose((bt, bv, bw), t_r, (&tn, &vn));
+    let p0 = starts.choose(&points, t_r);
     // The rests' noise and saturation marks do not depend on S-9: on a long
     // recording they are found on a second thread while it runs (handing
     // work over costs about 0.1 ms here).
     let axis_full_scale = (settings.sensor == SensorKind::Hall).then_some(HALL_FULL_SCALE_MT);
     let rests_of = || Rests::new(&synced, &motion, columns, signal.len(), axis_full_scale);
     let (seg, rests) = join(
-        || segment::fit(bt, bv, bw, t_r, &p0),
+        || segment::fit(&points, t_r, &p0),
         rests_of,
         n >= PARALLEL_RESTS_SAMPLES,
     );
@@ -1289,61 +1293,94 @@ struct Starts {
 }
 
 impl Starts {
-    /// The start S-9 fits from, on the points `(t, v, weight)` it fits
-    /// (`tn`, `vn`: the normalised samples): the bump on the peak where the
-    /// bump shape fits better than the sinusoid, judged on the edge bump,
-    /// which spans the same active part as the sinusoid (a fair comparison
-    /// of the two shapes); else the sinusoid. Its four boundaries are where
-    /// the signal leaves its rests, or the joint's motion phases (all four
-    /// together) when those fit S-9's points better. The shape keeps the
-    /// amplitudes and offsets found between the signal's boundaries either
-    /// way, which favours those a little (refitting them between the motion
-    /// phases cost S-9 more evaluations in all; see the README).
-    fn choose(
+    /// The start S-9 fits from, on the points it fits: the start of
+    /// [`Starts::choose_boundaries`], and for a sinusoid that start refined
+    /// ([`Starts::refine`]) where that fits better.
+    fn choose(&self, points: &segment::Points, t_r: f64) -> segment::SegmentParams {
+        let (chosen, sine) = self.choose_boundaries(points, t_r);
+        if !sine {
+            return chosen;
+        }
+        let refined = Self::refine(&chosen, points);
+        if segment::cost(points, t_r, &refined) < segment::cost(points, t_r, &chosen) {
+            refined
+        } else {
+            chosen
+        }
+    }
+
+    /// The bump on the peak where the bump shape fits better than the
+    /// sinusoid, judged on the edge bump, which spans the same active part
+    /// as the sinusoid (a fair comparison of the two shapes); else the
+    /// sinusoid (and then `true`). Its four boundaries are where the signal
+    /// leaves its rests, or the joint's motion phases (all four together)
+    /// when those fit S-9's points better. The shape keeps the amplitudes,
+    /// phases and offsets found between the signal's boundaries either way.
+    fn choose_boundaries(
         &self,
-        (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
+        points: &segment::Points,
         t_r: f64,
-        (tn, vn): (&[f64], &[f64]),
-    ) -> segment::SegmentParams {
-        let shape = self.choose_shape((t, v, weight), t_r, (tn, vn));
+    ) -> (segment::SegmentParams, bool) {
+        let (shape, sine) = self.choose_shape(points, t_r);
         let at_motion = segment::SegmentParams {
             t_c: self.motion,
             ..shape
         };
-        if segment::cost(t, v, weight, t_r, &at_motion) < segment::cost(t, v, weight, t_r, &shape) {
-            at_motion
+        if segment::cost(points, t_r, &at_motion) < segment::cost(points, t_r, &shape) {
+            (at_motion, sine)
         } else {
-            shape
+            (shape, sine)
         }
     }
 
-    /// The shape [`Starts::choose`] starts from, on the signal's boundaries.
-    fn choose_shape(
-        &self,
-        (t, v, weight): (&[f64], &[f64], Option<&[f64]>),
-        t_r: f64,
-        (tn, vn): (&[f64], &[f64]),
-    ) -> segment::SegmentParams {
+    /// The shape [`Starts::choose`] starts from, on the signal's
+    /// boundaries, and whether it is the sinusoid.
+    fn choose_shape(&self, points: &segment::Points, t_r: f64) -> (segment::SegmentParams, bool) {
         let Starts {
             sine,
             edge_bump,
             bump,
             motion: _,
         } = *self;
-        if segment::cost(t, v, weight, t_r, &edge_bump) < segment::cost(t, v, weight, t_r, &sine) {
-            return bump;
+        if segment::cost(points, t_r, &edge_bump) < segment::cost(points, t_r, &sine) {
+            return (bump, false);
         }
-        // The sinusoid's amplitude and offset come from one extreme sample
-        // and an edge; over a short sweep (a sixth of a period at ±30°) they
-        // trade against the period along a valley that the fit then crawls
-        // along. The least-squares ones for each pass's samples at its phase
-        // and period start it nearer (S-9 on the inductive variants: 227
-        // evaluations in all instead of 348, EM 317 instead of 407).
-        segment::SegmentParams {
-            pass1: segment::with_linear_fit(sine.pass1, &section(tn, vn, sine.t_c[0], sine.t_c[1])),
-            pass2: segment::with_linear_fit(sine.pass2, &section(tn, vn, sine.t_c[2], sine.t_c[3])),
+        // The sinusoid's amplitude and phase come from one extreme sample
+        // and an edge; the extremum of a pass that spans half a period or
+        // less is flat and its time noisy, and over a short sweep (a sixth
+        // of a period at ±30°) amplitude and offset trade against the
+        // period along a valley that the fit then crawls along. The
+        // least-squares ones for each pass's points at its period start it
+        // nearer.
+        let fitted = segment::SegmentParams {
+            pass1: segment::with_linear_fit(sine.pass1, &points.between(sine.t_c[0], sine.t_c[1])),
+            pass2: segment::with_linear_fit(sine.pass2, &points.between(sine.t_c[2], sine.t_c[3])),
             ..sine
+        };
+        (fitted, true)
+    }
+
+    /// A sinusoid start `p` with each section's period fitted as well, on
+    /// the points between its boundaries ([`segment::with_period_fit`]),
+    /// and its boundaries then where each section meets the rest level
+    /// beside it ([`segment::crossing`]). Left as it is where the new
+    /// boundaries would be out of order.
+    fn refine(p: &segment::SegmentParams, points: &segment::Points) -> segment::SegmentParams {
+        let mut q = *p;
+        q.pass1 = segment::with_period_fit(q.pass1, &points.between(q.t_c[0], q.t_c[1]));
+        q.pass2 = segment::with_period_fit(q.pass2, &points.between(q.t_c[2], q.t_c[3]));
+        let [y1, y3, y5] = q.levels;
+        let t_c = [
+            segment::crossing(&q.pass1, y1, q.t_c[0]),
+            segment::crossing(&q.pass1, y3, q.t_c[1]),
+            segment::crossing(&q.pass2, y3, q.t_c[2]),
+            segment::crossing(&q.pass2, y5, q.t_c[3]),
+        ]
+        .map(|x| x.clamp(0.0, 1.0));
+        if t_c[0] < t_c[1] && t_c[1] <= t_c[2] && t_c[2] < t_c[3] {
+            q.t_c = t_c;
         }
+        q
     }
 }
 
@@ -1631,10 +1668,10 @@ mod start_tests {
             let (starts, _) = segmentation_start(&t, &v, PHASES, speed).expect("start");
             let (bump, sine) = (starts.bump, starts.sine);
             let binned = segment::Binned::new(&t, &v, t_r);
-            let points = (&binned.t[..], &binned.v[..], Some(&binned.weight[..]));
-            let cost = |p| segment::cost(points.0, points.1, points.2, t_r, p);
+            let points = binned.points();
+            let cost = |p| segment::cost(&points, t_r, p);
             let peak_beats_sine = cost(&bump) < cost(&sine);
-            let chosen = starts.choose(points, t_r, (&t, &v));
+            let (chosen, _) = starts.choose_boundaries(&points, t_r);
             if peaked_signal {
                 assert_eq!(chosen, bump);
             } else {
@@ -1664,9 +1701,9 @@ mod start_tests {
             let (starts, _) = segmentation_start(&t, &v, PHASES, speed).expect("start");
             let signal_edges = starts.sine.t_c;
             let binned = segment::Binned::new(&t, &v, t_r);
-            let points = (&binned.t[..], &binned.v[..], Some(&binned.weight[..]));
-            let shape = starts.choose_shape(points, t_r, (&t, &v));
-            let chosen = starts.choose(points, t_r, (&t, &v));
+            let points = binned.points();
+            let (shape, _) = starts.choose_shape(&points, t_r);
+            let (chosen, _) = starts.choose_boundaries(&points, t_r);
             if motion_fits_better {
                 for pass in [0, 2] {
                     assert!(
@@ -1687,6 +1724,57 @@ mod start_tests {
         }
     }
 
+    /// A sinusoid start refined: a tracker's coordinate over a ±30° sweep
+    /// is a sinusoid of period 360°/speed in each pass, here with the
+    /// joint speed stated 6 % high (the start's period 6 % short). The
+    /// refined start has the true period and its boundaries where the
+    /// passes meet the rests, the motion phases; S-9 from it takes fewer
+    /// evaluations than from the start before refining, to the same fit.
+    #[test]
+    fn s9_refines_a_sinusoid_start_to_the_period_and_edges_of_its_passes() {
+        let half_range_deg = 30.0;
+        let true_speed = 2.0 * half_range_deg / (PHASES[1] - PHASES[0]);
+        let tracked = |t: f64| joint_deg(t, half_range_deg).to_radians().cos();
+        let t_r = 0.004;
+        let (t, v) = recording(tracked);
+        let (starts, _) =
+            segmentation_start(&t, &v, PHASES, [1.06 * true_speed; 2]).expect("start");
+        let binned = segment::Binned::new(&t, &v, t_r);
+        let points = binned.points();
+        let (unrefined, sine) = starts.choose_boundaries(&points, t_r);
+        assert!(sine, "a tracked coordinate starts from the sinusoid");
+        let refined = Starts::refine(&unrefined, &points);
+        assert_eq!(starts.choose(&points, t_r), refined, "it fits better");
+        for s in [refined.pass1, refined.pass2] {
+            let want = 360.0 / true_speed;
+            assert!(
+                (s.period - want).abs() < 1e-4 * want,
+                "{} vs {want}",
+                s.period
+            );
+        }
+        for (got, want) in refined.t_c.iter().zip(PHASES) {
+            assert!((got - want).abs() < 0.1 * t_r, "{:?}", refined.t_c);
+        }
+        let fit = |p0| {
+            let (seg, report) = segment::fit(&points, t_r, &p0).expect("fit");
+            (seg.fit.residual_rms, report.nfev)
+        };
+        let (rms_refined, nfev_refined) = fit(refined);
+        let (rms_unrefined, nfev_unrefined) = fit(unrefined);
+        assert!(
+            nfev_refined < nfev_unrefined,
+            "{nfev_refined} vs {nfev_unrefined}"
+        );
+        // Both fits end at the blend's misfit at the passes' kinks, about
+        // 1e-5 of the span, and within 1e-6 of it of each other.
+        assert!(rms_refined < 2e-5, "{rms_refined}");
+        assert!(
+            (rms_refined - rms_unrefined).abs() < 1e-6,
+            "{rms_refined} vs {rms_unrefined}"
+        );
+    }
+
     /// From the bump on the peak, S-9 ends in a better fit of a peaked
     /// signal than from the edge bump, and in fewer evaluations.
     #[test]
@@ -1696,8 +1784,7 @@ mod start_tests {
         let t_r = 0.004;
         let binned = segment::Binned::new(&t, &v, t_r);
         let fit = |p0| {
-            let weight = Some(&binned.weight[..]);
-            let (seg, report) = segment::fit(&binned.t, &binned.v, weight, t_r, &p0).expect("fit");
+            let (seg, report) = segment::fit(&binned.points(), t_r, &p0).expect("fit");
             (seg.fit.residual_rms, report.nfev)
         };
         let (rms_peak, nfev_peak) = fit(starts.bump);

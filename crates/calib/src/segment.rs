@@ -5,7 +5,7 @@
 //! blended at t_{C,k|k+1} by ½ tanh(5 (t − t_C)/t_R) with one constant t_R.
 
 use ctcr_lsq::{Problem, Report, TerminationReason, TrustRegionReflective};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::Serialize;
 use std::cell::RefCell;
 use std::f64::consts::PI;
@@ -93,6 +93,9 @@ impl SegmentParams {
         Self::from_vector(&std::array::from_fn(|k| x[k]))
     }
 }
+
+/// Bounds of each sinusoid section's period T (normalised time).
+const PERIOD_BOUNDS: (f64, f64) = (1e-3, 8.0);
 
 /// Beyond this argument `tanh` rounds to exactly ±1 in f64.
 const TANH_SATURATES: f64 = 19.5;
@@ -211,36 +214,28 @@ impl Blend {
 /// at construction ([`SegmentationProblem::new`]): the blends it keeps
 /// between a residual and a Jacobian evaluation belong to them.
 pub struct SegmentationProblem<'a> {
-    /// Normalised times.
-    t: &'a [f64],
-    /// Normalised values.
-    v: &'a [f64],
-    /// Weight of each residual (√ of the samples a bin averages); `None`:
-    /// all 1.
-    weight: Option<&'a [f64]>,
+    /// The normalised points and their weights.
+    points: Points<'a>,
     /// Blending half-width t_R (normalised time).
     t_r: f64,
-    /// Each sample's [`Blend`] at the coefficients of the last residual
+    /// Each point's [`Blend`] at the coefficients of the last residual
     /// evaluation: the solver asks for the Jacobian where it last evaluated
     /// the residuals, so tanh and sin_cos run once per point, not twice.
     blends: RefCell<(DVector<f64>, Vec<Blend>)>,
 }
 
 impl<'a> SegmentationProblem<'a> {
-    /// Eq. 5 on `(t, v)` with residual weights `weight` (`None`: all 1)
-    /// and blending half-width `t_r`.
-    pub fn new(t: &'a [f64], v: &'a [f64], weight: Option<&'a [f64]>, t_r: f64) -> Self {
+    /// Eq. 5 on `points` with blending half-width `t_r`.
+    pub fn new(points: Points<'a>, t_r: f64) -> Self {
         Self {
-            t,
-            v,
-            weight,
+            points,
             t_r,
             blends: RefCell::new((DVector::zeros(0), Vec::new())),
         }
     }
 
     fn weight(&self, i: usize) -> f64 {
-        self.weight.map_or(1.0, |w| w[i])
+        self.points.weight.map_or(1.0, |w| w[i])
     }
 }
 
@@ -293,6 +288,15 @@ impl Binned {
         out
     }
 
+    /// The bins as weighted points.
+    pub fn points(&self) -> Points<'_> {
+        Points {
+            t: &self.t,
+            v: &self.v,
+            weight: Some(&self.weight),
+        }
+    }
+
     /// Number of bins.
     pub fn len(&self) -> usize {
         self.t.len()
@@ -309,30 +313,30 @@ impl Problem for SegmentationProblem<'_> {
         15
     }
     fn num_residuals(&self) -> usize {
-        self.t.len()
+        self.points.len()
     }
     fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
         let p = SegmentParams::from_solver(x);
         let mut cache = self.blends.borrow_mut();
         let (at, blends) = &mut *cache;
         blends.clear();
-        blends.extend(self.t.iter().map(|&t| Blend::at(t, &p, self.t_r)));
+        blends.extend(self.points.t.iter().map(|&t| Blend::at(t, &p, self.t_r)));
         at.clone_from(x);
         for (i, blend) in blends.iter().enumerate() {
-            r[i] = self.weight(i) * (blend.value(&p) - self.v[i]);
+            r[i] = self.weight(i) * (blend.value(&p) - self.points.v[i]);
         }
     }
     fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
         let p = SegmentParams::from_solver(x);
         let cache = self.blends.borrow();
-        let cached = cache.0 == *x && cache.1.len() == self.t.len();
+        let cached = cache.0 == *x && cache.1.len() == self.points.len();
         let mut g = [0.0; 15];
-        for i in 0..self.t.len() {
+        for i in 0..self.points.len() {
             let fresh;
             let blend = if cached {
                 &cache.1[i]
             } else {
-                fresh = Blend::at(self.t[i], &p, self.t_r);
+                fresh = Blend::at(self.points.t[i], &p, self.t_r);
                 &fresh
             };
             blend.gradient(&p, &mut g);
@@ -351,8 +355,7 @@ impl Problem for SegmentationProblem<'_> {
             ub[k] = 1.0;
         }
         for k in [7, 11] {
-            lb[k] = 1e-3;
-            ub[k] = 8.0;
+            (lb[k], ub[k]) = PERIOD_BOUNDS;
         }
         (lb, ub)
     }
@@ -408,16 +411,13 @@ impl FitDiagnostics {
 /// to a fraction of the blending width, not to the last digit.
 const SEGMENT_TOL: f64 = 1e-4;
 
-/// Fits eq. 5 from start values `p0`; `weight` as in
-/// [`SegmentationProblem`].
+/// Fits eq. 5 to `points` from start values `p0`.
 pub fn fit(
-    t: &[f64],
-    v: &[f64],
-    weight: Option<&[f64]>,
+    points: &Points,
     t_r: f64,
     p0: &SegmentParams,
 ) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
-    let problem = SegmentationProblem::new(t, v, weight, t_r);
+    let problem = SegmentationProblem::new(*points, t_r);
     let solver = TrustRegionReflective {
         ftol: SEGMENT_TOL,
         xtol: SEGMENT_TOL,
@@ -445,32 +445,269 @@ pub fn bump_start(t_a: f64, t_b: f64, base: f64, extreme: f64) -> Sinusoid {
     Sinusoid::from_array([amp, base + amp, 2.0 * t_a + 0.5 * per, per])
 }
 
-/// `s` with its amplitude and offset the least-squares ones for the
-/// samples `(t, v)` at its phase and period (unchanged when they do not
-/// determine both).
-pub fn with_linear_fit(s: Sinusoid, samples: &[(f64, f64)]) -> Sinusoid {
-    let n = samples.len() as f64;
-    if samples.len() < 3 {
+/// Points of a series, sorted in time, with the weight of each residual
+/// (`None`: all 1): the samples, or the bins S-9 fits ([`Binned`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Points<'a> {
+    /// Normalised times, increasing.
+    pub t: &'a [f64],
+    /// Normalised values.
+    pub v: &'a [f64],
+    /// Weight of each residual.
+    pub weight: Option<&'a [f64]>,
+}
+
+impl<'a> Points<'a> {
+    /// The points with t in [a, b].
+    pub fn between(&self, a: f64, b: f64) -> Points<'a> {
+        let lo = self.t.partition_point(|&x| x < a);
+        let hi = self.t.partition_point(|&x| x <= b).max(lo);
+        Points {
+            t: &self.t[lo..hi],
+            v: &self.v[lo..hi],
+            weight: self.weight.map(|w| &w[lo..hi]),
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// (t, v, weight²) of each point.
+    fn weighted(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
+        let w = |i: usize| self.weight.map_or(1.0, |w| w[i] * w[i]);
+        self.t
+            .iter()
+            .zip(self.v)
+            .enumerate()
+            .map(move |(i, (&t, &v))| (t, v, w(i)))
+    }
+
+    /// Weighted mean time.
+    fn mid_time(&self) -> f64 {
+        let (sum_wt, sum_w) = self
+            .weighted()
+            .fold((0.0, 0.0), |(a, b), (t, _, w)| (a + w * t, b + w));
+        sum_wt / sum_w
+    }
+}
+
+/// A sinusoid as a sin ωτ + b cos ωτ + B in the time τ = t − t_mid from
+/// its points' middle: eq. 2's section with amplitude and phase entering
+/// linearly for a fixed ω (A sin(ωt − φ) = a sin ωτ + b cos ωτ for
+/// a = A cos(φ − ωt_mid), b = −A sin(φ − ωt_mid)), and sin and cos of
+/// comparable size over the points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Centred {
+    a: f64,
+    b: f64,
+    offset: f64,
+    omega: f64,
+    t_mid: f64,
+}
+
+impl Centred {
+    /// As eq. 2's sinusoid: its amplitude of the sign of `like`'s, its
+    /// phase C (defined modulo 2T) the one nearest `like`'s.
+    fn to_sinusoid(self, like: &Sinusoid) -> Sinusoid {
+        let period = 2.0 * PI / self.omega;
+        let magnitude = self.a.hypot(self.b);
+        if magnitude.is_nan() || magnitude <= 0.0 {
+            // No sinusoid (flat points): no phase to take from it.
+            return Sinusoid {
+                amplitude: 0.0,
+                offset: self.offset,
+                period,
+                ..*like
+            };
+        }
+        let sign = if like.amplitude < 0.0 { -1.0 } else { 1.0 };
+        let amplitude = sign * magnitude;
+        // a sin ωτ + b cos ωτ = A sin(ωτ + θ).
+        let theta = (self.b / amplitude).atan2(self.a / amplitude);
+        // ψ = ω(t − t_mid) + θ = 2πt/T − πC/T.
+        let phase = 2.0 * self.t_mid - theta * period / PI;
+        let turns = ((like.phase - phase) / (2.0 * period)).round();
+        Sinusoid {
+            amplitude,
+            offset: self.offset,
+            phase: phase + 2.0 * period * turns,
+            period,
+        }
+    }
+
+    /// The least-squares a, b and B for `points` at `omega`; `None` when
+    /// their normal equations are singular to 1e-10 of their scale (the
+    /// points see too little of the sinusoid to tell the three apart).
+    fn linear_fit(omega: f64, points: &Points) -> Option<Self> {
+        if points.len() < 4 {
+            return None;
+        }
+        let t_mid = points.mid_time();
+        let mut normal = Matrix3::<f64>::zeros();
+        let mut rhs = Vector3::<f64>::zeros();
+        for (t, v, w) in points.weighted() {
+            let (sin, cos) = (omega * (t - t_mid)).sin_cos();
+            let basis = Vector3::new(sin, cos, 1.0);
+            normal += w * basis * basis.transpose();
+            rhs += w * v * basis;
+        }
+        let scale = normal.diagonal().max();
+        let chol = normal.cholesky()?;
+        let pivot = chol.l_dirty().diagonal().min();
+        // A NaN (a non-finite point) is refused too.
+        if (pivot * pivot).is_nan() || pivot * pivot <= 1e-10 * scale {
+            return None;
+        }
+        let [a, b, offset] = chol.solve(&rhs).into();
+        Some(Self {
+            a,
+            b,
+            offset,
+            omega,
+            t_mid,
+        })
+    }
+}
+
+/// `s` with its amplitude, phase and offset the least-squares ones for
+/// `points` at its period (see [`Centred`]); where the points do not tell
+/// the three apart (a section that sees only a sliver of a long
+/// sinusoid), its amplitude and offset alone at its phase; `s` unchanged
+/// where they do not determine even those.
+pub fn with_linear_fit(s: Sinusoid, points: &Points) -> Sinusoid {
+    match Centred::linear_fit(2.0 * PI / s.period, points) {
+        Some(c) => c.to_sinusoid(&s),
+        None => with_amplitude_fit(s, points),
+    }
+}
+
+/// `s` fitted to `points` with its period free as well: from
+/// [`with_linear_fit`]'s amplitude, phase and offset at its period, a
+/// least-squares fit of all four (within S-9's bounds on the period).
+/// A sinusoid section's period follows from the joint speed only roughly
+/// (the speed averages over the pass's acceleration, the tip path is not
+/// a circle about the tube axis), and S-9 from a period a few per cent
+/// off crawls along the valley of period and amplitude for ten
+/// evaluations or more. `s`'s linear fit where the points do not
+/// determine the period (see [`Centred::linear_fit`]) or the fit fails.
+pub fn with_period_fit(s: Sinusoid, points: &Points) -> Sinusoid {
+    let Some(start) = Centred::linear_fit(2.0 * PI / s.period, points) else {
+        return with_amplitude_fit(s, points);
+    };
+    let problem = FreePeriod {
+        points: *points,
+        t_mid: start.t_mid,
+    };
+    let solver = TrustRegionReflective {
+        ftol: SEGMENT_TOL,
+        xtol: SEGMENT_TOL,
+        max_nfev: Some(50),
+        ..TrustRegionReflective::default()
+    };
+    let x0 = DVector::from_column_slice(&[start.a, start.b, start.offset, start.omega]);
+    match solver.minimize(&problem, x0) {
+        Ok(r) if r.x.iter().all(|x| x.is_finite()) => Centred {
+            a: r.x[0],
+            b: r.x[1],
+            offset: r.x[2],
+            omega: r.x[3],
+            t_mid: start.t_mid,
+        }
+        .to_sinusoid(&s),
+        _ => start.to_sinusoid(&s),
+    }
+}
+
+/// A section's points as a [`Centred`] sinusoid of free ω: parameters
+/// `[a, b, B, ω]`.
+struct FreePeriod<'a> {
+    points: Points<'a>,
+    t_mid: f64,
+}
+
+impl Problem for FreePeriod<'_> {
+    fn num_params(&self) -> usize {
+        4
+    }
+    fn num_residuals(&self) -> usize {
+        self.points.len()
+    }
+    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
+        for (i, (t, v, w2)) in self.points.weighted().enumerate() {
+            let (sin, cos) = (x[3] * (t - self.t_mid)).sin_cos();
+            r[i] = w2.sqrt() * (x[0] * sin + x[1] * cos + x[2] - v);
+        }
+    }
+    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
+        for (i, (t, _, w2)) in self.points.weighted().enumerate() {
+            let tau = t - self.t_mid;
+            let (sin, cos) = (x[3] * tau).sin_cos();
+            let w = w2.sqrt();
+            j[(i, 0)] = w * sin;
+            j[(i, 1)] = w * cos;
+            j[(i, 2)] = w;
+            j[(i, 3)] = w * tau * (x[0] * cos - x[1] * sin);
+        }
+    }
+    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
+        let inf = f64::INFINITY;
+        // S-9's bounds on the period T = 2π/ω.
+        let (t_lo, t_hi) = PERIOD_BOUNDS;
+        (
+            DVector::from_column_slice(&[-inf, -inf, -inf, 2.0 * PI / t_hi]),
+            DVector::from_column_slice(&[inf, inf, inf, 2.0 * PI / t_lo]),
+        )
+    }
+}
+
+/// The time nearest `t0` at which `s` takes the value `y`: where a
+/// sinusoid section meets the constant level beside it. `t0` when `s`
+/// never takes that value, or only more than a quarter period away.
+pub fn crossing(s: &Sinusoid, y: f64, t0: f64) -> f64 {
+    let u = (y - s.offset) / s.amplitude;
+    // NaN (a zero amplitude over a zero difference) is refused too.
+    if u.is_nan() || u.abs() > 1.0 {
+        return t0;
+    }
+    let psi0 = s.psi(t0);
+    let nearest = |root: f64| root + 2.0 * PI * ((psi0 - root) / (2.0 * PI)).round();
+    let (r1, r2) = (nearest(u.asin()), nearest(PI - u.asin()));
+    let psi = if (r1 - psi0).abs() <= (r2 - psi0).abs() {
+        r1
+    } else {
+        r2
+    };
+    if (psi - psi0).abs() > 0.5 * PI {
+        return t0;
+    }
+    (psi * s.period + PI * s.phase) / (2.0 * PI)
+}
+
+/// Amplitude and offset alone (see [`with_linear_fit`]).
+fn with_amplitude_fit(s: Sinusoid, points: &Points) -> Sinusoid {
+    if points.len() < 3 {
         return s;
     }
-    // The regression of `identify::offset_gain`, but refusing a basis
-    // whose spread is below 1e-12 of its square sum (a section that sees
-    // only the top of a long sinusoid): its amplitude would be ill
+    // The regression of `identify::offset_gain`, weighted, but refusing a
+    // basis whose spread is below 1e-12 of its square sum (a section that
+    // sees only the top of a long sinusoid): its amplitude would be ill
     // determined, and the start from one sample and an edge is kept.
-    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-    for &(t, v) in samples {
+    let (mut sw, mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (t, v, w) in points.weighted() {
         let x = s.psi(t).sin();
-        sx += x;
-        sy += v;
-        sxx += x * x;
-        sxy += x * v;
+        sw += w;
+        sx += w * x;
+        sy += w * v;
+        sxx += w * x * x;
+        sxy += w * x * v;
     }
-    let sxx_c = sxx - sx * sx / n;
+    let sxx_c = sxx - sx * sx / sw;
     if sxx_c.is_nan() || sxx_c <= 1e-12 * sxx.max(1e-300) {
         return s;
     }
-    let amplitude = (sxy - sx * sy / n) / sxx_c;
-    let offset = (sy - amplitude * sx) / n;
+    let amplitude = (sxy - sx * sy / sw) / sxx_c;
+    let offset = (sy - amplitude * sx) / sw;
     Sinusoid {
         amplitude,
         offset,
@@ -479,14 +716,10 @@ pub fn with_linear_fit(s: Sinusoid, samples: &[(f64, f64)]) -> Sinusoid {
 }
 
 /// Sum of squared (weighted) residuals of eq. 5 at `p`.
-pub fn cost(t: &[f64], v: &[f64], weight: Option<&[f64]>, t_r: f64, p: &SegmentParams) -> f64 {
-    t.iter()
-        .zip(v)
-        .enumerate()
-        .map(|(i, (&ti, &vi))| {
-            let w = weight.map_or(1.0, |w| w[i]);
-            (w * (f_cp(ti, p, t_r, None) - vi)).powi(2)
-        })
+pub fn cost(points: &Points, t_r: f64, p: &SegmentParams) -> f64 {
+    points
+        .weighted()
+        .map(|(t, v, w2)| w2 * (f_cp(t, p, t_r, None) - v).powi(2))
         .sum()
 }
 
@@ -569,34 +802,131 @@ mod tests {
             2.0, 2.0, 2.0, 2.0, 0.0, 4.0, 0.0, 1.0, 0.0, 4.0, 0.0, 1.0, 4.0, 4.0, 4.0,
         ];
         let p = SegmentParams::from_vector(&p);
-        let full = cost(&t, &v, None, 0.01, &p);
+        let full = cost(&unweighted(&t, &v), 0.01, &p);
         let spread = 2.0 + 2.0; // (1-2)²+(3-2)² and (5-6)²+(7-6)²
-        let binned = cost(&b.t, &b.v, Some(&b.weight), 0.01, &p);
+        let binned = cost(&b.points(), 0.01, &p);
         assert!((full - spread - binned).abs() < 1e-9, "{full} {binned}");
     }
 
-    /// The least-squares amplitude and offset at a given phase and period:
-    /// exact for samples of such a sinusoid; a section whose samples all
-    /// share one sin ψ (nothing to tell amplitude from offset) keeps them.
+    fn unweighted<'a>(t: &'a [f64], v: &'a [f64]) -> Points<'a> {
+        Points { t, v, weight: None }
+    }
+
+    /// Samples of `s` at `t`.
+    fn samples_of(s: &Sinusoid, t: &[f64]) -> Vec<f64> {
+        t.iter().map(|&t| f_cp_section(s, t)).collect()
+    }
+
+    /// The least-squares amplitude, phase and offset at a given period:
+    /// exact for samples of such a sinusoid, from a start of the wrong
+    /// phase (the phase the one nearest the start's of those equal modulo
+    /// 2T); a section whose samples all share one time (nothing to tell
+    /// amplitude from offset) keeps them.
     #[test]
-    fn linear_fit_recovers_amplitude_and_offset() {
+    fn linear_fit_recovers_amplitude_phase_and_offset() {
         let truth = Sinusoid::from_array([-0.8, 0.9, 0.3, 1.7]);
-        let samples: Vec<(f64, f64)> = (0..40)
-            .map(|k| {
-                let t = 0.2 + 0.01 * f64::from(k);
-                (t, f_cp_section(&truth, t))
-            })
-            .collect();
+        let t: Vec<f64> = (0..40).map(|k| 0.2 + 0.01 * f64::from(k)).collect();
+        let v = samples_of(&truth, &t);
+        for turns in [-1.0, 0.0, 2.0] {
+            let start = Sinusoid::from_array([-0.1, 0.2, 0.5 + 2.0 * 1.7 * turns, 1.7]);
+            let fitted = with_linear_fit(start, &unweighted(&t, &v));
+            let want = [-0.8, 0.9, 0.3 + 2.0 * 1.7 * turns, 1.7];
+            for (got, want) in fitted.to_array().into_iter().zip(want) {
+                assert!((got - want).abs() < 1e-10, "{fitted:?} vs {want:?}");
+            }
+        }
+        // A positive start amplitude: the same function, half a period on.
         let start = Sinusoid::from_array([0.1, 0.2, 0.3, 1.7]);
-        let fitted = with_linear_fit(start, &samples);
-        assert!(
-            (fitted.amplitude - truth.amplitude).abs() < 1e-12,
-            "{fitted:?}"
+        let fitted = with_linear_fit(start, &unweighted(&t, &v));
+        assert!((fitted.amplitude - 0.8).abs() < 1e-10, "{fitted:?}");
+        assert_eq!(samples_of(&fitted, &t).len(), v.len());
+        for (got, want) in samples_of(&fitted, &t).iter().zip(&v) {
+            assert!((got - want).abs() < 1e-10);
+        }
+        let (flat_t, flat_v) = ([0.5; 5], [0.3; 5]);
+        assert_eq!(with_linear_fit(start, &unweighted(&flat_t, &flat_v)), start);
+    }
+
+    /// A point of weight w counts as w² points of weight 1 (the weight is
+    /// that of its residual): the bins' fit is the samples'.
+    #[test]
+    fn a_weighted_point_counts_as_its_squared_weight_in_points() {
+        let truth = Sinusoid::from_array([0.7, 0.2, 0.1, 1.3]);
+        let t: Vec<f64> = (0..30).map(|k| 0.1 + 0.02 * f64::from(k)).collect();
+        // Off the sinusoid, so that weights matter.
+        let v: Vec<f64> = samples_of(&truth, &t)
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + 0.05 * ((k * 7 % 5) as f64 - 2.0))
+            .collect();
+        let weight: Vec<f64> = (0..30)
+            .map(|k| if k % 3 == 0 { 2.0 } else { 1.0 })
+            .collect();
+        let (mut t4, mut v4) = (Vec::new(), Vec::new());
+        for k in 0..30 {
+            let copies = if k % 3 == 0 { 4 } else { 1 };
+            t4.extend(std::iter::repeat_n(t[k], copies));
+            v4.extend(std::iter::repeat_n(v[k], copies));
+        }
+        let start = Sinusoid::from_array([0.5, 0.0, 0.0, 1.2]);
+        let weighted = Points {
+            t: &t,
+            v: &v,
+            weight: Some(&weight),
+        };
+        for fit in [with_linear_fit, with_period_fit] {
+            let a = fit(start, &weighted).to_array();
+            let b = fit(start, &unweighted(&t4, &v4)).to_array();
+            for (a, b) in a.into_iter().zip(b) {
+                assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "{a} vs {b}");
+            }
+        }
+    }
+
+    /// With its period free, the fit finds a sinusoid's period from a
+    /// start 10 % off, over a third of a period (a pass of the paper's
+    /// sweep), where the period and amplitude trade along a valley.
+    #[test]
+    fn period_fit_recovers_the_period_from_a_start_off_by_a_tenth() {
+        let truth = Sinusoid::from_array([-0.93, 0.95, 0.07, 0.93]);
+        let t: Vec<f64> = (0..150).map(|k| 0.03 + 0.003 * f64::from(k)).collect();
+        let v = samples_of(&truth, &t);
+        for period in [0.84, 1.02] {
+            let start = Sinusoid::from_array([-0.8, 0.9, 0.1, period]);
+            let points = unweighted(&t, &v);
+            let fitted = with_period_fit(start, &points);
+            for (got, want) in fitted.to_array().into_iter().zip(truth.to_array()) {
+                assert!((got - want).abs() < 1e-6, "{fitted:?} vs {truth:?}");
+            }
+            let linear = with_linear_fit(start, &points);
+            assert!(
+                (linear.period - period).abs() == 0.0,
+                "the linear fit keeps T"
+            );
+        }
+    }
+
+    /// Where a sinusoid takes a value: the root nearest the time given, of
+    /// the two per period; none (the time given) beyond its range or more
+    /// than a quarter period away.
+    #[test]
+    fn crossing_finds_the_time_nearest_where_the_section_takes_a_level() {
+        let s = Sinusoid::from_array([-0.9, 0.95, 0.06, 0.92]);
+        for t_true in [0.03, 0.17, 0.42, 0.49] {
+            let y = f_cp_section(&s, t_true);
+            let found = crossing(&s, y, t_true + 0.01);
+            assert!((found - t_true).abs() < 1e-12, "{t_true}: {found}");
+        }
+        assert_eq!(crossing(&s, 2.0, 0.3), 0.3, "above the sinusoid's top");
+        // The sinusoid's top: its level is reached only there, 0.3 T away.
+        let top = 0.5 * s.phase + 0.75 * s.period;
+        let level = f_cp_section(&s, top);
+        assert_eq!(
+            crossing(&s, level - 1e-9, top + 0.3 * s.period),
+            top + 0.3 * s.period
         );
-        assert!((fitted.offset - truth.offset).abs() < 1e-12, "{fitted:?}");
-        assert_eq!((fitted.phase, fitted.period), (start.phase, start.period));
-        let flat = vec![(0.5, 0.3); 5];
-        assert_eq!(with_linear_fit(start, &flat), start);
+        let flat = Sinusoid::from_array([0.0, 0.5, 0.0, 1.0]);
+        assert_eq!(crossing(&flat, 0.5, 0.2), 0.2, "a zero amplitude");
     }
 
     fn f_cp_section(s: &Sinusoid, t: f64) -> f64 {
