@@ -1297,12 +1297,12 @@ impl Starts {
     /// [`Starts::choose_boundaries`], and for a sinusoid that start refined
     /// ([`Starts::refine`]) where that fits better.
     fn choose(&self, points: &segment::Points, t_r: f64) -> segment::SegmentParams {
-        let (chosen, sine) = self.choose_boundaries(points, t_r);
+        let (chosen, sine, cost) = self.choose_boundaries(points, t_r);
         if !sine {
             return chosen;
         }
         let refined = Self::refine(&chosen, points);
-        if segment::cost(points, t_r, &refined) < segment::cost(points, t_r, &chosen) {
+        if segment::cost(points, t_r, &refined) < cost {
             refined
         } else {
             chosen
@@ -1316,20 +1316,25 @@ impl Starts {
     /// leaves its rests, or the joint's motion phases (all four together)
     /// when those fit S-9's points better. The shape keeps the amplitudes,
     /// phases and offsets found between the signal's boundaries either way.
+    /// Also returns the start's cost.
     fn choose_boundaries(
         &self,
         points: &segment::Points,
         t_r: f64,
-    ) -> (segment::SegmentParams, bool) {
+    ) -> (segment::SegmentParams, bool, f64) {
         let (shape, sine) = self.choose_shape(points, t_r);
         let at_motion = segment::SegmentParams {
             t_c: self.motion,
             ..shape
         };
-        if segment::cost(points, t_r, &at_motion) < segment::cost(points, t_r, &shape) {
-            (at_motion, sine)
+        let (cost_motion, cost_shape) = (
+            segment::cost(points, t_r, &at_motion),
+            segment::cost(points, t_r, &shape),
+        );
+        if cost_motion < cost_shape {
+            (at_motion, sine, cost_motion)
         } else {
-            (shape, sine)
+            (shape, sine, cost_shape)
         }
     }
 
@@ -1671,7 +1676,7 @@ mod start_tests {
             let points = binned.points();
             let cost = |p| segment::cost(&points, t_r, p);
             let peak_beats_sine = cost(&bump) < cost(&sine);
-            let (chosen, _) = starts.choose_boundaries(&points, t_r);
+            let (chosen, ..) = starts.choose_boundaries(&points, t_r);
             if peaked_signal {
                 assert_eq!(chosen, bump);
             } else {
@@ -1703,7 +1708,7 @@ mod start_tests {
             let binned = segment::Binned::new(&t, &v, t_r);
             let points = binned.points();
             let (shape, _) = starts.choose_shape(&points, t_r);
-            let (chosen, _) = starts.choose_boundaries(&points, t_r);
+            let (chosen, ..) = starts.choose_boundaries(&points, t_r);
             if motion_fits_better {
                 for pass in [0, 2] {
                     assert!(
@@ -1741,7 +1746,7 @@ mod start_tests {
             segmentation_start(&t, &v, PHASES, [1.06 * true_speed; 2]).expect("start");
         let binned = segment::Binned::new(&t, &v, t_r);
         let points = binned.points();
-        let (unrefined, sine) = starts.choose_boundaries(&points, t_r);
+        let (unrefined, sine, _) = starts.choose_boundaries(&points, t_r);
         assert!(sine, "a tracked coordinate starts from the sinusoid");
         let refined = Starts::refine(&unrefined, &points);
         assert_eq!(starts.choose(&points, t_r), refined, "it fits better");

@@ -5,7 +5,7 @@
 //! blended at t_{C,k|k+1} by ½ tanh(5 (t − t_C)/t_R) with one constant t_R.
 
 use ctcr_lsq::{Problem, Report, TerminationReason, TrustRegionReflective};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Vector3, Vector4};
 use serde::Serialize;
 use std::cell::RefCell;
 use std::f64::consts::PI;
@@ -583,81 +583,104 @@ pub fn with_linear_fit(s: Sinusoid, points: &Points) -> Sinusoid {
 }
 
 /// `s` fitted to `points` with its period free as well: from
-/// [`with_linear_fit`]'s amplitude, phase and offset at its period, a
-/// least-squares fit of all four (within S-9's bounds on the period).
+/// [`with_linear_fit`]'s amplitude, phase and offset at its period,
+/// Gauss–Newton steps in all four (a, b, B and ω of [`Centred`]), each
+/// kept only where it lowers the cost (halved up to
+/// [`PERIOD_FIT_HALVINGS`] times until it does), until ω moves by less
+/// than [`SEGMENT_TOL`] of itself or [`PERIOD_FIT_ITERATIONS`] steps, the
+/// period within S-9's bounds.
+///
 /// A sinusoid section's period follows from the joint speed only roughly
 /// (the speed averages over the pass's acceleration, the tip path is not
 /// a circle about the tube axis), and S-9 from a period a few per cent
 /// off crawls along the valley of period and amplitude for ten
-/// evaluations or more. `s`'s linear fit where the points do not
-/// determine the period (see [`Centred::linear_fit`]) or the fit fails.
+/// evaluations or more. A four-parameter fit from a start this near
+/// needs no trust region: a few Gauss–Newton steps on 4 × 4 normal
+/// equations, a fifth of what the general solver spends on its
+/// bookkeeping. `s`'s linear fit where the points do not determine the
+/// three linear terms (see [`Centred::linear_fit`]).
 pub fn with_period_fit(s: Sinusoid, points: &Points) -> Sinusoid {
-    let Some(start) = Centred::linear_fit(2.0 * PI / s.period, points) else {
+    let Some(mut here) = Centred::linear_fit(2.0 * PI / s.period, points) else {
         return with_amplitude_fit(s, points);
     };
-    let problem = FreePeriod {
-        points: *points,
-        t_mid: start.t_mid,
+    let (omega_lo, omega_hi) = (2.0 * PI / PERIOD_BOUNDS.1, 2.0 * PI / PERIOD_BOUNDS.0);
+    let Some(mut lin) = here.linearised(points) else {
+        return here.to_sinusoid(&s);
     };
-    let solver = TrustRegionReflective {
-        ftol: SEGMENT_TOL,
-        xtol: SEGMENT_TOL,
-        max_nfev: Some(50),
-        ..TrustRegionReflective::default()
-    };
-    let x0 = DVector::from_column_slice(&[start.a, start.b, start.offset, start.omega]);
-    match solver.minimize(&problem, x0) {
-        Ok(r) if r.x.iter().all(|x| x.is_finite()) => Centred {
-            a: r.x[0],
-            b: r.x[1],
-            offset: r.x[2],
-            omega: r.x[3],
-            t_mid: start.t_mid,
+    'steps: for _ in 0..PERIOD_FIT_ITERATIONS {
+        let mut step = lin.step;
+        for _ in 0..=PERIOD_FIT_HALVINGS {
+            let trial = here.moved_by(&step);
+            if (omega_lo..=omega_hi).contains(&trial.omega) {
+                if let Some(trial_lin) = trial.linearised(points) {
+                    if trial_lin.cost < lin.cost {
+                        (here, lin) = (trial, trial_lin);
+                        if step[3].abs() < SEGMENT_TOL * here.omega {
+                            break 'steps;
+                        }
+                        continue 'steps;
+                    }
+                }
+            }
+            step *= 0.5;
         }
-        .to_sinusoid(&s),
-        _ => start.to_sinusoid(&s),
+        break;
     }
+    here.to_sinusoid(&s)
 }
 
-/// A section's points as a [`Centred`] sinusoid of free ω: parameters
-/// `[a, b, B, ω]`.
-struct FreePeriod<'a> {
-    points: Points<'a>,
-    t_mid: f64,
+/// Gauss–Newton steps of [`with_period_fit`] at most.
+const PERIOD_FIT_ITERATIONS: usize = 20;
+
+/// Halvings of a Gauss–Newton step that does not lower the cost before
+/// [`with_period_fit`] stops.
+const PERIOD_FIT_HALVINGS: usize = 4;
+
+/// A [`Centred`] sinusoid's fit to points, linearised at its coefficients.
+struct Linearised {
+    /// ½ Σ w² r².
+    cost: f64,
+    /// The Gauss–Newton step in (a, b, B, ω).
+    step: Vector4<f64>,
 }
 
-impl Problem for FreePeriod<'_> {
-    fn num_params(&self) -> usize {
-        4
-    }
-    fn num_residuals(&self) -> usize {
-        self.points.len()
-    }
-    fn residuals(&self, x: &DVector<f64>, r: &mut DVector<f64>) {
-        for (i, (t, v, w2)) in self.points.weighted().enumerate() {
-            let (sin, cos) = (x[3] * (t - self.t_mid)).sin_cos();
-            r[i] = w2.sqrt() * (x[0] * sin + x[1] * cos + x[2] - v);
+impl Centred {
+    /// The coefficients moved by `step` in (a, b, B, ω).
+    fn moved_by(&self, step: &Vector4<f64>) -> Self {
+        Self {
+            a: self.a + step[0],
+            b: self.b + step[1],
+            offset: self.offset + step[2],
+            omega: self.omega + step[3],
+            t_mid: self.t_mid,
         }
     }
-    fn jacobian(&self, x: &DVector<f64>, j: &mut DMatrix<f64>) {
-        for (i, (t, _, w2)) in self.points.weighted().enumerate() {
+
+    /// The cost and Gauss–Newton step of its fit to `points`, from one
+    /// pass over them (the residual r = a sin ωτ + b cos ωτ + B − v and its
+    /// gradient (sin ωτ, cos ωτ, 1, τ(a cos ωτ − b sin ωτ))); `None` where
+    /// the normal equations do not factor or are not finite.
+    fn linearised(&self, points: &Points) -> Option<Linearised> {
+        let mut normal = Matrix4::<f64>::zeros();
+        let mut rhs = Vector4::<f64>::zeros();
+        let mut cost = 0.0;
+        for (t, v, w) in points.weighted() {
             let tau = t - self.t_mid;
-            let (sin, cos) = (x[3] * tau).sin_cos();
-            let w = w2.sqrt();
-            j[(i, 0)] = w * sin;
-            j[(i, 1)] = w * cos;
-            j[(i, 2)] = w;
-            j[(i, 3)] = w * tau * (x[0] * cos - x[1] * sin);
+            let (sin, cos) = (self.omega * tau).sin_cos();
+            let r = self.a * sin + self.b * cos + self.offset - v;
+            let grad = Vector4::new(sin, cos, 1.0, tau * (self.a * cos - self.b * sin));
+            normal += w * grad * grad.transpose();
+            rhs += w * r * grad;
+            cost += w * r * r;
         }
-    }
-    fn bounds(&self) -> (DVector<f64>, DVector<f64>) {
-        let inf = f64::INFINITY;
-        // S-9's bounds on the period T = 2π/ω.
-        let (t_lo, t_hi) = PERIOD_BOUNDS;
-        (
-            DVector::from_column_slice(&[-inf, -inf, -inf, 2.0 * PI / t_hi]),
-            DVector::from_column_slice(&[inf, inf, inf, 2.0 * PI / t_lo]),
-        )
+        if !cost.is_finite() {
+            return None;
+        }
+        let step = -normal.cholesky()?.solve(&rhs);
+        step.iter().all(|x| x.is_finite()).then_some(Linearised {
+            cost: 0.5 * cost,
+            step,
+        })
     }
 }
 
