@@ -1734,7 +1734,7 @@ mod start_tests {
     /// joint speed stated 6 % high (the start's period 6 % short). The
     /// refined start has the true period and its boundaries where the
     /// passes meet the rests, the motion phases; S-9 from it takes fewer
-    /// evaluations than from the start before refining, to the same fit.
+    /// evaluations than from the start before refining, to a fit as good.
     #[test]
     fn s9_refines_a_sinusoid_start_to_the_period_and_edges_of_its_passes() {
         let half_range_deg = 30.0;
@@ -1772,11 +1772,77 @@ mod start_tests {
             "{nfev_refined} vs {nfev_unrefined}"
         );
         // Both fits end at the blend's misfit at the passes' kinks, about
-        // 1e-5 of the span, and within 1e-6 of it of each other.
-        assert!(rms_refined < 2e-5, "{rms_refined}");
+        // 1e-5 of the span, the refined start's no worse.
+        assert!(rms_unrefined < 2e-5, "{rms_unrefined}");
         assert!(
-            (rms_refined - rms_unrefined).abs() < 1e-6,
+            rms_refined <= rms_unrefined,
             "{rms_refined} vs {rms_unrefined}"
+        );
+    }
+
+    /// S-9 stops once each boundary and level is within one noise standard
+    /// error of where the Gauss–Newton step puts it: on noisy tracked
+    /// coordinates, in fewer evaluations than the fit run to its relative
+    /// tolerances alone, each boundary and level within two standard
+    /// errors of where that fit ends. Two, not one: the blend is far from
+    /// linear in a boundary over its standard error (0.1–0.7 t_R here), and
+    /// the Gauss–Newton estimate falls short (seeds 0 and 3 stop with t_C45
+    /// 1.5 and 1.1 standard errors away, every other boundary and level
+    /// within 0.9).
+    #[test]
+    fn s9_stops_once_its_boundaries_and_levels_are_within_their_noise() {
+        use rand::{Rng, SeedableRng};
+        let half_range_deg = 30.0;
+        let speed = 2.0 * half_range_deg / (PHASES[1] - PHASES[0]);
+        let tracked = |t: f64| joint_deg(t, half_range_deg).to_radians().cos();
+        let t_r = 0.004;
+        let mut stopped_early = 0;
+        for seed in 0..4 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let (t, clean) = recording(tracked);
+            // 1 % of the span (1 − cos 30°), a sum of 12 uniforms.
+            let sigma = 0.01 * (1.0 - 30f64.to_radians().cos());
+            let v: Vec<f64> = clean
+                .iter()
+                .map(|x| x + sigma * ((0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0))
+                .collect();
+            let (starts, _) = segmentation_start(&t, &v, PHASES, [speed; 2]).expect("start");
+            let binned = segment::Binned::new(&t, &v, t_r);
+            let points = binned.points();
+            let p0 = starts.choose(&points, t_r);
+            let (_, stopped) = segment::fit(&points, t_r, &p0).expect("fit");
+            let problem = segment::SegmentationProblem::new(points, t_r);
+            let full = ctcr_lsq::TrustRegionReflective {
+                precision: None,
+                ..segment::solver()
+            }
+            .minimize(
+                &problem,
+                nalgebra::DVector::from_column_slice(&p0.to_vector()),
+            )
+            .expect("fit");
+            if stopped.termination == ctcr_lsq::TerminationReason::Precision {
+                stopped_early += 1;
+                assert!(
+                    stopped.nfev < full.nfev,
+                    "{} vs {}",
+                    stopped.nfev,
+                    full.nfev
+                );
+            }
+            for k in (0..4).chain(12..15) {
+                let se = noise_scaled_std_err(&full, k, 15);
+                let off = (stopped.x[k] - full.x[k]).abs();
+                assert!(
+                    off < 2.0 * se,
+                    "seed {seed}, {}: {off} vs {se}",
+                    segment::PARAM_NAMES[k]
+                );
+            }
+        }
+        assert!(
+            stopped_early >= 2,
+            "the precision stop ended {stopped_early} of 4"
         );
     }
 

@@ -4,7 +4,9 @@
 //! Y_k, sections 2 and 4 sinusoids f_{s,k}(t) = A sin(2π t/T − π C/T) + B,
 //! blended at t_{C,k|k+1} by ½ tanh(5 (t − t_C)/t_R) with one constant t_R.
 
-use ctcr_lsq::{Problem, Report, TerminationReason, TrustRegionReflective};
+use ctcr_lsq::{
+    NoiseVariance, Precision, Problem, Report, TerminationReason, TrustRegionReflective,
+};
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Vector3, Vector4};
 use serde::Serialize;
 use std::cell::RefCell;
@@ -411,6 +413,42 @@ impl FitDiagnostics {
 /// to a fraction of the blending width, not to the last digit.
 const SEGMENT_TOL: f64 = 1e-4;
 
+/// How near its minimum S-9 may stop, in noise standard errors: each
+/// boundary t_C and level Y within this many of where the Gauss–Newton step
+/// puts it.
+const SEGMENT_PRECISION: f64 = 1.0;
+
+/// S-9's stop once its boundaries and levels are within
+/// [`SEGMENT_PRECISION`] (the noise from the residuals' second
+/// differences: the blend's smooth misfit at the passes' ends is not
+/// noise). They are all that the later steps use of it: the boundaries
+/// select each pass's samples, the levels trim them. The sinusoids'
+/// amplitudes and periods, free to trade along a valley of the cost,
+/// would otherwise keep a fit going for several evaluations that move
+/// no boundary by a fraction of its uncertainty.
+fn segment_precision() -> Precision {
+    let [t_c12, t_c45, y1, y5] = [0, 3, 12, 14];
+    Precision {
+        all: f64::INFINITY,
+        each: (t_c12..=t_c45)
+            .chain(y1..=y5)
+            .map(|k| (k, SEGMENT_PRECISION))
+            .collect(),
+        variance: NoiseVariance::SecondDifferences,
+    }
+}
+
+/// The solver of S-9's fit ([`fit`]).
+pub(crate) fn solver() -> TrustRegionReflective {
+    TrustRegionReflective {
+        ftol: SEGMENT_TOL,
+        xtol: SEGMENT_TOL,
+        max_nfev: Some(1500),
+        precision: Some(segment_precision()),
+        ..TrustRegionReflective::default()
+    }
+}
+
 /// Fits eq. 5 to `points` from start values `p0`.
 pub fn fit(
     points: &Points,
@@ -418,13 +456,7 @@ pub fn fit(
     p0: &SegmentParams,
 ) -> Result<(Segmentation, Report), ctcr_lsq::LsqError> {
     let problem = SegmentationProblem::new(*points, t_r);
-    let solver = TrustRegionReflective {
-        ftol: SEGMENT_TOL,
-        xtol: SEGMENT_TOL,
-        max_nfev: Some(1500),
-        ..TrustRegionReflective::default()
-    };
-    let report = solver.minimize(&problem, DVector::from_column_slice(&p0.to_vector()))?;
+    let report = solver().minimize(&problem, DVector::from_column_slice(&p0.to_vector()))?;
     Ok((
         Segmentation {
             params: SegmentParams::from_solver(&report.x),
