@@ -25,7 +25,8 @@ use crate::step::Model;
 ///
 /// A parameter whose step would cross one of its bounds is held when that
 /// bound lies within its tolerance of it (ε_k, else `all`, standard
-/// errors), however far the step would overshoot: the fit ends within that
+/// errors; never for an infinite one, which would hold it from any
+/// distance), however far the step would overshoot: the fit ends within that
 /// tolerance of the bound (its x is not moved onto it), the report marks
 /// that bound active ([`crate::Report::active_mask`]), and the test is
 /// that of the other parameters, their step recomputed with it fixed where
@@ -35,7 +36,7 @@ use crate::step::Model;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Precision {
     /// ε for all parameters together (the EDM test, EDM < ½ ε² σ² in cost
-    /// units: Δχ² < ε²), ≥ 0.
+    /// units: Δχ² < ε²), ≥ 0; ∞ leaves the test to [`each`](Self::each).
     pub all: f64,
     /// Parameters of interest, each with its own ε ≥ 0: `(index, ε)` (an
     /// index past the problem's parameters matches none and is ignored).
@@ -122,8 +123,12 @@ impl Precision {
                     continue;
                 };
                 let std_err = (var * inverse[(q, q)]).sqrt();
-                let within = (bound - x[k]).abs() <= eps_of(k) * std_err;
+                let eps = eps_of(k);
                 // A NaN ε or standard error compares false: nothing is held.
+                // Nor is a parameter of infinite ε (one that `all` = ∞
+                // leaves out of the test): its step across a bound fails
+                // the test, and the solver's steps move it first.
+                let within = eps.is_finite() && (bound - x[k]).abs() <= eps * std_err;
                 if !within {
                     return None;
                 }
@@ -204,6 +209,10 @@ mod tests {
         // A NaN ε is never met, with or without a bound.
         assert_eq!(reached(f64::NAN, &ub), None);
         assert_eq!(reached(f64::NAN, &near), None);
+        // An infinite ε is met by any step that stays inside the bounds,
+        // and holds no parameter on a bound, however near.
+        assert_eq!(reached(f64::INFINITY, &ub), Some(vec![]));
+        assert_eq!(reached(f64::INFINITY, &near), None);
     }
 
     /// `each`: a parameter of interest tighter than the rest. Two

@@ -46,7 +46,8 @@ pub struct TrustRegionReflective {
     /// Within ε no parameter is estimated to move by more than ε of its
     /// standard error, so a fit whose cost falls ever more slowly along a
     /// poorly determined direction ends there instead of when the cost
-    /// stops changing in its tenth digit. Checked before each step, after
+    /// stops changing in its tenth digit. Checked before each step but the
+    /// first (at the start the model has not been tried by a step), after
     /// `gtol`; a fit that `ftol`, `xtol` or `gtol` ends keeps that reason.
     /// Written with the linear loss in mind (with a robust loss the Gram
     /// matrix and cost are the loss-scaled ones, while `SecondDifferences`
@@ -223,7 +224,12 @@ impl TrustRegionReflective {
             optimality = model.grad.component_mul(&v).amax();
             if optimality < self.gtol {
                 termination = Some(TerminationReason::GradientTolerance);
-            } else if termination.is_none() {
+            } else if termination.is_none() && iterations > 0 {
+                // Not at the start: there the Gauss–Newton model has not
+                // yet been tried by a step, and a start can sit where it
+                // is far from the cost (an S-9 start with a boundary 5.5
+                // standard errors from the minimum and the estimate under
+                // 1).
                 if let Some(held) = self
                     .precision
                     .as_ref()

@@ -202,6 +202,18 @@ fn precision_stops_a_fit_once_the_minimum_is_nearer_than_that_many_standard_erro
     );
 }
 
+/// The precision test is not made at the start: a fit started at its
+/// minimum (where the test, made there, would end it at once) takes a
+/// step first.
+#[test]
+fn precision_is_not_tested_at_the_start() {
+    let (p, x0) = short_decay();
+    let full = to_the_last_digit(&p, &x0, None);
+    let again = to_the_last_digit(&p, &full.x, Some(Precision::within(1.0)));
+    assert!(again.termination.converged(), "{:?}", again.termination);
+    assert!(again.nfev >= 2, "{} evaluations", again.nfev);
+}
+
 /// Straight line y = a + b t, optionally with gross outliers.
 struct Line {
     t: Vec<f64>,
