@@ -2,7 +2,7 @@
 //! of the distance to its minimum is small in standard errors (MINUIT's EDM
 //! test), for all parameters together and, tighter, for those of interest.
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 use crate::step::Model;
 
@@ -108,10 +108,15 @@ impl Precision {
             if free.is_empty() {
                 return Some(held);
             }
-            let g = gram.select_rows(&free).select_columns(&free);
-            let inverse = g.cholesky()?.inverse();
+            let g = if held.is_empty() {
+                gram.clone()
+            } else {
+                gram.select_rows(&free).select_columns(&free)
+            };
+            let cholesky = g.cholesky()?;
             let grad_free = DVector::from_iterator(free.len(), free.iter().map(|&k| grad[k]));
-            let step = -(&inverse * &grad_free);
+            let step = -cholesky.solve(&grad_free);
+            let inverse_diagonal = |q: usize| inverse_diagonal(cholesky.l_dirty(), q);
             let before = held.len();
             for (q, &k) in free.iter().enumerate() {
                 let to = x[k] + step[q];
@@ -122,7 +127,7 @@ impl Precision {
                 } else {
                     continue;
                 };
-                let std_err = (var * inverse[(q, q)]).sqrt();
+                let std_err = (var * inverse_diagonal(q)).sqrt();
                 let eps = eps_of(k);
                 // A NaN ε or standard error compares false: nothing is held.
                 // Nor is a parameter of infinite ε (one that `all` = ∞
@@ -138,13 +143,39 @@ impl Precision {
                 let edm = -0.5 * grad_free.dot(&step);
                 let each_within = free.iter().enumerate().all(|(q, &k)| {
                     let e = eps_of(k);
-                    step[q] * step[q] < e * e * var * inverse[(q, q)]
+                    // An infinite ε admits any finite step: no need of
+                    // its standard error.
+                    let bound = if e.is_infinite() {
+                        f64::INFINITY
+                    } else {
+                        e * e * var * inverse_diagonal(q)
+                    };
+                    step[q] * step[q] < bound
                 });
                 return (edm < 0.5 * self.all * self.all * var && each_within).then_some(held);
             }
             free.retain(|k| held.iter().all(|&(h, _)| h != *k));
         }
     }
+}
+
+/// (G⁻¹)_qq for G = LLᵀ, `l` holding L in its lower triangle (what is
+/// above it is not read): ‖L⁻¹e_q‖², one forward substitution from row q
+/// (the rows above it are zero), a fraction of the whole inverse where
+/// only a few standard errors are wanted.
+fn inverse_diagonal(l: &DMatrix<f64>, q: usize) -> f64 {
+    let n = l.nrows();
+    let mut y = vec![0.0; n];
+    let mut sum = 0.0;
+    for i in q..n {
+        let mut s = if i == q { 1.0 } else { 0.0 };
+        for j in q..i {
+            s -= l[(i, j)] * y[j];
+        }
+        y[i] = s / l[(i, i)];
+        sum += y[i] * y[i];
+    }
+    sum
 }
 
 /// The noise variance seen in second differences of `r` in its order,
@@ -179,6 +210,27 @@ mod tests {
         let b = second_difference_variance(&trended);
         assert!((a - b).abs() < 1e-14 * a, "{a} vs {b}");
         assert!(second_difference_variance(&[1.0, 2.0]).is_nan());
+    }
+
+    /// The diagonal from forward substitutions is the inverse's, on a
+    /// Gram matrix of a 7 × 5 matrix with mixed scales.
+    #[test]
+    fn inverse_diagonal_is_that_of_the_inverse() {
+        let j = DMatrix::from_fn(7, 5, |i, k| {
+            ((i * 5 + k) as f64 * 0.7).sin() * 10f64.powi(k as i32 - 2)
+                + if i == k { 1.0 } else { 0.0 }
+        });
+        let gram = j.transpose() * &j;
+        let cholesky = gram.clone().cholesky().expect("positive definite");
+        let inverse = cholesky.inverse();
+        for q in 0..5 {
+            let d = inverse_diagonal(cholesky.l_dirty(), q);
+            assert!(
+                (d - inverse[(q, q)]).abs() < 1e-12 * inverse[(q, q)],
+                "{q}: {d} vs {}",
+                inverse[(q, q)]
+            );
+        }
     }
 
     /// One parameter with Gram matrix 4 and σ² = 1: standard error 0.5.
