@@ -464,7 +464,7 @@ fn run(
                 (tc[2 * pass] - t_r).max(m[2 * pass]),
                 (tc[2 * pass + 1] + t_r).min(m[2 * pass + 1]),
             );
-            let window: Vec<usize> = time_range(&tn, ta, tb).collect();
+            let window: Vec<usize> = segment::time_range(&tn, ta, tb).collect();
             // Saturated samples nearer the pass's extremum than its rest
             // level are at the extremum; the others lie on a flank.
             let base = 0.5 * (levels[pass] + levels[pass + 1]);
@@ -1249,17 +1249,11 @@ fn trim_constant(
     }
 }
 
-/// The indices of the times in [a, b] (empty when b < a): one run, as
-/// `tn` increases (a `TimeSeries`' times do), found by two binary searches.
-fn time_range(tn: &[f64], a: f64, b: f64) -> std::ops::Range<usize> {
-    debug_assert!(tn.windows(2).all(|w| w[1] > w[0]), "times increase");
-    let lo = tn.partition_point(|&x| x < a);
-    lo..tn.partition_point(|&x| x <= b).max(lo)
-}
-
 /// The samples `(t, v)` of a normalised series with t in [a, b].
 fn section(tn: &[f64], vn: &[f64], a: f64, b: f64) -> Vec<(f64, f64)> {
-    time_range(tn, a, b).map(|i| (tn[i], vn[i])).collect()
+    segment::time_range(tn, a, b)
+        .map(|i| (tn[i], vn[i]))
+        .collect()
 }
 
 /// Candidate start values of eq. 5 (see [`segmentation_start`]); all three
@@ -1368,8 +1362,10 @@ impl Starts {
     /// A sinusoid start `p` with each section's period fitted as well, on
     /// the points between its boundaries ([`segment::with_period_fit`]),
     /// and its boundaries then where each section meets the rest level
-    /// beside it ([`segment::crossing`]). Left as it is where the new
-    /// boundaries would be out of order.
+    /// beside it ([`segment::crossing`]); its boundaries left as they are
+    /// where the new ones would be out of order. The period fit takes the
+    /// points between `p`'s boundaries, the motion phases where
+    /// [`Starts::choose_boundaries`] chose those.
     fn refine(p: &segment::SegmentParams, points: &segment::Points) -> segment::SegmentParams {
         let mut q = *p;
         q.pass1 = segment::with_period_fit(q.pass1, &points.between(q.t_c[0], q.t_c[1]));
@@ -1398,7 +1394,7 @@ fn segmentation_start(
     m: [f64; 4],
     speed: [f64; 2],
 ) -> Result<(Starts, f64), CalibError> {
-    let in_range = |a: f64, b: f64| vn[time_range(tn, a, b)].to_vec();
+    let in_range = |a: f64, b: f64| vn[segment::time_range(tn, a, b)].to_vec();
     let rest1 = in_range(0.0, m[0]);
     let rest3 = in_range(m[1], m[2]);
     let rest5 = in_range(m[3], 1.0);
@@ -1578,6 +1574,18 @@ mod start_tests {
         }
     }
 
+    /// Half the sweep of [`tracked`].
+    const TRACKED_HALF_RANGE_DEG: f64 = 30.0;
+
+    /// The joint speed of [`tracked`]'s passes (normalised time).
+    const TRACKED_SPEED: f64 = 2.0 * TRACKED_HALF_RANGE_DEG / (PHASES[1] - PHASES[0]);
+
+    /// A tracker's coordinate over a ±30° sweep: the cosine of the joint
+    /// angle, a sinusoid of period 360°/speed in each pass.
+    fn tracked(t: f64) -> f64 {
+        joint_deg(t, TRACKED_HALF_RANGE_DEG).to_radians().cos()
+    }
+
     /// The field of a dipole passing at closest distance w = 0.02 at
     /// `centre`, 1 / (1 + x²)^{3/2} with x = (t − centre) / w: its flanks
     /// reach far beyond its peak, as a Hall field's do.
@@ -1694,13 +1702,10 @@ mod start_tests {
     /// has risen by the threshold lies inside the pass.
     #[test]
     fn s9_starts_from_the_boundaries_that_fit_better() {
-        let half_range_deg = 30.0;
-        let speed = [2.0 * half_range_deg / (PHASES[1] - PHASES[0]); 2];
-        let tracked = |t: f64| joint_deg(t, half_range_deg).to_radians().cos();
         let t_r = 0.004;
         for (signal, speed, motion_fits_better) in [
             (&peaked as &dyn Fn(f64) -> f64, SPEED, false),
-            (&tracked, speed, true),
+            (&tracked, [TRACKED_SPEED; 2], true),
         ] {
             let (t, v) = recording(signal);
             let (starts, _) = segmentation_start(&t, &v, PHASES, speed).expect("start");
@@ -1737,13 +1742,10 @@ mod start_tests {
     /// evaluations than from the start before refining, to a fit as good.
     #[test]
     fn s9_refines_a_sinusoid_start_to_the_period_and_edges_of_its_passes() {
-        let half_range_deg = 30.0;
-        let true_speed = 2.0 * half_range_deg / (PHASES[1] - PHASES[0]);
-        let tracked = |t: f64| joint_deg(t, half_range_deg).to_radians().cos();
         let t_r = 0.004;
         let (t, v) = recording(tracked);
         let (starts, _) =
-            segmentation_start(&t, &v, PHASES, [1.06 * true_speed; 2]).expect("start");
+            segmentation_start(&t, &v, PHASES, [1.06 * TRACKED_SPEED; 2]).expect("start");
         let binned = segment::Binned::new(&t, &v, t_r);
         let points = binned.points();
         let (unrefined, sine, _) = starts.choose_boundaries(&points, t_r);
@@ -1751,7 +1753,7 @@ mod start_tests {
         let refined = Starts::refine(&unrefined, &points);
         assert_eq!(starts.choose(&points, t_r), refined, "it fits better");
         for s in [refined.pass1, refined.pass2] {
-            let want = 360.0 / true_speed;
+            let want = 360.0 / TRACKED_SPEED;
             assert!(
                 (s.period - want).abs() < 1e-4 * want,
                 "{} vs {want}",
@@ -1782,31 +1784,32 @@ mod start_tests {
 
     /// S-9 stops once each boundary and level is within one noise standard
     /// error of where the Gauss–Newton step puts it: on noisy tracked
-    /// coordinates, in fewer evaluations than the fit run to its relative
-    /// tolerances alone, each boundary and level within two standard
-    /// errors of where that fit ends. Two, not one: the blend is far from
-    /// linear in a boundary over its standard error (0.1–0.7 t_R here), and
-    /// the Gauss–Newton estimate falls short (seeds 0 and 3 stop with t_C45
-    /// 1.5 and 1.1 standard errors away, every other boundary and level
-    /// within 0.9).
+    /// coordinates (16 seeds), at least half of the fits stop so, each in
+    /// fewer evaluations than the fit run to its relative tolerances
+    /// alone, and every fit's boundaries and levels are within two
+    /// standard errors of where that fit ends. Two, not one: the blend is
+    /// far from linear in a boundary over its standard error (0.1–0.7 t_R
+    /// here), and the Gauss–Newton estimate falls short (9 of the 16 stop
+    /// early; seeds 14 and 15 with t_C12 1.15 and t_C45 1.79 standard
+    /// errors away, every other boundary and level within 0.93). Made at
+    /// the start too, the test would end seed 7 there, t_C23 5.5 standard
+    /// errors away: lsq makes it from the second iterate on.
     #[test]
     fn s9_stops_once_its_boundaries_and_levels_are_within_their_noise() {
-        use rand::{Rng, SeedableRng};
-        let half_range_deg = 30.0;
-        let speed = 2.0 * half_range_deg / (PHASES[1] - PHASES[0]);
-        let tracked = |t: f64| joint_deg(t, half_range_deg).to_radians().cos();
+        use rand::SeedableRng;
         let t_r = 0.004;
         let mut stopped_early = 0;
-        for seed in 0..4 {
+        for seed in 0..16 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let (t, clean) = recording(tracked);
-            // 1 % of the span (1 − cos 30°), a sum of 12 uniforms.
-            let sigma = 0.01 * (1.0 - 30f64.to_radians().cos());
+            // 1 % of the span (1 − cos 30°).
+            let sigma = 0.01 * (1.0 - TRACKED_HALF_RANGE_DEG.to_radians().cos());
             let v: Vec<f64> = clean
                 .iter()
-                .map(|x| x + sigma * ((0..12).map(|_| rng.gen::<f64>()).sum::<f64>() - 6.0))
+                .map(|x| x + sigma * ctcr_sim::noise::gaussian(&mut rng))
                 .collect();
-            let (starts, _) = segmentation_start(&t, &v, PHASES, [speed; 2]).expect("start");
+            let (starts, _) =
+                segmentation_start(&t, &v, PHASES, [TRACKED_SPEED; 2]).expect("start");
             let binned = segment::Binned::new(&t, &v, t_r);
             let points = binned.points();
             let p0 = starts.choose(&points, t_r);
@@ -1830,7 +1833,7 @@ mod start_tests {
                     full.nfev
                 );
             }
-            for k in (0..4).chain(12..15) {
+            for k in segment::T_C_INDICES.chain(segment::LEVEL_INDICES) {
                 let se = noise_scaled_std_err(&full, k, 15);
                 let off = (stopped.x[k] - full.x[k]).abs();
                 assert!(
@@ -1841,8 +1844,8 @@ mod start_tests {
             }
         }
         assert!(
-            stopped_early >= 2,
-            "the precision stop ended {stopped_early} of 4"
+            stopped_early >= 8,
+            "the precision stop ended {stopped_early} of 16"
         );
     }
 

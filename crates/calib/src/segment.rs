@@ -73,10 +73,10 @@ impl SegmentParams {
     /// The solver's parameter vector, in the order of [`PARAM_NAMES`].
     pub fn to_vector(&self) -> [f64; 15] {
         let mut x = [0.0; 15];
-        x[..4].copy_from_slice(&self.t_c);
+        x[T_C_INDICES].copy_from_slice(&self.t_c);
         x[4..8].copy_from_slice(&self.pass1.to_array());
         x[8..12].copy_from_slice(&self.pass2.to_array());
-        x[12..].copy_from_slice(&self.levels);
+        x[LEVEL_INDICES].copy_from_slice(&self.levels);
         x
     }
 
@@ -98,6 +98,15 @@ impl SegmentParams {
 
 /// Bounds of each sinusoid section's period T (normalised time).
 const PERIOD_BOUNDS: (f64, f64) = (1e-3, 8.0);
+
+/// Where the boundaries t_C sit in the solver's vector ([`PARAM_NAMES`]).
+pub(crate) const T_C_INDICES: std::ops::Range<usize> = 0..4;
+
+/// Where the sections' periods T2 and T4 sit in the solver's vector.
+const PERIOD_INDICES: [usize; 2] = [7, 11];
+
+/// Where the levels Y1, Y3, Y5 sit in the solver's vector.
+pub(crate) const LEVEL_INDICES: std::ops::Range<usize> = 12..15;
 
 /// Beyond this argument `tanh` rounds to exactly ±1 in f64.
 const TANH_SATURATES: f64 = 19.5;
@@ -352,11 +361,11 @@ impl Problem for SegmentationProblem<'_> {
         let inf = f64::INFINITY;
         let mut lb = DVector::from_element(15, -inf);
         let mut ub = DVector::from_element(15, inf);
-        for k in 0..4 {
+        for k in T_C_INDICES {
             lb[k] = 0.0;
             ub[k] = 1.0;
         }
-        for k in [7, 11] {
+        for k in PERIOD_INDICES {
             (lb[k], ub[k]) = PERIOD_BOUNDS;
         }
         (lb, ub)
@@ -426,12 +435,15 @@ const SEGMENT_PRECISION: f64 = 1.0;
 /// amplitudes and periods, free to trade along a valley of the cost,
 /// would otherwise keep a fit going for several evaluations that move
 /// no boundary by a fraction of its uncertainty.
+///
+/// The other parameters are left out of the test (`all` = ∞), and so are
+/// never held on a bound by it: a period whose Gauss–Newton step would
+/// cross its bound keeps the fit going.
 fn segment_precision() -> Precision {
-    let [t_c12, t_c45, y1, y5] = [0, 3, 12, 14];
     Precision {
         all: f64::INFINITY,
-        each: (t_c12..=t_c45)
-            .chain(y1..=y5)
+        each: T_C_INDICES
+            .chain(LEVEL_INDICES)
             .map(|k| (k, SEGMENT_PRECISION))
             .collect(),
         variance: NoiseVariance::SecondDifferences,
@@ -467,6 +479,14 @@ pub fn fit(
     ))
 }
 
+/// The indices of the times in [a, b] (empty when b < a): one run, as
+/// `tn` increases (a `TimeSeries`' times do), found by two binary searches.
+pub(crate) fn time_range(tn: &[f64], a: f64, b: f64) -> std::ops::Range<usize> {
+    debug_assert!(tn.windows(2).all(|w| w[1] > w[0]), "times increase");
+    let lo = tn.partition_point(|&x| x < a);
+    lo..tn.partition_point(|&x| x <= b).max(lo)
+}
+
 /// Start values of a sinusoid section that forms one bump between `t_a`
 /// and `t_b` from `base` to `extreme` and back: one full period, the
 /// minimum of sin at t_a. Suits peaked signals (Hall) whose active part is
@@ -492,12 +512,11 @@ pub struct Points<'a> {
 impl<'a> Points<'a> {
     /// The points with t in [a, b].
     pub fn between(&self, a: f64, b: f64) -> Points<'a> {
-        let lo = self.t.partition_point(|&x| x < a);
-        let hi = self.t.partition_point(|&x| x <= b).max(lo);
+        let range = time_range(self.t, a, b);
         Points {
-            t: &self.t[lo..hi],
-            v: &self.v[lo..hi],
-            weight: self.weight.map(|w| &w[lo..hi]),
+            t: &self.t[range.clone()],
+            v: &self.v[range.clone()],
+            weight: self.weight.map(|w| &w[range]),
         }
     }
 
@@ -592,6 +611,10 @@ impl Centred {
             return None;
         }
         let [a, b, offset] = chol.solve(&rhs).into();
+        // A non-finite value, which the normal matrix does not see.
+        if !(a.is_finite() && b.is_finite() && offset.is_finite()) {
+            return None;
+        }
         Some(Self {
             a,
             b,
@@ -618,9 +641,9 @@ pub fn with_linear_fit(s: Sinusoid, points: &Points) -> Sinusoid {
 /// [`with_linear_fit`]'s amplitude, phase and offset at its period,
 /// Gauss–Newton steps in all four (a, b, B and ω of [`Centred`]), each
 /// kept only where it lowers the cost (halved up to
-/// [`PERIOD_FIT_HALVINGS`] times until it does), until ω moves by less
-/// than [`SEGMENT_TOL`] of itself or [`PERIOD_FIT_ITERATIONS`] steps, the
-/// period within S-9's bounds.
+/// [`PERIOD_FIT_HALVINGS`] times until it does), until a full step has
+/// moved ω by less than [`SEGMENT_TOL`] of itself or after
+/// [`PERIOD_FIT_ITERATIONS`] steps, the period within S-9's bounds.
 ///
 /// A sinusoid section's period follows from the joint speed only roughly
 /// (the speed averages over the pass's acceleration, the tip path is not
@@ -641,13 +664,16 @@ pub fn with_period_fit(s: Sinusoid, points: &Points) -> Sinusoid {
     };
     'steps: for _ in 0..PERIOD_FIT_ITERATIONS {
         let mut step = lin.step;
-        for _ in 0..=PERIOD_FIT_HALVINGS {
+        for halvings in 0..=PERIOD_FIT_HALVINGS {
             let trial = here.moved_by(&step);
             if (omega_lo..=omega_hi).contains(&trial.omega) {
                 if let Some(trial_lin) = trial.linearised(points) {
                     if trial_lin.cost < lin.cost {
                         (here, lin) = (trial, trial_lin);
-                        if step[3].abs() < SEGMENT_TOL * here.omega {
+                        // Converged when a full step moved ω that little
+                        // (near the minimum the next is smaller still); a
+                        // small halved step says nothing of the distance.
+                        if halvings == 0 && step[3].abs() < SEGMENT_TOL * here.omega {
                             break 'steps;
                         }
                         continue 'steps;
@@ -784,7 +810,8 @@ pub fn cost(points: &Points, t_r: f64, p: &SegmentParams) -> f64 {
 /// (normalised time). Its extremum `extreme` lies at `t_ext`; at `t_edge`, a
 /// time where the section meets the adjacent constant, it equals `edge`.
 pub fn sinusoid_start(period: f64, t_ext: f64, extreme: f64, t_edge: f64, edge: f64) -> Sinusoid {
-    let per = period.clamp(2e-3, 8.0);
+    // Inside the fit's bounds, twice the lowest from it.
+    let per = period.clamp(2.0 * PERIOD_BOUNDS.0, PERIOD_BOUNDS.1);
     // A sin(2πt/T − πC/T) + B peaks (for A > 0) where the argument is π/2.
     let c = 2.0 * (t_ext - 0.25 * per);
     let drop = 1.0 - (2.0 * PI * (t_ext - t_edge) / per).cos();
@@ -894,12 +921,31 @@ mod tests {
         let start = Sinusoid::from_array([0.1, 0.2, 0.3, 1.7]);
         let fitted = with_linear_fit(start, &unweighted(&t, &v));
         assert!((fitted.amplitude - 0.8).abs() < 1e-10, "{fitted:?}");
-        assert_eq!(samples_of(&fitted, &t).len(), v.len());
         for (got, want) in samples_of(&fitted, &t).iter().zip(&v) {
             assert!((got - want).abs() < 1e-10);
         }
         let (flat_t, flat_v) = ([0.5; 5], [0.3; 5]);
         assert_eq!(with_linear_fit(start, &unweighted(&flat_t, &flat_v)), start);
+    }
+
+    /// A section that sees a sliver of a long sinusoid (1/400 of its
+    /// period) cannot tell cos from the offset: the linear fit refuses the
+    /// three, and amplitude and offset alone at the start's phase and
+    /// period are the least-squares ones, exact for samples of a sinusoid
+    /// of that phase and period.
+    #[test]
+    fn a_sliver_gets_amplitude_and_offset_at_its_phase() {
+        let (phase, period) = (0.3, 8.0);
+        let truth = Sinusoid::from_array([0.6, 0.1, phase, period]);
+        let t: Vec<f64> = (0..20).map(|k| 1.0 + 0.001 * f64::from(k)).collect();
+        let v = samples_of(&truth, &t);
+        let points = unweighted(&t, &v);
+        assert!(Centred::linear_fit(2.0 * PI / period, &points).is_none());
+        let start = Sinusoid::from_array([0.2, 0.0, phase, period]);
+        let fitted = with_linear_fit(start, &points);
+        for (got, want) in fitted.to_array().into_iter().zip(truth.to_array()) {
+            assert!((got - want).abs() < 1e-8, "{fitted:?} vs {truth:?}");
+        }
     }
 
     /// A point of weight w counts as w² points of weight 1 (the weight is
@@ -939,8 +985,8 @@ mod tests {
     }
 
     /// With its period free, the fit finds a sinusoid's period from a
-    /// start 10 % off, over a third of a period (a pass of the paper's
-    /// sweep), where the period and amplitude trade along a valley.
+    /// start 10 % off, over half a period, where the period and amplitude
+    /// trade along a valley.
     #[test]
     fn period_fit_recovers_the_period_from_a_start_off_by_a_tenth() {
         let truth = Sinusoid::from_array([-0.93, 0.95, 0.07, 0.93]);
@@ -954,10 +1000,7 @@ mod tests {
                 assert!((got - want).abs() < 1e-6, "{fitted:?} vs {truth:?}");
             }
             let linear = with_linear_fit(start, &points);
-            assert!(
-                (linear.period - period).abs() == 0.0,
-                "the linear fit keeps T"
-            );
+            assert_eq!(linear.period, period, "the linear fit keeps T");
         }
     }
 
