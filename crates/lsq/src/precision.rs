@@ -108,6 +108,8 @@ impl Precision {
             if free.is_empty() {
                 return Some(held);
             }
+            // The first round holds nothing: one copy of the Gram matrix
+            // instead of two selections (0.4 % of a Hall calibration).
             let g = if held.is_empty() {
                 gram.clone()
             } else {
@@ -116,7 +118,6 @@ impl Precision {
             let cholesky = g.cholesky()?;
             let grad_free = DVector::from_iterator(free.len(), free.iter().map(|&k| grad[k]));
             let step = -cholesky.solve(&grad_free);
-            let inverse_diagonal = |q: usize| inverse_diagonal(cholesky.l_dirty(), q);
             let before = held.len();
             for (q, &k) in free.iter().enumerate() {
                 let to = x[k] + step[q];
@@ -127,7 +128,7 @@ impl Precision {
                 } else {
                     continue;
                 };
-                let std_err = (var * inverse_diagonal(q)).sqrt();
+                let std_err = (var * inverse_diagonal(cholesky.l_dirty(), q)).sqrt();
                 let eps = eps_of(k);
                 // A NaN ε or standard error compares false: nothing is held.
                 // Nor is a parameter of infinite ε (one that `all` = ∞
@@ -148,7 +149,7 @@ impl Precision {
                     let bound = if e.is_infinite() {
                         f64::INFINITY
                     } else {
-                        e * e * var * inverse_diagonal(q)
+                        e * e * var * inverse_diagonal(cholesky.l_dirty(), q)
                     };
                     step[q] * step[q] < bound
                 });
