@@ -23,7 +23,7 @@
 mod fk;
 mod robot;
 
-pub use fk::{BackbonePoint, FkSolution, FkSolver};
+pub use fk::{BackbonePoint, FkSolution, FkSolver, Linearization};
 pub use robot::{Joints, Robot, Tube, MAX_TUBES, PAPER_ROBOT_TOML};
 
 /// Errors of the model.

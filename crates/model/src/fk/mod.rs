@@ -15,7 +15,8 @@
 //! Files: [`segments`] cuts the arc length at the tubes' breakpoints and fixes
 //! the per-configuration constants and boundary values; [`torsion`]
 //! integrates the torsion states (with sensitivities) and the full backbone;
-//! [`newton`] is the damped Newton shooting with its continuation fallback.
+//! [`newton`] is the damped Newton shooting with its continuation fallback;
+//! [`warm`] predicts warm starts near a solved configuration.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -24,6 +25,9 @@ use crate::robot::MAX_TUBES;
 mod newton;
 mod segments;
 mod torsion;
+mod warm;
+
+pub use warm::Linearization;
 
 /// Torsion state dimension bound: n u_z plus n − 1 twists.
 const MAXD: usize = 2 * MAX_TUBES - 1;

@@ -9,7 +9,7 @@ use crate::robot::{Joints, Robot, MAX_TUBES};
 use crate::ModelError;
 
 /// Solves J Δ = b for n ≤ 4 by Gaussian elimination with partial pivoting.
-fn solve_small(
+pub(super) fn solve_small(
     j: &[[f64; MAX_TUBES]; MAX_TUBES],
     b: &[f64; MAX_TUBES],
     n: usize,
@@ -46,7 +46,7 @@ fn max_abs(r: &[f64; MAX_TUBES], n: usize) -> f64 {
 }
 
 impl FkSolver {
-    fn step_rule(&self) -> Result<StepRule, ModelError> {
+    pub(super) fn step_rule(&self) -> Result<StepRule, ModelError> {
         let ok = |x: f64| x > 0.0 && !x.is_nan();
         if !(ok(self.max_step_m) && ok(self.tolerance_mm) && ok(self.tolerance_per_m)) {
             return Err(ModelError::Joints(

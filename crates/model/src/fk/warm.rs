@@ -1,0 +1,160 @@
+//! Warm starts predicted from a solved configuration: how its u_z(0) moves
+//! with the joints, to first order.
+//!
+//! Starting Newton from a nearby solution's u_z(0) leaves a residual of
+//! first order in the joint change; starting from u_z(0) + (∂u_z(0)/∂q)·Δq
+//! leaves one of second order, which for the Fig. 3 study's ±5°, ±3 mm saves
+//! about one Newton iteration a solve.
+
+use super::newton::solve_small;
+use super::segments::Setup;
+use super::{FkSolution, FkSolver};
+use crate::robot::{Joints, Robot, MAX_TUBES};
+use crate::ModelError;
+
+/// Finite-difference step in a rotation (rad): the shooting residual is
+/// smooth in α, and 1e-5 rad keeps rounding (≈1e-16 / 1e-5) and the
+/// central difference's h² error both far below what a warm start needs.
+const ALPHA_STEP_RAD: f64 = 1e-5;
+/// Finite-difference step in a translation (m). A translation moves the
+/// segment ends, so a step count may change between the two sides; the
+/// integration error that changes with it (within the solver's tolerance)
+/// divided by 2·10 µm stays small next to the derivative.
+const BETA_STEP_M: f64 = 1e-5;
+
+/// A solved configuration and the first-order change of its u_z(0) with
+/// the joints, from [`FkSolver::linearize`].
+///
+/// ```
+/// use ctcr_model::{FkSolver, Joints, Robot};
+/// let robot = Robot::paper();
+/// let solver = FkSolver::default();
+/// let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+/// let nominal = solver.solve(&robot, &q).unwrap();
+/// let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+/// let mut near = q.clone();
+/// near.alpha_rad[0] += 3f64.to_radians();
+/// near.beta_m[1] -= 2e-3;
+/// let from_nominal = solver.solve_from(&robot, &near, Some(&nominal.uz0_per_m)).unwrap();
+/// let predicted = solver.solve_from(&robot, &near, Some(&warm.uz0_guess(&near))).unwrap();
+/// assert!(predicted.iterations < from_nominal.iterations);
+/// assert!((predicted.tip_m - from_nominal.tip_m).norm() < 1e-12);
+/// ```
+#[derive(Debug, Clone)]
+pub struct Linearization {
+    /// The solved configuration.
+    joints: Joints,
+    /// Its u_z(0) (1/m).
+    uz0_per_m: Vec<f64>,
+    /// ∂u_iz(0)/∂α_k (1/(m·rad)) in columns 0..n and ∂u_iz(0)/∂β_k (1/m²)
+    /// in columns n..2n; row i per tube.
+    derivative: Vec<Vec<f64>>,
+}
+
+impl Linearization {
+    /// u_z(0) (1/m) predicted for `q`: the solved one plus the derivative
+    /// times the joint change (rotations taken the short way round). A
+    /// starting point for [`FkSolver::solve_from`]; `q` must have as many
+    /// tubes as the solved configuration (otherwise the solved u_z(0)).
+    pub fn uz0_guess(&self, q: &Joints) -> Vec<f64> {
+        let n = self.uz0_per_m.len();
+        if q.alpha_rad.len() != n || q.beta_m.len() != n {
+            return self.uz0_per_m.clone();
+        }
+        let tau = std::f64::consts::TAU;
+        let change: Vec<f64> = (0..n)
+            .map(|k| {
+                let d = (q.alpha_rad[k] - self.joints.alpha_rad[k]).rem_euclid(tau);
+                if d > 0.5 * tau {
+                    d - tau
+                } else {
+                    d
+                }
+            })
+            .chain((0..n).map(|k| q.beta_m[k] - self.joints.beta_m[k]))
+            .collect();
+        self.uz0_per_m
+            .iter()
+            .zip(&self.derivative)
+            .map(|(u, row)| u + row.iter().zip(&change).map(|(d, c)| d * c).sum::<f64>())
+            .collect()
+    }
+
+    /// ∂u_iz(0)/∂(α, β): row i per tube, columns α_1..α_n (1/(m·rad)) then
+    /// β_1..β_n (1/m²).
+    pub fn derivative(&self) -> &[Vec<f64>] {
+        &self.derivative
+    }
+}
+
+impl FkSolver {
+    /// The first-order change of `solution`'s u_z(0) with the joints at `q`
+    /// (the configuration it solves), for warm starts near it
+    /// ([`Linearization::uz0_guess`]).
+    ///
+    /// At a solution the shooting residual r(u_z(0), q) vanishes, so
+    /// ∂u_z(0)/∂q = −(∂r/∂u_z(0))⁻¹ ∂r/∂q: the first factor from the
+    /// variational equations, the second by central differences of the
+    /// residual in each joint (one-sided where a step would leave the joint
+    /// limits; a zero column where neither side is feasible). 4n + 1
+    /// shooting integrations.
+    pub fn linearize(
+        &self,
+        robot: &Robot,
+        q: &Joints,
+        solution: &FkSolution,
+    ) -> Result<Linearization, ModelError> {
+        let rule = self.step_rule()?;
+        let setup = Setup::new(robot, q, rule)?;
+        let n = setup.n;
+        if solution.uz0_per_m.len() != n {
+            return Err(ModelError::Joints(format!(
+                "a solution of {} tubes cannot be linearized on a robot of {n}",
+                solution.uz0_per_m.len()
+            )));
+        }
+        let mut u = [0.0; MAX_TUBES];
+        u[..n].copy_from_slice(&solution.uz0_per_m);
+        let (x, s) = setup.shoot(&u);
+        let mut jacobian = [[0.0; MAX_TUBES]; MAX_TUBES];
+        for i in 0..n {
+            jacobian[i][..n].copy_from_slice(&s[i][..n]);
+        }
+        let at_solution = x;
+        let residual = |p: &Joints| {
+            Setup::new(robot, p, rule).ok().map(|st| {
+                let (x, _) = st.shoot(&u);
+                x
+            })
+        };
+        let mut derivative = vec![vec![0.0; 2 * n]; n];
+        for k in 0..2 * n {
+            let h = if k < n { ALPHA_STEP_RAD } else { BETA_STEP_M };
+            let side = |sign: f64| {
+                let mut p = q.clone();
+                if k < n {
+                    p.alpha_rad[k] += sign * h;
+                } else {
+                    p.beta_m[k - n] += sign * h;
+                }
+                residual(&p)
+            };
+            let mut dr = [0.0; MAX_TUBES];
+            match (side(1.0), side(-1.0)) {
+                (Some(a), Some(b)) => (0..n).for_each(|i| dr[i] = -(a[i] - b[i]) / (2.0 * h)),
+                (Some(a), None) => (0..n).for_each(|i| dr[i] = -(a[i] - at_solution[i]) / h),
+                (None, Some(b)) => (0..n).for_each(|i| dr[i] = -(at_solution[i] - b[i]) / h),
+                (None, None) => continue,
+            }
+            let column = solve_small(&jacobian, &dr, n).ok_or(ModelError::Singular)?;
+            for i in 0..n {
+                derivative[i][k] = column[i];
+            }
+        }
+        Ok(Linearization {
+            joints: q.clone(),
+            uz0_per_m: solution.uz0_per_m.clone(),
+            derivative,
+        })
+    }
+}

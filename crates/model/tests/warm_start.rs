@@ -1,0 +1,200 @@
+//! The linearization a warm start is predicted from: its derivative is the
+//! derivative of the solved u_z(0) with the joints (the implicit-function
+//! theorem at a solution, checked against finite differences of solutions),
+//! so the predicted start is wrong only to second order in the joint change.
+
+mod common;
+
+use common::random_config;
+use ctcr_model::{FkSolver, Joints, Robot};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The solved u_z(0) at `q`, Newton started from `guess`.
+fn solved(solver: &FkSolver, robot: &Robot, q: &Joints, guess: &[f64]) -> Option<Vec<f64>> {
+    solver
+        .solve_from(robot, q, Some(guess))
+        .ok()
+        .map(|s| s.uz0_per_m)
+}
+
+/// `q` with joint coordinate `k` (α_1..α_n, then β_1..β_n) moved by `d`.
+fn moved(q: &Joints, k: usize, d: f64) -> Joints {
+    let n = q.alpha_rad.len();
+    let mut p = q.clone();
+    if k < n {
+        p.alpha_rad[k] += d;
+    } else {
+        p.beta_m[k - n] += d;
+    }
+    p
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
+}
+
+#[test]
+fn the_derivative_is_that_of_the_solved_base_torsion() {
+    let robot = Robot::paper();
+    let solver = FkSolver::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let n = robot.len();
+    let mut compared = 0;
+    for _ in 0..10 {
+        let q = random_config(&robot, &mut rng);
+        let nominal = solver.solve(&robot, &q).unwrap();
+        let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+        let derivative = warm.derivative();
+        assert_eq!(derivative.len(), n);
+        for k in 0..2 * n {
+            // Central differences of whole solves, with steps far larger
+            // than the linearization's own (1e-3 rad, 0.1 mm): an
+            // independent estimate, good to O(h²).
+            let h = if k < n { 1e-3 } else { 1e-4 };
+            let (Some(up), Some(down)) = (
+                solved(&solver, &robot, &moved(&q, k, h), &nominal.uz0_per_m),
+                solved(&solver, &robot, &moved(&q, k, -h), &nominal.uz0_per_m),
+            ) else {
+                continue;
+            };
+            let column: Vec<f64> = (0..n).map(|i| derivative[i][k]).collect();
+            let by_solves: Vec<f64> = (0..n).map(|i| (up[i] - down[i]) / (2.0 * h)).collect();
+            let scale = by_solves.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let err = max_abs_diff(&column, &by_solves);
+            assert!(
+                err <= 1e-4 * scale + 1e-6,
+                "joint {k}: derivative {column:?} against {by_solves:?} from solves"
+            );
+            compared += 1;
+        }
+    }
+    // Every coordinate of every configuration: the random configurations
+    // keep their tubes away from the translation limits.
+    assert_eq!(compared, 10 * 2 * n);
+}
+
+#[test]
+fn a_predicted_start_is_wrong_to_second_order_and_saves_newton_iterations() {
+    let robot = Robot::paper();
+    let solver = FkSolver::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let n = robot.len();
+    let (mut iterations_nominal, mut iterations_predicted) = (0, 0);
+    for _ in 0..10 {
+        let q = random_config(&robot, &mut rng);
+        let nominal = solver.solve(&robot, &q).unwrap();
+        let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+        // A change of up to 4° and 2 mm per joint saves iterations. A
+        // quarter, an eighth and a sixteenth of it show the orders: the
+        // predicted start's error falls with its square (×¼ per halving),
+        // the nominal start's only in proportion (×½). (u_z(0) is smooth
+        // in the joints only between the values where one tube's curve
+        // start or end passes another's; the small changes stay within one
+        // such piece, the full one need not.)
+        let direction: Vec<f64> = (0..2 * n)
+            .map(|k| {
+                let size = if k < n { 4f64.to_radians() } else { 2e-3 };
+                size * rng.gen_range(-1.0..1.0)
+            })
+            .collect();
+        let mut errors = Vec::new();
+        for scale in [1.0, 0.25, 0.125, 0.0625] {
+            let mut p = q.clone();
+            for k in 0..2 * n {
+                p = moved(&p, k, scale * direction[k]);
+            }
+            let truth = solver
+                .solve_from(&robot, &p, Some(&nominal.uz0_per_m))
+                .unwrap();
+            let guess = warm.uz0_guess(&p);
+            let predicted = solver.solve_from(&robot, &p, Some(&guess)).unwrap();
+            assert!((predicted.tip_m - truth.tip_m).norm() < 1e-12);
+            if scale == 1.0 {
+                iterations_nominal += truth.iterations;
+                iterations_predicted += predicted.iterations;
+            } else {
+                errors.push((
+                    max_abs_diff(&nominal.uz0_per_m, &truth.uz0_per_m),
+                    max_abs_diff(&guess, &truth.uz0_per_m),
+                ));
+            }
+        }
+        for w in errors.windows(2) {
+            let (nominal_ratio, predicted_ratio) = (w[1].0 / w[0].0, w[1].1 / w[0].1);
+            // Where no curved tube overlaps another, u_z ≡ 0 and both
+            // starts are exact (to the solves' own 1e-10 /m residual).
+            if w[0].0 > 1e-8 {
+                assert!(
+                    (0.45..0.55).contains(&nominal_ratio),
+                    "nominal start: error ratio {nominal_ratio} per halving, {errors:?}"
+                );
+            }
+            if w[0].1 > 1e-8 {
+                assert!(
+                    (0.22..0.28).contains(&predicted_ratio),
+                    "predicted start: error ratio {predicted_ratio} per halving, {errors:?}"
+                );
+            }
+        }
+    }
+    assert!(
+        iterations_predicted < iterations_nominal,
+        "{iterations_predicted} Newton iterations from predicted starts, {iterations_nominal} from the nominal one"
+    );
+}
+
+#[test]
+fn at_a_joint_limit_the_difference_is_taken_on_the_feasible_side() {
+    let robot = Robot::paper();
+    let solver = FkSolver::default();
+    let n = robot.len();
+    // Tube 3's proximal end on the base plate (β_3 = 0): a step out is
+    // refused by the joint limits, so its column is a backward difference.
+    let mut q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let shift = -q.beta_m[n - 1];
+    for b in &mut q.beta_m {
+        *b += shift;
+    }
+    assert!(robot.check_joints(&moved(&q, 2 * n - 1, 1e-6)).is_err());
+    let nominal = solver.solve(&robot, &q).unwrap();
+    let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+    let h = 1e-4;
+    let down = solved(
+        &solver,
+        &robot,
+        &moved(&q, 2 * n - 1, -h),
+        &nominal.uz0_per_m,
+    )
+    .unwrap();
+    for i in 0..n {
+        let by_solves = (nominal.uz0_per_m[i] - down[i]) / h;
+        let d = warm.derivative()[i][2 * n - 1];
+        // A one-sided difference is good to O(h): 1e-4 m against the
+        // curvature scale of the tubes (≈ 0.1 m) leaves about 1e-3.
+        assert!(
+            (d - by_solves).abs() <= 2e-3 * by_solves.abs().max(d.abs()) + 1e-6,
+            "tube {}: {d} against {by_solves} from solves",
+            i + 1
+        );
+    }
+}
+
+#[test]
+fn a_solution_of_another_robot_is_refused_and_another_size_gets_the_solved_start() {
+    let robot = Robot::paper();
+    let solver = FkSolver::default();
+    let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let nominal = solver.solve(&robot, &q).unwrap();
+    let mut two_tubes = nominal.clone();
+    two_tubes.uz0_per_m.truncate(2);
+    assert!(solver.linearize(&robot, &q, &two_tubes).is_err());
+    let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+    let other = Joints {
+        alpha_rad: vec![0.0; 2],
+        beta_m: vec![-0.1; 2],
+    };
+    assert_eq!(warm.uz0_guess(&other), nominal.uz0_per_m);
+    // The same configuration predicts its own solution.
+    assert_eq!(warm.uz0_guess(&q), nominal.uz0_per_m);
+}
