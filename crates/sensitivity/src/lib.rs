@@ -13,6 +13,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::Serialize;
 
 pub mod study;
@@ -266,22 +267,50 @@ pub struct Indices {
     pub st_conf: Vec<f64>,
 }
 
-fn estimates(fa: &[f64], fb: &[f64], fab: &[Vec<f64>], rows: &[usize]) -> (Vec<f64>, Vec<f64>) {
-    let m = rows.len() as f64;
-    let all: Vec<f64> = rows
-        .iter()
-        .map(|&i| fa[i])
-        .chain(rows.iter().map(|&i| fb[i]))
-        .collect();
-    let mean = all.iter().sum::<f64>() / all.len() as f64;
-    let var = all.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / all.len() as f64;
-    let mut s1 = Vec::with_capacity(fab.len());
-    let mut st = Vec::with_capacity(fab.len());
-    for f in fab {
-        s1.push(rows.iter().map(|&i| fb[i] * (f[i] - fa[i])).sum::<f64>() / m / var);
-        st.push(0.5 * rows.iter().map(|&i| (fa[i] - f[i]).powi(2)).sum::<f64>() / m / var);
+/// The outputs the estimators read, row by row: f(A), f(B) and, row-major,
+/// f(AB_j) for every j (one row's d values side by side, so that one pass
+/// over a resample's rows updates all 2d sums).
+struct Outputs<'a> {
+    fa: &'a [f64],
+    fb: &'a [f64],
+    /// f(AB_j)(row i) at i·d + j.
+    fab: Vec<f64>,
+    d: usize,
+}
+
+impl Outputs<'_> {
+    /// S1 and ST over `rows` (with repeats, for a bootstrap resample). Every
+    /// sum runs over the rows in their order, as a sum per index would, so
+    /// the estimates do not depend on how the loops are arranged.
+    fn estimates(&self, rows: &[usize]) -> (Vec<f64>, Vec<f64>) {
+        let (fa, fb, d) = (self.fa, self.fb, self.d);
+        let m = rows.len() as f64;
+        // V over [f(A), f(B)] of the rows: f(A)'s first, then f(B)'s.
+        let count = 2.0 * m;
+        let sum_a = rows.iter().fold(0.0, |acc, &i| acc + fa[i]);
+        let mean = rows.iter().fold(sum_a, |acc, &i| acc + fb[i]) / count;
+        let sq_a = rows
+            .iter()
+            .fold(0.0, |acc, &i| acc + (fa[i] - mean).powi(2));
+        let var = rows
+            .iter()
+            .fold(sq_a, |acc, &i| acc + (fb[i] - mean).powi(2))
+            / count;
+        let mut first = vec![0.0; d];
+        let mut total = vec![0.0; d];
+        for &i in rows {
+            let (a, b) = (fa[i], fb[i]);
+            let row = &self.fab[i * d..(i + 1) * d];
+            for ((f, s1), st) in row.iter().zip(&mut first).zip(&mut total) {
+                *s1 += b * (f - a);
+                *st += (a - f).powi(2);
+            }
+        }
+        (
+            first.iter().map(|s| s / m / var).collect(),
+            total.iter().map(|s| 0.5 * s / m / var).collect(),
+        )
     }
-    (s1, st)
 }
 
 /// Sobol indices from the outputs at [`Design::points`] (in that order).
@@ -307,23 +336,41 @@ pub fn indices(
         return Err(SensitivityError::NoVariance);
     }
     let y: Vec<f64> = y.iter().map(|v| (v - mean) / sd).collect();
-    let fa = &y[..n];
-    let fb = &y[n..2 * n];
-    let fab: Vec<Vec<f64>> = (0..d)
-        .map(|j| y[(2 + j) * n..(3 + j) * n].to_vec())
-        .collect();
+    let outputs = Outputs {
+        fa: &y[..n],
+        fb: &y[n..2 * n],
+        fab: (0..n)
+            .flat_map(|i| (0..d).map(move |j| (i, j)))
+            .map(|(i, j)| y[(2 + j) * n + i])
+            .collect(),
+        d,
+    };
     let all: Vec<usize> = (0..n).collect();
-    let (s1, st) = estimates(fa, fb, &fab, &all);
+    let (s1, st) = outputs.estimates(&all);
     let z = 1.959963984540054;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut b1: Vec<Vec<f64>> = vec![Vec::with_capacity(resamples); d];
     let mut bt: Vec<Vec<f64>> = vec![Vec::with_capacity(resamples); d];
-    for _ in 0..resamples {
-        let rows: Vec<usize> = (0..n).map(|_| rng.gen_range(0..n)).collect();
-        let (r1, rt) = estimates(fa, fb, &fab, &rows);
-        for j in 0..d {
-            b1[j].push(r1[j]);
-            bt[j].push(rt[j]);
+    // The rows of a batch of resamples are drawn in turn from the one
+    // generator (so the intervals do not depend on the thread count), the
+    // batch's estimates in parallel: between two configurations' model
+    // solves this was the study's one serial part.
+    const BATCH: usize = 32;
+    let mut left = resamples;
+    while left > 0 {
+        let batch: Vec<Vec<usize>> = (0..left.min(BATCH))
+            .map(|_| (0..n).map(|_| rng.gen_range(0..n)).collect())
+            .collect();
+        left -= batch.len();
+        let estimates: Vec<(Vec<f64>, Vec<f64>)> = batch
+            .par_iter()
+            .map(|rows| outputs.estimates(rows))
+            .collect();
+        for (r1, rt) in estimates {
+            for j in 0..d {
+                b1[j].push(r1[j]);
+                bt[j].push(rt[j]);
+            }
         }
     }
     let sd1 = |v: &[f64]| {

@@ -173,8 +173,16 @@ pub fn run(
             s.seed.wrapping_mul(7919).wrapping_add(c as u64),
         )?;
         let points = design.points();
-        // Every perturbed solve starts from the nominal solution (not from a
-        // neighbour), so the result cannot depend on the thread count.
+        // Every perturbed solve starts from the nominal solution's
+        // linearization (not from a neighbour), so the result cannot depend
+        // on the thread count; the first-order start saves about one
+        // Newton iteration of two or three.
+        let warm = solver
+            .linearize(robot, q, &nominal)
+            .map_err(|e| StudyError::Model {
+                config: c + 1,
+                source: e,
+            })?;
         let outputs: Vec<Result<(f64, f64), ModelError>> = points
             .par_iter()
             .map(|u| {
@@ -183,7 +191,7 @@ pub fn run(
                     p.alpha_rad[i] += ((2.0 * u[i] - 1.0) * s.alpha_range_deg).to_radians();
                     p.beta_m[i] += (2.0 * u[n + i] - 1.0) * s.beta_range_mm * 1e-3;
                 }
-                let sol = match solver.solve_from(robot, &p, Some(&nominal.uz0_per_m)) {
+                let sol = match solver.solve_from(robot, &p, Some(&warm.uz0_guess(&p))) {
                     Ok(x) => x,
                     Err(_) => solver.solve(robot, &p)?,
                 };

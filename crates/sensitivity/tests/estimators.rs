@@ -135,7 +135,9 @@ fn the_study_gives_identical_results_whatever_the_thread_count() {
     let settings = study::StudySettings {
         configs: 2,
         samples: 64,
-        resamples: 10,
+        // More than one batch of bootstrap resamples (they are drawn in
+        // turn and estimated in parallel, 32 at a time).
+        resamples: 70,
         ..study::StudySettings::default()
     };
     let run = |threads| {
@@ -149,6 +151,88 @@ fn the_study_gives_identical_results_whatever_the_thread_count() {
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.position, y.position);
         assert_eq!(x.orientation, y.orientation);
+    }
+}
+
+/// S1 and ST of every parameter.
+type Estimate = (Vec<f64>, Vec<f64>);
+
+/// SALib's estimators written out one index at a time, and its bootstrap:
+/// resample k's rows are the k-th n draws of `gen_range(0..n)` from
+/// ChaCha8 seeded with the seed given to [`indices`].
+fn salib_by_hand(n: usize, d: usize, y: &[f64], resamples: usize, seed: u64) -> [Vec<f64>; 4] {
+    use rand::{Rng, SeedableRng};
+    let mean = y.iter().sum::<f64>() / y.len() as f64;
+    let sd = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / y.len() as f64).sqrt();
+    let y: Vec<f64> = y.iter().map(|v| (v - mean) / sd).collect();
+    let f = |block: usize, i: usize| y[block * n + i];
+    let estimate = |rows: &[usize]| {
+        let m = rows.len() as f64;
+        let ab: Vec<f64> = rows.iter().flat_map(|&i| [f(0, i), f(1, i)]).collect();
+        let mean = ab.iter().sum::<f64>() / ab.len() as f64;
+        let var = ab.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / ab.len() as f64;
+        let s1: Vec<f64> = (0..d)
+            .map(|j| {
+                rows.iter()
+                    .map(|&i| f(1, i) * (f(2 + j, i) - f(0, i)))
+                    .sum::<f64>()
+                    / m
+                    / var
+            })
+            .collect();
+        let st: Vec<f64> = (0..d)
+            .map(|j| {
+                0.5 * rows
+                    .iter()
+                    .map(|&i| (f(0, i) - f(2 + j, i)).powi(2))
+                    .sum::<f64>()
+                    / m
+                    / var
+            })
+            .collect();
+        (s1, st)
+    };
+    let all: Vec<usize> = (0..n).collect();
+    let (s1, st) = estimate(&all);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let draws: Vec<Estimate> = (0..resamples)
+        .map(|_| estimate(&(0..n).map(|_| rng.gen_range(0..n)).collect::<Vec<_>>()))
+        .collect();
+    let half_width = |pick: &dyn Fn(&Estimate) -> f64| {
+        let v: Vec<f64> = draws.iter().map(pick).collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        1.959963984540054
+            * (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+    };
+    let s1_conf = (0..d).map(|j| half_width(&|e| e.0[j])).collect();
+    let st_conf = (0..d).map(|j| half_width(&|e| e.1[j])).collect();
+    [s1, s1_conf, st, st_conf]
+}
+
+#[test]
+fn the_indices_and_their_intervals_are_salibs_estimators_on_the_documented_resamples() {
+    // The mean over [f(A), f(B)] is taken in another order here (A and B
+    // interleaved), so agreement is to rounding, not to the bit.
+    let (n, d, resamples) = (300, 4, 75);
+    let design = Design::new(n, d, Sampling::Random, 5).unwrap();
+    let f = |x: &[f64]| x[0] + 2.0 * x[1] * x[2] + (3.0 * x[3]).sin();
+    let y: Vec<f64> = design.points().iter().map(|p| f(p)).collect();
+    let got = indices(&design, &y, resamples, 9).unwrap();
+    let want = salib_by_hand(n, d, &y, resamples, 9);
+    for (name, got, want) in [
+        ("S1", &got.s1, &want[0]),
+        ("S1_conf", &got.s1_conf, &want[1]),
+        ("ST", &got.st, &want[2]),
+        ("ST_conf", &got.st_conf, &want[3]),
+    ] {
+        for j in 0..d {
+            assert!(
+                (got[j] - want[j]).abs() <= 1e-12 * want[j].abs().max(1.0),
+                "{name}[{j}]: {} against {}",
+                got[j],
+                want[j]
+            );
+        }
     }
 }
 

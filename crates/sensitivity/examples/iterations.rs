@@ -1,0 +1,65 @@
+//! Newton iterations of the Fig. 3 study's perturbed solves, started from
+//! the nominal solution's u_z(0) and from its linearization
+//! (`FkSolver::linearize`), over the study's first configurations.
+//!
+//! `cargo run --release -p ctcr-sensitivity --example iterations [CONFIGS [SAMPLES]]`
+//! (defaults 4 and 1000: 32,000 solves each way).
+
+use ctcr_model::{FkSolver, Robot};
+use ctcr_sensitivity::{study, Design};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let configs: usize = args.next().map_or(Ok(4), |a| a.parse())?;
+    let samples: usize = args.next().map_or(Ok(1000), |a| a.parse())?;
+    let robot = Robot::paper();
+    let s = study::StudySettings::default();
+    let solver = FkSolver::default();
+    let n = robot.len();
+    // Iterations → solves, from the nominal start and from the predicted one.
+    let mut histogram = [[0usize; 2]; 41];
+    for (c, q) in study::configurations(&robot, configs, s.beta_range_mm, s.seed)?
+        .iter()
+        .enumerate()
+    {
+        let nominal = solver.solve(&robot, q)?;
+        let warm = solver.linearize(&robot, q, &nominal)?;
+        // The study's own design for this configuration.
+        let design = Design::new(
+            samples,
+            2 * n,
+            s.sampling,
+            s.seed.wrapping_mul(7919).wrapping_add(c as u64),
+        )?;
+        for u in design.points() {
+            let mut p = q.clone();
+            for i in 0..n {
+                p.alpha_rad[i] += ((2.0 * u[i] - 1.0) * s.alpha_range_deg).to_radians();
+                p.beta_m[i] += (2.0 * u[n + i] - 1.0) * s.beta_range_mm * 1e-3;
+            }
+            let starts = [nominal.uz0_per_m.clone(), warm.uz0_guess(&p)];
+            for (k, start) in starts.iter().enumerate() {
+                let it = solver.solve_from(&robot, &p, Some(start))?.iterations;
+                histogram[it.min(40)][k] += 1;
+            }
+        }
+    }
+    println!("iterations  from nominal  from linearization");
+    let mut sums = [0usize; 2];
+    let mut total = 0;
+    for (it, counts) in histogram.iter().enumerate() {
+        if counts.iter().any(|&c| c > 0) {
+            println!("{it:>10}  {:>12}  {:>18}", counts[0], counts[1]);
+        }
+        for k in 0..2 {
+            sums[k] += it * counts[k];
+        }
+        total += counts[0];
+    }
+    println!(
+        "mean        {:>12.2}  {:>18.2}  ({total} solves each)",
+        sums[0] as f64 / total as f64,
+        sums[1] as f64 / total as f64
+    );
+    Ok(())
+}
