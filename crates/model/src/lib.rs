@@ -23,7 +23,7 @@
 mod fk;
 mod robot;
 
-pub use fk::{BackbonePoint, FkSolution, FkSolver, Linearization};
+pub use fk::{BackbonePoint, Continuation, FkSolution, FkSolver, Linearization};
 pub use robot::{Joints, Robot, Tube, MAX_TUBES, PAPER_ROBOT_TOML};
 
 /// Errors of the model.

@@ -1,12 +1,13 @@
 //! The linearization a warm start is predicted from: its derivative is the
 //! derivative of the solved u_z(0) with the joints (the implicit-function
 //! theorem at a solution, checked against finite differences of solutions),
-//! so the predicted start is wrong only to second order in the joint change.
+//! so the predicted start is wrong only to second order in the joint change;
+//! and the secant start along a straight joint path ([`Continuation`]).
 
 mod common;
 
 use common::random_config;
-use ctcr_model::{FkSolver, Joints, Robot};
+use ctcr_model::{Continuation, FkSolver, Joints, Robot};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -197,4 +198,103 @@ fn a_solution_of_another_robot_is_refused_and_another_size_gets_the_solved_start
     assert_eq!(warm.uz0_guess(&other), nominal.uz0_per_m);
     // The same configuration predicts its own solution.
     assert_eq!(warm.uz0_guess(&q), nominal.uz0_per_m);
+}
+
+/// Solves `q` from `path`'s start and records it; returns its u_z(0).
+fn solve_along(solver: &FkSolver, robot: &Robot, path: &mut Continuation, q: &Joints) -> Vec<f64> {
+    let s = solver
+        .solve_from(robot, q, path.start(q).as_deref())
+        .unwrap();
+    path.push(q.clone(), s.uz0_per_m.clone());
+    s.uz0_per_m
+}
+
+#[test]
+fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
+    let robot = Robot::paper();
+    let solver = FkSolver::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let n = robot.len();
+    let mut compared = 0;
+    for _ in 0..10 {
+        let q = random_config(&robot, &mut rng);
+        // A sweep of tube 1 together with a slower one of tube 2 and a
+        // translation: one straight line in joint space.
+        let direction: Vec<f64> = (0..2 * n)
+            .map(|k| match k {
+                0 => 0.5f64.to_radians(),
+                1 => -0.2f64.to_radians(),
+                k if k == n + 1 => 0.1e-3,
+                _ => 0.0,
+            })
+            .collect();
+        let along = |t: f64| {
+            let mut p = q.clone();
+            for (k, d) in direction.iter().enumerate() {
+                p = moved(&p, k, t * d);
+            }
+            p
+        };
+        let mut errors = Vec::new();
+        for step in [1.0, 0.5, 0.25] {
+            let mut path = Continuation::default();
+            assert!(path.start(&q).is_none(), "no start before a solve");
+            let u0 = solve_along(&solver, &robot, &mut path, &along(0.0));
+            assert_eq!(
+                path.start(&along(step)),
+                Some(u0.clone()),
+                "one solve: its own start"
+            );
+            let u1 = solve_along(&solver, &robot, &mut path, &along(step));
+            let next = along(2.0 * step);
+            let secant = path.start(&next).unwrap();
+            let truth = solver
+                .solve_from(&robot, &next, Some(&u1))
+                .unwrap()
+                .uz0_per_m;
+            errors.push((max_abs_diff(&u1, &truth), max_abs_diff(&secant, &truth)));
+        }
+        for w in errors.windows(2) {
+            if w[0].0 > 1e-8 {
+                let ratio = w[1].0 / w[0].0;
+                assert!(
+                    (0.45..0.55).contains(&ratio),
+                    "last start: {ratio}, {errors:?}"
+                );
+            }
+            if w[0].1 > 1e-8 {
+                let ratio = w[1].1 / w[0].1;
+                assert!(
+                    (0.22..0.28).contains(&ratio),
+                    "secant start: {ratio}, {errors:?}"
+                );
+                compared += 1;
+            }
+        }
+    }
+    assert!(
+        compared >= 10,
+        "{compared} configurations with a curved overlap"
+    );
+}
+
+#[test]
+fn off_the_last_steps_line_or_far_beyond_it_the_start_is_the_last_solution() {
+    let robot = Robot::paper();
+    let solver = FkSolver::default();
+    let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let mut path = Continuation::default();
+    solve_along(&solver, &robot, &mut path, &q);
+    let step = moved(&q, 0, 0.01);
+    let last = solve_along(&solver, &robot, &mut path, &step);
+    // A turn (tube 2 moves instead), a reversal and a jump of 5 steps.
+    for next in [
+        moved(&step, 1, 0.01),
+        moved(&step, 0, -0.01),
+        moved(&step, 0, 0.05),
+    ] {
+        assert_eq!(path.start(&next), Some(last.clone()));
+    }
+    // Straight on, the start differs from the last solution.
+    assert_ne!(path.start(&moved(&step, 0, 0.01)), Some(last));
 }

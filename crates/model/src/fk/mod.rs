@@ -27,7 +27,7 @@ mod segments;
 mod torsion;
 mod warm;
 
-pub use warm::Linearization;
+pub use warm::{Continuation, Linearization};
 
 /// Torsion state dimension bound: n u_z plus n − 1 twists.
 const MAXD: usize = 2 * MAX_TUBES - 1;

@@ -1,10 +1,13 @@
-//! Warm starts predicted from a solved configuration: how its u_z(0) moves
-//! with the joints, to first order.
+//! Warm starts predicted from solved configurations.
 //!
 //! Starting Newton from a nearby solution's u_z(0) leaves a residual of
-//! first order in the joint change; starting from u_z(0) + (∂u_z(0)/∂q)·Δq
-//! leaves one of second order, which for the Fig. 3 study's ±5°, ±3 mm saves
-//! about one Newton iteration a solve.
+//! first order in the joint change. Two predictions leave one of second
+//! order: [`Linearization`], u_z(0) + (∂u_z(0)/∂q)·Δq around one solution
+//! (many configurations scattered about it: the Fig. 3 study, where it
+//! saves 0.76 Newton iterations a solve), and [`Continuation`], the secant
+//! through the last two solutions of a path (a sweep sampled in time: the
+//! simulated bench, where a moving sample's solve takes one iteration
+//! instead of two).
 
 use super::newton::solve_small;
 use super::segments::Setup;
@@ -157,4 +160,100 @@ impl FkSolver {
             derivative,
         })
     }
+}
+
+/// Warm starts along a path of configurations solved one after another (a
+/// sweep sampled in time): the last solution's u_z(0), extrapolated along
+/// the last joint change when the next configuration continues it.
+///
+/// On a straight joint path (a sweep of one joint, or of several at fixed
+/// speed ratios) the secant start leaves Newton a residual of second order
+/// in the step instead of first order; anywhere else the last solution's
+/// u_z(0) is the start.
+///
+/// ```
+/// use ctcr_model::{Continuation, FkSolver, Joints, Robot};
+/// let robot = Robot::paper();
+/// let solver = FkSolver::default();
+/// let mut path = Continuation::default();
+/// let mut q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+/// let mut iterations = Vec::new();
+/// for _ in 0..5 {
+///     q.alpha_rad[0] += 0.2f64.to_radians();
+///     let s = solver.solve_from(&robot, &q, path.start(&q).as_deref()).unwrap();
+///     iterations.push(s.iterations);
+///     path.push(q.clone(), s.uz0_per_m);
+/// }
+/// // From the third solve on, the start is the secant's.
+/// assert!(iterations[2..].iter().all(|&k| k < iterations[1]));
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct Continuation {
+    /// The newest solve: joints and u_z(0).
+    last: Option<(Joints, Vec<f64>)>,
+    /// The solve before it.
+    before: Option<(Joints, Vec<f64>)>,
+}
+
+impl Continuation {
+    /// The joint change along which a start is extrapolated may leave the
+    /// last one's line by this fraction of its length (rounding in the
+    /// joints a path is sampled from).
+    const COLLINEAR: f64 = 1e-9;
+    /// Extrapolate at most this many last steps ahead.
+    const MAX_RATIO: f64 = 4.0;
+
+    /// Newton's start for `q`: `None` before the first solve.
+    pub fn start(&self, q: &Joints) -> Option<Vec<f64>> {
+        let (q1, u1) = self.last.as_ref()?;
+        let Some((q0, u0)) = &self.before else {
+            return Some(u1.clone());
+        };
+        let (Some(last_step), Some(step)) = (joint_change(q0, q1), joint_change(q1, q)) else {
+            return Some(u1.clone());
+        };
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let last_sq = dot(&last_step, &last_step);
+        if last_sq == 0.0 || u0.len() != u1.len() {
+            return Some(u1.clone());
+        }
+        let ratio = dot(&step, &last_step) / last_sq;
+        let off_line_sq = step
+            .iter()
+            .zip(&last_step)
+            .map(|(s, l)| (s - ratio * l).powi(2))
+            .sum::<f64>();
+        let on_line = off_line_sq <= Self::COLLINEAR.powi(2) * dot(&step, &step);
+        if !(on_line && ratio > 0.0 && ratio <= Self::MAX_RATIO) {
+            return Some(u1.clone());
+        }
+        Some(
+            u1.iter()
+                .zip(u0)
+                .map(|(a, b)| a + ratio * (a - b))
+                .collect(),
+        )
+    }
+
+    /// Records a solve of `q` (its solution's u_z(0)).
+    pub fn push(&mut self, q: Joints, uz0_per_m: Vec<f64>) {
+        self.before = self.last.replace((q, uz0_per_m));
+    }
+}
+
+/// `to − from` as one vector (rotations in rad, then translations in m),
+/// when both have the same number of tubes.
+fn joint_change(from: &Joints, to: &Joints) -> Option<Vec<f64>> {
+    let n = from.alpha_rad.len();
+    if to.alpha_rad.len() != n || from.beta_m.len() != n || to.beta_m.len() != n {
+        return None;
+    }
+    Some(
+        to.alpha_rad
+            .iter()
+            .zip(&from.alpha_rad)
+            .chain(to.beta_m.iter().zip(&from.beta_m))
+            .map(|(t, f)| t - f)
+            .collect(),
+    )
 }

@@ -5,7 +5,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use ctcr_devices::EncoderSample;
-use ctcr_model::{FkSolver, Joints, Robot};
+use ctcr_model::{Continuation, FkSolver, Joints, Robot};
 use ctcr_sensors::SensorKind;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -68,7 +68,8 @@ pub struct World {
     /// Samples taken: (bench time of the sample instant, values).
     sensor_buf: Vec<(f64, Vec<f64>)>,
     pub(super) last_sensor_stamp: f64,
-    uz0: Option<Vec<f64>>,
+    /// Newton's starts along the sampled path.
+    path: Continuation,
     /// Configuration of the last solve (a static robot needs no new one).
     last_q: Option<(Joints, [f64; 3])>,
     pub(super) error: Option<String>,
@@ -154,7 +155,7 @@ impl World {
             sensor_clock: None,
             sensor_buf: Vec::new(),
             last_sensor_stamp: 0.0,
-            uz0: None,
+            path: Continuation::default(),
             error: None,
             cfg,
         };
@@ -318,9 +319,10 @@ impl World {
                 return Some(*p0);
             }
         }
-        match self.solver.solve_from(&self.robot, &q, self.uz0.as_deref()) {
+        let start = self.path.start(&q);
+        match self.solver.solve_from(&self.robot, &q, start.as_deref()) {
             Ok(s) => {
-                self.uz0 = Some(s.uz0_per_m.clone());
+                self.path.push(q.clone(), s.uz0_per_m);
                 let p = [s.tip_m.x, s.tip_m.y, s.tip_m.z];
                 self.last_q = Some((q, p));
                 Some(p)
