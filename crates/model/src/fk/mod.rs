@@ -16,7 +16,7 @@
 //! the per-configuration constants and boundary values; [`torsion`]
 //! integrates the torsion states (with sensitivities) and the full backbone;
 //! [`newton`] is the damped Newton shooting with its continuation fallback;
-//! [`warm`] predicts warm starts near a solved configuration.
+//! [`warm`] predicts warm starts from solved configurations.
 
 use nalgebra::{Matrix3, Vector3};
 

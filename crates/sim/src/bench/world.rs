@@ -358,7 +358,7 @@ impl World {
                     }
                     // The robot where its joints are at the sample instant
                     // (linear between the physics steps): one solve per
-                    // sample, warm from the last.
+                    // sample, started from the secant through the last two (Continuation).
                     let w = ((t_take - (t - dt)) / dt).clamp(0.0, 1.0);
                     let q = self.joints_between(w);
                     if let Some(p) = self.tip_of(q, t_take) {
