@@ -7,7 +7,7 @@
 mod common;
 
 use common::random_config;
-use ctcr_model::{Continuation, FkSolver, Joints, Robot};
+use ctcr_model::{Continuation, FkSolution, FkSolver, Joints, Linearization, Robot};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -31,21 +31,59 @@ fn moved(q: &Joints, k: usize, d: f64) -> Joints {
     p
 }
 
+/// A solver whose integration error (1e-9 mm at the tip) is far below the
+/// errors the order tests compare: with the default 1e-4 mm, a solution
+/// moves by up to about 1e-7 /m where a step count changes with β, a floor
+/// that a second-order error at a sixteenth of a degree reaches.
+fn fine() -> FkSolver {
+    FkSolver {
+        tolerance_mm: 1e-9,
+        ..FkSolver::default()
+    }
+}
+
+/// `count` random configurations of `robot` (seeded), each with its
+/// solution and the solution's linearization.
+fn linearized(
+    solver: &FkSolver,
+    robot: &Robot,
+    seed: u64,
+    count: usize,
+) -> Vec<(Joints, FkSolution, Linearization)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            let q = random_config(robot, &mut rng);
+            let nominal = solver.solve(robot, &q).unwrap();
+            let warm = solver.linearize(robot, &q, &nominal).unwrap();
+            (q, nominal, warm)
+        })
+        .collect()
+}
+
+/// The factor by which an error falls per halving of a change, as the
+/// change goes to zero: the last ratio of `errors` (at changes halved from
+/// one to the next) whose errors are both above 1e-8 /m, a hundred times
+/// the solves' own precision (their residual of 1e-10 /m).
+/// `None` when no two are (both starts exact: no curved tubes overlap, so
+/// u_z ≡ 0).
+fn rate_per_halving(errors: &[f64]) -> Option<f64> {
+    errors
+        .windows(2)
+        .rfind(|w| w[1] > 1e-8)
+        .map(|w| w[1] / w[0])
+}
+
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).fold(0.0, |m, (x, y)| m.max((x - y).abs()))
 }
 
 #[test]
 fn the_derivative_is_that_of_the_solved_base_torsion() {
-    let robot = Robot::paper();
-    let solver = FkSolver::default();
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (robot, solver) = (Robot::paper(), fine());
     let n = robot.len();
     let mut compared = 0;
-    for _ in 0..10 {
-        let q = random_config(&robot, &mut rng);
-        let nominal = solver.solve(&robot, &q).unwrap();
-        let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+    for (q, nominal, warm) in linearized(&solver, &robot, 11, 10) {
         let derivative = warm.derivative();
         assert_eq!(derivative.len(), n);
         for k in 0..2 * n {
@@ -77,33 +115,33 @@ fn the_derivative_is_that_of_the_solved_base_torsion() {
 
 #[test]
 fn a_predicted_start_is_wrong_to_second_order_and_saves_newton_iterations() {
-    let robot = Robot::paper();
-    let solver = FkSolver::default();
-    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let (robot, solver) = (Robot::paper(), fine());
     let n = robot.len();
-    let (mut iterations_nominal, mut iterations_predicted) = (0, 0);
-    for _ in 0..10 {
-        let q = random_config(&robot, &mut rng);
-        let nominal = solver.solve(&robot, &q).unwrap();
-        let warm = solver.linearize(&robot, &q, &nominal).unwrap();
-        // A change of up to 4° and 2 mm per joint saves iterations. A
-        // quarter, an eighth and a sixteenth of it show the orders: the
-        // predicted start's error falls with its square (×¼ per halving),
-        // the nominal start's only in proportion (×½). (u_z(0) is smooth
-        // in the joints only between the values where one tube's curve
-        // start or end passes another's; the small changes stay within one
-        // such piece, the full one need not.)
+    let mut directions = ChaCha8Rng::seed_from_u64(112);
+    // Newton iterations from the nominal and the predicted start.
+    let mut iterations = Vec::new();
+    let mut orders_seen = 0;
+    for (q, nominal, warm) in linearized(&solver, &robot, 12, 10) {
+        // A change of up to 4° and 2 mm per joint saves iterations. Its
+        // rotations, halved again and again, show the orders: the
+        // predicted start's error falls with the square of the change (×¼
+        // per halving), the nominal start's only in proportion (×½), once
+        // the change is small next to the configuration's own nonlinearity
+        // (near a snap that takes small changes indeed). Rotations only,
+        // because translations move the tubes' curve starts and ends:
+        // u_z(0) is smooth in β only between the values where one of them
+        // passes another's, and a random configuration may have such a kink
+        // within a fraction of a millimetre.
         let direction: Vec<f64> = (0..2 * n)
             .map(|k| {
                 let size = if k < n { 4f64.to_radians() } else { 2e-3 };
-                size * rng.gen_range(-1.0..1.0)
+                size * directions.gen_range(-1.0..1.0)
             })
             .collect();
-        let mut errors = Vec::new();
-        for scale in [1.0, 0.25, 0.125, 0.0625] {
+        let solve_both = |change: &[f64], scale: f64| {
             let mut p = q.clone();
-            for k in 0..2 * n {
-                p = moved(&p, k, scale * direction[k]);
+            for (k, d) in change.iter().enumerate() {
+                p = moved(&p, k, scale * d);
             }
             let truth = solver
                 .solve_from(&robot, &p, Some(&nominal.uz0_per_m))
@@ -111,37 +149,53 @@ fn a_predicted_start_is_wrong_to_second_order_and_saves_newton_iterations() {
             let guess = warm.uz0_guess(&p);
             let predicted = solver.solve_from(&robot, &p, Some(&guess)).unwrap();
             assert!((predicted.tip_m - truth.tip_m).norm() < 1e-12);
-            if scale == 1.0 {
-                iterations_nominal += truth.iterations;
-                iterations_predicted += predicted.iterations;
-            } else {
-                errors.push((
-                    max_abs_diff(&nominal.uz0_per_m, &truth.uz0_per_m),
-                    max_abs_diff(&guess, &truth.uz0_per_m),
-                ));
-            }
+            (truth, predicted, guess)
+        };
+        let (truth, predicted, _) = solve_both(&direction, 1.0);
+        iterations.push((truth.iterations, predicted.iterations));
+        let rotations_only: Vec<f64> = (0..2 * n)
+            .map(|k| if k < n { direction[k] } else { 0.0 })
+            .collect();
+        let (mut nominal_errors, mut predicted_errors) = (Vec::new(), Vec::new());
+        for halvings in 2..10 {
+            let (truth, _, guess) = solve_both(&rotations_only, 0.5f64.powi(halvings));
+            nominal_errors.push(max_abs_diff(&nominal.uz0_per_m, &truth.uz0_per_m));
+            predicted_errors.push(max_abs_diff(&guess, &truth.uz0_per_m));
         }
-        for w in errors.windows(2) {
-            let (nominal_ratio, predicted_ratio) = (w[1].0 / w[0].0, w[1].1 / w[0].1);
-            // Where no curved tube overlaps another, u_z ≡ 0 and both
-            // starts are exact (to the solves' own 1e-10 /m residual).
-            if w[0].0 > 1e-8 {
-                assert!(
-                    (0.45..0.55).contains(&nominal_ratio),
-                    "nominal start: error ratio {nominal_ratio} per halving, {errors:?}"
-                );
-            }
-            if w[0].1 > 1e-8 {
-                assert!(
-                    (0.22..0.28).contains(&predicted_ratio),
-                    "predicted start: error ratio {predicted_ratio} per halving, {errors:?}"
-                );
-            }
+        if let Some(rate) = rate_per_halving(&nominal_errors) {
+            assert!(
+                (0.45..0.55).contains(&rate),
+                "nominal start: error ×{rate} per halving, {nominal_errors:?}"
+            );
+        }
+        if let Some(rate) = rate_per_halving(&predicted_errors) {
+            assert!(
+                (0.22..0.28).contains(&rate),
+                "predicted start: error ×{rate} per halving, {predicted_errors:?}"
+            );
+            orders_seen += 1;
         }
     }
     assert!(
-        iterations_predicted < iterations_nominal,
-        "{iterations_predicted} Newton iterations from predicted starts, {iterations_nominal} from the nominal one"
+        orders_seen >= 5,
+        "{orders_seen} configurations with a curved overlap"
+    );
+    // Away from a snap (where the nominal start converges within 3
+    // iterations) the predicted start never takes more, and in all it
+    // takes fewer. Near one, a change of 4° is outside the linearization's
+    // reach and either start may take many: in the Fig. 3 study's 160,000
+    // solves of 20 configurations the two take 2.3 and 1.8 on average, up
+    // to 38 and 36 (`examples/iterations.rs` of the sensitivity crate).
+    let regular: Vec<_> = iterations.iter().filter(|(n, _)| *n <= 3).collect();
+    assert!(regular.len() >= 8, "{iterations:?}");
+    assert!(
+        regular.iter().all(|(n, p)| p <= n),
+        "iterations (from nominal, from predicted): {iterations:?}"
+    );
+    let total = |pick: fn(&(usize, usize)) -> usize| regular.iter().map(|c| pick(c)).sum::<usize>();
+    assert!(
+        total(|c| c.1) < total(|c| c.0),
+        "iterations (from nominal, from predicted): {iterations:?}"
     );
 }
 
@@ -211,20 +265,18 @@ fn solve_along(solver: &FkSolver, robot: &Robot, path: &mut Continuation, q: &Jo
 
 #[test]
 fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
-    let robot = Robot::paper();
-    let solver = FkSolver::default();
-    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let (robot, solver) = (Robot::paper(), fine());
     let n = robot.len();
-    let mut compared = 0;
-    for _ in 0..10 {
-        let q = random_config(&robot, &mut rng);
-        // A sweep of tube 1 together with a slower one of tube 2 and a
-        // translation: one straight line in joint space.
+    let mut orders_seen = 0;
+    for (q, _, _) in linearized(&solver, &robot, 13, 10) {
+        // A sweep of tube 1 together with a slower, opposite one of tube 2:
+        // one straight line in joint space. (No translation: it would move
+        // the tubes' curve starts and ends, where u_z(0) has kinks; see the
+        // predicted-start test.)
         let direction: Vec<f64> = (0..2 * n)
             .map(|k| match k {
-                0 => 0.5f64.to_radians(),
-                1 => -0.2f64.to_radians(),
-                k if k == n + 1 => 0.1e-3,
+                0 => 0.25f64.to_radians(),
+                1 => -0.1f64.to_radians(),
                 _ => 0.0,
             })
             .collect();
@@ -235,8 +287,9 @@ fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
             }
             p
         };
-        let mut errors = Vec::new();
-        for step in [1.0, 0.5, 0.25] {
+        let (mut last_errors, mut secant_errors) = (Vec::new(), Vec::new());
+        for halvings in 0..8 {
+            let step = 0.5f64.powi(halvings);
             let mut path = Continuation::default();
             assert!(path.start(&q).is_none(), "no start before a solve");
             let u0 = solve_along(&solver, &robot, &mut path, &along(0.0));
@@ -252,29 +305,26 @@ fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
                 .solve_from(&robot, &next, Some(&u1))
                 .unwrap()
                 .uz0_per_m;
-            errors.push((max_abs_diff(&u1, &truth), max_abs_diff(&secant, &truth)));
+            last_errors.push(max_abs_diff(&u1, &truth));
+            secant_errors.push(max_abs_diff(&secant, &truth));
         }
-        for w in errors.windows(2) {
-            if w[0].0 > 1e-8 {
-                let ratio = w[1].0 / w[0].0;
-                assert!(
-                    (0.45..0.55).contains(&ratio),
-                    "last start: {ratio}, {errors:?}"
-                );
-            }
-            if w[0].1 > 1e-8 {
-                let ratio = w[1].1 / w[0].1;
-                assert!(
-                    (0.22..0.28).contains(&ratio),
-                    "secant start: {ratio}, {errors:?}"
-                );
-                compared += 1;
-            }
+        if let Some(rate) = rate_per_halving(&last_errors) {
+            assert!(
+                (0.45..0.55).contains(&rate),
+                "last solution as the start: error ×{rate} per halving, {last_errors:?}"
+            );
+        }
+        if let Some(rate) = rate_per_halving(&secant_errors) {
+            assert!(
+                (0.22..0.28).contains(&rate),
+                "secant start: error ×{rate} per halving, {secant_errors:?}"
+            );
+            orders_seen += 1;
         }
     }
     assert!(
-        compared >= 10,
-        "{compared} configurations with a curved overlap"
+        orders_seen >= 5,
+        "{orders_seen} configurations with a curved overlap"
     );
 }
 

@@ -18,6 +18,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n = robot.len();
     // Iterations → solves, from the nominal start and from the predicted one.
     let mut histogram = [[0usize; 2]; 41];
+    // Warm solves that did not converge, per start.
+    let mut failed = [0usize; 2];
     for (c, q) in study::configurations(&robot, configs, s.beta_range_mm, s.seed)?
         .iter()
         .enumerate()
@@ -39,27 +41,36 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let starts = [nominal.uz0_per_m.clone(), warm.uz0_guess(&p)];
             for (k, start) in starts.iter().enumerate() {
-                let it = solver.solve_from(&robot, &p, Some(start))?.iterations;
-                histogram[it.min(40)][k] += 1;
+                match solver.solve_from(&robot, &p, Some(start)) {
+                    Ok(s) => histogram[s.iterations.min(40)][k] += 1,
+                    // The study then solves cold (with its continuation).
+                    Err(_) => failed[k] += 1,
+                }
             }
         }
     }
     println!("iterations  from nominal  from linearization");
-    let mut sums = [0usize; 2];
-    let mut total = 0;
+    let (mut sums, mut converged) = ([0usize; 2], [0usize; 2]);
     for (it, counts) in histogram.iter().enumerate() {
         if counts.iter().any(|&c| c > 0) {
             println!("{it:>10}  {:>12}  {:>18}", counts[0], counts[1]);
         }
         for k in 0..2 {
             sums[k] += it * counts[k];
+            converged[k] += counts[k];
         }
-        total += counts[0];
     }
+    let mean = |k: usize| sums[k] as f64 / converged[k] as f64;
     println!(
-        "mean        {:>12.2}  {:>18.2}  ({total} solves each)",
-        sums[0] as f64 / total as f64,
-        sums[1] as f64 / total as f64
+        "mean        {:>12.2}  {:>18.2}  (of the converged)",
+        mean(0),
+        mean(1)
+    );
+    println!(
+        "failed      {:>12}  {:>18}  (of {} solves each; the study then solves cold)",
+        failed[0],
+        failed[1],
+        converged[0] + failed[0]
     );
     Ok(())
 }

@@ -3,8 +3,9 @@
 //! Starting Newton from a nearby solution's u_z(0) leaves a residual of
 //! first order in the joint change. Two predictions leave one of second
 //! order: [`Linearization`], u_z(0) + (∂u_z(0)/∂q)·Δq around one solution
-//! (many configurations scattered about it: the Fig. 3 study, where it
-//! saves 0.76 Newton iterations a solve), and [`Continuation`], the secant
+//! (many configurations scattered about it: the Fig. 3 study, whose solves
+//! take 1.76 Newton iterations from it against 2.31 from the solution's own
+//! u_z(0)), and [`Continuation`], the secant
 //! through the last two solutions of a path (a sweep sampled in time: the
 //! simulated bench, where a moving sample's solve takes one iteration
 //! instead of two).
