@@ -46,6 +46,13 @@ pub enum ModelError {
         "the shooting Jacobian is singular: the configuration sits on a bifurcation (snapping)"
     )]
     Singular,
+    /// A solution given with a robot is not one of that robot's (another
+    /// number of tubes).
+    #[error("a solution of {solution_tubes} tubes was given for a robot of {robot_tubes}; solve this robot's configuration first")]
+    SolutionMismatch {
+        solution_tubes: usize,
+        robot_tubes: usize,
+    },
 }
 
 /// A robot file that cannot be loaded; the message names the file.

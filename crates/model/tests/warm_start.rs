@@ -7,7 +7,7 @@
 mod common;
 
 use common::random_config;
-use ctcr_model::{Continuation, FkSolution, FkSolver, Joints, Linearization, Robot};
+use ctcr_model::{Continuation, FkSolution, FkSolver, Joints, Linearization, ModelError, Robot};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -199,10 +199,36 @@ fn a_predicted_start_is_wrong_to_second_order_and_saves_newton_iterations() {
     );
 }
 
+/// Checks column `k` of `warm` (the linearization of `nominal` at `q`)
+/// against a one-sided difference of whole solves, forward (`sign` = 1) or
+/// backward (−1). Both are one-sided, so good to O(h) only: 2e-5 m here
+/// and 1e-5 m in the linearization, against the few centimetres over which
+/// the torsion changes, leave about 1e-3. (With `fine`, the solves carry no
+/// step-count jumps at that scale.)
+fn assert_one_sided(
+    solver: &FkSolver,
+    robot: &Robot,
+    (q, nominal, warm): (&Joints, &FkSolution, &Linearization),
+    k: usize,
+    sign: f64,
+) {
+    let h = 2e-5;
+    let other = solved(solver, robot, &moved(q, k, sign * h), &nominal.uz0_per_m).unwrap();
+    for i in 0..robot.len() {
+        let by_solves = sign * (other[i] - nominal.uz0_per_m[i]) / h;
+        let d = warm.derivative()[i][k];
+        assert!(
+            (d - by_solves).abs() <= 2e-3 * by_solves.abs().max(d.abs()) + 1e-6,
+            "joint {k}, tube {}: {d} against {by_solves} from solves",
+            i + 1
+        );
+    }
+}
+
 #[test]
 fn at_a_joint_limit_the_difference_is_taken_on_the_feasible_side() {
     let robot = Robot::paper();
-    let solver = FkSolver::default();
+    let solver = fine();
     let n = robot.len();
     // Tube 3's proximal end on the base plate (β_3 = 0): a step out is
     // refused by the joint limits, so its column is a backward difference.
@@ -214,23 +240,100 @@ fn at_a_joint_limit_the_difference_is_taken_on_the_feasible_side() {
     assert!(robot.check_joints(&moved(&q, 2 * n - 1, 1e-6)).is_err());
     let nominal = solver.solve(&robot, &q).unwrap();
     let warm = solver.linearize(&robot, &q, &nominal).unwrap();
-    let h = 1e-4;
-    let down = solved(
-        &solver,
-        &robot,
-        &moved(&q, 2 * n - 1, -h),
-        &nominal.uz0_per_m,
-    )
-    .unwrap();
-    for i in 0..n {
-        let by_solves = (nominal.uz0_per_m[i] - down[i]) / h;
-        let d = warm.derivative()[i][2 * n - 1];
-        // A one-sided difference is good to O(h): 1e-4 m against the
-        // curvature scale of the tubes (≈ 0.1 m) leaves about 1e-3.
+    assert_one_sided(&solver, &robot, (&q, &nominal, &warm), 2 * n - 1, -1.0);
+}
+
+#[test]
+fn where_tubes_are_flush_the_columns_are_one_sided_or_zero() {
+    // All three proximal ends together (β_1 = β_2 = β_3, legal: flush
+    // tubes): tube 1 may only move back, tube 3 only forward, tube 2 not at
+    // all (β_1 ≤ β_2 ≤ β_3). On the paper robot flush tubes have no two
+    // curved sections side by side, so no torsion and nothing to
+    // differentiate; here the straight sections are made nearly equal
+    // (tube i curved from 439, 430 and 445 mm of its own length), so that
+    // the three curved sections overlap.
+    let mut robot = Robot::paper();
+    for (tube, straight_mm) in robot.tubes.iter_mut().zip([439.0, 430.0, 445.0]) {
+        tube.straight_m = straight_mm * 1e-3;
+    }
+    let solver = fine();
+    let n = robot.len();
+    let q = Joints {
+        alpha_rad: [20.0f64, -70.0, 110.0].map(f64::to_radians).to_vec(),
+        beta_m: vec![-0.3; n],
+    };
+    robot.check_joints(&q).unwrap();
+    for (k, d) in [(n, 1e-6), (n + 1, 1e-6), (n + 1, -1e-6), (2 * n - 1, -1e-6)] {
         assert!(
-            (d - by_solves).abs() <= 2e-3 * by_solves.abs().max(d.abs()) + 1e-6,
-            "tube {}: {d} against {by_solves} from solves",
-            i + 1
+            robot.check_joints(&moved(&q, k, d)).is_err(),
+            "joint {k} by {d}"
+        );
+    }
+    let nominal = solver.solve(&robot, &q).unwrap();
+    let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+    let case = (&q, &nominal, &warm);
+    let column_scale = |k: usize| {
+        warm.derivative()
+            .iter()
+            .fold(0.0f64, |m, row| m.max(row[k].abs()))
+    };
+    // Both columns carry the torsion's dependence on the translations
+    // (1/m², u_z of order 1/m changing over millimetres).
+    assert!(
+        column_scale(n) > 1.0 && column_scale(2 * n - 1) > 1.0,
+        "{:?}",
+        warm.derivative()
+    );
+    assert_one_sided(&solver, &robot, case, n, -1.0);
+    assert_one_sided(&solver, &robot, case, 2 * n - 1, 1.0);
+    assert!(
+        warm.derivative().iter().all(|row| row[n + 1] == 0.0),
+        "tube 2 cannot move: no column, {:?}",
+        warm.derivative()
+    );
+    // The prediction still serves as a start.
+    let mut near = moved(&q, 0, 2f64.to_radians());
+    near = moved(&near, n, -1e-3);
+    let s = solver
+        .solve_from(&robot, &near, Some(&warm.uz0_guess(&near)))
+        .unwrap();
+    assert!(s.residual_per_m <= solver.tolerance_per_m);
+}
+
+#[test]
+fn rotations_enter_relative_to_tube_1_the_short_way_round() {
+    let robot = Robot::paper();
+    let solver = FkSolver::default();
+    let n = robot.len();
+    let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let nominal = solver.solve(&robot, &q).unwrap();
+    let warm = solver.linearize(&robot, &q, &nominal).unwrap();
+    // Turning the whole robot turns only its backbone: the rotation
+    // columns sum to zero (to the differences' rounding).
+    for (i, row) in warm.derivative().iter().enumerate() {
+        let sum: f64 = row[..n].iter().sum();
+        let scale = row[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(sum.abs() <= 1e-6 * scale + 1e-9, "tube {}: {row:?}", i + 1);
+    }
+    let tau = std::f64::consts::TAU;
+    let one_degree = moved(&q, 1, 1f64.to_radians());
+    let expected = warm.uz0_guess(&one_degree);
+    assert_ne!(expected, nominal.uz0_per_m);
+    // The same configuration written with whole turns added, and the whole
+    // robot turned by half a revolution with tube 2 one degree further:
+    // the same relative rotations, the same prediction.
+    let mut turns = one_degree.clone();
+    turns.alpha_rad[0] += tau;
+    turns.alpha_rad[2] -= 2.0 * tau;
+    let mut half = q.clone();
+    for (k, a) in half.alpha_rad.iter_mut().enumerate() {
+        *a += 179.5f64.to_radians() + if k == 1 { 1f64.to_radians() } else { 0.0 };
+    }
+    for other in [turns, half] {
+        let guess = warm.uz0_guess(&other);
+        assert!(
+            max_abs_diff(&guess, &expected) <= 1e-9,
+            "{guess:?} against {expected:?}"
         );
     }
 }
@@ -243,7 +346,13 @@ fn a_solution_of_another_robot_is_refused_and_another_size_gets_the_solved_start
     let nominal = solver.solve(&robot, &q).unwrap();
     let mut two_tubes = nominal.clone();
     two_tubes.uz0_per_m.truncate(2);
-    assert!(solver.linearize(&robot, &q, &two_tubes).is_err());
+    assert!(matches!(
+        solver.linearize(&robot, &q, &two_tubes),
+        Err(ModelError::SolutionMismatch {
+            solution_tubes: 2,
+            robot_tubes: 3
+        })
+    ));
     let warm = solver.linearize(&robot, &q, &nominal).unwrap();
     let other = Joints {
         alpha_rad: vec![0.0; 2],
@@ -337,14 +446,89 @@ fn off_the_last_steps_line_or_far_beyond_it_the_start_is_the_last_solution() {
     solve_along(&solver, &robot, &mut path, &q);
     let step = moved(&q, 0, 0.01);
     let last = solve_along(&solver, &robot, &mut path, &step);
-    // A turn (tube 2 moves instead), a reversal and a jump of 5 steps.
+    // A turn (tube 2 moves instead), a step off the line by a millionth of
+    // its length, a reversal and a jump of 5 steps.
     for next in [
         moved(&step, 1, 0.01),
+        moved(&moved(&step, 0, 0.01), 1, 1e-8),
         moved(&step, 0, -0.01),
         moved(&step, 0, 0.05),
     ] {
         assert_eq!(path.start(&next), Some(last.clone()));
     }
-    // Straight on, the start differs from the last solution.
-    assert_ne!(path.start(&moved(&step, 0, 0.01)), Some(last));
+    // Straight on, or off the line by rounding only, the start is the
+    // secant's, not the last solution.
+    for next in [
+        moved(&step, 0, 0.01),
+        moved(&moved(&step, 0, 0.01), 1, 1e-14),
+    ] {
+        assert_ne!(path.start(&next), Some(last.clone()));
+    }
+    assert_eq!(path.last(), Some(&last[..]));
+}
+
+#[test]
+fn along_full_turns_the_path_solves_wherever_the_last_solution_alone_does() {
+    // Tube 2 turned through a whole revolution in 2° steps on random
+    // configurations, sweeps that pass close to snaps: the path's solves
+    // agree with those from the last solution (the start before the
+    // secant) and take fewer iterations.
+    let (robot, solver) = (Robot::paper(), FkSolver::default());
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    let (mut solves, mut iterations_secant, mut iterations_last) = (0, 0, 0);
+    for _ in 0..20 {
+        let q0 = random_config(&robot, &mut rng);
+        let mut path = Continuation::default();
+        let mut last: Option<Vec<f64>> = None;
+        for step in 0..=180 {
+            let q = moved(&q0, 1, f64::from(step) * 2f64.to_radians());
+            let Ok(alone) = solver.solve_from(&robot, &q, last.as_deref()) else {
+                // The old start fails too: the sweep ends here for both.
+                break;
+            };
+            last = Some(alone.uz0_per_m.clone());
+            let along = path
+                .solve(&solver, &robot, &q)
+                .unwrap_or_else(|e| panic!("step {step}: {e}"));
+            assert!((along.tip_m - alone.tip_m).norm() < 1e-9, "step {step}");
+            solves += 1;
+            iterations_secant += along.iterations;
+            iterations_last += alone.iterations;
+        }
+    }
+    assert!(solves > 1000, "{solves} solves");
+    assert!(
+        iterations_secant < iterations_last,
+        "{iterations_secant} iterations along the path, {iterations_last} from the last solution"
+    );
+}
+
+#[test]
+fn where_the_secant_start_fails_the_path_solves_from_the_last_solution() {
+    // Near a snap the secant can lead Newton astray (rare: one 2° step in
+    // 7,000 of a reviewer's sweeps, 40 iterations without converging).
+    // Made certain here: a history whose earlier solve is far off makes
+    // the secant start wild, and a solver allowed 4 iterations cannot
+    // come back from it, while the last solution, 1° away, takes 2.
+    let robot = Robot::paper();
+    let solver = FkSolver {
+        max_iterations: 4,
+        ..FkSolver::default()
+    };
+    let q0 = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let q1 = moved(&q0, 1, 1f64.to_radians());
+    let q2 = moved(&q1, 1, 1f64.to_radians());
+    let u1 = solver.solve(&robot, &q1).unwrap().uz0_per_m;
+    let mut path = Continuation::default();
+    path.push(q0, u1.iter().map(|u| u - 1e4).collect());
+    path.push(q1, u1.clone());
+    let wild = path.start(&q2).unwrap();
+    assert!(
+        solver.solve_from(&robot, &q2, Some(&wild)).is_err(),
+        "the secant start {wild:?} should fail"
+    );
+    let from_last = solver.solve_from(&robot, &q2, Some(&u1)).unwrap();
+    let along = path.solve(&solver, &robot, &q2).unwrap();
+    assert_eq!(along.uz0_per_m, from_last.uz0_per_m);
+    assert_eq!(path.last(), Some(&along.uz0_per_m[..]));
 }

@@ -57,18 +57,26 @@ pub struct Linearization {
 
 impl Linearization {
     /// u_z(0) (1/m) predicted for `q`: the solved one plus the derivative
-    /// times the joint change (rotations taken the short way round). A
-    /// starting point for [`FkSolver::solve_from`]; `q` must have as many
-    /// tubes as the solved configuration (otherwise the solved u_z(0)).
+    /// times the joint change. A starting point for
+    /// [`FkSolver::solve_from`]; `q` must have as many tubes as the solved
+    /// configuration (otherwise the solved u_z(0)).
+    ///
+    /// The torsion sees the rotations only through their differences to
+    /// tube 1's (turning the whole robot turns its backbone, nothing else),
+    /// so the rotations' change enters as each tube's change relative to
+    /// tube 1, the short way round: a turn of the whole robot by half a
+    /// revolution predicts as no turn at all. (The derivative's rotation
+    /// columns sum to zero for the same reason.)
     pub fn uz0_guess(&self, q: &Joints) -> Vec<f64> {
         let n = self.uz0_per_m.len();
         if q.alpha_rad.len() != n || q.beta_m.len() != n {
             return self.uz0_per_m.clone();
         }
         let tau = std::f64::consts::TAU;
+        let turn = |k: usize| q.alpha_rad[k] - self.joints.alpha_rad[k];
         let change: Vec<f64> = (0..n)
             .map(|k| {
-                let d = (q.alpha_rad[k] - self.joints.alpha_rad[k]).rem_euclid(tau);
+                let d = (turn(k) - turn(0)).rem_euclid(tau);
                 if d > 0.5 * tau {
                     d - tau
                 } else {
@@ -112,10 +120,10 @@ impl FkSolver {
         let setup = Setup::new(robot, q, rule)?;
         let n = setup.n;
         if solution.uz0_per_m.len() != n {
-            return Err(ModelError::Joints(format!(
-                "a solution of {} tubes cannot be linearized on a robot of {n}",
-                solution.uz0_per_m.len()
-            )));
+            return Err(ModelError::SolutionMismatch {
+                solution_tubes: solution.uz0_per_m.len(),
+                robot_tubes: n,
+            });
         }
         let mut u = [0.0; MAX_TUBES];
         u[..n].copy_from_slice(&solution.uz0_per_m);
@@ -234,6 +242,35 @@ impl Continuation {
                 .map(|(a, b)| a + ratio * (a - b))
                 .collect(),
         )
+    }
+
+    /// The newest solve's u_z(0) (1/m).
+    pub fn last(&self) -> Option<&[f64]> {
+        self.last.as_ref().map(|(_, u)| u.as_slice())
+    }
+
+    /// Solves `q` from [`Continuation::start`], and where that fails from
+    /// the last solution (near a snap the secant can lead Newton astray
+    /// where the last solution does not); records the solve. The error is
+    /// the last start's.
+    pub fn solve(
+        &mut self,
+        solver: &FkSolver,
+        robot: &Robot,
+        q: &Joints,
+    ) -> Result<FkSolution, ModelError> {
+        let start = self.start(q);
+        let solved =
+            solver
+                .solve_from(robot, q, start.as_deref())
+                .or_else(|e| match self.last() {
+                    Some(last) if start.as_deref() != Some(last) => {
+                        solver.solve_from(robot, q, Some(last))
+                    }
+                    _ => Err(e),
+                })?;
+        self.push(q.clone(), solved.uz0_per_m.clone());
+        Ok(solved)
     }
 
     /// Records a solve of `q` (its solution's u_z(0)).

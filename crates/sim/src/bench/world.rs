@@ -319,10 +319,8 @@ impl World {
                 return Some(*p0);
             }
         }
-        let start = self.path.start(&q);
-        match self.solver.solve_from(&self.robot, &q, start.as_deref()) {
+        match self.path.solve(&self.solver, &self.robot, &q) {
             Ok(s) => {
-                self.path.push(q.clone(), s.uz0_per_m);
                 let p = [s.tip_m.x, s.tip_m.y, s.tip_m.z];
                 self.last_q = Some((q, p));
                 Some(p)
