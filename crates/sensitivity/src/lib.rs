@@ -280,24 +280,25 @@ struct Outputs<'a> {
 
 impl Outputs<'_> {
     /// S1 and ST over `rows` (with repeats, for a bootstrap resample). Every
-    /// sum runs over the rows in their order, as a sum per index would, so
-    /// the estimates do not depend on how the loops are arranged.
+    /// sum runs over the rows in their order from −0.0, as `Iterator::sum`
+    /// per index would, so the estimates are those of one sum per index to
+    /// the bit, however the loops are arranged.
     fn estimates(&self, rows: &[usize]) -> (Vec<f64>, Vec<f64>) {
         let (fa, fb, d) = (self.fa, self.fb, self.d);
         let m = rows.len() as f64;
         // V over [f(A), f(B)] of the rows: f(A)'s first, then f(B)'s.
         let count = 2.0 * m;
-        let sum_a = rows.iter().fold(0.0, |acc, &i| acc + fa[i]);
+        let sum_a = rows.iter().fold(-0.0, |acc, &i| acc + fa[i]);
         let mean = rows.iter().fold(sum_a, |acc, &i| acc + fb[i]) / count;
         let sq_a = rows
             .iter()
-            .fold(0.0, |acc, &i| acc + (fa[i] - mean).powi(2));
+            .fold(-0.0, |acc, &i| acc + (fa[i] - mean).powi(2));
         let var = rows
             .iter()
             .fold(sq_a, |acc, &i| acc + (fb[i] - mean).powi(2))
             / count;
-        let mut first = vec![0.0; d];
-        let mut total = vec![0.0; d];
+        let mut first = vec![-0.0; d];
+        let mut total = vec![-0.0; d];
         for &i in rows {
             let (a, b) = (fa[i], fb[i]);
             let row = &self.fab[i * d..(i + 1) * d];

@@ -168,7 +168,11 @@ fn salib_by_hand(n: usize, d: usize, y: &[f64], resamples: usize, seed: u64) -> 
     let f = |block: usize, i: usize| y[block * n + i];
     let estimate = |rows: &[usize]| {
         let m = rows.len() as f64;
-        let ab: Vec<f64> = rows.iter().flat_map(|&i| [f(0, i), f(1, i)]).collect();
+        let ab: Vec<f64> = rows
+            .iter()
+            .map(|&i| f(0, i))
+            .chain(rows.iter().map(|&i| f(1, i)))
+            .collect();
         let mean = ab.iter().sum::<f64>() / ab.len() as f64;
         let var = ab.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / ab.len() as f64;
         let s1: Vec<f64> = (0..d)
@@ -211,27 +215,38 @@ fn salib_by_hand(n: usize, d: usize, y: &[f64], resamples: usize, seed: u64) -> 
 
 #[test]
 fn the_indices_and_their_intervals_are_salibs_estimators_on_the_documented_resamples() {
-    // The mean over [f(A), f(B)] is taken in another order here (A and B
-    // interleaved), so agreement is to rounding, not to the bit.
-    let (n, d, resamples) = (300, 4, 75);
-    let design = Design::new(n, d, Sampling::Random, 5).unwrap();
-    let f = |x: &[f64]| x[0] + 2.0 * x[1] * x[2] + (3.0 * x[3]).sin();
-    let y: Vec<f64> = design.points().iter().map(|p| f(p)).collect();
-    let got = indices(&design, &y, resamples, 9).unwrap();
-    let want = salib_by_hand(n, d, &y, resamples, 9);
-    for (name, got, want) in [
-        ("S1", &got.s1, &want[0]),
-        ("S1_conf", &got.s1_conf, &want[1]),
-        ("ST", &got.st, &want[2]),
-        ("ST_conf", &got.st_conf, &want[3]),
-    ] {
-        for j in 0..d {
-            assert!(
-                (got[j] - want[j]).abs() <= 1e-12 * want[j].abs().max(1.0),
-                "{name}[{j}]: {} against {}",
-                got[j],
-                want[j]
-            );
+    // To the bit: the same sums in the same order (each from −0.0, as
+    // `Iterator::sum`), whatever the loops' arrangement and thread count.
+    // The small designs have an input without effect, whose S1 is a sum
+    // of −0.0 terms when every resampled f(B) is negative.
+    let cases: Vec<(usize, usize, u64)> = std::iter::once((300, 4, 5))
+        .chain((0..40).map(|seed| (2, 2, seed)))
+        .collect();
+    for (n, d, seed) in cases {
+        let design = Design::new(n, d, Sampling::Random, seed).unwrap();
+        let f = |x: &[f64]| match d {
+            4 => x[0] + 2.0 * x[1] * x[2] + (3.0 * x[3]).sin(),
+            _ => x[0],
+        };
+        let y: Vec<f64> = design.points().iter().map(|p| f(p)).collect();
+        let resamples = 75;
+        let got = indices(&design, &y, resamples, seed + 9).unwrap();
+        let want = salib_by_hand(n, d, &y, resamples, seed + 9);
+        for (name, got, want) in [
+            ("S1", &got.s1, &want[0]),
+            ("S1_conf", &got.s1_conf, &want[1]),
+            ("ST", &got.st, &want[2]),
+            ("ST_conf", &got.st_conf, &want[3]),
+        ] {
+            for j in 0..d {
+                assert_eq!(
+                    got[j].to_bits(),
+                    want[j].to_bits(),
+                    "n = {n}, seed {seed}: {name}[{j}] = {} against {}",
+                    got[j],
+                    want[j]
+                );
+            }
         }
     }
 }
