@@ -31,6 +31,12 @@ fn moved(q: &Joints, k: usize, d: f64) -> Joints {
     p
 }
 
+/// One configuration of the paper robot with curved tubes side by side,
+/// for the tests that need just one.
+fn paper_config(robot: &Robot) -> Joints {
+    Joints::feasible_from_unit(robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4])
+}
+
 /// A solver whose integration error (1e-9 mm at the tip) is far below the
 /// errors the order tests compare: with the default 1e-4 mm, a solution
 /// moves by up to about 1e-7 /m where a step count changes with β, a floor
@@ -72,6 +78,22 @@ fn rate_per_halving(errors: &[f64]) -> Option<f64> {
         .windows(2)
         .rfind(|w| w[1] > 1e-8)
         .map(|w| w[1] / w[0])
+}
+
+/// Checks that the errors of a start taken as is (`first`) fall in
+/// proportion to the change and those of a predicted start (`second`)
+/// with its square, each at changes halved from one to the next; returns
+/// whether the second could be judged (above the solves' precision).
+fn assert_first_and_second_order(first: (&str, &[f64]), second: (&str, &[f64])) -> bool {
+    for ((name, errors), range) in [(first, 0.45..0.55), (second, 0.22..0.28)] {
+        if let Some(rate) = rate_per_halving(errors) {
+            assert!(
+                range.contains(&rate),
+                "{name}: error ×{rate} per halving, {errors:?}"
+            );
+        }
+    }
+    rate_per_halving(second.1).is_some()
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
@@ -162,19 +184,10 @@ fn a_predicted_start_is_wrong_to_second_order_and_saves_newton_iterations() {
             nominal_errors.push(max_abs_diff(&nominal.uz0_per_m, &truth.uz0_per_m));
             predicted_errors.push(max_abs_diff(&guess, &truth.uz0_per_m));
         }
-        if let Some(rate) = rate_per_halving(&nominal_errors) {
-            assert!(
-                (0.45..0.55).contains(&rate),
-                "nominal start: error ×{rate} per halving, {nominal_errors:?}"
-            );
-        }
-        if let Some(rate) = rate_per_halving(&predicted_errors) {
-            assert!(
-                (0.22..0.28).contains(&rate),
-                "predicted start: error ×{rate} per halving, {predicted_errors:?}"
-            );
-            orders_seen += 1;
-        }
+        orders_seen += usize::from(assert_first_and_second_order(
+            ("nominal start", &nominal_errors),
+            ("predicted start", &predicted_errors),
+        ));
     }
     assert!(
         orders_seen >= 5,
@@ -227,12 +240,11 @@ fn assert_one_sided(
 
 #[test]
 fn at_a_joint_limit_the_difference_is_taken_on_the_feasible_side() {
-    let robot = Robot::paper();
-    let solver = fine();
+    let (robot, solver) = (Robot::paper(), fine());
     let n = robot.len();
     // Tube 3's proximal end on the base plate (β_3 = 0): a step out is
     // refused by the joint limits, so its column is a backward difference.
-    let mut q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let mut q = paper_config(&robot);
     let shift = -q.beta_m[n - 1];
     for b in &mut q.beta_m {
         *b += shift;
@@ -302,10 +314,9 @@ fn where_tubes_are_flush_the_columns_are_one_sided_or_zero() {
 
 #[test]
 fn rotations_enter_relative_to_tube_1_the_short_way_round() {
-    let robot = Robot::paper();
-    let solver = FkSolver::default();
+    let (robot, solver) = (Robot::paper(), FkSolver::default());
     let n = robot.len();
-    let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let q = paper_config(&robot);
     let nominal = solver.solve(&robot, &q).unwrap();
     let warm = solver.linearize(&robot, &q, &nominal).unwrap();
     // Turning the whole robot turns only its backbone: the rotation
@@ -340,9 +351,8 @@ fn rotations_enter_relative_to_tube_1_the_short_way_round() {
 
 #[test]
 fn a_solution_of_another_robot_is_refused_and_another_size_gets_the_solved_start() {
-    let robot = Robot::paper();
-    let solver = FkSolver::default();
-    let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let (robot, solver) = (Robot::paper(), FkSolver::default());
+    let q = paper_config(&robot);
     let nominal = solver.solve(&robot, &q).unwrap();
     let mut two_tubes = nominal.clone();
     two_tubes.uz0_per_m.truncate(2);
@@ -417,19 +427,10 @@ fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
             last_errors.push(max_abs_diff(&u1, &truth));
             secant_errors.push(max_abs_diff(&secant, &truth));
         }
-        if let Some(rate) = rate_per_halving(&last_errors) {
-            assert!(
-                (0.45..0.55).contains(&rate),
-                "last solution as the start: error ×{rate} per halving, {last_errors:?}"
-            );
-        }
-        if let Some(rate) = rate_per_halving(&secant_errors) {
-            assert!(
-                (0.22..0.28).contains(&rate),
-                "secant start: error ×{rate} per halving, {secant_errors:?}"
-            );
-            orders_seen += 1;
-        }
+        orders_seen += usize::from(assert_first_and_second_order(
+            ("last solution as the start", &last_errors),
+            ("secant start", &secant_errors),
+        ));
     }
     assert!(
         orders_seen >= 5,
@@ -439,9 +440,8 @@ fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
 
 #[test]
 fn off_the_last_steps_line_or_far_beyond_it_the_start_is_the_last_solution() {
-    let robot = Robot::paper();
-    let solver = FkSolver::default();
-    let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let (robot, solver) = (Robot::paper(), FkSolver::default());
+    let q = paper_config(&robot);
     let mut path = Continuation::default();
     solve_along(&solver, &robot, &mut path, &q);
     let step = moved(&q, 0, 0.01);
@@ -515,7 +515,7 @@ fn where_the_secant_start_fails_the_path_solves_from_the_last_solution() {
         max_iterations: 4,
         ..FkSolver::default()
     };
-    let q0 = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    let q0 = paper_config(&robot);
     let q1 = moved(&q0, 1, 1f64.to_radians());
     let q2 = moved(&q1, 1, 1f64.to_radians());
     let u1 = solver.solve(&robot, &q1).unwrap().uz0_per_m;
