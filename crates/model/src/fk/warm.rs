@@ -2,13 +2,14 @@
 //!
 //! Starting Newton from a nearby solution's u_z(0) leaves a residual of
 //! first order in the joint change. Two predictions leave one of second
-//! order: [`Linearization`], u_z(0) + (∂u_z(0)/∂q)·Δq around one solution
-//! (many configurations scattered about it: the Fig. 3 study, whose solves
-//! take 1.76 Newton iterations from it against 2.31 from the solution's own
-//! u_z(0)), and [`Continuation`], the secant
-//! through the last two solutions of a path (a sweep sampled in time: the
-//! simulated bench, where a moving sample's solve takes one iteration
-//! instead of two).
+//! order:
+//! - [`Linearization`], u_z(0) + (∂u_z(0)/∂q)·Δq around one solution, for
+//!   many configurations scattered about it: the Fig. 3 study, whose solves
+//!   take 1.76 Newton iterations from it against 2.31 from the solution's
+//!   own u_z(0);
+//! - [`Continuation`], the secant through the last two solutions of a path,
+//!   for a sweep sampled in time: the simulated bench, where a moving
+//!   sample's solve takes one iteration instead of two.
 
 use super::newton::solve_small;
 use super::segments::Setup;
@@ -127,12 +128,11 @@ impl FkSolver {
         }
         let mut u = [0.0; MAX_TUBES];
         u[..n].copy_from_slice(&solution.uz0_per_m);
-        let (x, s) = setup.shoot(&u);
+        let (at_solution, sensitivities) = setup.shoot(&u);
         let mut jacobian = [[0.0; MAX_TUBES]; MAX_TUBES];
         for i in 0..n {
-            jacobian[i][..n].copy_from_slice(&s[i][..n]);
+            jacobian[i][..n].copy_from_slice(&sensitivities[i][..n]);
         }
-        let at_solution = x;
         let residual = |p: &Joints| {
             Setup::new(robot, p, rule).ok().map(|st| {
                 let (x, _) = st.shoot(&u);
@@ -189,9 +189,7 @@ impl FkSolver {
 /// let mut iterations = Vec::new();
 /// for _ in 0..5 {
 ///     q.alpha_rad[0] += 0.2f64.to_radians();
-///     let s = solver.solve_from(&robot, &q, path.start(&q).as_deref()).unwrap();
-///     iterations.push(s.iterations);
-///     path.push(q.clone(), s.uz0_per_m);
+///     iterations.push(path.solve(&solver, &robot, &q).unwrap().iterations);
 /// }
 /// // From the third solve on, the start is the secant's.
 /// assert!(iterations[2..].iter().all(|&k| k < iterations[1]));
