@@ -80,20 +80,37 @@ fn rate_per_halving(errors: &[f64]) -> Option<f64> {
         .map(|w| w[1] / w[0])
 }
 
-/// Checks that the errors of a start taken as is (`first`) fall in
-/// proportion to the change and those of a predicted start (`second`)
-/// with its square, each at changes halved from one to the next; returns
-/// whether the second could be judged (above the solves' precision).
-fn assert_first_and_second_order(first: (&str, &[f64]), second: (&str, &[f64])) -> bool {
-    for ((name, errors), range) in [(first, 0.45..0.55), (second, 0.22..0.28)] {
-        if let Some(rate) = rate_per_halving(errors) {
-            assert!(
-                range.contains(&rate),
-                "{name}: error ×{rate} per halving, {errors:?}"
-            );
+/// The order checks of a test over its configurations: that the errors of
+/// a start taken as is fall in proportion to the change and those of a
+/// predicted start with its square, at changes halved from one to the
+/// next, and in how many configurations the second could be judged (above
+/// the solves' precision).
+#[derive(Default)]
+struct Orders {
+    judged: usize,
+}
+
+impl Orders {
+    fn check(&mut self, first: (&str, &[f64]), second: (&str, &[f64])) {
+        for ((name, errors), range) in [(first, 0.45..0.55), (second, 0.22..0.28)] {
+            if let Some(rate) = rate_per_halving(errors) {
+                assert!(
+                    range.contains(&rate),
+                    "{name}: error ×{rate} per halving, {errors:?}"
+                );
+            }
         }
+        self.judged += usize::from(rate_per_halving(second.1).is_some());
     }
-    rate_per_halving(second.1).is_some()
+
+    /// At least half of 10 configurations have curved tubes side by side.
+    fn assert_judged_in_half_of_ten(&self) {
+        assert!(
+            self.judged >= 5,
+            "{} configurations with a curved overlap",
+            self.judged
+        );
+    }
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
@@ -142,7 +159,7 @@ fn a_predicted_start_is_wrong_to_second_order_and_saves_newton_iterations() {
     let mut directions = ChaCha8Rng::seed_from_u64(112);
     // Newton iterations from the nominal and the predicted start.
     let mut iterations = Vec::new();
-    let mut orders_seen = 0;
+    let mut orders = Orders::default();
     for (q, nominal, warm) in linearized(&solver, &robot, 12, 10) {
         // A change of up to 4° and 2 mm per joint saves iterations. Its
         // rotations, halved again and again, show the orders: the
@@ -184,15 +201,12 @@ fn a_predicted_start_is_wrong_to_second_order_and_saves_newton_iterations() {
             nominal_errors.push(max_abs_diff(&nominal.uz0_per_m, &truth.uz0_per_m));
             predicted_errors.push(max_abs_diff(&guess, &truth.uz0_per_m));
         }
-        orders_seen += usize::from(assert_first_and_second_order(
+        orders.check(
             ("nominal start", &nominal_errors),
             ("predicted start", &predicted_errors),
-        ));
+        );
     }
-    assert!(
-        orders_seen >= 5,
-        "{orders_seen} configurations with a curved overlap"
-    );
+    orders.assert_judged_in_half_of_ten();
     // Away from a snap (where the nominal start converges within 3
     // iterations) the predicted start never takes more, and in all it
     // takes fewer. Near one, a change of 4° is outside the linearization's
@@ -386,7 +400,7 @@ fn solve_along(solver: &FkSolver, robot: &Robot, path: &mut Continuation, q: &Jo
 fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
     let (robot, solver) = (Robot::paper(), fine());
     let n = robot.len();
-    let mut orders_seen = 0;
+    let mut orders = Orders::default();
     for (q, _, _) in linearized(&solver, &robot, 13, 10) {
         // A sweep of tube 1 together with a slower, opposite one of tube 2:
         // one straight line in joint space. (No translation: it would move
@@ -427,15 +441,12 @@ fn on_a_straight_joint_path_the_secant_start_is_wrong_to_second_order() {
             last_errors.push(max_abs_diff(&u1, &truth));
             secant_errors.push(max_abs_diff(&secant, &truth));
         }
-        orders_seen += usize::from(assert_first_and_second_order(
+        orders.check(
             ("last solution as the start", &last_errors),
             ("secant start", &secant_errors),
-        ));
+        );
     }
-    assert!(
-        orders_seen >= 5,
-        "{orders_seen} configurations with a curved overlap"
-    );
+    orders.assert_judged_in_half_of_ten();
 }
 
 #[test]
