@@ -475,7 +475,7 @@ fn off_the_last_steps_line_or_far_beyond_it_the_start_is_the_last_solution() {
     ] {
         assert_ne!(path.start(&next), Some(last.clone()));
     }
-    assert_eq!(path.last(), Some(&last[..]));
+    assert_eq!(path.last(), Some((&step, &last[..])));
 }
 
 #[test]
@@ -541,5 +541,5 @@ fn where_the_secant_start_fails_the_path_solves_from_the_last_solution() {
     let from_last = solver.solve_from(&robot, &q2, Some(&u1)).unwrap();
     let along = path.solve(&solver, &robot, &q2).unwrap();
     assert_eq!(along.uz0_per_m, from_last.uz0_per_m);
-    assert_eq!(path.last(), Some(&along.uz0_per_m[..]));
+    assert_eq!(path.last(), Some((&q2, &along.uz0_per_m[..])));
 }

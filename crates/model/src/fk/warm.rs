@@ -242,9 +242,9 @@ impl Continuation {
         )
     }
 
-    /// The newest solve's u_z(0) (1/m).
-    pub fn last(&self) -> Option<&[f64]> {
-        self.last.as_ref().map(|(_, u)| u.as_slice())
+    /// The newest solve: its joints and u_z(0) (1/m).
+    pub fn last(&self) -> Option<(&Joints, &[f64])> {
+        self.last.as_ref().map(|(q, u)| (q, u.as_slice()))
     }
 
     /// Solves `q` from [`Continuation::start`], and where that fails from
@@ -262,7 +262,7 @@ impl Continuation {
             solver
                 .solve_from(robot, q, start.as_deref())
                 .or_else(|e| match self.last() {
-                    Some(last) if start.as_deref() != Some(last) => {
+                    Some((_, last)) if start.as_deref() != Some(last) => {
                         solver.solve_from(robot, q, Some(last))
                     }
                     _ => Err(e),

@@ -68,10 +68,11 @@ pub struct World {
     /// Samples taken: (bench time of the sample instant, values).
     sensor_buf: Vec<(f64, Vec<f64>)>,
     pub(super) last_sensor_stamp: f64,
-    /// Newton's starts along the sampled path.
+    /// Newton's starts along the sampled path, and the joints of its last
+    /// solve (a static robot needs no new one).
     path: Continuation,
-    /// Configuration of the last solve (a static robot needs no new one).
-    last_q: Option<(Joints, [f64; 3])>,
+    /// Tip of the path's last solve (m).
+    last_tip_m: Option<[f64; 3]>,
     pub(super) error: Option<String>,
 }
 
@@ -131,7 +132,7 @@ impl World {
                 tolerance_mm: 1e-5,
                 ..FkSolver::default()
             },
-            last_q: None,
+            last_tip_m: None,
             rng,
             t: 0.0,
             step: 0,
@@ -313,16 +314,16 @@ impl World {
     /// Tip position (m) at joints `q`, reusing the last solve when the
     /// joints have not moved; `None` (and the error kept) when the model
     /// has no equilibrium there.
-    fn tip_of(&mut self, q: Joints, t: f64) -> Option<[f64; 3]> {
-        if let Some((q0, p0)) = &self.last_q {
-            if *q0 == q {
-                return Some(*p0);
+    fn tip_of(&mut self, q: &Joints, t: f64) -> Option<[f64; 3]> {
+        if let (Some((q0, _)), Some(p0)) = (self.path.last(), self.last_tip_m) {
+            if q0 == q {
+                return Some(p0);
             }
         }
-        match self.path.solve(&self.solver, &self.robot, &q) {
+        match self.path.solve(&self.solver, &self.robot, q) {
             Ok(s) => {
                 let p = [s.tip_m.x, s.tip_m.y, s.tip_m.z];
-                self.last_q = Some((q, p));
+                self.last_tip_m = Some(p);
                 Some(p)
             }
             Err(e) => {
@@ -356,10 +357,11 @@ impl World {
                     }
                     // The robot where its joints are at the sample instant
                     // (linear between the physics steps): one solve per
-                    // sample, started from the secant through the last two (Continuation).
+                    // sample, started from the secant through the last two
+                    // (Continuation).
                     let w = ((t_take - (t - dt)) / dt).clamp(0.0, 1.0);
                     let q = self.joints_between(w);
-                    if let Some(p) = self.tip_of(q, t_take) {
+                    if let Some(p) = self.tip_of(&q, t_take) {
                         let p = distort(&self.cfg, p);
                         let values = self.readout.read(p, &mut self.rng);
                         self.last_sensor_stamp = t_take + self.cfg.sensor_latency_s;
