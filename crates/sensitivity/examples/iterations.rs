@@ -6,14 +6,17 @@
 //! (defaults 4 and 1000: 32,000 solves each way).
 
 use ctcr_model::{FkSolver, Robot};
-use ctcr_sensitivity::{study, Design};
+use ctcr_sensitivity::study;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let configs: usize = args.next().map_or(Ok(4), |a| a.parse())?;
     let samples: usize = args.next().map_or(Ok(1000), |a| a.parse())?;
     let robot = Robot::paper();
-    let s = study::StudySettings::default();
+    let s = study::StudySettings {
+        samples,
+        ..study::StudySettings::default()
+    };
     let solver = FkSolver::default();
     let n = robot.len();
     // Iterations → solves, from the nominal start and from the predicted one.
@@ -26,19 +29,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         let nominal = solver.solve(&robot, q)?;
         let warm = solver.linearize(&robot, q, &nominal)?;
-        // The study's own design for this configuration.
-        let design = Design::new(
-            samples,
-            2 * n,
-            s.sampling,
-            s.seed.wrapping_mul(7919).wrapping_add(c as u64),
-        )?;
-        for u in design.points() {
-            let mut p = q.clone();
-            for i in 0..n {
-                p.alpha_rad[i] += ((2.0 * u[i] - 1.0) * s.alpha_range_deg).to_radians();
-                p.beta_m[i] += (2.0 * u[n + i] - 1.0) * s.beta_range_mm * 1e-3;
-            }
+        // The study's own design and perturbations for this configuration.
+        for u in s.design(c, 2 * n)?.points() {
+            let p = s.perturbed(q, &u);
             let starts = [nominal.uz0_per_m.clone(), warm.uz0_guess(&p)];
             for (k, start) in starts.iter().enumerate() {
                 match solver.solve_from(&robot, &p, Some(start)) {

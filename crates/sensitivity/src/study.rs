@@ -46,6 +46,32 @@ impl Default for StudySettings {
     }
 }
 
+impl StudySettings {
+    /// The design of configuration `c` (0-based) over `parameters`
+    /// offsets: its own seed, derived from the study's.
+    pub fn design(&self, c: usize, parameters: usize) -> Result<Design, SensitivityError> {
+        Design::new(
+            self.samples,
+            parameters,
+            self.sampling,
+            self.seed.wrapping_mul(7919).wrapping_add(c as u64),
+        )
+    }
+
+    /// `q` offset by the design point `u` (unit cube, rotations then
+    /// translations): Δα_i = (2u_i − 1)·`alpha_range_deg`, Δβ_i =
+    /// (2u_{n+i} − 1)·`beta_range_mm`.
+    pub fn perturbed(&self, q: &Joints, u: &[f64]) -> Joints {
+        let n = q.alpha_rad.len();
+        let mut p = q.clone();
+        for i in 0..n {
+            p.alpha_rad[i] += ((2.0 * u[i] - 1.0) * self.alpha_range_deg).to_radians();
+            p.beta_m[i] += (2.0 * u[n + i] - 1.0) * self.beta_range_mm * 1e-3;
+        }
+        p
+    }
+}
+
 /// Errors of the study.
 #[derive(Debug, thiserror::Error)]
 pub enum StudyError {
@@ -166,12 +192,7 @@ pub fn run(
             config: c + 1,
             source: e,
         })?;
-        let design = Design::new(
-            s.samples,
-            d,
-            s.sampling,
-            s.seed.wrapping_mul(7919).wrapping_add(c as u64),
-        )?;
+        let design = s.design(c, d)?;
         let points = design.points();
         // Every perturbed solve starts from the nominal solution's
         // linearization (not from a neighbour), so the result cannot depend
@@ -183,11 +204,7 @@ pub fn run(
         let outputs: Vec<Result<(f64, f64), ModelError>> = points
             .par_iter()
             .map(|u| {
-                let mut p = q.clone();
-                for i in 0..n {
-                    p.alpha_rad[i] += ((2.0 * u[i] - 1.0) * s.alpha_range_deg).to_radians();
-                    p.beta_m[i] += (2.0 * u[n + i] - 1.0) * s.beta_range_mm * 1e-3;
-                }
+                let p = s.perturbed(q, u);
                 let start = warm
                     .as_ref()
                     .map_or_else(|| nominal.uz0_per_m.clone(), |w| w.uz0_guess(&p));
