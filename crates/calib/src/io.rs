@@ -216,8 +216,7 @@ pub fn read_joint_bytes(path: &Path, bytes: &[u8]) -> Result<Loaded, CalibError>
 
 /// [`read_joint`] of a file in another layout.
 pub fn read_joint_as(path: &Path, layout: &Layout) -> Result<Loaded, CalibError> {
-    let bytes = read_bytes(path)?;
-    read_joint_bytes_as(path, &bytes, layout)
+    joint_of(Table::read(path, layout.names.as_deref())?, layout)
 }
 
 /// [`read_joint_as`] on bytes already in memory.
@@ -226,7 +225,11 @@ pub fn read_joint_bytes_as(
     bytes: &[u8],
     layout: &Layout,
 ) -> Result<Loaded, CalibError> {
-    let table = Table::parse(path, bytes, layout.names.as_deref())?;
+    joint_of(Table::parse(path, bytes, layout.names.as_deref())?, layout)
+}
+
+/// The joint stream of a table read in `layout`.
+fn joint_of(table: Table, layout: &Layout) -> Result<Loaded, CalibError> {
     let alpha = layout
         .values("the joint stream", &[1])?
         .map_or("alpha_deg", |v| v[0].as_str());
@@ -272,8 +275,8 @@ pub fn read_signal_as(
     hall_background_mt: [f64; 3],
     layout: &Layout,
 ) -> Result<Loaded, CalibError> {
-    let bytes = read_bytes(path)?;
-    read_signal_bytes_as(path, &bytes, kind, hall_background_mt, layout)
+    let table = Table::read(path, layout.names.as_deref())?;
+    signal_of(table, kind, hall_background_mt, layout)
 }
 
 /// [`read_signal_as`] on bytes already in memory.
@@ -285,6 +288,16 @@ pub fn read_signal_bytes_as(
     layout: &Layout,
 ) -> Result<Loaded, CalibError> {
     let table = Table::parse(path, bytes, layout.names.as_deref())?;
+    signal_of(table, kind, hall_background_mt, layout)
+}
+
+/// The signal of a sensor kind from a table read in `layout`.
+fn signal_of(
+    table: Table,
+    kind: SensorKind,
+    hall_background_mt: [f64; 3],
+    layout: &Layout,
+) -> Result<Loaded, CalibError> {
     let time = layout.time();
     let t = table.column(
         &[time],
@@ -397,6 +410,11 @@ fn not_a_number(f: &str) -> String {
         format!("'{f}' is not a number")
     }
 }
+
+/// Bytes a recording file is read in: its rows are much shorter, and the
+/// reader's one block is reused for the next file, so reading touches
+/// about four fresh pages instead of a page per 4 KiB of text.
+const BLOCK_BYTES: usize = 16 * 1024;
 
 /// A numeric CSV table: header names and rows of parsed numbers.
 struct Table<'a> {
@@ -528,7 +546,6 @@ fn record_start(bytes: &[u8], mut at: usize) -> usize {
 struct Rows<'a, 'n> {
     path: &'a Path,
     names: Option<&'n [String]>,
-    ends_with_newline: bool,
     header: Option<Vec<String>>,
     lines: Vec<u64>,
     values: Vec<f64>,
@@ -540,11 +557,10 @@ struct Rows<'a, 'n> {
 }
 
 impl<'a, 'n> Rows<'a, 'n> {
-    fn new(path: &'a Path, names: Option<&'n [String]>, ends_with_newline: bool) -> Self {
+    fn new(path: &'a Path, names: Option<&'n [String]>) -> Self {
         Self {
             path,
             names,
-            ends_with_newline,
             header: None,
             lines: Vec::new(),
             values: Vec::new(),
@@ -678,7 +694,51 @@ impl<'a, 'n> Rows<'a, 'n> {
         Some(at)
     }
 
-    fn finish(mut self) -> Result<Table<'a>, CalibError> {
+    /// Room for the rows of a file of `bytes` bytes and about `lines`
+    /// lines, `width` values each: one allocation each, of about the final
+    /// size. A recording has thousands of rows, and growing buffers copy
+    /// and touch fresh pages again and again (what a short process mostly
+    /// pays for). Bounded by the file's size (a value takes a digit and a
+    /// delimiter at least), whatever its header claims.
+    fn reserve(&mut self, lines: usize, width: usize, bytes: usize) {
+        self.lines.reserve(lines);
+        self.values
+            .reserve(lines.saturating_mul(width).min(bytes / 2 + width));
+    }
+
+    /// Every line of `region`, whole lines of a file whose lines are all
+    /// records ([`ByteScan::plain_lines`]), split by hand: every delimiter
+    /// separates fields, as the csv reader would split them, without its
+    /// state machine (reading was half of a whole `ctcr calibrate`).
+    /// `line` is the number of the line before the region's first, and is
+    /// left at its last.
+    fn plain_region(&mut self, region: &[u8], delim: u8, line: &mut u64) -> Result<(), CalibError> {
+        let mut fields: Vec<&[u8]> = Vec::new();
+        let mut at = 0;
+        while at < region.len() {
+            *line += 1;
+            if let Some(taken) = self.plain_row(*line, &region[at..], delim) {
+                at += taken;
+                continue;
+            }
+            let text = &region[at..at + line_len(&region[at..])];
+            at += text.len();
+            let text = text.strip_suffix(b"\n").unwrap_or(text);
+            let text = text.strip_suffix(b"\r").unwrap_or(text);
+            if text.is_empty() || text[0] == b'#' {
+                continue;
+            }
+            fields.clear();
+            fields.extend(text.split(|&b| b == delim));
+            self.record(*line, &fields)?;
+        }
+        Ok(())
+    }
+
+    /// The table, once every record has been read; `ends_with_newline`
+    /// says whether the file's last byte is a line feed (a bad last row
+    /// without one is a truncated write, dropped with a warning).
+    fn finish(mut self, ends_with_newline: bool) -> Result<Table<'a>, CalibError> {
         // Given names stand even for a file without records (its columns
         // are then checked before its emptiness, as for any other file).
         let Some(header) = self.header.or_else(|| self.names.map(<[String]>::to_vec)) else {
@@ -687,7 +747,7 @@ impl<'a, 'n> Rows<'a, 'n> {
             });
         };
         if let Some((line, detail)) = self.bad {
-            if self.ends_with_newline {
+            if ends_with_newline {
                 return Err(CalibError::BadRow {
                     path: self.path.to_path_buf(),
                     line,
@@ -720,6 +780,123 @@ impl<'a> Table<'a> {
         Self::parse_with(path, bytes, names, Tokenizer::Fastest)
     }
 
+    /// [`Table::parse`] of the file at `path`, read in blocks of
+    /// [`BLOCK_BYTES`].
+    fn read(path: &'a Path, names: Option<&[String]>) -> Result<Self, CalibError> {
+        Self::read_in_blocks(path, names, BLOCK_BYTES)
+    }
+
+    /// [`Table::read`] in blocks of `block` bytes (the tests read with
+    /// blocks of a few bytes, to cut rows and numbers at every place).
+    ///
+    /// Only one block of the file's text is in memory at a time: a whole
+    /// copy would cost a recording's process as many fresh pages as its
+    /// parsed numbers do. A file that is not plain lines of text, or that
+    /// the block reader finds anything wrong with, is read again whole by
+    /// [`Table::parse`], so every outcome (the rows, the warnings, the
+    /// error and its wording) is the one the in-memory reader gives.
+    fn read_in_blocks(
+        path: &'a Path,
+        names: Option<&[String]>,
+        block: usize,
+    ) -> Result<Self, CalibError> {
+        let streamed = std::fs::File::open(path)
+            .ok()
+            .and_then(|file| Self::stream(path, file, names, block).ok().flatten());
+        match streamed {
+            Some(table) => Ok(table),
+            None => Self::parse(path, &read_bytes(path)?, names),
+        }
+    }
+
+    /// The plain-lines reader of [`Table::parse_with`] over `file`, one
+    /// block at a time, each block cut after its last line feed (and grown
+    /// for a line longer than itself). `Ok(None)`, before anything is read,
+    /// for what is not a regular file (a pipe can be read only once), and
+    /// for a file the in-memory reader has to decide on: not plain ASCII
+    /// lines (quotes, a lone carriage return, NUL or non-ASCII bytes) or
+    /// nothing but whitespace.
+    fn stream(
+        path: &'a Path,
+        mut file: std::fs::File,
+        names: Option<&[String]>,
+        block: usize,
+    ) -> Result<Option<Self>, CalibError> {
+        use std::io::Read;
+        let io = |source| CalibError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let meta = file.metadata().map_err(io)?;
+        if !meta.is_file() {
+            return Ok(None);
+        }
+        let size = meta.len() as usize;
+        let mut buf = vec![0u8; block.max(1)];
+        let (mut filled, mut eof) = (0, false);
+        let mut rows = Rows::new(path, names);
+        // The delimiter, from the first line that is neither blank nor a
+        // comment (until then no line is split).
+        let mut delim: Option<u8> = None;
+        let (mut line, mut blank, mut last_byte) = (0u64, true, None);
+        loop {
+            while filled < buf.len() && !eof {
+                match file.read(&mut buf[filled..]) {
+                    Ok(0) => eof = true,
+                    Ok(n) => filled += n,
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(e) => return Err(io(e)),
+                }
+            }
+            let end = if eof {
+                filled
+            } else {
+                match buf[..filled].iter().rposition(|&b| b == b'\n') {
+                    Some(k) => k + 1,
+                    None => {
+                        buf.resize(2 * buf.len(), 0);
+                        continue;
+                    }
+                }
+            };
+            let region = &buf[..end];
+            if !region.is_empty() {
+                let scan = ByteScan::of(region);
+                if scan.nul || !scan.plain_lines(region) {
+                    return Ok(None);
+                }
+                if blank {
+                    blank = region.iter().all(u8::is_ascii_whitespace);
+                }
+                last_byte = region.last().copied();
+                if delim.is_none() {
+                    let first = first_line(region);
+                    if !first.is_empty() {
+                        let d = delimiter_of(path, first)?;
+                        delim = Some(d);
+                        // The file's lines, estimated from this block's.
+                        let lines = size.saturating_mul(scan.line_feeds + 1) / region.len() + 64;
+                        let width = names.map_or(first.split(d as char).count(), <[String]>::len);
+                        rows.reserve(lines, width, size);
+                    }
+                }
+                // No line of the region is split before the delimiter is
+                // known: blank and comment lines are skipped, and a line of
+                // whitespace holds no delimiter of any kind.
+                rows.plain_region(region, delim.unwrap_or(b','), &mut line)?;
+            }
+            buf.copy_within(end..filled, 0);
+            filled -= end;
+            if eof {
+                break;
+            }
+        }
+        if blank {
+            return Ok(None);
+        }
+        rows.finish(last_byte == Some(b'\n')).map(Some)
+    }
+
     fn parse_with(
         path: &'a Path,
         bytes: &[u8],
@@ -746,44 +923,11 @@ impl<'a> Table<'a> {
         }
         let first = first_line(bytes);
         let delim = delimiter_of(path, first)?;
-        let mut rows = Rows::new(path, names, bytes.ends_with(b"\n"));
-        // One allocation each, of about the final size: a recording has
-        // thousands of rows, and growing buffers copy and touch fresh
-        // pages again and again (what a short process mostly pays for).
-        // Bounded by the file's size (a value takes a digit and a delimiter
-        // at least), whatever its header claims.
-        let lines_in_file = scan.line_feeds + 1;
+        let mut rows = Rows::new(path, names);
         let width = names.map_or(first.split(delim as char).count(), <[String]>::len);
-        rows.lines.reserve(lines_in_file);
-        rows.values.reserve(
-            lines_in_file
-                .saturating_mul(width)
-                .min(bytes.len() / 2 + width),
-        );
+        rows.reserve(scan.line_feeds + 1, width, bytes.len());
         if tokenizer == Tokenizer::Fastest && scan.plain_lines(bytes) {
-            // No quoting, no lone carriage returns: every line is a record
-            // and every delimiter separates fields, as the csv reader would
-            // split them, without its state machine (reading was half of a
-            // whole `ctcr calibrate`).
-            let mut fields: Vec<&[u8]> = Vec::new();
-            let (mut at, mut line) = (0, 0u64);
-            while at < bytes.len() {
-                line += 1;
-                if let Some(taken) = rows.plain_row(line, &bytes[at..], delim) {
-                    at += taken;
-                    continue;
-                }
-                let text = &bytes[at..at + line_len(&bytes[at..])];
-                at += text.len();
-                let text = text.strip_suffix(b"\n").unwrap_or(text);
-                let text = text.strip_suffix(b"\r").unwrap_or(text);
-                if text.is_empty() || text[0] == b'#' {
-                    continue;
-                }
-                fields.clear();
-                fields.extend(text.split(|&b| b == delim));
-                rows.record(line, &fields)?;
-            }
+            rows.plain_region(bytes, delim, &mut 0)?;
         } else {
             let mut reader = csv::ReaderBuilder::new()
                 .comment(Some(b'#'))
@@ -816,7 +960,7 @@ impl<'a> Table<'a> {
                 rows.record(line, &fields)?;
             }
         }
-        rows.finish()
+        rows.finish(bytes.ends_with(b"\n"))
     }
 
     fn find(&self, name: &str) -> Option<usize> {
@@ -914,66 +1058,150 @@ mod tests {
         assert_eq!(l.warnings.len(), 1);
     }
 
+    /// Files with comments, blank and whitespace lines, CRLF endings, tabs,
+    /// ragged rows, a truncated last line, quoted fields, numbers of every
+    /// form and bytes that are not ASCII.
+    const FILES: &[&[u8]] = &[
+        b"time_s,alpha_deg\n0,1\n1,2\n",
+        b"# bench 1\ntime_s,alpha_deg\n0,1\n1,2\n",
+        b"\ntime_s,alpha_deg\n0,1\n\n1,2\n\n",
+        b"time_s,alpha_deg\n# mid\n0,1\n1,2\n",
+        b"time_s,alpha_deg\r\n0,1\r\n1,2\r\n",
+        b"time_s\talpha_deg\n 0 \t 1 \n1\t2\n",
+        b"time_s,alpha_deg,extra\n0,1,x\n1,2,3,4\n",
+        b"time_s,alpha_deg\n0,1\n1\n2,3\n",
+        b"time_s,alpha_deg\n0,1\n1,2\n2,",
+        b"time_s,alpha_deg\n0,1\n1,2\n   \n",
+        b"time_s,alpha_deg\n0,1\n1,2,\n",
+        b"0,1\n1,2\n",
+        b"t,a\n0,1\n1,2\n",
+        b"# only a comment\n",
+        b"\"time_s\",\"alpha_deg\"\n0,1\n\"1\",2\n",
+        b"time_s,alpha_deg\r0,1\r1,2\r",
+        b"time_s,alpha_deg\n\n# c\n\n0,1\n\n#d\n\"1\",2\nx,3\n",
+        b"time_s,alpha_deg\n1e-3,-0.5\n2E+2,inf\n",
+        b"time_s,alpha_deg\n 1 ,2 \n1.00000000000000000000001,-3\n4,5x\n",
+        b"time_s,alpha_deg\n1,2\n3,1e\n",
+        b"time_s,alpha_deg\n.5,+1\n1.,-0\n1e5,1E-3\n",
+        b"time_s,alpha_deg\n0,1\n1,2\r",
+        b"\xef\xbb\xbftime_s,alpha_deg\n0,1\n1,2\n",
+        b"# \xc2\xb0 degrees\ntime_s,alpha_deg\n0,1\n1,2\n",
+        b"time_s,alpha_deg,x\n0,1,2\n1,2,3\n",
+        b"time_s\n0\n1\n",
+    ];
+
+    /// Every way of giving column names: none, as many as the file has,
+    /// one more, and none at all.
+    fn name_sets() -> [Option<Vec<String>>; 4] {
+        let names = |n: &[&str]| Some(n.iter().map(|s| s.to_string()).collect());
+        [
+            None,
+            names(&["time_s", "alpha_deg"]),
+            names(&["time_s", "alpha_deg", "x"]),
+            Some(Vec::new()),
+        ]
+    }
+
+    /// Two readings of a file give the same table (header, rows bit for
+    /// bit, line numbers, warnings) or the same error.
+    fn assert_same(a: Result<Table, CalibError>, b: Result<Table, CalibError>, what: &str) {
+        match (a, b) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(a.header, b.header, "{what}");
+                assert_eq!(a.lines, b.lines, "{what}");
+                let bits = |t: &Table| t.values.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a), bits(&b), "{what}");
+                assert_eq!(a.warnings, b.warnings, "{what}");
+            }
+            (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{what}"),
+            (a, b) => panic!("{what}: {:?} against {:?}", a.err(), b.err()),
+        }
+    }
+
     /// The hand split of plain lines reads every file exactly as the
-    /// `csv` reader does: the same header, rows, line numbers, warnings
-    /// and errors, on files with comments, blank and whitespace lines,
-    /// CRLF endings, tabs, ragged rows, a truncated last line, given names
-    /// and quoted fields (which take the `csv` path).
+    /// `csv` reader does (quoted fields take the `csv` path).
     #[test]
     fn the_fast_tokenizer_reads_files_as_the_csv_reader_does() {
-        let files: &[&[u8]] = &[
-            b"time_s,alpha_deg\n0,1\n1,2\n",
-            b"# bench 1\ntime_s,alpha_deg\n0,1\n1,2\n",
-            b"\ntime_s,alpha_deg\n0,1\n\n1,2\n\n",
-            b"time_s,alpha_deg\n# mid\n0,1\n1,2\n",
-            b"time_s,alpha_deg\r\n0,1\r\n1,2\r\n",
-            b"time_s\talpha_deg\n 0 \t 1 \n1\t2\n",
-            b"time_s,alpha_deg,extra\n0,1,x\n1,2,3,4\n",
-            b"time_s,alpha_deg\n0,1\n1\n2,3\n",
-            b"time_s,alpha_deg\n0,1\n1,2\n2,",
-            b"time_s,alpha_deg\n0,1\n1,2\n   \n",
-            b"time_s,alpha_deg\n0,1\n1,2,\n",
-            b"0,1\n1,2\n",
-            b"t,a\n0,1\n1,2\n",
-            b"# only a comment\n",
-            b"\"time_s\",\"alpha_deg\"\n0,1\n\"1\",2\n",
-            b"time_s,alpha_deg\r0,1\r1,2\r",
-            b"time_s,alpha_deg\n\n# c\n\n0,1\n\n#d\n\"1\",2\nx,3\n",
-            b"time_s,alpha_deg\n1e-3,-0.5\n2E+2,inf\n",
-            b"time_s,alpha_deg\n 1 ,2 \n1.00000000000000000000001,-3\n4,5x\n",
-            b"time_s,alpha_deg\n1,2\n3,1e\n",
-            b"time_s,alpha_deg\n.5,+1\n1.,-0\n1e5,1E-3\n",
-            b"time_s,alpha_deg\n0,1\n1,2\r",
-            b"\xef\xbb\xbftime_s,alpha_deg\n0,1\n1,2\n",
-            b"# \xc2\xb0 degrees\ntime_s,alpha_deg\n0,1\n1,2\n",
-            b"time_s,alpha_deg,x\n0,1,2\n1,2,3\n",
-            b"time_s\n0\n1\n",
-        ];
-        let two = ["time_s".to_string(), "alpha_deg".to_string()];
-        let three = [
-            "time_s".to_string(),
-            "alpha_deg".to_string(),
-            "x".to_string(),
-        ];
-        for bytes in files {
-            for names in [None, Some(&two[..]), Some(&three[..]), Some(&[][..])] {
+        for bytes in FILES {
+            for names in &name_sets() {
+                let names = names.as_deref();
                 let fast = Table::parse_with(p(), bytes, names, Tokenizer::Fastest);
                 let csv = Table::parse_with(p(), bytes, names, Tokenizer::Csv);
-                let what = String::from_utf8_lossy(bytes);
-                match (fast, csv) {
-                    (Ok(a), Ok(b)) => {
-                        assert_eq!(a.header, b.header, "{what}");
-                        assert_eq!(a.lines, b.lines, "{what}");
-                        let bits =
-                            |t: &Table| t.values.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                        assert_eq!(bits(&a), bits(&b), "{what}");
-                        assert_eq!(a.warnings, b.warnings, "{what}");
-                    }
-                    (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{what}"),
-                    (a, b) => panic!("{what}: fast {:?}, csv {:?}", a.err(), b.err()),
+                assert_same(fast, csv, &String::from_utf8_lossy(bytes));
+            }
+        }
+    }
+
+    /// A file read block by block is read as the whole of it in memory,
+    /// with blocks that cut it anywhere: inside numbers, between a
+    /// carriage return and its line feed, lines longer than a block (which
+    /// grows), and a file of many blocks. Files of plain lines are read in
+    /// blocks; the others (quotes, lone carriage returns, non-ASCII bytes,
+    /// NUL, nothing but whitespace) are handed to the in-memory reader.
+    #[test]
+    fn files_read_in_blocks_read_as_in_memory() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("joint.csv");
+        let mut long = b"# a recording of many blocks\ntime_s,alpha_deg,extra\n".to_vec();
+        for k in 0..3000 {
+            long.extend(format!("{}.{k:07},{},{k}\n", 1_700_000_000 + k, -0.5 * k as f64).bytes());
+            if k % 700 == 0 {
+                long.extend(b"\n# a note\n");
+            }
+        }
+        let mut files: Vec<&[u8]> = FILES.to_vec();
+        files.extend([
+            &long[..],
+            b"",
+            b"  \n\t\n",
+            b"time_s,alpha_deg\n0,1\n\x00\n",
+            b"time_s,alpha_deg\n0,1\n1,2",
+            b"time_s,alpha_deg\n0,1\n1,2\r\n2,",
+        ]);
+        for bytes in &files {
+            std::fs::write(&path, bytes).unwrap();
+            let what = String::from_utf8_lossy(bytes);
+            for names in &name_sets() {
+                let names = names.as_deref();
+                let whole = Table::parse(&path, bytes, names);
+                for block in [1, 2, 3, 5, 8, 13, 64, 1000, BLOCK_BYTES] {
+                    let blocks = Table::read_in_blocks(&path, names, block);
+                    assert_same(
+                        blocks,
+                        Table::parse(&path, bytes, names),
+                        &format!("{what} in blocks of {block}"),
+                    );
+                }
+                let plain = ByteScan::of(bytes).plain_lines(bytes)
+                    && !ByteScan::of(bytes).nul
+                    && !bytes.iter().all(u8::is_ascii_whitespace);
+                if let (true, Ok(_)) = (plain, &whole) {
+                    let file = std::fs::File::open(&path).unwrap();
+                    let streamed = Table::stream(&path, file, names, 7).unwrap();
+                    assert!(streamed.is_some(), "{what}: not read in blocks");
                 }
             }
         }
+        for bytes in [
+            &b"\"t\",a\n0,1\n"[..],
+            b"t,a\r0,1\r",
+            b"# \xc2\xb0\nt,a\n0,1\n",
+            b"t,a\n0,\x00\n",
+            b" \n",
+        ] {
+            std::fs::write(&path, bytes).unwrap();
+            let file = std::fs::File::open(&path).unwrap();
+            let streamed = Table::stream(&path, file, None, 4).unwrap();
+            assert!(streamed.is_none(), "{}", String::from_utf8_lossy(bytes));
+        }
+        let missing = dir.path().join("missing.csv");
+        let e = Table::read(&missing, None).err().expect("no such file");
+        assert!(matches!(e, CalibError::Io { .. }), "{e}");
+        // Not a regular file: not streamed, and read whole it is refused.
+        let file = std::fs::File::open(dir.path()).unwrap();
+        assert!(Table::stream(dir.path(), file, None, 4).unwrap().is_none());
+        let e = Table::read(dir.path(), None).err().expect("a directory");
+        assert!(matches!(e, CalibError::Io { .. }), "{e}");
     }
 
     /// The one-pass scan says of every buffer what the separate passes
