@@ -1157,6 +1157,8 @@ mod tests {
             b"time_s,alpha_deg\n0,1\n\x00\n",
             b"time_s,alpha_deg\n0,1\n1,2",
             b"time_s,alpha_deg\n0,1\n1,2\r\n2,",
+            // A line of whitespace before the delimiter is known.
+            b"  \n# c\ntime_s\talpha_deg\n0\t1\n",
         ]);
         for bytes in &files {
             std::fs::write(&path, bytes).unwrap();
