@@ -91,3 +91,70 @@ fn mangled_recordings_give_ok_or_a_typed_error_never_a_panic() {
     // Many mangled recordings still calibrate: the assertions above ran.
     assert!(oks > 50, "only {oks} recordings calibrated");
 }
+
+/// The same reading, bit for bit, or the same error.
+fn assert_same_reading(
+    file: Result<io::Loaded, ctcr_calib::CalibError>,
+    bytes: Result<io::Loaded, ctcr_calib::CalibError>,
+    what: &str,
+) {
+    match (file, bytes) {
+        (Ok(a), Ok(b)) => {
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a.series.time_s), bits(&b.series.time_s), "{what}");
+            assert_eq!(bits(&a.series.value), bits(&b.series.value), "{what}");
+            assert_eq!(a.columns.len(), b.columns.len(), "{what}");
+            for (x, y) in a.columns.iter().zip(&b.columns) {
+                assert_eq!(bits(x), bits(y), "{what}");
+            }
+            assert_eq!(a.warnings, b.warnings, "{what}");
+        }
+        (Err(a), Err(b)) => assert_eq!(a.to_string(), b.to_string(), "{what}"),
+        (a, b) => panic!(
+            "{what}: from the file {:?}, from memory {:?}",
+            a.err(),
+            b.err()
+        ),
+    }
+}
+
+/// A mangled recording read from its file (in blocks) is read as from
+/// its bytes in memory: the same series, raw columns and warnings bit for
+/// bit, or the same error in the same words.
+#[test]
+fn mangled_files_read_as_their_bytes_do() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let dir = tempfile::tempdir().unwrap();
+    let (joint_path, signal_path) = (dir.path().join("joint.csv"), dir.path().join("signal.csv"));
+    for kind in SensorKind::ALL {
+        let cfg = acceptance_config(kind, 1);
+        let rec = record(&cfg, &mut circle(&cfg));
+        let (joint_text, signal_text) = (rec.joint_csv(), rec.signal_csv());
+        for k in 0..100 {
+            // The first of each kind unmangled: the blocks' common case.
+            let (j, s) = if k == 0 {
+                (
+                    joint_text.clone().into_bytes(),
+                    signal_text.clone().into_bytes(),
+                )
+            } else {
+                (
+                    mangle(&mut rng, &joint_text),
+                    mangle(&mut rng, &signal_text),
+                )
+            };
+            std::fs::write(&joint_path, &j).unwrap();
+            std::fs::write(&signal_path, &s).unwrap();
+            assert_same_reading(
+                io::read_joint(&joint_path),
+                io::read_joint_bytes(&joint_path, &j),
+                &format!("{kind} joint {k}"),
+            );
+            assert_same_reading(
+                io::read_signal(&signal_path, kind),
+                io::read_signal_bytes(&signal_path, &s, kind),
+                &format!("{kind} signal {k}"),
+            );
+        }
+    }
+}
