@@ -412,8 +412,8 @@ fn not_a_number(f: &str) -> String {
 }
 
 /// Bytes a recording file is read in: its rows are much shorter, and the
-/// reader's one block is reused for the next file, so reading touches
-/// about four fresh pages instead of a page per 4 KiB of text.
+/// next file's block takes the memory this one's freed, so reading
+/// touches about four fresh pages instead of a page per 4 KiB of text.
 const BLOCK_BYTES: usize = 16 * 1024;
 
 /// A numeric CSV table: header names and rows of parsed numbers.
@@ -516,6 +516,13 @@ impl ByteScan {
                     .filter(|(_, &b)| b == b'\r')
                     .all(|(i, _)| bytes.get(i + 1) == Some(&b'\n')))
     }
+}
+
+/// Whether the row loop passes over a line (its line break removed):
+/// blank, or a comment from its first byte on. Other lines are records,
+/// even when [`first_line`] skips them (whitespace, an indented comment).
+fn passed_over(text: &[u8]) -> bool {
+    text.is_empty() || text[0] == b'#'
 }
 
 /// Bytes of `bytes` up to and including its first line feed (all of them
@@ -700,10 +707,16 @@ impl<'a, 'n> Rows<'a, 'n> {
     /// and touch fresh pages again and again (what a short process mostly
     /// pays for). Bounded by the file's size (a value takes a digit and a
     /// delimiter at least), whatever its header claims.
+    /// Only room: a reservation the allocator refuses (an estimate from a
+    /// sparse or preallocated file's size) is left to the buffers' growth.
     fn reserve(&mut self, lines: usize, width: usize, bytes: usize) {
-        self.lines.reserve(lines);
-        self.values
-            .reserve(lines.saturating_mul(width).min(bytes / 2 + width));
+        // A row that is read takes two bytes at least: something and its
+        // line break.
+        let rows = lines.min(bytes / 2 + 1);
+        let _ = self.lines.try_reserve(rows);
+        let _ = self
+            .values
+            .try_reserve(rows.saturating_mul(width).min(bytes / 2 + width));
     }
 
     /// Every line of `region`, whole lines of a file whose lines are all
@@ -725,7 +738,7 @@ impl<'a, 'n> Rows<'a, 'n> {
             at += text.len();
             let text = text.strip_suffix(b"\n").unwrap_or(text);
             let text = text.strip_suffix(b"\r").unwrap_or(text);
-            if text.is_empty() || text[0] == b'#' {
+            if passed_over(text) {
                 continue;
             }
             fields.clear();
@@ -814,8 +827,9 @@ impl<'a> Table<'a> {
     /// for a line longer than itself). `Ok(None)`, before anything is read,
     /// for what is not a regular file (a pipe can be read only once), and
     /// for a file the in-memory reader has to decide on: not plain ASCII
-    /// lines (quotes, a lone carriage return, NUL or non-ASCII bytes) or
-    /// nothing but whitespace.
+    /// lines (quotes, a lone carriage return, NUL or non-ASCII bytes),
+    /// nothing but whitespace, or a record in a block before the line that
+    /// decides the delimiter.
     fn stream(
         path: &'a Path,
         mut file: std::fs::File,
@@ -871,6 +885,13 @@ impl<'a> Table<'a> {
                 last_byte = region.last().copied();
                 if delim.is_none() {
                     let first = first_line(region);
+                    let record = |l: &[u8]| !passed_over(l.strip_suffix(b"\r").unwrap_or(l));
+                    if first.is_empty() && region.split(|&b| b == b'\n').any(record) {
+                        // A record before any line that decides the
+                        // delimiter (whitespace with a tab in it, an
+                        // indented comment): the whole file decides it.
+                        return Ok(None);
+                    }
                     if !first.is_empty() {
                         let d = delimiter_of(path, first)?;
                         delim = Some(d);
@@ -880,9 +901,8 @@ impl<'a> Table<'a> {
                         rows.reserve(lines, width, size);
                     }
                 }
-                // No line of the region is split before the delimiter is
-                // known: blank and comment lines are skipped, and a line of
-                // whitespace holds no delimiter of any kind.
+                // Until the delimiter is known the region holds only lines
+                // the row loop passes over, which are not split.
                 rows.plain_region(region, delim.unwrap_or(b','), &mut line)?;
             }
             buf.copy_within(end..filled, 0);
@@ -1157,8 +1177,13 @@ mod tests {
             b"time_s,alpha_deg\n0,1\n\x00\n",
             b"time_s,alpha_deg\n0,1\n1,2",
             b"time_s,alpha_deg\n0,1\n1,2\r\n2,",
-            // A line of whitespace before the delimiter is known.
+            // Lines before the one that decides the delimiter: spaces, a
+            // tab (a spreadsheet's empty row), indented comments with a tab
+            // or a comma in them.
             b"  \n# c\ntime_s\talpha_deg\n0\t1\n",
+            b"\t\n0\t1\n",
+            b"  # a\tb\n0\t1\n1\t2\n",
+            b"  # bench 3, run 2\n0\t1\n1\t2\n",
         ]);
         for bytes in &files {
             std::fs::write(&path, bytes).unwrap();
@@ -1177,10 +1202,17 @@ mod tests {
                 let plain = ByteScan::of(bytes).plain_lines(bytes)
                     && !ByteScan::of(bytes).nul
                     && !bytes.iter().all(u8::is_ascii_whitespace);
+                // Every plain file of the corpus fits one block, and is read
+                // by the block reader; so is the long one in blocks of 7.
                 if let (true, Ok(_)) = (plain, &whole) {
-                    let file = std::fs::File::open(&path).unwrap();
-                    let streamed = Table::stream(&path, file, names, 7).unwrap();
-                    assert!(streamed.is_some(), "{what}: not read in blocks");
+                    for block in [BLOCK_BYTES, 7]
+                        .into_iter()
+                        .take(1 + usize::from(bytes.len() > 10_000))
+                    {
+                        let file = std::fs::File::open(&path).unwrap();
+                        let streamed = Table::stream(&path, file, names, block).unwrap();
+                        assert!(streamed.is_some(), "{what}: not read in blocks of {block}");
+                    }
                 }
             }
         }
@@ -1204,6 +1236,28 @@ mod tests {
         assert!(Table::stream(dir.path(), file, None, 4).unwrap().is_none());
         let e = Table::read(dir.path(), None).err().expect("a directory");
         assert!(matches!(e, CalibError::Io { .. }), "{e}");
+    }
+
+    /// A reservation is room only: bounded by the file's size, and one the
+    /// allocator refuses (an estimate from a sparse file's size) is left
+    /// to growth instead of aborting the process.
+    #[test]
+    fn reservations_are_bounded_and_never_abort() {
+        let mut rows = Rows::new(p(), None);
+        rows.reserve(1 << 40, 2, 1000);
+        assert!(
+            rows.lines.capacity() <= 501 + 64,
+            "{}",
+            rows.lines.capacity()
+        );
+        assert!(
+            rows.values.capacity() <= 502 + 64,
+            "{}",
+            rows.values.capacity()
+        );
+        let mut rows = Rows::new(p(), None);
+        rows.reserve(usize::MAX / 4, 4, usize::MAX / 4);
+        assert!(rows.lines.capacity() < 1 << 40);
     }
 
     /// The one-pass scan says of every buffer what the separate passes
