@@ -4,7 +4,9 @@
 //! crate's `examples/variants.rs` at that size. Target: ≤ 3 ms median.
 //!
 //! `cargo bench -p ctcr-cli --bench process` runs all; a filter picks a
-//! part (`-- 'process/hall'`).
+//! part (`-- 'process/hall'`). Group `baseline/` times what any process
+//! costs on the machine at hand, `/bin/true` and `ctcr --version`: on a
+//! VM a process that does nothing can take a third of the target.
 #[path = "../../calib/tests/common/mod.rs"]
 mod common;
 #[path = "../../calib/tests/common/variants.rs"]
@@ -107,8 +109,26 @@ fn bench_variants(c: &mut Criterion, exe: &str) {
     }
 }
 
+/// What a process costs before it does anything: `/bin/true` (where
+/// there is one) and `ctcr --version`, for reading the others against.
+fn bench_baseline(c: &mut Criterion, exe: &str) {
+    let mut run = |name: &str, program: &str, args: &[&str]| {
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let st = Command::new(program).args(args).output().unwrap();
+                assert!(st.status.success());
+            })
+        });
+    };
+    if Path::new("/bin/true").exists() {
+        run("baseline/true", "/bin/true", &[]);
+    }
+    run("baseline/ctcr --version", exe, &["--version"]);
+}
+
 fn bench(c: &mut Criterion) {
     let exe = env!("CARGO_BIN_EXE_ctcr");
+    bench_baseline(c, exe);
     for sensor in ["inductive", "hall", "em"] {
         let dir = tempfile::tempdir().unwrap();
         // The sensor's default rate first, to find the period that gives
