@@ -1,8 +1,6 @@
 //! Damped Newton on the shooting residual u_iz(end_i), with continuation
 //! from the aligned configuration when a cold start fails.
 
-use nalgebra::{Matrix3, Vector3};
-
 use super::segments::{Setup, StepRule};
 use super::{BackbonePoint, FkSolution, FkSolver, State};
 use crate::robot::{Joints, Robot, MAX_TUBES};
@@ -40,6 +38,17 @@ pub(super) fn solve_small(
     }
     Some(x)
 }
+
+/// Where a Newton step from a residual of norm r is expected to leave one
+/// above the tolerance even at a fast quadratic rate (r' ≈ κ r², κ at most
+/// this, in metres), its trial point is shot with sensitivities at once:
+/// it will need the Jacobian, and a full integration there would be wasted.
+/// Only a cost heuristic: the residual at a trial point is the same from
+/// either integration but for rounding (their step lengths are summed
+/// differently), so the iterates are Newton's either way. On the paper
+/// robot's Fig. 3 study κ = r₁/r₀² lies between 2.3e-3 m (1st percentile)
+/// and 0.16 m (99th), median 0.04 m.
+const NOT_YET_CONVERGED_M: f64 = 2e-3;
 
 fn max_abs(r: &[f64; MAX_TUBES], n: usize) -> f64 {
     r[..n].iter().fold(0.0, |m, v| m.max(v.abs()))
@@ -122,16 +131,35 @@ impl FkSolver {
     /// solution of a nearby configuration: the warm start for sweeps and
     /// Monte-Carlo studies.
     ///
-    /// Damped Newton on the shooting residual u_iz(end_i). Each trial point
-    /// is integrated once with frame and position but without
-    /// sensitivities; only if it is not yet converged are the sensitivities
-    /// (the exact Jacobian) computed there for the next step. The reported
-    /// Jacobian is therefore the one at the last Newton iterate.
+    /// Damped Newton on the shooting residual u_iz(end_i). A trial point
+    /// that is likely the solution is integrated once with frame and
+    /// position but without sensitivities, and only if it is not yet
+    /// converged are the sensitivities (the exact Jacobian) computed there
+    /// for the next step. A trial point that is likely not the solution
+    /// (see [`NOT_YET_CONVERGED_M`]) is shot with sensitivities at once, and
+    /// the frame and position follow at the solution. Either way the
+    /// iterates are Newton's (to rounding); the reported Jacobian is the last one
+    /// computed (at the last iterate before the solution, or at the
+    /// solution where it was shot with sensitivities).
     pub fn solve_from(
         &self,
         robot: &Robot,
         q: &Joints,
         uz0_guess: Option<&[f64]>,
+    ) -> Result<FkSolution, ModelError> {
+        self.solve_from_with(robot, q, uz0_guess, NOT_YET_CONVERGED_M)
+    }
+
+    /// [`FkSolver::solve_from`] with the rate bound `not_yet_converged_m`
+    /// in place of [`NOT_YET_CONVERGED_M`] (the tests compare 0, which
+    /// never shoots a trial point with sensitivities, and infinity, which
+    /// always does).
+    fn solve_from_with(
+        &self,
+        robot: &Robot,
+        q: &Joints,
+        uz0_guess: Option<&[f64]>,
+        not_yet_converged_m: f64,
     ) -> Result<FkSolution, ModelError> {
         let setup = Setup::new(robot, q, self.step_rule()?)?;
         let n = setup.n;
@@ -158,10 +186,8 @@ impl FkSolver {
         let (x, mut j) = sens_jacobian(&u);
         let mut r = residual(&x);
         let mut norm = max_abs(&r, n);
-        let (mut tip, mut frame) = (Vector3::zeros(), Matrix3::identity());
-        if norm <= self.tolerance_per_m {
-            (tip, frame, _) = setup.integrate_full(&u, None, &mut none);
-        }
+        // The tip and frame at u, once integrated there.
+        let mut tip_frame = None;
         let mut it = 0;
         while norm > self.tolerance_per_m {
             if it >= self.max_iterations {
@@ -176,6 +202,7 @@ impl FkSolver {
                 neg[i] = -r[i];
             }
             let delta = solve_small(&j, &neg, n).ok_or(ModelError::Singular)?;
+            let shoot_trial = not_yet_converged_m * norm * norm > self.tolerance_per_m;
             // Backtracking: accept the first step length that reduces the residual.
             let mut t = 1.0;
             loop {
@@ -183,23 +210,37 @@ impl FkSolver {
                 for i in 0..n {
                     trial[i] += t * delta[i];
                 }
-                let (tp, tf, tx) = setup.integrate_full(&trial, None, &mut none);
+                let (tx, tj, at) = if shoot_trial {
+                    let (tx, tj) = sens_jacobian(&trial);
+                    (tx, Some(tj), None)
+                } else {
+                    let (tp, tf, tx) = setup.integrate_full(&trial, None, &mut none);
+                    (tx, None, Some((tp, tf)))
+                };
                 let rt = residual(&tx);
                 let nt = max_abs(&rt, n);
                 if nt.is_finite() && (nt < norm || t < 1e-3) {
                     u = trial;
                     r = rt;
                     norm = nt;
-                    tip = tp;
-                    frame = tf;
+                    tip_frame = at;
+                    if let Some(tj) = tj {
+                        j = tj;
+                    } else if norm > self.tolerance_per_m {
+                        j = sens_jacobian(&u).1;
+                    }
                     break;
                 }
                 t *= 0.5;
             }
-            if norm > self.tolerance_per_m {
-                j = sens_jacobian(&u).1;
-            }
         }
+        let (tip, frame) = match tip_frame {
+            Some(at) => at,
+            None => {
+                let (tip, frame, _) = setup.integrate_full(&u, None, &mut none);
+                (tip, frame)
+            }
+        };
         Ok(FkSolution {
             tip_m: tip,
             frame,
@@ -238,5 +279,51 @@ impl FkSolver {
         let mut out = Vec::new();
         setup.integrate_full(&u, Some(spacing_m), &mut out);
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Which integration a trial point gets changes the cost, not the
+    /// solution: shooting no trial point with sensitivities, the rate
+    /// bound's choice, and shooting every one give the same iterations,
+    /// u_z(0) and tip but for rounding, from cold starts and from starts
+    /// near the solution, on configurations across the joint space.
+    #[test]
+    fn the_trial_integration_changes_the_cost_not_the_solution() {
+        let robot = Robot::paper();
+        let solver = FkSolver::default();
+        let mut multi_step = 0;
+        for k in 0..60 {
+            let unit: Vec<f64> = (0..6)
+                .map(|i| ((k * 7 + i * 13) % 60) as f64 / 60.0 + 0.008)
+                .collect();
+            let q = Joints::feasible_from_unit(&robot, &unit);
+            let Ok(near) = solver.solve(&robot, &q) else {
+                continue;
+            };
+            let offset: Vec<f64> = near.uz0_per_m.iter().map(|u| u + 0.02).collect();
+            for guess in [None, Some(&offset[..])] {
+                let solve = |bound| solver.solve_from_with(&robot, &q, guess, bound);
+                let (Ok(never), Ok(chosen), Ok(always)) =
+                    (solve(0.0), solve(NOT_YET_CONVERGED_M), solve(f64::INFINITY))
+                else {
+                    continue;
+                };
+                multi_step += usize::from(never.iterations >= 2);
+                for other in [&chosen, &always] {
+                    assert_eq!(other.iterations, never.iterations, "config {k}");
+                    assert!((other.tip_m - never.tip_m).norm() < 1e-12, "config {k}");
+                    for (a, b) in other.uz0_per_m.iter().zip(&never.uz0_per_m) {
+                        assert!((a - b).abs() < 1e-9, "config {k}: {a} vs {b}");
+                    }
+                }
+            }
+        }
+        // Trial points that were not the solution, whose integration the
+        // choice is about.
+        assert!(multi_step > 20, "{multi_step}");
     }
 }
