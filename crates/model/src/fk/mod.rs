@@ -92,7 +92,10 @@ pub struct FkSolution {
     pub iterations: usize,
     /// Final max |u_iz(end_i)| (1/m).
     pub residual_per_m: f64,
-    /// Shooting Jacobian ∂u_z(ends)/∂u_z(0) at the solution (n × n, row-major).
+    /// Shooting Jacobian ∂u_z(ends)/∂u_z(0) (n × n, row-major), the last
+    /// one Newton computed: at the solution when it was the start or was
+    /// shot with sensitivities, else at the last iterate before it (within
+    /// the last step of the solution, where Newton converges quadratically).
     pub jacobian: Vec<Vec<f64>>,
 }
 

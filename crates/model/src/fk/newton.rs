@@ -50,8 +50,16 @@ pub(super) fn solve_small(
 /// and 0.16 m (99th), median 0.04 m.
 const NOT_YET_CONVERGED_M: f64 = 2e-3;
 
+/// max |r_i| over the first n, NaN if any is NaN (`f64::max` alone would
+/// pass over it, and a residual of NaNs would read as converged).
 fn max_abs(r: &[f64; MAX_TUBES], n: usize) -> f64 {
-    r[..n].iter().fold(0.0, |m, v| m.max(v.abs()))
+    r[..n].iter().fold(0.0, |m: f64, v| {
+        if m.is_nan() || v.is_nan() {
+            f64::NAN
+        } else {
+            m.max(v.abs())
+        }
+    })
 }
 
 impl FkSolver {
@@ -138,9 +146,9 @@ impl FkSolver {
     /// for the next step. A trial point that is likely not the solution
     /// (see [`NOT_YET_CONVERGED_M`]) is shot with sensitivities at once, and
     /// the frame and position follow at the solution. Either way the
-    /// iterates are Newton's (to rounding); the reported Jacobian is the last one
-    /// computed (at the last iterate before the solution, or at the
-    /// solution where it was shot with sensitivities).
+    /// iterates are Newton's (to rounding); the reported Jacobian is the
+    /// last one computed: at the solution when it is the start or was shot
+    /// with sensitivities, else at the last iterate before it.
     pub fn solve_from(
         &self,
         robot: &Robot,
@@ -186,6 +194,13 @@ impl FkSolver {
         let (x, mut j) = sens_jacobian(&u);
         let mut r = residual(&x);
         let mut norm = max_abs(&r, n);
+        if !norm.is_finite() {
+            // A start so far off that the shooting overflows.
+            return Err(ModelError::NotConverged {
+                iterations: 0,
+                residual: norm,
+            });
+        }
         // The tip and frame at u, once integrated there.
         let mut tip_frame = None;
         let mut it = 0;
@@ -241,6 +256,14 @@ impl FkSolver {
                 (tip, frame)
             }
         };
+        if !(tip.iter().chain(frame.iter()).all(|v| v.is_finite())) {
+            // The torsion converged but the backbone overflowed (a start
+            // of absurd curvatures): no solution to give.
+            return Err(ModelError::NotConverged {
+                iterations: it,
+                residual: f64::NAN,
+            });
+        }
         Ok(FkSolution {
             tip_m: tip,
             frame,
@@ -307,15 +330,26 @@ mod tests {
             let offset: Vec<f64> = near.uz0_per_m.iter().map(|u| u + 0.02).collect();
             for guess in [None, Some(&offset[..])] {
                 let solve = |bound| solver.solve_from_with(&robot, &q, guess, bound);
-                let (Ok(never), Ok(chosen), Ok(always)) =
-                    (solve(0.0), solve(NOT_YET_CONVERGED_M), solve(f64::INFINITY))
-                else {
+                let (never, chosen, always) =
+                    (solve(0.0), solve(NOT_YET_CONVERGED_M), solve(f64::INFINITY));
+                let (Ok(never), Ok(chosen), Ok(always)) = (&never, &chosen, &always) else {
+                    // A start that fails fails whichever integration its
+                    // trial points get.
+                    assert!(
+                        never.is_err() && chosen.is_err() && always.is_err(),
+                        "config {k}: {:?} {:?} {:?}",
+                        never.as_ref().err(),
+                        chosen.as_ref().err(),
+                        always.as_ref().err()
+                    );
                     continue;
                 };
                 multi_step += usize::from(never.iterations >= 2);
-                for other in [&chosen, &always] {
+                for other in [chosen, always] {
                     assert_eq!(other.iterations, never.iterations, "config {k}");
                     assert!((other.tip_m - never.tip_m).norm() < 1e-12, "config {k}");
+                    assert!((other.frame - never.frame).amax() < 1e-12, "config {k}");
+                    assert!(other.residual_per_m <= solver.tolerance_per_m, "config {k}");
                     for (a, b) in other.uz0_per_m.iter().zip(&never.uz0_per_m) {
                         assert!((a - b).abs() < 1e-9, "config {k}: {a} vs {b}");
                     }
@@ -325,5 +359,28 @@ mod tests {
         // Trial points that were not the solution, whose integration the
         // choice is about.
         assert!(multi_step > 20, "{multi_step}");
+    }
+
+    /// A residual with a NaN in it is NaN, never a converged norm.
+    #[test]
+    fn a_nan_residual_has_a_nan_norm() {
+        let mut r = [0.0; MAX_TUBES];
+        r[..3].copy_from_slice(&[1e-12, f64::NAN, 2e-12]);
+        assert!(max_abs(&r, 3).is_nan());
+        r[1] = -3e-12;
+        assert_eq!(max_abs(&r, 3), 3e-12);
+    }
+
+    /// A start so far off that the backbone overflows is an error, not a
+    /// tip of NaNs.
+    #[test]
+    fn a_start_whose_shooting_overflows_is_not_converged() {
+        let robot = Robot::paper();
+        let q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+        let far = [1.7e308, -1.7e308, 0.0];
+        match FkSolver::default().solve_from(&robot, &q, Some(&far)) {
+            Err(ModelError::NotConverged { .. }) => {}
+            other => panic!("{other:?}"),
+        }
     }
 }
