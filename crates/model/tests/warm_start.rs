@@ -543,3 +543,52 @@ fn where_the_secant_start_fails_the_path_solves_from_the_last_solution() {
     assert_eq!(along.uz0_per_m, from_last.uz0_per_m);
     assert_eq!(path.last(), Some((&q2, &along.uz0_per_m[..])));
 }
+
+/// The tip-only solve along a path is the full solve's: whole-robot turns
+/// and translations (which converge at their start, where `solve_tip`
+/// integrates the start in full first), sweeps of one tube, a reversal and
+/// a rest, on several configurations. Tips within 1e-12 m, and the paths
+/// record the same solutions.
+#[test]
+fn the_tip_only_solve_along_a_path_is_the_full_solve() {
+    let (robot, solver) = (Robot::paper(), FkSolver::default());
+    let n = robot.len();
+    let mut at_start = 0;
+    for (q, _, _) in linearized(&solver, &robot, 17, 6) {
+        let (mut tips, mut full) = (Continuation::default(), Continuation::default());
+        let mut p = q.clone();
+        // (joint, step): rotations in rad, translations in m.
+        let mut moves: Vec<(Vec<usize>, f64)> = Vec::new();
+        moves.extend((0..4).map(|_| ((0..n).collect(), 0.4f64.to_radians())));
+        moves.extend((0..3).map(|_| ((n..2 * n).collect(), -0.2e-3)));
+        moves.extend((0..4).map(|_| (vec![0], 0.3f64.to_radians())));
+        moves.extend((0..2).map(|_| (vec![1], -0.3f64.to_radians())));
+        moves.push((vec![], 0.0));
+        moves.extend((0..3).map(|_| ((0..n).collect(), -0.4f64.to_radians())));
+        for (joints, step) in moves {
+            for &k in &joints {
+                p = moved(&p, k, step);
+            }
+            let (tip, s) = match (
+                tips.solve_tip(&solver, &robot, &p),
+                full.solve(&solver, &robot, &p),
+            ) {
+                (Ok(tip), Ok(s)) => (tip, s),
+                (Err(_), Err(_)) => continue,
+                (a, b) => panic!("tip only {a:?}, full {:?}", b.map(|s| s.tip_m)),
+            };
+            at_start += usize::from(s.iterations == 0);
+            assert!(
+                (tip - s.tip_m).norm() < 1e-12,
+                "{:e}",
+                (tip - s.tip_m).norm()
+            );
+            let (a, b) = (tips.last().unwrap().1, full.last().unwrap().1);
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+            }
+        }
+    }
+    // Solves that converged at their start, the case solve_tip treats apart.
+    assert!(at_start > 20, "{at_start}");
+}

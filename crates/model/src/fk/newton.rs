@@ -169,6 +169,35 @@ impl FkSolver {
         uz0_guess: Option<&[f64]>,
         not_yet_converged_m: f64,
     ) -> Result<FkSolution, ModelError> {
+        self.newton(robot, q, uz0_guess, not_yet_converged_m, false)
+    }
+
+    /// [`FkSolver::solve_from`] for a caller that expects `uz0_guess` to
+    /// be converged already (the last solve of a path converged at its
+    /// start) and needs no Jacobian: the start is integrated in full first,
+    /// which spares the shooting with sensitivities there when it is. The
+    /// solution's `jacobian` is then empty.
+    pub(super) fn solve_from_expecting_converged(
+        &self,
+        robot: &Robot,
+        q: &Joints,
+        uz0_guess: Option<&[f64]>,
+    ) -> Result<FkSolution, ModelError> {
+        self.newton(robot, q, uz0_guess, NOT_YET_CONVERGED_M, true)
+    }
+
+    /// The Newton solve of [`FkSolver::solve_from`]; with `start_in_full`
+    /// the start is integrated in full first (see
+    /// [`FkSolver::solve_from_expecting_converged`]; where that start is
+    /// converged, `jacobian` is empty).
+    fn newton(
+        &self,
+        robot: &Robot,
+        q: &Joints,
+        uz0_guess: Option<&[f64]>,
+        not_yet_converged_m: f64,
+        start_in_full: bool,
+    ) -> Result<FkSolution, ModelError> {
         let setup = Setup::new(robot, q, self.step_rule()?)?;
         let n = setup.n;
         let mut u = [0.0; MAX_TUBES];
@@ -191,9 +220,27 @@ impl FkSolver {
             (x, j)
         };
         let mut none = Vec::new();
-        let (x, mut j) = sens_jacobian(&u);
-        let mut r = residual(&x);
-        let mut norm = max_abs(&r, n);
+        // The tip and frame at u, once integrated there.
+        let mut tip_frame = None;
+        let mut start_shot = !start_in_full;
+        let (mut r, mut norm, mut j) = if start_in_full {
+            let (tp, tf, x) = setup.integrate_full(&u, None, &mut none);
+            tip_frame = Some((tp, tf));
+            let r = residual(&x);
+            (r, max_abs(&r, n), [[0.0; MAX_TUBES]; MAX_TUBES])
+        } else {
+            let (x, j) = sens_jacobian(&u);
+            let r = residual(&x);
+            (r, max_abs(&r, n), j)
+        };
+        if (norm > self.tolerance_per_m || norm.is_nan()) && !start_shot {
+            // Not converged after all: the Jacobian at the start.
+            let (x, sj) = sens_jacobian(&u);
+            r = residual(&x);
+            norm = max_abs(&r, n);
+            j = sj;
+            start_shot = true;
+        }
         if !norm.is_finite() {
             // A start so far off that the shooting overflows.
             return Err(ModelError::NotConverged {
@@ -201,8 +248,6 @@ impl FkSolver {
                 residual: norm,
             });
         }
-        // The tip and frame at u, once integrated there.
-        let mut tip_frame = None;
         let mut it = 0;
         while norm > self.tolerance_per_m {
             if it >= self.max_iterations {
@@ -270,7 +315,11 @@ impl FkSolver {
             uz0_per_m: u[..n].to_vec(),
             iterations: it,
             residual_per_m: norm,
-            jacobian: (0..n).map(|r| j[r][..n].to_vec()).collect(),
+            jacobian: if start_shot {
+                (0..n).map(|r| j[r][..n].to_vec()).collect()
+            } else {
+                Vec::new()
+            },
         })
     }
 

@@ -11,6 +11,8 @@
 //!   for a sweep sampled in time: the simulated bench, where a moving
 //!   sample's solve takes one iteration instead of two.
 
+use nalgebra::Vector3;
+
 use super::newton::solve_small;
 use super::segments::Setup;
 use super::{FkSolution, FkSolver};
@@ -200,6 +202,9 @@ pub struct Continuation {
     last: Option<(Joints, Vec<f64>)>,
     /// The solve before it.
     before: Option<(Joints, Vec<f64>)>,
+    /// Whether the newest solve converged at its start (then the next one
+    /// likely does too: [`Continuation::solve_tip`]).
+    converged_at_start: bool,
 }
 
 impl Continuation {
@@ -268,12 +273,59 @@ impl Continuation {
                     _ => Err(e),
                 })?;
         self.push(q.clone(), solved.uz0_per_m.clone());
+        self.converged_at_start = solved.iterations == 0;
         Ok(solved)
+    }
+
+    /// [`Continuation::solve`] for a caller that needs only the tip (m).
+    /// Where the last solve converged at its start, this one likely does
+    /// too (a robot at rest in its torsion, moved as a whole): its start is
+    /// then integrated in full first, which spares the shooting with
+    /// sensitivities that only Newton's next step would use. The solution
+    /// and the recorded solve are [`Continuation::solve`]'s, to rounding.
+    ///
+    /// ```
+    /// use ctcr_model::{Continuation, FkSolver, Joints, Robot};
+    /// let robot = Robot::paper();
+    /// let solver = FkSolver::default();
+    /// let (mut a, mut b) = (Continuation::default(), Continuation::default());
+    /// let mut q = Joints::feasible_from_unit(&robot, &[0.3, 0.6, 0.2, 0.5, 0.7, 0.4]);
+    /// for k in 0..6 {
+    ///     // Three steps of the whole robot, then three of tube 1 alone.
+    ///     let turned = if k < 3 { 0..3 } else { 0..1 };
+    ///     q.alpha_rad[turned].iter_mut().for_each(|a| *a += 0.5f64.to_radians());
+    ///     let tip = a.solve_tip(&solver, &robot, &q).unwrap();
+    ///     let full = b.solve(&solver, &robot, &q).unwrap();
+    ///     assert!((tip - full.tip_m).norm() < 1e-12);
+    /// }
+    /// ```
+    pub fn solve_tip(
+        &mut self,
+        solver: &FkSolver,
+        robot: &Robot,
+        q: &Joints,
+    ) -> Result<Vector3<f64>, ModelError> {
+        let start = self.start(q);
+        let solve = |guess: Option<&[f64]>| {
+            if self.converged_at_start {
+                solver.solve_from_expecting_converged(robot, q, guess)
+            } else {
+                solver.solve_from(robot, q, guess)
+            }
+        };
+        let solved = solve(start.as_deref()).or_else(|e| match self.last() {
+            Some((_, last)) if start.as_deref() != Some(last) => solve(Some(last)),
+            _ => Err(e),
+        })?;
+        self.push(q.clone(), solved.uz0_per_m.clone());
+        self.converged_at_start = solved.iterations == 0;
+        Ok(solved.tip_m)
     }
 
     /// Records a solve of `q` (its solution's u_z(0)).
     pub fn push(&mut self, q: Joints, uz0_per_m: Vec<f64>) {
         self.before = self.last.replace((q, uz0_per_m));
+        self.converged_at_start = false;
     }
 }
 

@@ -320,9 +320,9 @@ impl World {
                 return Some(p0);
             }
         }
-        match self.path.solve(&self.solver, &self.robot, q) {
-            Ok(s) => {
-                let p = [s.tip_m.x, s.tip_m.y, s.tip_m.z];
+        match self.path.solve_tip(&self.solver, &self.robot, q) {
+            Ok(tip) => {
+                let p = [tip.x, tip.y, tip.z];
                 self.last_tip_m = Some(p);
                 Some(p)
             }
