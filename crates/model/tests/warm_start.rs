@@ -545,15 +545,17 @@ fn where_the_secant_start_fails_the_path_solves_from_the_last_solution() {
 }
 
 /// The tip-only solve along a path is the full solve's: whole-robot turns
-/// and translations (which converge at their start, where `solve_tip`
-/// integrates the start in full first), sweeps of one tube, a reversal and
-/// a rest, on several configurations. Tips within 1e-12 m, and the paths
-/// record the same solutions.
+/// (which leave the torsion as it was and converge at their start, after
+/// which `solve_tip` integrates the next start in full first), then
+/// translations (the first of which is such a start that is not converged
+/// after all), sweeps of one tube, a reversal and a rest, on several
+/// configurations. Tips within 1e-12 m, and the paths record the same
+/// solutions.
 #[test]
 fn the_tip_only_solve_along_a_path_is_the_full_solve() {
     let (robot, solver) = (Robot::paper(), FkSolver::default());
     let n = robot.len();
-    let mut at_start = 0;
+    let (mut at_start, mut failed) = (0, 0);
     for (q, _, _) in linearized(&solver, &robot, 17, 6) {
         let (mut tips, mut full) = (Continuation::default(), Continuation::default());
         let mut p = q.clone();
@@ -574,7 +576,10 @@ fn the_tip_only_solve_along_a_path_is_the_full_solve() {
                 full.solve(&solver, &robot, &p),
             ) {
                 (Ok(tip), Ok(s)) => (tip, s),
-                (Err(_), Err(_)) => continue,
+                (Err(_), Err(_)) => {
+                    failed += 1;
+                    continue;
+                }
                 (a, b) => panic!("tip only {a:?}, full {:?}", b.map(|s| s.tip_m)),
             };
             at_start += usize::from(s.iterations == 0);
@@ -589,6 +594,8 @@ fn the_tip_only_solve_along_a_path_is_the_full_solve() {
             }
         }
     }
-    // Solves that converged at their start, the case solve_tip treats apart.
+    // Solves that converged at their start, the case solve_tip treats apart,
+    // and few that failed both ways.
     assert!(at_start > 20, "{at_start}");
+    assert!(failed < 10, "{failed}");
 }

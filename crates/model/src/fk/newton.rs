@@ -410,6 +410,55 @@ mod tests {
         assert!(multi_step > 20, "{multi_step}");
     }
 
+    /// A start expected to be converged is integrated in full first: where
+    /// it is, the solve is done without a Jacobian (none is computed);
+    /// where it is not, the solve is `solve_from`'s, Jacobian and all.
+    #[test]
+    fn a_start_expected_converged_is_integrated_in_full_first() {
+        let robot = Robot::paper();
+        let solver = FkSolver::default();
+        for k in 0..12 {
+            let unit: Vec<f64> = (0..6)
+                .map(|i| ((k * 5 + i * 11) % 24) as f64 / 24.0 + 0.02)
+                .collect();
+            let q = Joints::feasible_from_unit(&robot, &unit);
+            let Ok(solved) = solver.solve(&robot, &q) else {
+                continue;
+            };
+            let at = solver
+                .solve_from_expecting_converged(&robot, &q, Some(&solved.uz0_per_m))
+                .unwrap();
+            assert_eq!(at.iterations, 0, "config {k}");
+            assert!(
+                at.jacobian.is_empty(),
+                "config {k}: a Jacobian was computed"
+            );
+            assert_eq!(
+                at.tip_m,
+                solver
+                    .solve_from(&robot, &q, Some(&solved.uz0_per_m))
+                    .unwrap()
+                    .tip_m
+            );
+            let off: Vec<f64> = solved.uz0_per_m.iter().map(|u| u + 0.05).collect();
+            let (a, b) = (
+                solver
+                    .solve_from_expecting_converged(&robot, &q, Some(&off))
+                    .unwrap(),
+                solver.solve_from(&robot, &q, Some(&off)).unwrap(),
+            );
+            assert!(
+                a.iterations > 0 && a.iterations == b.iterations,
+                "config {k}"
+            );
+            assert_eq!(a.jacobian.len(), robot.len(), "config {k}");
+            assert!((a.tip_m - b.tip_m).norm() < 1e-12, "config {k}");
+            for (x, y) in a.jacobian.iter().flatten().zip(b.jacobian.iter().flatten()) {
+                assert!((x - y).abs() <= 1e-9 * y.abs().max(1.0), "config {k}");
+            }
+        }
+    }
+
     /// A residual with a NaN in it is NaN, never a converged norm.
     #[test]
     fn a_nan_residual_has_a_nan_norm() {

@@ -279,7 +279,7 @@ impl Continuation {
 
     /// [`Continuation::solve`] for a caller that needs only the tip (m).
     /// Where the last solve converged at its start, this one likely does
-    /// too (a robot at rest in its torsion, moved as a whole): its start is
+    /// too (a robot whose relative angles and translations hold, turned as a whole): its start is
     /// then integrated in full first, which spares the shooting with
     /// sensitivities that only Newton's next step would use. The solution
     /// and the recorded solve are [`Continuation::solve`]'s, to rounding.
@@ -322,7 +322,9 @@ impl Continuation {
         Ok(solved.tip_m)
     }
 
-    /// Records a solve of `q` (its solution's u_z(0)).
+    /// Records a solve of `q` (its solution's u_z(0)); the next
+    /// [`Continuation::solve_tip`] then starts as after a solve that did
+    /// not converge at its start.
     pub fn push(&mut self, q: Joints, uz0_per_m: Vec<f64>) {
         self.before = self.last.replace((q, uz0_per_m));
         self.converged_at_start = false;
