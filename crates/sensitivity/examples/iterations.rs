@@ -5,7 +5,7 @@
 //! `cargo run --release -p ctcr-sensitivity --example iterations [CONFIGS [SAMPLES]]`
 //! (defaults 4 and 1000: 32,000 solves each way).
 
-use ctcr_model::{FkSolver, Robot};
+use ctcr_model::Robot;
 use ctcr_sensitivity::study;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -17,7 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         samples,
         ..study::StudySettings::default()
     };
-    let solver = FkSolver::default();
+    let solver = study::solver();
     let n = robot.len();
     // Iterations → solves, from the nominal start and from the predicted one.
     let mut histogram = [[0usize; 2]; 41];

@@ -168,14 +168,19 @@ pub fn configurations(
     Ok(out)
 }
 
-/// Newton's tolerance on the shooting residual for the study's solves
-/// (1/m). The outputs are tip errors computed to the model's integration
-/// tolerance (1e-4 mm); a residual of 1e-8 /m moves a tip by at most about
-/// 1e-7 mm on the paper robot (8.5e-8 mm the worst of 300 random cold
-/// solves against a 1e-13 /m solver), a thousandth of that, where the
-/// model's default of 1e-10 /m costs a second Newton step in most of the
-/// study's warm solves.
-const NEWTON_TOLERANCE_PER_M: f64 = 1e-8;
+/// The study's model solver: the model's defaults but for Newton's
+/// tolerance on the shooting residual, 1e-8 /m. The outputs are tip errors
+/// computed to the model's integration tolerance (1e-4 mm); a residual of
+/// 1e-8 /m moves a tip by at most about 1e-7 mm on the paper robot (8.5e-8
+/// mm the worst of 300 random cold solves against a 1e-13 /m solver), a
+/// thousandth of that, where the model's default of 1e-10 /m costs a
+/// second Newton step in most of the study's warm solves.
+pub fn solver() -> FkSolver {
+    FkSolver {
+        tolerance_per_m: 1e-8,
+        ..FkSolver::default()
+    }
+}
 
 /// Runs the study. `progress` is told how many model solves are done
 /// (called from worker threads).
@@ -192,10 +197,7 @@ pub fn run(
     }
     let n = robot.len();
     let d = 2 * n;
-    let solver = FkSolver {
-        tolerance_per_m: NEWTON_TOLERANCE_PER_M,
-        ..FkSolver::default()
-    };
+    let solver = solver();
     let configs = configurations(robot, s.configs, s.beta_range_mm, s.seed)?;
     let done = AtomicUsize::new(0);
     let mut results = Vec::with_capacity(configs.len());
