@@ -279,10 +279,11 @@ impl Continuation {
 
     /// [`Continuation::solve`] for a caller that needs only the tip (m).
     /// Where the last solve converged at its start, this one likely does
-    /// too (a robot whose relative angles and translations hold, turned as a whole): its start is
-    /// then integrated in full first, which spares the shooting with
-    /// sensitivities that only Newton's next step would use. The solution
-    /// and the recorded solve are [`Continuation::solve`]'s, to rounding.
+    /// too (a robot turned as a whole, its relative angles and translations
+    /// held): its start is then integrated in full first, which spares the
+    /// shooting with sensitivities that only Newton's next step would use.
+    /// The solution and the recorded solve are [`Continuation::solve`]'s,
+    /// to rounding.
     ///
     /// ```
     /// use ctcr_model::{Continuation, FkSolver, Joints, Robot};
