@@ -262,19 +262,7 @@ impl Continuation {
         robot: &Robot,
         q: &Joints,
     ) -> Result<FkSolution, ModelError> {
-        let start = self.start(q);
-        let solved =
-            solver
-                .solve_from(robot, q, start.as_deref())
-                .or_else(|e| match self.last() {
-                    Some((_, last)) if start.as_deref() != Some(last) => {
-                        solver.solve_from(robot, q, Some(last))
-                    }
-                    _ => Err(e),
-                })?;
-        self.push(q.clone(), solved.uz0_per_m.clone());
-        self.converged_at_start = solved.iterations == 0;
-        Ok(solved)
+        self.solve_by(q, |guess| solver.solve_from(robot, q, guess))
     }
 
     /// [`Continuation::solve`] for a caller that needs only the tip (m).
@@ -306,21 +294,33 @@ impl Continuation {
         robot: &Robot,
         q: &Joints,
     ) -> Result<Vector3<f64>, ModelError> {
-        let start = self.start(q);
-        let solve = |guess: Option<&[f64]>| {
-            if self.converged_at_start {
+        let expect_converged = self.converged_at_start;
+        self.solve_by(q, |guess| {
+            if expect_converged {
                 solver.solve_from_expecting_converged(robot, q, guess)
             } else {
                 solver.solve_from(robot, q, guess)
             }
-        };
+        })
+        .map(|s| s.tip_m)
+    }
+
+    /// Solves `q` by `solve` from [`Continuation::start`], and where that
+    /// fails from the last solution; records the solve and whether it
+    /// converged at its start.
+    fn solve_by(
+        &mut self,
+        q: &Joints,
+        solve: impl Fn(Option<&[f64]>) -> Result<FkSolution, ModelError>,
+    ) -> Result<FkSolution, ModelError> {
+        let start = self.start(q);
         let solved = solve(start.as_deref()).or_else(|e| match self.last() {
             Some((_, last)) if start.as_deref() != Some(last) => solve(Some(last)),
             _ => Err(e),
         })?;
         self.push(q.clone(), solved.uz0_per_m.clone());
         self.converged_at_start = solved.iterations == 0;
-        Ok(solved.tip_m)
+        Ok(solved)
     }
 
     /// Records a solve of `q` (its solution's u_z(0)); the next
