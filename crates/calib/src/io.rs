@@ -702,16 +702,20 @@ impl<'a, 'n> Rows<'a, 'n> {
     }
 
     /// Room for the rows of a file of `bytes` bytes and about `lines`
-    /// lines, `width` values each: one allocation each, of about the final
+    /// lines, each as wide as the given names or the file's first line
+    /// `first` split at `delim`: one allocation each, of about the final
     /// size. A recording has thousands of rows, and growing buffers copy
     /// and touch fresh pages again and again (what a short process mostly
-    /// pays for). Bounded by the file's size (a value takes a digit and a
-    /// delimiter at least), whatever its header claims.
+    /// pays for). Bounded by the file's size (a row takes two bytes at
+    /// least, something and its line break, and a value a digit and a
+    /// delimiter), whatever its header claims.
+    ///
     /// Only room: a reservation the allocator refuses (an estimate from a
     /// sparse or preallocated file's size) is left to the buffers' growth.
-    fn reserve(&mut self, lines: usize, width: usize, bytes: usize) {
-        // A row that is read takes two bytes at least: something and its
-        // line break.
+    fn reserve(&mut self, lines: usize, first: &str, delim: u8, bytes: usize) {
+        let width = self
+            .names
+            .map_or(first.split(delim as char).count(), <[String]>::len);
         let rows = lines.min(bytes / 2 + 1);
         let _ = self.lines.try_reserve(rows);
         let _ = self
@@ -897,8 +901,7 @@ impl<'a> Table<'a> {
                         delim = Some(d);
                         // The file's lines, estimated from this block's.
                         let lines = size.saturating_mul(scan.line_feeds + 1) / region.len() + 64;
-                        let width = names.map_or(first.split(d as char).count(), <[String]>::len);
-                        rows.reserve(lines, width, size);
+                        rows.reserve(lines, first, d, size);
                     }
                 }
                 // Until the delimiter is known the region holds only lines
@@ -944,8 +947,7 @@ impl<'a> Table<'a> {
         let first = first_line(bytes);
         let delim = delimiter_of(path, first)?;
         let mut rows = Rows::new(path, names);
-        let width = names.map_or(first.split(delim as char).count(), <[String]>::len);
-        rows.reserve(scan.line_feeds + 1, width, bytes.len());
+        rows.reserve(scan.line_feeds + 1, first, delim, bytes.len());
         if tokenizer == Tokenizer::Fastest && scan.plain_lines(bytes) {
             rows.plain_region(bytes, delim, &mut 0)?;
         } else {
@@ -1199,8 +1201,9 @@ mod tests {
                         &format!("{what} in blocks of {block}"),
                     );
                 }
-                let plain = ByteScan::of(bytes).plain_lines(bytes)
-                    && !ByteScan::of(bytes).nul
+                let scan = ByteScan::of(bytes);
+                let plain = scan.plain_lines(bytes)
+                    && !scan.nul
                     && !bytes.iter().all(u8::is_ascii_whitespace);
                 // Every plain file of the corpus fits one block, and is read
                 // by the block reader; so is the long one in blocks of 7.
@@ -1244,7 +1247,7 @@ mod tests {
     #[test]
     fn reservations_are_bounded_and_never_abort() {
         let mut rows = Rows::new(p(), None);
-        rows.reserve(1 << 40, 2, 1000);
+        rows.reserve(1 << 40, "time_s,alpha_deg", b',', 1000);
         assert!(
             rows.lines.capacity() <= 501 + 64,
             "{}",
@@ -1256,7 +1259,7 @@ mod tests {
             rows.values.capacity()
         );
         let mut rows = Rows::new(p(), None);
-        rows.reserve(usize::MAX / 4, 4, usize::MAX / 4);
+        rows.reserve(usize::MAX / 4, "t,a,b,c", b',', usize::MAX / 4);
         assert!(rows.lines.capacity() < 1 << 40);
     }
 
