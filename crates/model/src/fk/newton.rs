@@ -155,21 +155,7 @@ impl FkSolver {
         q: &Joints,
         uz0_guess: Option<&[f64]>,
     ) -> Result<FkSolution, ModelError> {
-        self.solve_from_with(robot, q, uz0_guess, NOT_YET_CONVERGED_M)
-    }
-
-    /// [`FkSolver::solve_from`] with the rate bound `not_yet_converged_m`
-    /// in place of [`NOT_YET_CONVERGED_M`] (the tests compare 0, which
-    /// never shoots a trial point with sensitivities, and infinity, which
-    /// always does).
-    fn solve_from_with(
-        &self,
-        robot: &Robot,
-        q: &Joints,
-        uz0_guess: Option<&[f64]>,
-        not_yet_converged_m: f64,
-    ) -> Result<FkSolution, ModelError> {
-        self.newton(robot, q, uz0_guess, not_yet_converged_m, false)
+        self.newton(robot, q, uz0_guess, NOT_YET_CONVERGED_M, false)
     }
 
     /// [`FkSolver::solve_from`] for a caller that expects `uz0_guess` to
@@ -186,8 +172,11 @@ impl FkSolver {
         self.newton(robot, q, uz0_guess, NOT_YET_CONVERGED_M, true)
     }
 
-    /// The Newton solve of [`FkSolver::solve_from`]; with `start_in_full`
-    /// the start is integrated in full first (see
+    /// The Newton solve of [`FkSolver::solve_from`], with the rate bound
+    /// `not_yet_converged_m` (the tests compare [`NOT_YET_CONVERGED_M`] with
+    /// 0, which never shoots a trial point with sensitivities, and
+    /// infinity, which always does); with `start_in_full` the start is
+    /// integrated in full first (see
     /// [`FkSolver::solve_from_expecting_converged`]; where that start is
     /// converged, `jacobian` is empty).
     fn newton(
@@ -358,6 +347,28 @@ impl FkSolver {
 mod tests {
     use super::*;
 
+    /// `count` configurations spread over the joint space without a random
+    /// generator (`stride` picks the spread), with their cold solutions
+    /// where they have one.
+    fn solved_configs(
+        robot: &Robot,
+        count: usize,
+        stride: [usize; 2],
+        levels: usize,
+    ) -> Vec<(usize, Joints, FkSolution)> {
+        (0..count)
+            .filter_map(|k| {
+                let unit: Vec<f64> = (0..2 * robot.len())
+                    .map(|i| ((k * stride[0] + i * stride[1]) % levels) as f64 / levels as f64)
+                    .map(|u| u + 0.4 / levels as f64)
+                    .collect();
+                let q = Joints::feasible_from_unit(robot, &unit);
+                let solved = FkSolver::default().solve(robot, &q).ok()?;
+                Some((k, q, solved))
+            })
+            .collect()
+    }
+
     /// Which integration a trial point gets changes the cost, not the
     /// solution: shooting no trial point with sensitivities, the rate
     /// bound's choice, and shooting every one give the same iterations,
@@ -368,17 +379,10 @@ mod tests {
         let robot = Robot::paper();
         let solver = FkSolver::default();
         let mut multi_step = 0;
-        for k in 0..60 {
-            let unit: Vec<f64> = (0..6)
-                .map(|i| ((k * 7 + i * 13) % 60) as f64 / 60.0 + 0.008)
-                .collect();
-            let q = Joints::feasible_from_unit(&robot, &unit);
-            let Ok(near) = solver.solve(&robot, &q) else {
-                continue;
-            };
+        for (k, q, near) in solved_configs(&robot, 60, [7, 13], 60) {
             let offset: Vec<f64> = near.uz0_per_m.iter().map(|u| u + 0.02).collect();
             for guess in [None, Some(&offset[..])] {
-                let solve = |bound| solver.solve_from_with(&robot, &q, guess, bound);
+                let solve = |bound| solver.newton(&robot, &q, guess, bound, false);
                 let (never, chosen, always) =
                     (solve(0.0), solve(NOT_YET_CONVERGED_M), solve(f64::INFINITY));
                 let (Ok(never), Ok(chosen), Ok(always)) = (&never, &chosen, &always) else {
@@ -417,14 +421,7 @@ mod tests {
     fn a_start_expected_converged_is_integrated_in_full_first() {
         let robot = Robot::paper();
         let solver = FkSolver::default();
-        for k in 0..12 {
-            let unit: Vec<f64> = (0..6)
-                .map(|i| ((k * 5 + i * 11) % 24) as f64 / 24.0 + 0.02)
-                .collect();
-            let q = Joints::feasible_from_unit(&robot, &unit);
-            let Ok(solved) = solver.solve(&robot, &q) else {
-                continue;
-            };
+        for (k, q, solved) in solved_configs(&robot, 12, [5, 11], 24) {
             let at = solver
                 .solve_from_expecting_converged(&robot, &q, Some(&solved.uz0_per_m))
                 .unwrap();
