@@ -1037,14 +1037,14 @@ impl<'a> Table<'a> {
                 path: self.path.to_path_buf(),
             });
         }
-        let (series, kept, mut w) = TimeSeries::repaired_columns(
-            &format!("{} ({name})", self.path.display()),
-            time_s,
-            value,
-        );
+        let (series, kept, mut w) =
+            TimeSeries::repair(&format!("{} ({name})", self.path.display()), time_s, value);
         let columns = raw
             .iter()
-            .map(|&c| kept.iter().map(|&k| self.row(k)[c]).collect())
+            .map(|&c| match &kept {
+                None => (0..self.lines.len()).map(|k| self.row(k)[c]).collect(),
+                Some(kept) => kept.iter().map(|&k| self.row(k)[c]).collect(),
+            })
             .collect();
         let mut warnings = self.warnings;
         warnings.append(&mut w);
@@ -1070,6 +1070,37 @@ mod tests {
         let l = read_signal_bytes(p(), csv, SensorKind::Hall).unwrap();
         assert_eq!(l.series.value, vec![5.0, 2.0]);
         assert!(l.warnings.is_empty());
+    }
+
+    /// A Hall signal's raw axes go along with the magnitude sample for
+    /// sample: as the file has them when its rows are in time order, and
+    /// in the repaired order when rows were sorted or a duplicate dropped.
+    #[test]
+    fn hall_axes_follow_the_repaired_series() {
+        let in_order = b"time_s,bx_mT,by_mT,bz_mT\n0.0,3,4,0\n0.1,0,0,2\n0.2,1,0,0\n";
+        let l = read_signal_bytes(p(), in_order, SensorKind::Hall).unwrap();
+        assert_eq!(l.series.value, vec![5.0, 2.0, 1.0]);
+        assert_eq!(
+            l.columns,
+            vec![
+                vec![3.0, 0.0, 1.0],
+                vec![4.0, 0.0, 0.0],
+                vec![0.0, 2.0, 0.0]
+            ]
+        );
+        let repaired = b"time_s,bx_mT,by_mT,bz_mT\n0.2,1,0,0\n0.0,3,4,0\n0.1,0,0,2\n0.1,9,9,9\n";
+        let l = read_signal_bytes(p(), repaired, SensorKind::Hall).unwrap();
+        assert_eq!(l.series.time_s, vec![0.0, 0.1, 0.2]);
+        assert_eq!(l.series.value, vec![5.0, 2.0, 1.0]);
+        assert_eq!(
+            l.columns,
+            vec![
+                vec![3.0, 0.0, 1.0],
+                vec![4.0, 0.0, 0.0],
+                vec![0.0, 2.0, 0.0]
+            ]
+        );
+        assert_eq!(l.warnings.len(), 2, "{:?}", l.warnings);
     }
 
     #[test]

@@ -34,12 +34,25 @@ impl TimeSeries {
         time_s: Vec<f64>,
         value: Vec<f64>,
     ) -> (Self, Vec<usize>, Vec<String>) {
+        let n = time_s.len();
+        let (series, kept, warnings) = Self::repair(name, time_s, value);
+        (series, kept.unwrap_or_else(|| (0..n).collect()), warnings)
+    }
+
+    /// [`TimeSeries::repaired_columns`] with `None` for the indices of a
+    /// series that needed no repair (every sample kept in its place): a
+    /// recorder writes its rows in time order, and the index list would be
+    /// as large as the series.
+    pub(crate) fn repair(
+        name: &str,
+        time_s: Vec<f64>,
+        value: Vec<f64>,
+    ) -> (Self, Option<Vec<usize>>, Vec<String>) {
         debug_assert_eq!(time_s.len(), value.len(), "one value per time");
         if time_s.windows(2).all(|w| w[1] > w[0]) {
             // Already strictly increasing (as a recorder writes): nothing to
             // repair, and no indexed copy of the rows to make.
-            let kept = (0..time_s.len()).collect();
-            return (Self { time_s, value }, kept, Vec::new());
+            return (Self { time_s, value }, None, Vec::new());
         }
         let mut warnings = Vec::new();
         let mut rows: Vec<(usize, (f64, f64))> =
@@ -59,7 +72,7 @@ impl TimeSeries {
         }
         let kept = rows.iter().map(|r| r.0).collect();
         let (time_s, value) = rows.into_iter().map(|r| r.1).unzip();
-        (Self { time_s, value }, kept, warnings)
+        (Self { time_s, value }, Some(kept), warnings)
     }
 
     /// [`TimeSeries::repaired_indexed`] of samples read from any source,
