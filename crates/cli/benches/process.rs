@@ -1,7 +1,8 @@
 //! The whole `ctcr calibrate` process, start to exit, on a recording of
-//! about 2,000 signal and 4,000 joint samples per sensor, and (group
-//! `process/`) on every sensor's recording of every variant of the calib
-//! crate's `examples/variants.rs` at that size. Target: ≤ 3 ms median.
+//! about 2,000 signal and at most 5,000 joint samples per sensor (the
+//! target's size), and (group `process/`) on every sensor's recording of
+//! every variant of the calib crate's `examples/variants.rs` at about
+//! 2,000 signal and 4,000 joint samples. Target: ≤ 3 ms median.
 //!
 //! `cargo bench -p ctcr-cli --bench process` runs all; a filter picks a
 //! part (`-- 'process/hall'`). Group `baseline/` times what any process
@@ -136,12 +137,17 @@ fn bench(c: &mut Criterion) {
         simulate(exe, sensor, dir.path(), None);
         let period_s = time_span_s(&dir.path().join("signal.csv")) / 2000.0;
         simulate(exe, sensor, dir.path(), Some(period_s));
-        // Thin the 2 ms joint stream to 4 ms: ≈4,000 samples as in the target.
+        // Thin the 2 ms joint stream to every k-th sample, the fewest
+        // steps that leave at most the target's 5,000 (4 ms for inductive
+        // and Hall: about 4,400; 6 ms for EM's longer recording: about
+        // 4,100, where every second sample left 6,200).
         let joint = std::fs::read_to_string(dir.path().join("joint.csv")).unwrap();
+        let samples = joint.lines().count() - 1;
+        let k = samples.div_ceil(5000).max(1);
         let thinned: String = joint
             .lines()
             .enumerate()
-            .filter(|(i, _)| *i == 0 || i % 2 == 1)
+            .filter(|(i, _)| *i == 0 || (i - 1) % k == 0)
             .map(|(_, l)| format!("{l}\n"))
             .collect();
         std::fs::write(dir.path().join("joint.csv"), thinned).unwrap();
