@@ -1077,29 +1077,20 @@ mod tests {
     /// in the repaired order when rows were sorted or a duplicate dropped.
     #[test]
     fn hall_axes_follow_the_repaired_series() {
+        let axes = vec![
+            vec![3.0, 0.0, 1.0],
+            vec![4.0, 0.0, 0.0],
+            vec![0.0, 2.0, 0.0],
+        ];
         let in_order = b"time_s,bx_mT,by_mT,bz_mT\n0.0,3,4,0\n0.1,0,0,2\n0.2,1,0,0\n";
         let l = read_signal_bytes(p(), in_order, SensorKind::Hall).unwrap();
         assert_eq!(l.series.value, vec![5.0, 2.0, 1.0]);
-        assert_eq!(
-            l.columns,
-            vec![
-                vec![3.0, 0.0, 1.0],
-                vec![4.0, 0.0, 0.0],
-                vec![0.0, 2.0, 0.0]
-            ]
-        );
+        assert_eq!(l.columns, axes);
         let repaired = b"time_s,bx_mT,by_mT,bz_mT\n0.2,1,0,0\n0.0,3,4,0\n0.1,0,0,2\n0.1,9,9,9\n";
         let l = read_signal_bytes(p(), repaired, SensorKind::Hall).unwrap();
         assert_eq!(l.series.time_s, vec![0.0, 0.1, 0.2]);
         assert_eq!(l.series.value, vec![5.0, 2.0, 1.0]);
-        assert_eq!(
-            l.columns,
-            vec![
-                vec![3.0, 0.0, 1.0],
-                vec![4.0, 0.0, 0.0],
-                vec![0.0, 2.0, 0.0]
-            ]
-        );
+        assert_eq!(l.columns, axes);
         assert_eq!(l.warnings.len(), 2, "{:?}", l.warnings);
     }
 
