@@ -137,10 +137,10 @@ fn bench(c: &mut Criterion) {
         simulate(exe, sensor, dir.path(), None);
         let period_s = time_span_s(&dir.path().join("signal.csv")) / 2000.0;
         simulate(exe, sensor, dir.path(), Some(period_s));
-        // Thin the 2 ms joint stream to every k-th sample, the fewest
-        // steps that leave at most the target's 5,000 (4 ms for inductive
-        // and Hall: about 4,400; 6 ms for EM's longer recording: about
-        // 4,100, where every second sample left 6,200).
+        // Thin the 2 ms joint stream to every k-th sample, for the
+        // smallest k that leaves at most the target's 5,000 (k = 2 for
+        // inductive and Hall: about 4,400; k = 3 for EM's longer
+        // recording: about 4,100, where k = 2 left 6,200).
         let joint = std::fs::read_to_string(dir.path().join("joint.csv")).unwrap();
         let samples = joint.lines().count() - 1;
         let k = samples.div_ceil(5000).max(1);
