@@ -81,8 +81,112 @@ const POW10_F64: [f64; 23] = [
 /// `None` when the text is not of that form or is outside the exact range
 /// (then `str::parse` decides). Inlined into the reader's row loop, its
 /// one caller: a call costs about a tenth of a number.
+///
+/// A number with at least 64 bytes of text from its start (every field
+/// of a file but its last line's) is read by [`plain`] when it is a plain
+/// decimal of at most 19 digits, as recorders write; anything else, and
+/// the end of the text, by [`parse_general`]. Both give the same value
+/// and length wherever `plain` answers (the tests read every number both
+/// ways).
 #[inline(always)]
 pub(crate) fn parse_prefix(b: &[u8]) -> Option<(f64, usize)> {
+    b.first_chunk::<WINDOW>()
+        .and_then(plain)
+        .or_else(|| parse_general(b))
+}
+
+/// Bytes [`plain`] may look at: a sign, 23 digits, a point and 23 more
+/// digits, each run read eight bytes at a time, end within them.
+const WINDOW: usize = 64;
+
+/// `[+-]digits[.digits]` of at most 19 digits at the start of `b`, not
+/// followed by an exponent or another point: each run of digits read in
+/// at most three eight-byte steps that need no test for the text's end,
+/// where [`parse_general`]'s loop tests for it and counts digits at
+/// every step. `None` for anything else.
+#[inline(always)]
+fn plain(b: &[u8; WINDOW]) -> Option<(f64, usize)> {
+    let negative = b[0] == b'-';
+    let start = usize::from(negative || b[0] == b'+');
+    let (mut mantissa, int_digits) = digit_run(b, start)?;
+    let (mut i, mut exp10, mut count) = (start + int_digits, 0i32, int_digits);
+    if b[i] == b'.' {
+        let (frac, frac_digits) = digit_run(b, i + 1)?;
+        if frac_digits > 0 {
+            // Past 19 digits the product wraps; the count refuses it below.
+            let scale = *POW10.get(frac_digits)? as u64;
+            mantissa = mantissa.wrapping_mul(scale).wrapping_add(frac);
+        }
+        i += 1 + frac_digits;
+        exp10 = -(frac_digits as i32);
+        count += frac_digits;
+    }
+    if count == 0 || count > 19 || matches!(b[i], b'e' | b'E' | b'.') {
+        return None;
+    }
+    Some((signed(negative, mantissa, exp10)?, i))
+}
+
+/// ±mantissa · 10^exp10 correctly rounded, a zero mantissa a signed zero
+/// (`None` outside [`exact`]'s range).
+#[inline(always)]
+fn signed(negative: bool, mantissa: u64, exp10: i32) -> Option<f64> {
+    let magnitude = if mantissa == 0 {
+        0.0
+    } else {
+        exact(mantissa, exp10)?
+    };
+    Some(if negative { -magnitude } else { magnitude })
+}
+
+/// The digits of `b` from `i` on, up to 23 of them: their value (wrapping
+/// past 19 digits: [`plain`] refuses those) and their number. `None` for
+/// 24 or more.
+#[inline(always)]
+fn digit_run(b: &[u8; WINDOW], i: usize) -> Option<(u64, usize)> {
+    let mut value = 0u64;
+    for step in 0..3 {
+        let (low, non_digits) = digit_word(b, i + 8 * step);
+        if non_digits != 0 {
+            let n = (non_digits.trailing_zeros() / 8) as usize;
+            if n > 0 {
+                value = value
+                    .wrapping_mul(POW10[n] as u64)
+                    .wrapping_add(eight_digits(low << (8 * (8 - n))));
+            }
+            return Some((value, 8 * step + n));
+        }
+        value = value
+            .wrapping_mul(100_000_000)
+            .wrapping_add(eight_digits(low));
+    }
+    None
+}
+
+/// The eight bytes of `b` from `i`, less `'0'` each (a digit's value where
+/// it is a digit), and the top bit of every byte that is not a digit.
+#[inline(always)]
+fn digit_word(b: &[u8; WINDOW], i: usize) -> (u64, u64) {
+    digit_bytes(u64::from_le_bytes(
+        b[i..i + 8].try_into().expect("eight bytes"),
+    ))
+}
+
+/// Eight bytes `v` less `'0'` each, and the top bit of every byte that is
+/// not a digit: a byte is a digit when b - '0' does not borrow and b + 0x46
+/// does not carry into its top bit (the SWAR test of fast_float).
+#[inline(always)]
+fn digit_bytes(v: u64) -> (u64, u64) {
+    let low = v.wrapping_sub(0x3030_3030_3030_3030);
+    let non_digits = (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080;
+    (low, non_digits)
+}
+
+/// [`parse_prefix`] for any text: the digits read in a loop that stops at
+/// the text's end, an exponent, and leading zeros that do not count
+/// towards the 19 digits.
+#[inline(always)]
+fn parse_general(b: &[u8]) -> Option<(f64, usize)> {
     let mut i = 0;
     let negative = match b.first() {
         Some(b'-') => {
@@ -148,12 +252,7 @@ pub(crate) fn parse_prefix(b: &[u8]) -> Option<(f64, usize)> {
         }
         exp10 += if exp_negative { -exp } else { exp };
     }
-    let magnitude = if mantissa == 0 {
-        0.0
-    } else {
-        exact(mantissa, exp10)?
-    };
-    Some((if negative { -magnitude } else { magnitude }, i))
+    Some((signed(negative, mantissa, exp10)?, i))
 }
 
 /// Reads the decimal digits of `b` from `i` into `mantissa` (wrapping: the
@@ -163,11 +262,8 @@ pub(crate) fn parse_prefix(b: &[u8]) -> Option<(f64, usize)> {
 #[inline(always)]
 fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
     while let Some(chunk) = b.get(i..i + 8) {
-        let v = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
-        // A byte is a digit when b - '0' does not borrow and b + 0x46 does
-        // not carry into its top bit (the SWAR test of fast_float).
-        let low = v.wrapping_sub(0x3030_3030_3030_3030);
-        let non_digits = (v.wrapping_add(0x4646_4646_4646_4646) | low) & 0x8080_8080_8080_8080;
+        let (low, non_digits) =
+            digit_bytes(u64::from_le_bytes(chunk.try_into().expect("eight bytes")));
         if non_digits == 0 {
             *mantissa = mantissa
                 .wrapping_mul(100_000_000)
@@ -271,10 +367,19 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// `s` read as a whole: alone (the end of a text, [`parse_general`])
+    /// and followed by a line break and more text (a whole window, so
+    /// [`plain`] where it answers), which must agree to the bit.
     fn parse(s: &str) -> Option<f64> {
-        parse_prefix(s.as_bytes())
-            .filter(|&(_, n)| n == s.len())
-            .map(|(x, _)| x)
+        let whole = |b: &[u8]| {
+            parse_prefix(b)
+                .filter(|&(_, n)| n == s.len())
+                .map(|(x, _)| x.to_bits())
+        };
+        let alone = whole(s.as_bytes());
+        let followed = whole(format!("{s}\n{}", "7".repeat(WINDOW)).as_bytes());
+        assert_eq!(alone, followed, "{s}: read alone and followed by more text");
+        alone.map(f64::from_bits)
     }
 
     /// Where the fast path gives a value it is the one `str::parse` gives,
@@ -344,6 +449,48 @@ mod tests {
             "18014398509481983",
         ] {
             assert!(parse(s).is_some(), "{s}");
+        }
+    }
+
+    /// Numbers as recorders write them (shortest forms of times, angles,
+    /// fields; a sign, a point at either end) are read by [`plain`] itself,
+    /// not left to the general reader, and what it refuses is refused.
+    #[test]
+    fn recorder_numbers_take_the_plain_path() {
+        let window = |s: &str| {
+            let text = format!("{s},{}", "1".repeat(WINDOW));
+            *text.as_bytes().first_chunk::<WINDOW>().expect("a window")
+        };
+        for s in [
+            "1700000000.9724767",
+            "-10.733333333333334",
+            "3.2484374999999996",
+            "-0.909090909090909",
+            "-90.0",
+            "-0.0",
+            "5",
+            "+5",
+            ".5",
+            "5.",
+            "9999999999999999999",
+            "0.000000000000000001",
+        ] {
+            let (x, n) = plain(&window(s)).unwrap_or_else(|| panic!("{s}: not read by plain"));
+            assert_eq!(n, s.len(), "{s}");
+            assert_eq!(x.to_bits(), s.parse::<f64>().unwrap().to_bits(), "{s}");
+        }
+        for s in [
+            "1e5",
+            "1.5e3",
+            "1.2.3",
+            "12345678901234567890",
+            "0.000000000000000000012",
+            "123456789012345678901234",
+            "-",
+            ".",
+            "",
+        ] {
+            assert_eq!(plain(&window(s)), None, "{s}");
         }
     }
 
