@@ -782,10 +782,10 @@ impl Rests {
             let mut marked = vec![false; n];
             let at_limit = AXIS_AT_FULL_SCALE * full;
             for c in axes {
-                let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
-                if synced_c.iter().all(|x| x.abs() < at_limit) {
+                if synced.index.iter().all(|&i| c[i].abs() < at_limit) {
                     continue;
                 }
+                let synced_c: Vec<f64> = synced.index.iter().map(|&i| c[i]).collect();
                 let (cm, _) = marks(&synced_c);
                 for ((m, x), value) in marked.iter_mut().zip(cm).zip(&synced_c) {
                     *m |= x && value.abs() >= at_limit;
