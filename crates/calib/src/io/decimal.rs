@@ -149,16 +149,9 @@ fn digit_run(b: &[u8; WINDOW], i: usize) -> Option<(u64, usize)> {
         let (low, non_digits) = digit_word(b, i + 8 * step);
         if non_digits != 0 {
             let n = (non_digits.trailing_zeros() / 8) as usize;
-            if n > 0 {
-                value = value
-                    .wrapping_mul(POW10[n] as u64)
-                    .wrapping_add(eight_digits(low << (8 * (8 - n))));
-            }
-            return Some((value, 8 * step + n));
+            return Some((append_digits(value, low, n), 8 * step + n));
         }
-        value = value
-            .wrapping_mul(100_000_000)
-            .wrapping_add(eight_digits(low));
+        value = append_digits(value, low, 8);
     }
     None
 }
@@ -265,23 +258,12 @@ fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
         let (low, non_digits) =
             digit_bytes(u64::from_le_bytes(chunk.try_into().expect("eight bytes")));
         if non_digits == 0 {
-            *mantissa = mantissa
-                .wrapping_mul(100_000_000)
-                .wrapping_add(eight_digits(low));
+            *mantissa = append_digits(*mantissa, low, 8);
             i += 8;
             continue;
         }
-        // Fewer than eight digits before the next non-digit: the same
-        // conversion on the leading ones, shifted to the top of the word.
-        // The bytes before the first non-digit are exact: borrows and
-        // carries move only towards later bytes, and the ones before it
-        // are all digits.
         let n = (non_digits.trailing_zeros() / 8) as usize;
-        if n > 0 {
-            *mantissa = mantissa
-                .wrapping_mul(POW10[n] as u64)
-                .wrapping_add(eight_digits(low << (8 * (8 - n))));
-        }
+        *mantissa = append_digits(*mantissa, low, n);
         return i + n;
     }
     // The last seven bytes of the buffer, one at a time.
@@ -290,6 +272,21 @@ fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
         i += 1;
     }
     i
+}
+
+/// `value` followed by the first `n` (at most 8) digits of a word of digit
+/// values (`low` of [`digit_bytes`]), wrapping. Fewer than eight take the
+/// same conversion, shifted to the top of the word: the bytes before the
+/// first non-digit are exact (borrows and carries move only towards later
+/// bytes, and the ones before it are all digits).
+#[inline(always)]
+fn append_digits(value: u64, low: u64, n: usize) -> u64 {
+    if n == 0 {
+        return value;
+    }
+    value
+        .wrapping_mul(POW10[n] as u64)
+        .wrapping_add(eight_digits(low << (8 * (8 - n))))
 }
 
 /// The number eight digit values (one per byte, the first in the lowest
