@@ -16,7 +16,8 @@ impl TimeSeries {
     /// time, and samples that repeat an earlier timestamp are dropped (the
     /// first is kept). Each repair is described in the returned warnings.
     pub fn repaired(name: &str, rows: Vec<(f64, f64)>) -> (Self, Vec<String>) {
-        let (s, _, w) = Self::repaired_indexed(name, rows);
+        let (time_s, value) = rows.into_iter().unzip();
+        let (s, _, w) = Self::repair(name, time_s, value);
         (s, w)
     }
 
