@@ -23,6 +23,14 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
 
 /// The emulated bench of one sensor: fast enough for CI (one round, the
 /// paper's procedure; quick moves), ports chosen by the emulator.
+///
+/// Moves between poses are quick: positioning at 360°/s, translation at
+/// 400 mm/s, accelerations five to twenty times the reference bench's
+/// (200°/s², 100 mm/s²), in the controller's settings and in the world the
+/// emulators and the simulated bench move. At the reference ones a move to
+/// a pose takes seconds: the EM session took 93 s, 67 s at these, and this
+/// file 185 s, 126 s at these. The sweeps keep their speeds (they set the
+/// sensors' sample spacing).
 fn template(sensor: &str, seed: u64) -> String {
     template_with(sensor, seed, "")
 }
@@ -40,14 +48,22 @@ fn template_with(sensor: &str, seed: u64, top: &str) -> String {
         ),
     };
     format!(
-        "seed = {seed}\ntranslation_speed_mm_s = 150\n{top}\n[actuators]\ndriver = \"galil\"\naddress = \"127.0.0.1:0\"\n\n{sensor_table}\n[operator]\ndriver = \"emulator\"\naddress = \"127.0.0.1:0\"\n\n{}",
+        "seed = {seed}\n{WORLD_MOTION}{top}\n[actuators]\ndriver = \"galil\"\naddress = \"127.0.0.1:0\"\n{CONTROLLER_MOTION}\n{sensor_table}\n[operator]\ndriver = \"emulator\"\naddress = \"127.0.0.1:0\"\n\n{}",
         workflow(speed)
     )
 }
 
+/// The world's translation speed and accelerations (top-level keys of the
+/// emulators' template and of the simulated bench compared with them).
+const WORLD_MOTION: &str =
+    "translation_speed_mm_s = 400\nrotation_accel_deg_s2 = 1000\ntranslation_accel_mm_s2 = 2000\n";
+
+/// The same accelerations as the Galil driver's `[actuators]` keys.
+const CONTROLLER_MOTION: &str = "accel_deg_s2 = 1000\ntranslation_accel_mm_s2 = 2000\n";
+
 fn workflow(speed: u32) -> String {
     format!(
-        "[workflow]\nrotation_speed_deg_s = {speed}\npositioning_speed_deg_s = 120\nmax_rounds = 1\nrest_s = 0.3\n"
+        "[workflow]\nrotation_speed_deg_s = {speed}\npositioning_speed_deg_s = 360\nmax_rounds = 1\nrest_s = 0.3\n"
     )
 }
 
@@ -320,7 +336,7 @@ fn end_to_end_then(
     std::fs::write(
         &sim_bench,
         format!(
-            "seed = {seed}\nsensor = \"{sensor}\"\ntranslation_speed_mm_s = 150\n{top}{}",
+            "seed = {seed}\nsensor = \"{sensor}\"\n{WORLD_MOTION}{top}{}",
             workflow(speed)
         ),
     )
