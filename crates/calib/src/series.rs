@@ -24,26 +24,16 @@ impl TimeSeries {
     /// [`TimeSeries::repaired`] that also returns, for each sample kept, its
     /// index in `rows` (so other per-row data can follow the repair).
     pub fn repaired_indexed(name: &str, rows: Vec<(f64, f64)>) -> (Self, Vec<usize>, Vec<String>) {
+        let n = rows.len();
         let (time_s, value) = rows.into_iter().unzip();
-        Self::repaired_columns(name, time_s, value)
-    }
-
-    /// [`TimeSeries::repaired_indexed`] of the times and values as two
-    /// columns (one per sample each).
-    pub fn repaired_columns(
-        name: &str,
-        time_s: Vec<f64>,
-        value: Vec<f64>,
-    ) -> (Self, Vec<usize>, Vec<String>) {
-        let n = time_s.len();
         let (series, kept, warnings) = Self::repair(name, time_s, value);
         (series, kept.unwrap_or_else(|| (0..n).collect()), warnings)
     }
 
-    /// [`TimeSeries::repaired_columns`] with `None` for the indices of a
-    /// series that needed no repair (every sample kept in its place): a
-    /// recorder writes its rows in time order, and the index list would be
-    /// as large as the series.
+    /// [`TimeSeries::repaired_indexed`] of the times and values as two
+    /// columns, with `None` for the indices of a series that needed no
+    /// repair (every sample kept in its place): a recorder writes its rows
+    /// in time order, and the index list would be as large as the series.
     pub(crate) fn repair(
         name: &str,
         time_s: Vec<f64>,
