@@ -48,18 +48,28 @@ fn template_with(sensor: &str, seed: u64, top: &str) -> String {
         ),
     };
     format!(
-        "seed = {seed}\n{WORLD_MOTION}{top}\n[actuators]\ndriver = \"galil\"\naddress = \"127.0.0.1:0\"\n{CONTROLLER_MOTION}\n{sensor_table}\n[operator]\ndriver = \"emulator\"\naddress = \"127.0.0.1:0\"\n\n{}",
+        "seed = {seed}\n{}{top}\n[actuators]\ndriver = \"galil\"\naddress = \"127.0.0.1:0\"\n{}\n{sensor_table}\n[operator]\ndriver = \"emulator\"\naddress = \"127.0.0.1:0\"\n\n{}",
+        world_motion(),
+        controller_motion(),
         workflow(speed)
     )
 }
 
+/// Accelerations of the emulated benches' moves (deg/s², mm/s²): the
+/// world's and the controller's settings are one number each.
+const ROTATION_ACCEL_DEG_S2: u32 = 1000;
+const TRANSLATION_ACCEL_MM_S2: u32 = 2000;
+
 /// The world's translation speed and accelerations (top-level keys of the
 /// emulators' template and of the simulated bench compared with them).
-const WORLD_MOTION: &str =
-    "translation_speed_mm_s = 400\nrotation_accel_deg_s2 = 1000\ntranslation_accel_mm_s2 = 2000\n";
+fn world_motion() -> String {
+    format!("translation_speed_mm_s = 400\nrotation_accel_deg_s2 = {ROTATION_ACCEL_DEG_S2}\ntranslation_accel_mm_s2 = {TRANSLATION_ACCEL_MM_S2}\n")
+}
 
 /// The same accelerations as the Galil driver's `[actuators]` keys.
-const CONTROLLER_MOTION: &str = "accel_deg_s2 = 1000\ntranslation_accel_mm_s2 = 2000\n";
+fn controller_motion() -> String {
+    format!("accel_deg_s2 = {ROTATION_ACCEL_DEG_S2}\ntranslation_accel_mm_s2 = {TRANSLATION_ACCEL_MM_S2}\n")
+}
 
 fn workflow(speed: u32) -> String {
     format!(
@@ -336,7 +346,8 @@ fn end_to_end_then(
     std::fs::write(
         &sim_bench,
         format!(
-            "seed = {seed}\nsensor = \"{sensor}\"\n{WORLD_MOTION}{top}{}",
+            "seed = {seed}\nsensor = \"{sensor}\"\n{}{top}{}",
+            world_motion(),
             workflow(speed)
         ),
     )
